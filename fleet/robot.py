@@ -1,0 +1,334 @@
+r"""Rigid-body dynamics of one robot, computed by Pinocchio.
+
+The equations of motion are
+
+.. math::  M(q)\,\ddot q + C(q,\dot q)\,\dot q + g(q) = \tau + d
+
+with ``q`` of shape (nq,), velocities, torques and disturbances of shape (nv,).
+Every array returned here is a fresh copy: Pinocchio's ``data`` buffers never
+leave this module.
+
+Gravity is -9.81 m/s^2 along the *world* z axis. A robot whose base is placed
+with rotation ``world_R_base`` sees gravity ``world_R_base^T g_world`` in its
+base frame, which is what its Pinocchio model is given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from . import catalog
+from .errors import RobotError
+from .placement import IDENTITY, Placement
+
+GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])  # [m/s^2]
+
+#: Frame names tried, in order, when no tracked frame is given.
+END_EFFECTOR_CANDIDATES = (
+    "ee",
+    "tool0",
+    "panda_hand_tcp",
+    "panda_hand",
+    "j2s6s200_end_effector",
+    "ee_link",
+    "end_effector",
+)
+
+
+def _readonly(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+class Robot:
+    """One fixed-base robot: a Pinocchio model, its base placement and helpers.
+
+    Build it with :meth:`load`. Shapes: ``q`` (nq,), ``v``/``w``/``tau`` (nv,).
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        source: catalog.RobotSource,
+        base: Placement = IDENTITY,
+        locked_joints: Sequence[str] = (),
+    ):
+        self.name = source.name
+        self.source = source
+        self.base = base
+        self.locked_joints = tuple(locked_joints)
+        self._model = model
+        self._model.gravity = pin.Motion(base.rotation.T @ GRAVITY_WORLD, np.zeros(3))
+        self._data = model.createData()
+        self._model0 = model.copy()  # zero-gravity copy: rnea(q, 0, a) = M(q) a
+        self._model0.gravity = pin.Motion.Zero()
+        self._data0 = self._model0.createData()
+        self._zero_v = np.zeros(model.nv)
+        self._R = np.array(base.rotation)
+        self._p = np.array(base.position)
+        self._frame_names = tuple(f.name for f in model.frames)
+        self._joint_names = tuple(
+            model.names[j] for j in range(1, model.njoints) if model.joints[j].nv > 0
+        )
+        self._visual = None
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def load(
+        cls,
+        name_or_path: str | Path,
+        *,
+        base: Placement | None = None,
+        locked_joints: Sequence[str] = (),
+    ) -> Robot:
+        """Load a robot by name (``robots/`` or example-robot-data) or URDF path.
+
+        Args:
+            name_or_path: e.g. ``"planar_point_mass"``, ``"ur5"``, ``"path/arm.urdf"``.
+            base: world placement of the robot base (default: identity).
+            locked_joints: joint names fixed at their neutral value (e.g. grippers).
+
+        Raises:
+            RobotError: unknown name (lists known ones), missing or malformed URDF,
+                unknown locked joint.
+        """
+        src = catalog.resolve(name_or_path)
+        try:
+            model = pin.buildModelFromUrdf(str(src.urdf))
+        except (RuntimeError, ValueError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise RobotError(f"URDF file '{src.urdf}' could not be parsed: {first}") from exc
+        if model.nv == 0:
+            raise RobotError(f"URDF file '{src.urdf}' has no movable joint")
+        if locked_joints:
+            model = cls._lock(model, locked_joints, src)
+        return cls(model, src, base or IDENTITY, locked_joints)
+
+    @staticmethod
+    def _lock(model: pin.Model, names: Sequence[str], src) -> pin.Model:
+        ids = []
+        for n in names:
+            if not model.existJointName(n):
+                known = ", ".join(model.names[j] for j in range(1, model.njoints))
+                raise RobotError(f"robot '{src.name}' has no joint '{n}' to lock; joints: {known}")
+            ids.append(model.getJointId(n))
+        return pin.buildReducedModel(model, ids, pin.neutral(model))
+
+    def with_base(self, base: Placement) -> Robot:
+        """The same robot placed elsewhere (a new object with its own buffers)."""
+        return Robot(self._model.copy(), self.source, base, self.locked_joints)
+
+    # --------------------------------------------------------------- properties
+    @property
+    def model(self) -> pin.Model:
+        """The Pinocchio model (gravity set for the base placement). Do not mutate."""
+        return self._model
+
+    @property
+    def nq(self) -> int:
+        """Size of the configuration vector."""
+        return self._model.nq
+
+    @property
+    def nv(self) -> int:
+        """Number of degrees of freedom (size of velocities and torques)."""
+        return self._model.nv
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Names of the movable joints, in velocity order."""
+        return self._joint_names
+
+    @property
+    def frame_names(self) -> tuple[str, ...]:
+        """Every frame of the model (links, joints, fixed frames)."""
+        return self._frame_names
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """URDF torque limits [N m or N], shape (nv,); 0 or inf means unlimited."""
+        return _readonly(self._model.effortLimit)
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        """URDF velocity limits [rad/s or m/s], shape (nv,)."""
+        return _readonly(self._model.velocityLimit)
+
+    @property
+    def lower_position_limit(self) -> np.ndarray:
+        """URDF lower joint limits, shape (nq,)."""
+        return _readonly(self._model.lowerPositionLimit)
+
+    @property
+    def upper_position_limit(self) -> np.ndarray:
+        """URDF upper joint limits, shape (nq,)."""
+        return _readonly(self._model.upperPositionLimit)
+
+    @property
+    def has_nq_ne_nv(self) -> bool:
+        """True when some joint (e.g. URDF ``continuous``) has nq != nv."""
+        return self.nq != self.nv
+
+    @property
+    def default_frame(self) -> str:
+        """The end-effector frame tracked when none is given."""
+        for cand in END_EFFECTOR_CANDIDATES:
+            if cand in self._frame_names:
+                return cand
+        return self._frame_names[-1]
+
+    def frame_id(self, frame: str) -> int:
+        """Index of a frame by name; the error lists every frame."""
+        if not isinstance(frame, str) or not self._model.existFrame(frame):
+            raise RobotError(
+                f"robot '{self.name}' has no frame {frame!r}; frames: {', '.join(self._frame_names)}"
+            )
+        return self._model.getFrameId(frame)
+
+    # -------------------------------------------------------------- validation
+    def _vec(self, a, n: int, what: str) -> np.ndarray:
+        arr = np.asarray(a, dtype=float)
+        if arr.shape != (n,):
+            raise RobotError(f"{what} for robot '{self.name}' must have shape ({n},), got {arr.shape}")
+        return arr
+
+    def _q(self, q) -> np.ndarray:
+        return self._vec(q, self.nq, "q")
+
+    def _v(self, v, what: str = "v") -> np.ndarray:
+        return self._vec(v, self.nv, what)
+
+    # ------------------------------------------------------------ configurations
+    def neutral(self) -> np.ndarray:
+        """The neutral configuration, shape (nq,)."""
+        return np.array(pin.neutral(self._model))
+
+    def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
+        """A configuration sampled uniformly within finite, non-degenerate limits.
+
+        Joints whose limits are infinite or empty (lower >= upper, as in
+        ``double_pendulum``) are sampled in [-pi, pi]. Shape (nq,).
+        """
+        lo = np.array(self._model.lowerPositionLimit)
+        hi = np.array(self._model.upperPositionLimit)
+        bad = ~np.isfinite(lo) | ~np.isfinite(hi) | (hi - lo <= 0) | (hi - lo > 1e6)
+        lo[bad], hi[bad] = -np.pi, np.pi
+        v = rng.uniform(lo, hi)
+        # continuous joints: represent the sampled angle as (cos, sin)
+        return np.array(pin.normalize(self._model, self._from_angles(v)))
+
+    def _from_angles(self, sample: np.ndarray) -> np.ndarray:
+        q = sample.copy()
+        for j in range(1, self._model.njoints):
+            jm = self._model.joints[j]
+            if jm.nq == 2 and jm.nv == 1:
+                a = sample[jm.idx_q]
+                q[jm.idx_q : jm.idx_q + 2] = (np.cos(a), np.sin(a))
+        return q
+
+    def integrate(self, q, v) -> np.ndarray:
+        """``q ⊕ v`` on the configuration manifold, shape (nq,)."""
+        return np.array(pin.integrate(self._model, self._q(q), self._v(v)))
+
+    def difference(self, q0, q1) -> np.ndarray:
+        """Tangent vector ``q1 ⊖ q0``, shape (nv,)."""
+        return np.array(pin.difference(self._model, self._q(q0), self._q(q1)))
+
+    # ---------------------------------------------------------------- dynamics
+    def mass_matrix(self, q) -> np.ndarray:
+        """Joint-space inertia matrix M(q), symmetric positive definite, shape (nv, nv)."""
+        return np.array(pin.crba(self._model, self._data, self._q(q)))
+
+    def coriolis_matrix(self, q, v) -> np.ndarray:
+        """Coriolis matrix C(q, v) (Christoffel form: Ṁ - 2C skew), shape (nv, nv)."""
+        return np.array(pin.computeCoriolisMatrix(self._model, self._data, self._q(q), self._v(v)))
+
+    def gravity(self, q) -> np.ndarray:
+        """Generalised gravity g(q) [N m], shape (nv,)."""
+        return np.array(pin.computeGeneralizedGravity(self._model, self._data, self._q(q)))
+
+    def nonlinear_effects(self, q, v) -> np.ndarray:
+        """C(q, v) v + g(q), shape (nv,)."""
+        return np.array(pin.nonLinearEffects(self._model, self._data, self._q(q), self._v(v)))
+
+    def coriolis_vector(self, q, v) -> np.ndarray:
+        """C(q, v) v (Coriolis and centrifugal torques without gravity), shape (nv,)."""
+        q, v = self._q(q), self._v(v)
+        return np.array(pin.nonLinearEffects(self._model0, self._data0, q, v))
+
+    def mass_matrix_jacobian(self, q, w) -> np.ndarray:
+        r"""Jacobian :math:`\partial (M(q) w) / \partial q`, shape (nv, nv).
+
+        From Pinocchio's RNEA derivatives of the zero-gravity model at zero
+        velocity and acceleration ``w``: there ``rnea(q, 0, w) = M(q) w``.
+        Column k is the derivative along the k-th tangent direction of q.
+        """
+        q, w = self._q(q), self._v(w, "w")
+        dq, _, _ = pin.computeRNEADerivatives(self._model0, self._data0, q, self._zero_v, w)
+        return np.array(dq)
+
+    def forward_dynamics(self, q, v, tau) -> np.ndarray:
+        """q̈ = M(q)^-1 (tau - C(q, v) v - g(q)) by the ABA, shape (nv,)."""
+        return np.array(pin.aba(self._model, self._data, self._q(q), self._v(v), self._v(tau, "tau")))
+
+    # -------------------------------------------------------------- kinematics
+    def frame_position(self, q, frame: str) -> np.ndarray:
+        """World position of a frame [m], base placement included, shape (3,)."""
+        fid = self.frame_id(frame)
+        pin.forwardKinematics(self._model, self._data, self._q(q))
+        p = pin.updateFramePlacement(self._model, self._data, fid).translation
+        return self._R @ p + self._p
+
+    def frame_jacobian(self, q, frame: str) -> np.ndarray:
+        """World-aligned linear Jacobian of a frame's origin, shape (3, nv): ẋ = J q̇."""
+        fid = self.frame_id(frame)
+        J = pin.computeFrameJacobian(self._model, self._data, self._q(q), fid, pin.LOCAL_WORLD_ALIGNED)
+        return self._R @ J[:3]
+
+    # ------------------------------------------ unchecked fast paths (simulator)
+    def _aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return np.array(pin.aba(self._model, self._data, q, v, tau))
+
+    def _nle(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.array(pin.nonLinearEffects(self._model, self._data, q, v))
+
+    def _mass_terms(self, q: np.ndarray, v: np.ndarray):
+        """(M(q), ∂(M(q)v)/∂q, M(q)v) from one RNEA-derivatives call (copies)."""
+        dq, _, M = pin.computeRNEADerivatives(self._model0, self._data0, q, self._zero_v, v)
+        return np.array(M), np.array(dq), np.array(self._data0.tau)
+
+    def _points(self, q: np.ndarray, fids: Sequence[int]) -> np.ndarray:
+        """World positions of several frames, shape (len(fids), 3)."""
+        pin.forwardKinematics(self._model, self._data, q)
+        out = np.empty((len(fids), 3))
+        for k, f in enumerate(fids):
+            out[k] = pin.updateFramePlacement(self._model, self._data, f).translation
+        return out @ self._R.T + self._p
+
+    def _point_jacobian(self, q: np.ndarray, fid: int):
+        """(world position (3,), world-aligned linear Jacobian (3, nv)) of one frame."""
+        J = pin.computeFrameJacobian(self._model, self._data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        p = pin.updateFramePlacement(self._model, self._data, fid).translation
+        return self._R @ p + self._p, self._R @ J[:3]
+
+    # ------------------------------------------------------------------ visuals
+    def visual_model(self) -> pin.GeometryModel:
+        """The URDF's visual geometry (meshes resolved via its package dirs), loaded once."""
+        if self._visual is None:
+            full = pin.buildModelFromUrdf(str(self.source.urdf))
+            vis = pin.buildGeomFromUrdf(
+                full, str(self.source.urdf), pin.GeometryType.VISUAL, list(self.source.package_dirs)
+            )
+            if self.locked_joints:
+                ids = [full.getJointId(n) for n in self.locked_joints]
+                _, vis = pin.buildReducedModel(full, vis, ids, pin.neutral(full))
+            self._visual = vis
+        return self._visual
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, source={self.source.origin})"
