@@ -7,6 +7,7 @@ cheap; :mod:`fleet.robot` builds the Pinocchio models.
 
 from __future__ import annotations
 
+import difflib
 import functools
 import os
 from dataclasses import dataclass
@@ -68,7 +69,9 @@ def _floating_erd_names() -> set[str]:
 
 def known_robot_names() -> list[str]:
     """Every name :func:`resolve` accepts."""
-    return project_robot_names() + [n for n in example_robot_names() if n not in project_robot_names()]
+    return project_robot_names() + [
+        n for n in example_robot_names() if n not in project_robot_names()
+    ]
 
 
 def resolve(name_or_path: str | os.PathLike) -> RobotSource:
@@ -82,6 +85,11 @@ def resolve(name_or_path: str | os.PathLike) -> RobotSource:
             or a floating-base robot.
     """
     text = str(name_or_path)
+    if not text.strip():
+        raise RobotError(
+            "robot name is empty; give a name from `fleet robots` (e.g. two_link_arm, ur5) "
+            "or a path to a .urdf file"
+        )
     local = project_robots_dir() / f"{text}.urdf"
     if "/" not in text and local.is_file():
         return RobotSource(text, local, (str(local.parent),), "fleet")
@@ -93,7 +101,9 @@ def resolve(name_or_path: str | os.PathLike) -> RobotSource:
         rel = os.path.join(lo.path, lo.urdf_subpath, lo.urdf_filename)
         model_path = lo.model_path or getModelPath(rel)
         urdf = Path(model_path) / rel
-        return RobotSource(text, urdf, (os.path.join(model_path, "../.."), model_path), "example-robot-data")
+        return RobotSource(
+            text, urdf, (os.path.join(model_path, "../.."), model_path), "example-robot-data"
+        )
     if "/" not in text and not text.endswith(".urdf") and text in _floating_erd_names():
         raise RobotError(
             f"robot '{text}' has a floating base, which fleet does not support "
@@ -106,7 +116,10 @@ def resolve(name_or_path: str | os.PathLike) -> RobotSource:
         if path.is_dir():
             raise RobotError(f"'{text}' is a directory, not a URDF file")
         return RobotSource(path.stem, path.resolve(), (str(path.resolve().parent),), "file")
+    known = known_robot_names()
+    close = difflib.get_close_matches(text, known, n=3)
+    hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
     raise RobotError(
-        f"unknown robot '{text}'; known robots: {', '.join(known_robot_names())} "
+        f"unknown robot '{text}'; {hint}known robots: {', '.join(known)} "
         "(or give a path to a .urdf file)"
     )

@@ -5,6 +5,7 @@ The equations of motion are
 .. math::  M(q)\,\ddot q + C(q,\dot q)\,\dot q + g(q) = \tau + d
 
 with ``q`` of shape (nq,), velocities, torques and disturbances of shape (nv,).
+M(q) includes the joints' armature (reflected rotor inertia) on its diagonal.
 Every array returned here is a fresh copy: Pinocchio's ``data`` buffers never
 leave this module.
 
@@ -15,7 +16,12 @@ base frame, which is what its Pinocchio model is given.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import os
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +51,92 @@ def _readonly(a) -> np.ndarray:
     return a
 
 
+def _movable_joint_names(model: pin.Model) -> tuple[str, ...]:
+    """Names of the joints with nv > 0, in velocity order."""
+    return tuple(model.names[j] for j in range(1, model.njoints) if model.joints[j].nv > 0)
+
+
+@contextlib.contextmanager
+def _stderr_fd_captured() -> Iterator[list[str]]:
+    """Collect what C++ code (urdfdom) prints on file descriptor 2.
+
+    The yielded list receives the captured text on exit. If fd 2 cannot be
+    duplicated (closed stderr), nothing is captured.
+    """
+    out: list[str] = []
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):
+        yield out
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            out.append(tmp.read().decode(errors="replace"))
+
+
+def _build_model(src: catalog.RobotSource) -> pin.Model:
+    """Parse ``src.urdf`` into a fixed-base Pinocchio model.
+
+    Raises:
+        RobotError: unreadable file, invalid XML, no ``<robot>`` root, or a URDF
+            that urdfdom/Pinocchio reject (their first error lines are quoted).
+    """
+    path = src.urdf
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise RobotError(f"URDF file '{path}' is not valid XML: {exc}") from exc
+    except OSError as exc:
+        raise RobotError(f"URDF file '{path}' cannot be read: {exc.strerror or exc}") from exc
+    if root.tag != "robot":
+        raise RobotError(f"URDF file '{path}' has root element <{root.tag}>, expected <robot>")
+    with _stderr_fd_captured() as captured:
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except (RuntimeError, ValueError) as exc:
+            error = exc
+        else:
+            error = None
+    noise = "".join(captured)
+    if error is None:
+        if noise:  # warnings of a successful parse are not ours to hide
+            sys.stderr.write(noise)
+        return model
+    details = [ln.split(":", 1)[1].strip() for ln in noise.splitlines() if ln.startswith("Error:")]
+    first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+    reason = "; ".join(details[:3]) or first
+    raise RobotError(f"URDF file '{path}' could not be parsed: {reason}") from error
+
+
+def _armature_vector(armature, model: pin.Model, name: str) -> np.ndarray:
+    """Validate ``armature`` (one number or nv numbers, finite, >= 0) as shape (nv,)."""
+    joints = ", ".join(_movable_joint_names(model))
+    try:
+        a = np.array(armature, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise RobotError(f"armature for robot '{name}' must be numbers, got {armature!r}") from exc
+    if a.ndim == 0:
+        a = np.full(model.nv, float(a))
+    if a.shape != (model.nv,):
+        raise RobotError(
+            f"armature for robot '{name}' must be one number or {model.nv} numbers "
+            f"(one per joint: {joints}), got shape {a.shape}"
+        )
+    if not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise RobotError(
+            f"armature for robot '{name}' must be finite and >= 0 [kg m^2 or kg] "
+            f"(joints: {joints}), got {a.tolist()!r}"
+        )
+    return a
+
+
 class Robot:
     """One fixed-base robot: a Pinocchio model, its base placement and helpers.
 
@@ -58,9 +150,11 @@ class Robot:
         base: Placement = IDENTITY,
         locked_joints: Sequence[str] = (),
     ):
+        if not isinstance(base, Placement):
+            raise RobotError(f"base must be a fleet.Placement, got {type(base).__name__}")
         self.name = source.name
         self.source = source
-        self.base = base
+        self._base = base
         self.locked_joints = tuple(locked_joints)
         self._model = model
         self._model.gravity = pin.Motion(base.rotation.T @ GRAVITY_WORLD, np.zeros(3))
@@ -72,9 +166,7 @@ class Robot:
         self._R = np.array(base.rotation)
         self._p = np.array(base.position)
         self._frame_names = tuple(f.name for f in model.frames)
-        self._joint_names = tuple(
-            model.names[j] for j in range(1, model.njoints) if model.joints[j].nv > 0
-        )
+        self._joint_names = _movable_joint_names(model)
         self._visual = None
 
     # ------------------------------------------------------------------ loading
@@ -85,29 +177,41 @@ class Robot:
         *,
         base: Placement | None = None,
         locked_joints: Sequence[str] = (),
+        armature: float | Sequence[float] | None = None,
     ) -> Robot:
-        """Load a robot by name (``robots/`` or example-robot-data) or URDF path.
+        r"""Load a robot by name (``robots/`` or example-robot-data) or URDF path.
 
         Args:
             name_or_path: e.g. ``"planar_point_mass"``, ``"ur5"``, ``"path/arm.urdf"``.
             base: world placement of the robot base (default: identity).
             locked_joints: joint names fixed at their neutral value (e.g. grippers).
+            armature: reflected rotor inertia per joint [kg m^2, or kg for prismatic
+                joints], one number for all joints or shape (nv,) after locking;
+                it is added to the diagonal of M(q):
+                :math:`M(q) = M_{\text{links}}(q) + \operatorname{diag}(a)`.
+                Default: the model's own (zero for URDFs).
 
         Raises:
             RobotError: unknown name (lists known ones), missing or malformed URDF,
-                unknown locked joint.
+                unknown locked joint, no movable joint left, bad armature.
         """
         src = catalog.resolve(name_or_path)
-        try:
-            model = pin.buildModelFromUrdf(str(src.urdf))
-        except (RuntimeError, ValueError) as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise RobotError(f"URDF file '{src.urdf}' could not be parsed: {first}") from exc
+        model = _build_model(src)
+        if isinstance(locked_joints, str):
+            raise RobotError(
+                f"locked_joints must be a list of joint names, got the string {locked_joints!r}"
+            )
+        locked = tuple(dict.fromkeys(locked_joints))
+        if locked:
+            model = cls._lock(model, locked, src)
         if model.nv == 0:
-            raise RobotError(f"URDF file '{src.urdf}' has no movable joint")
-        if locked_joints:
-            model = cls._lock(model, locked_joints, src)
-        return cls(model, src, base or IDENTITY, locked_joints)
+            raise RobotError(
+                f"robot '{src.name}' ({src.urdf}) has no movable joint"
+                + (f" once {', '.join(locked)} are locked" if locked else "")
+            )
+        if armature is not None:
+            model.armature = _armature_vector(armature, model, src.name)
+        return cls(model, src, IDENTITY if base is None else base, locked)
 
     @staticmethod
     def _lock(model: pin.Model, names: Sequence[str], src) -> pin.Model:
@@ -120,10 +224,15 @@ class Robot:
         return pin.buildReducedModel(model, ids, pin.neutral(model))
 
     def with_base(self, base: Placement) -> Robot:
-        """The same robot placed elsewhere (a new object with its own buffers)."""
+        """The same robot (locked joints, armature) placed elsewhere, with its own buffers."""
         return Robot(self._model.copy(), self.source, base, self.locked_joints)
 
     # --------------------------------------------------------------- properties
+    @property
+    def base(self) -> Placement:
+        """World placement of the base (read-only; use :meth:`with_base` to move it)."""
+        return self._base
+
     @property
     def model(self) -> pin.Model:
         """The Pinocchio model (gravity set for the base placement). Do not mutate."""
@@ -148,6 +257,11 @@ class Robot:
     def frame_names(self) -> tuple[str, ...]:
         """Every frame of the model (links, joints, fixed frames)."""
         return self._frame_names
+
+    @property
+    def armature(self) -> np.ndarray:
+        """Reflected rotor inertia on the diagonal of M [kg m^2 or kg], shape (nv,), a copy."""
+        return _readonly(self._model.armature)
 
     @property
     def effort_limit(self) -> np.ndarray:
@@ -186,15 +300,23 @@ class Robot:
         """Index of a frame by name; the error lists every frame."""
         if not isinstance(frame, str) or not self._model.existFrame(frame):
             raise RobotError(
-                f"robot '{self.name}' has no frame {frame!r}; frames: {', '.join(self._frame_names)}"
+                f"robot '{self.name}' has no frame {frame!r}; "
+                f"frames: {', '.join(self._frame_names)}"
             )
         return self._model.getFrameId(frame)
 
     # -------------------------------------------------------------- validation
     def _vec(self, a, n: int, what: str) -> np.ndarray:
-        arr = np.asarray(a, dtype=float)
+        try:
+            arr = np.asarray(a, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise RobotError(
+                f"{what} for robot '{self.name}' must be {n} numbers, got {a!r}"
+            ) from exc
         if arr.shape != (n,):
-            raise RobotError(f"{what} for robot '{self.name}' must have shape ({n},), got {arr.shape}")
+            raise RobotError(
+                f"{what} for robot '{self.name}' must have shape ({n},), got {arr.shape}"
+            )
         return arr
 
     def _q(self, q) -> np.ndarray:
@@ -212,11 +334,16 @@ class Robot:
         """A configuration sampled uniformly within finite, non-degenerate limits.
 
         Joints whose limits are infinite or empty (lower >= upper, as in
-        ``double_pendulum``) are sampled in [-pi, pi]. Shape (nq,).
+        ``double_pendulum``) are sampled in [-pi, pi]; continuous joints (nq = 2,
+        nv = 1) get an angle uniform in [-pi, pi] stored as (cos, sin). Shape (nq,).
         """
         lo = np.array(self._model.lowerPositionLimit)
         hi = np.array(self._model.upperPositionLimit)
         bad = ~np.isfinite(lo) | ~np.isfinite(hi) | (hi - lo <= 0) | (hi - lo > 1e6)
+        for j in range(1, self._model.njoints):  # (cos, sin) limits are not angle limits
+            jm = self._model.joints[j]
+            if jm.nq == 2 and jm.nv == 1:
+                bad[jm.idx_q : jm.idx_q + 2] = True
         lo[bad], hi[bad] = -np.pi, np.pi
         v = rng.uniform(lo, hi)
         # continuous joints: represent the sampled angle as (cos, sin)
@@ -274,7 +401,9 @@ class Robot:
 
     def forward_dynamics(self, q, v, tau) -> np.ndarray:
         """q̈ = M(q)^-1 (tau - C(q, v) v - g(q)) by the ABA, shape (nv,)."""
-        return np.array(pin.aba(self._model, self._data, self._q(q), self._v(v), self._v(tau, "tau")))
+        return np.array(
+            pin.aba(self._model, self._data, self._q(q), self._v(v), self._v(tau, "tau"))
+        )
 
     # -------------------------------------------------------------- kinematics
     def frame_position(self, q, frame: str) -> np.ndarray:
@@ -287,7 +416,9 @@ class Robot:
     def frame_jacobian(self, q, frame: str) -> np.ndarray:
         """World-aligned linear Jacobian of a frame's origin, shape (3, nv): ẋ = J q̇."""
         fid = self.frame_id(frame)
-        J = pin.computeFrameJacobian(self._model, self._data, self._q(q), fid, pin.LOCAL_WORLD_ALIGNED)
+        J = pin.computeFrameJacobian(
+            self._model, self._data, self._q(q), fid, pin.LOCAL_WORLD_ALIGNED
+        )
         return self._R @ J[:3]
 
     # ------------------------------------------ unchecked fast paths (simulator)

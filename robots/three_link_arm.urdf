@@ -12,7 +12,7 @@
     <inertial>
       <origin xyz="0.2 0 0"/>
       <mass value="2.0"/>
-      <inertia ixx="0.0009" ixy="0" ixz="0" iyy="0.0266667" iyz="0" izz="0.0266667"/>
+      <inertia ixx="0.0009" ixy="0" ixz="0" iyy="0.026666666666666672" iyz="0" izz="0.026666666666666672"/>
     </inertial>
     <visual>
       <origin xyz="0.2 0 0" rpy="0 1.5707963267948966 0"/>
@@ -30,7 +30,7 @@
     <inertial>
       <origin xyz="0.175 0 0"/>
       <mass value="1.5"/>
-      <inertia ixx="0.000675" ixy="0" ixz="0" iyy="0.0153125" iyz="0" izz="0.0153125"/>
+      <inertia ixx="0.0006749999999999999" ixy="0" ixz="0" iyy="0.015312499999999998" iyz="0" izz="0.015312499999999998"/>
     </inertial>
     <visual>
       <origin xyz="0.175 0 0" rpy="0 1.5707963267948966 0"/>
@@ -48,7 +48,7 @@
     <inertial>
       <origin xyz="0.125 0 0"/>
       <mass value="0.8"/>
-      <inertia ixx="0.00036" ixy="0" ixz="0" iyy="0.00416667" iyz="0" izz="0.00416667"/>
+      <inertia ixx="0.00035999999999999997" ixy="0" ixz="0" iyy="0.004166666666666667" iyz="0" izz="0.004166666666666667"/>
     </inertial>
     <visual>
       <origin xyz="0.125 0 0" rpy="0 1.5707963267948966 0"/>

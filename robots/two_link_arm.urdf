@@ -12,7 +12,7 @@
     <inertial>
       <origin xyz="0.25 0 0"/>
       <mass value="2.0"/>
-      <inertia ixx="0.0009" ixy="0" ixz="0" iyy="0.0416667" iyz="0" izz="0.0416667"/>
+      <inertia ixx="0.0009" ixy="0" ixz="0" iyy="0.041666666666666664" iyz="0" izz="0.041666666666666664"/>
     </inertial>
     <visual>
       <origin xyz="0.25 0 0" rpy="0 1.5707963267948966 0"/>
@@ -30,7 +30,7 @@
     <inertial>
       <origin xyz="0.2 0 0"/>
       <mass value="1.5"/>
-      <inertia ixx="0.000675" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.02"/>
+      <inertia ixx="0.0006749999999999999" ixy="0" ixz="0" iyy="0.020000000000000004" iyz="0" izz="0.020000000000000004"/>
     </inertial>
     <visual>
       <origin xyz="0.2 0 0" rpy="0 1.5707963267948966 0"/>

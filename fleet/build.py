@@ -1,0 +1,254 @@
+"""Turn a validated :class:`~fleet.scenario.Scenario` into a :class:`~fleet.system.FleetSystem`.
+
+Everything that needs a robot model is checked here (shapes of q0, v0,
+offsets and disturbances against nq/nv, frames, joint-space compatibility,
+initial distances), each error naming its key path in the scenario file.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import disturbances as dist
+from .agents import Agent
+from .control import ControlGains
+from .errors import FleetError, RobotError, ScenarioError
+from .graph import CommunicationGraph
+from .observers import AdvancedObserver, NoObserver, SimpleObserver
+from .placement import Placement
+from .robot import Robot
+from .scenario import Scenario
+from .schema import ObserverCfg
+from .system import FleetSystem, FormationSpec
+
+MAX_RECORD_BYTES = 4e9  # refuse runs whose recorded arrays would exceed this
+
+
+def _vec(sc: Scenario, key: str, value, n: int, what: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise sc.error(key, f"{what} must have {n} entries, got {np.asarray(value).tolist()!r}")
+    return arr
+
+
+def _placement(sc: Scenario, key: str, base) -> Placement:
+    if base is None:
+        return Placement()
+    try:
+        if base.quaternion is not None:
+            return Placement.from_quaternion(base.position, base.quaternion)
+        if base.rotation is not None:
+            return Placement(np.asarray(base.position, dtype=float), np.asarray(base.rotation, dtype=float))
+        return Placement.from_rpy(base.position, base.rpy if base.rpy is not None else (0.0, 0.0, 0.0))
+    except (RobotError, ValueError) as exc:
+        raise sc.error(key, str(exc)) from None
+
+
+def _robot(sc: Scenario, i: int, a) -> Robot:
+    key = f"agents[{i}]"
+    base = _placement(sc, f"{key}.base", a.base)
+    try:
+        robot = Robot.load(a.robot, base=base, locked_joints=a.locked_joints)
+    except RobotError as exc:
+        raise sc.error(f"{key}.robot", str(exc)) from None
+    if a.armature is not None:
+        arm = _vec(sc, f"{key}.armature", a.armature, robot.nv, "armature")
+        try:
+            robot = Robot.load(a.robot, base=base, locked_joints=a.locked_joints, armature=arm)
+        except (RobotError, TypeError) as exc:
+            raise sc.error(f"{key}.armature", str(exc)) from None
+    return robot
+
+
+def _disturbance(sc: Scenario, key: str, terms, nv: int) -> dist.Disturbance:
+    parts: list[dist.Disturbance] = []
+    for k, t in enumerate(terms):
+        tk = f"{key}[{k}]"
+        try:
+            if t.type == "constant":
+                parts.append(dist.Constant(_vec(sc, f"{tk}.value", t.value, nv, "value")))
+            elif t.type == "pulses":
+                seed = sc.cfg.simulation.seed if t.seed is None else t.seed
+                parts.append(dist.Pulses(low=t.low, high=t.high, period=t.period, seed=seed, dim=nv, start=t.start))
+            else:
+                parts.append(
+                    dist.Sine(
+                        _vec(sc, f"{tk}.amplitude", t.amplitude, nv, "amplitude"),
+                        _vec(sc, f"{tk}.frequency", t.frequency, nv, "frequency"),
+                        _vec(sc, f"{tk}.phase", t.phase, nv, "phase"),
+                    )
+                )
+        except ScenarioError:
+            raise
+        except FleetError as exc:
+            raise sc.error(tk, str(exc)) from None
+    if not parts:
+        return dist.Zero(nv)
+    return parts[0] if len(parts) == 1 else dist.Sum(tuple(parts))
+
+
+def _sigma_max(robot: Robot, q0: np.ndarray, rng: np.random.Generator) -> float:
+    """Estimate σ̄ ≥ ||M(q)|| by sampling (exact when M is constant, e.g. point masses)."""
+    qs = [q0] + [robot.random_configuration(rng) for _ in range(64)]
+    return max(float(np.linalg.eigvalsh(robot.mass_matrix(q))[-1]) for q in qs)
+
+
+def _observer(sc: Scenario, i: int, agent_cfg, robot: Robot, d: dist.Disturbance, d_hat0, q0):
+    base: ObserverCfg = sc.cfg.observer
+    over = agent_cfg.observer
+    cfg = base.model_copy(update={k: v for k, v in over.model_dump().items() if v is not None}) if over else base
+    key = f"agents[{i}].observer" if over else "observer"
+    nv = robot.nv
+    info: dict = {"type": cfg.type}
+    e0 = d.sup_norm() + float(np.linalg.norm(d_hat0))
+    if cfg.type == "simple":
+        obs = SimpleObserver(cfg.s)
+        sigma = _sigma_max(robot, q0, np.random.default_rng(0))
+        eta = (
+            obs.eta(e0, d.max_jump(), d.min_jump_interval(), sigma) if cfg.eta == "auto" else float(cfg.eta)
+        )
+        rho = eta if cfg.robust_gain == "auto" else float(cfg.robust_gain)
+        info.update(s=cfg.s, sigma_max=sigma, eta=eta, decay_rate=cfg.s / sigma)
+        bound = eta
+    elif cfg.type == "advanced":
+        L = np.asarray(cfg.L, dtype=float)
+        if L.ndim == 0:
+            L = np.eye(nv) * float(L)
+        elif L.ndim == 1:
+            L = np.diag(_vec(sc, f"{key}.L", L, nv, "L (diagonal)"))
+        if L.shape != (nv, nv):
+            raise sc.error(f"{key}.L", f"L must be a scalar, {nv} diagonal entries or a {nv}x{nv} matrix")
+        if cfg.r == "identity" and robot.nq != robot.nv:
+            raise sc.error(
+                f"{key}.r",
+                f"r = 'identity' needs nq == nv but robot '{robot.name}' has nq={robot.nq}, nv={robot.nv} "
+                "(continuous joints); use r = 'zero'",
+            )
+        try:
+            obs = AdvancedObserver(L, cfg.r)
+        except FleetError as exc:
+            raise sc.error(f"{key}.L", str(exc)) from None
+        omega = d.sup_rate() if cfg.omega == "auto" else float(cfg.omega)
+        rho = obs.c * omega if cfg.robust_gain == "auto" else float(cfg.robust_gain)
+        bound = obs.c * omega
+        if not d.is_continuous and cfg.omega == "auto":
+            bound = None
+            info["warning"] = "disturbance jumps: the advanced observer's bound c*omega does not hold"
+        info.update(c=obs.c, omega=omega)
+    else:
+        obs = NoObserver()
+        rho = 0.0 if cfg.robust_gain == "auto" else float(cfg.robust_gain)
+        bound = None
+    info["robust_gain"] = rho
+    return obs, rho, bound, info
+
+
+def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
+    """Build the closed-loop system of a scenario; also returns per-agent observer info."""
+    cfg = sc.cfg
+    fcfg = cfg.formation
+    R, r = fcfg.sensing_radius, fcfg.avoidance_radius
+    if not R > r:
+        raise sc.error("formation.sensing_radius", f"R = {R} must be larger than avoidance_radius r = {r}")
+    if fcfg.r_bar is not None and not (r < fcfg.r_bar < R):
+        raise sc.error("formation.r_bar", f"r_bar = {fcfg.r_bar} must lie strictly between r = {r} and R = {R}")
+    sim = cfg.simulation
+    if sim.dt > sim.duration:
+        raise sc.error("simulation.dt", f"dt = {sim.dt} is longer than the duration {sim.duration}")
+    if sim.record_dt < sim.dt:
+        raise sc.error("simulation.record_dt", f"record_dt = {sim.record_dt} must be >= dt = {sim.dt}")
+    if sim.control_rate > 0 and 1.0 / sim.control_rate < sim.dt * (1 - 1e-9):
+        raise sc.error("simulation.control_rate", f"{sim.control_rate} Hz is faster than 1/dt = {1 / sim.dt:g} Hz")
+    robots = [_robot(sc, i, a) for i, a in enumerate(cfg.agents)]
+    joint = fcfg.space == "joint"
+    if joint:
+        nvs = {rb.nv for rb in robots}
+        if len(nvs) > 1:
+            listing = ", ".join(f"{a.name} ({rb.name}) nv={rb.nv}" for a, rb in zip(cfg.agents, robots, strict=True))
+            raise sc.error("formation.space", f"joint space needs every agent with the same nv, got {listing}; use space = 'task'")
+        for i, rb in enumerate(robots):
+            if rb.nq != rb.nv:
+                raise sc.error(
+                    f"agents[{i}].robot",
+                    f"joint space needs nq == nv, robot '{rb.name}' has nq={rb.nq}, nv={rb.nv}; use space = 'task'",
+                )
+    m = robots[0].nv if joint else 3
+    target = _vec(sc, "formation.target", fcfg.target if fcfg.target is not None else np.zeros(m), m, "target")
+    names = [a.name for a in cfg.agents]
+    try:
+        if fcfg.edges is not None:
+            graph = CommunicationGraph.from_edges(names, [tuple(e) for e in fcfg.edges])
+        else:
+            graph = CommunicationGraph.from_topology(names, fcfg.graph)
+        graph.check_connected()
+    except FleetError as exc:
+        raise sc.error("formation.edges" if fcfg.edges is not None else "formation.graph", str(exc)) from None
+    agents, infos = [], []
+    for i, (a, rb) in enumerate(zip(cfg.agents, robots, strict=True)):
+        key = f"agents[{i}]"
+        q0 = rb.neutral() if a.q0 is None else _vec(sc, f"{key}.q0", a.q0, rb.nq, "q0")
+        v0 = np.zeros(rb.nv) if a.v0 is None else _vec(sc, f"{key}.v0", a.v0, rb.nv, "v0")
+        offset = np.zeros(m) if a.offset is None else _vec(sc, f"{key}.offset", a.offset, m, "offset")
+        d_hat0 = np.zeros(rb.nv) if a.d_hat0 is None else _vec(sc, f"{key}.d_hat0", a.d_hat0, rb.nv, "d_hat0")
+        frame = a.frame or rb.default_frame
+        try:
+            rb.frame_id(frame)
+            for f in a.points:
+                rb.frame_id(f)
+        except RobotError as exc:
+            raise sc.error(f"{key}.frame" if a.frame and not rb.model.existFrame(a.frame) else f"{key}.points", str(exc)) from None
+        if joint and a.points:
+            raise sc.error(f"{key}.points", "extra avoidance points need space = 'task'")
+        terms = a.disturbance if a.disturbance is not None else cfg.disturbance
+        dkey = f"{key}.disturbance" if a.disturbance is not None else "disturbance"
+        d = _disturbance(sc, dkey, terms, rb.nv)
+        obs, rho, bound, info = _observer(sc, i, a, rb, d, d_hat0, q0)
+        infos.append(info)
+        agents.append(Agent(a.name, rb, frame, tuple(a.points), q0, v0, offset, d, obs, rho, bound, d_hat0))
+    gains = ControlGains(
+        b=cfg.control.b,
+        k=cfg.control.k,
+        boundary_layer=cfg.control.boundary_layer,
+        gravity_compensation=cfg.control.gravity_compensation,
+        torque_limits=cfg.control.torque_limits,
+    )
+    spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid)
+    system = FleetSystem(agents, graph, gains, spec)
+    _check_initial_distances(sc, system)
+    _check_memory(sc, system)
+    return system, {"observers": infos}
+
+
+def _check_initial_distances(sc: Scenario, system: FleetSystem) -> None:
+    from .avoidance import min_pair_distance
+
+    qs = system.split(system.initial_state())[0]
+    points, _ = system.kinematics(qs)
+    if len(points) < 2:
+        return
+    own = system.point_owner
+    dmin, p, q = min_pair_distance(points, owner=own)
+    if dmin <= system.r:
+        a, b = system.agents[own[p]].name, system.agents[own[q]].name
+        raise sc.error(
+            "agents",
+            f"agents '{a}' and '{b}' start {dmin:.4g} apart, within the avoidance radius "
+            f"r = {system.r:g} (formation.avoidance_radius); start them more than r apart",
+        )
+
+
+def _check_memory(sc: Scenario, system: FleetSystem) -> None:
+    sim = sc.cfg.simulation
+    samples = math.floor(sim.duration / sim.record_dt) + 2
+    per_sample = 8 * (5 * system.nv_total + 2 * system.nq_total + 3 * len(system.point_owner) * 2 + 4 * system.N)
+    need = samples * per_sample
+    if need > MAX_RECORD_BYTES:
+        raise sc.error(
+            "simulation.record_dt",
+            f"recording {samples} samples of {system.N} agents needs about {need / 1e9:.1f} GB "
+            f"(limit {MAX_RECORD_BYTES / 1e9:.0f} GB); raise record_dt or shorten the duration",
+        )

@@ -1,0 +1,143 @@
+r"""The fleet controller as a component: measured (q, q̇) in, torques out.
+
+For another simulator or real arms. At every control tick::
+
+    tau = controller(t, q_list, v_list)
+
+The controller evaluates the control law (14) with its current disturbance
+estimates, and between ticks integrates its observers itself, holding the
+measured (q, q̇) and the torque it commanded (zero-order hold). Each observer's
+δ obeys a linear ODE ``δ̇ = -A δ + u`` over a tick (A = s M⁻¹ for the simple
+observer, A = L for the advanced one, u from the held values), which is
+integrated exactly:
+
+.. math::  \delta(t+h) = e^{-Ah}\delta(t) + \int_0^h e^{-As}ds\,u
+
+(via the exponential of the augmented matrix ``[[-A, u], [0, 0]] h``), so the
+update is stable at any control rate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from .errors import FleetError
+from .observers import AdvancedObserver, SimpleObserver
+from .system import FleetSystem
+
+
+class FleetController:
+    """Discrete-time fleet controller with its own disturbance observers.
+
+    Attributes:
+        system: the fleet model (robots, gains, graph, observers).
+        d_hat: current estimates d̂_i, list of (nv_i,) arrays (copies).
+    """
+
+    def __init__(self, system: FleetSystem):
+        self.system = system
+        self._delta: list[np.ndarray] | None = None
+        self._last: tuple | None = None
+
+    @classmethod
+    def from_scenario(cls, scenario) -> FleetController:
+        """Build from a :class:`~fleet.scenario.Scenario` or a path to a scenario file."""
+        from .build import build_system
+        from .scenario import Scenario, load_scenario
+
+        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        return cls(build_system(sc)[0])
+
+    # -------------------------------------------------------------- interface
+    def reset(self, q: Sequence[np.ndarray], v: Sequence[np.ndarray], t: float = 0.0) -> None:
+        """Start from measured q, q̇ with d̂ = each agent's ``d_hat0`` (default 0)."""
+        qs, vs = self._check(q, v)
+        self._delta = []
+        for i, a in enumerate(self.system.agents):
+            self._delta.append(np.array(a.d_hat0) - self.system._p(a, qs[i], vs[i]))
+        self._last = None
+        self._meas = (qs, vs)
+
+    def __call__(self, t: float, q: Sequence[np.ndarray], v: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,))."""
+        if self._delta is None:
+            raise FleetError("call controller.reset(q, v) before the first tick")
+        qs, vs = self._check(q, v)
+        if self._last is not None:
+            t_prev, q_prev, v_prev, tau_prev = self._last
+            h = float(t) - t_prev
+            if h < 0:
+                raise FleetError(f"control ticks must not go back in time (t = {t} after {t_prev})")
+            if h > 0:
+                self._advance(h, q_prev, v_prev, tau_prev)
+        taus = self.torques(qs, vs)
+        self._last = (float(t), qs, vs, [tau.copy() for tau in taus])
+        self._meas = (qs, vs)
+        return [tau.copy() for tau in taus]
+
+    @property
+    def d_hat(self) -> list[np.ndarray]:
+        """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last tick's measurement."""
+        if self._delta is None:
+            raise FleetError("call controller.reset(q, v) first")
+        return self._current_estimates(*self._meas)
+
+    # --------------------------------------------------------------- internals
+
+    def _current_estimates(self, qs, vs) -> list[np.ndarray]:
+        return [
+            self._delta[i] + self.system._p(a, qs[i], vs[i]) for i, a in enumerate(self.system.agents)
+        ]
+
+    def torques(self, qs, vs) -> list[np.ndarray]:
+        """The control law at (q, q̇) with the current estimates (no observer update)."""
+        sysm = self.system
+        points, jacs = sysm.kinematics(qs)
+        d_hats = self._current_estimates(qs, vs)
+        taus, _ = sysm.torques(qs, vs, d_hats, points, jacs)
+        return taus
+
+    def _advance(self, h: float, qs, vs, taus) -> None:
+        """Integrate every observer over [t, t + h] with (q, q̇, τ) held."""
+        for i, a in enumerate(self.system.agents):
+            obs, rb = a.observer, a.robot
+            q, v, tau = qs[i], vs[i], taus[i]
+            if isinstance(obs, SimpleObserver):
+                Minv = np.linalg.inv(rb.mass_matrix(q))
+                A = obs.s * Minv
+                u = obs.s * Minv @ (rb.nonlinear_effects(q, v) - tau - obs.p(q, v))
+            elif isinstance(obs, AdvancedObserver):
+                M, K, Mv = rb._mass_terms(q, v)
+                A = np.array(obs.L)
+                u = obs.delta_rate(q, v, np.zeros(a.nv), tau, rb._nle(q, v), Mv, K)
+            else:
+                continue
+            self._delta[i] = _linear_flow(A, u, self._delta[i], h)
+
+    def _check(self, q, v):
+        sysm = self.system
+        if len(q) != sysm.N or len(v) != sysm.N:
+            raise FleetError(f"expected {sysm.N} configurations and velocities, got {len(q)} and {len(v)}")
+        qs, vs = [], []
+        for i, a in enumerate(sysm.agents):
+            qi, vi = np.asarray(q[i], dtype=float), np.asarray(v[i], dtype=float)
+            if qi.shape != (a.nq,) or vi.shape != (a.nv,):
+                raise FleetError(
+                    f"agent '{a.name}': q must have shape ({a.nq},) and v ({a.nv},), got {qi.shape} and {vi.shape}"
+                )
+            qs.append(qi)
+            vs.append(vi)
+        return qs, vs
+
+
+def _linear_flow(A: np.ndarray, u: np.ndarray, x0: np.ndarray, h: float) -> np.ndarray:
+    """Exact solution at time h of ẋ = -A x + u, x(0) = x0 (u constant)."""
+    n = len(x0)
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n] = -A
+    aug[:n, n] = u
+    E = scipy.linalg.expm(aug * h)
+    return E[:n, :n] @ x0 + E[:n, n]

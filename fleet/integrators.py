@@ -1,0 +1,36 @@
+r"""Fixed-step integrators over a state with a manifold part.
+
+A *system* provides ``rates(t, y) -> (ẏ, info)`` and ``advance(y, ẏ, h) = y ⊕ h ẏ``
+(Pinocchio's integrate on configurations with nq ≠ nv). The state layout is
+``y = [q, q̇, δ]`` with tangent rate ``ẏ = [q̇, q̈, δ̇]`` (see :mod:`fleet.system`).
+
+- ``rk4``: classical Runge-Kutta, 4 evaluations per step, local error O(h⁵).
+- ``semi_implicit_euler``: q̇ₖ₊₁ = q̇ₖ + h q̈ₖ, qₖ₊₁ = qₖ ⊕ h q̇ₖ₊₁, δₖ₊₁ = δₖ + h δ̇ₖ;
+  1 evaluation per step, symplectic for the mechanical part.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+INTEGRATORS = ("rk4", "semi_implicit_euler", "scipy")
+EVALS_PER_STEP = {"rk4": 4, "semi_implicit_euler": 1}
+
+
+def rk4_step(system, t: float, y: np.ndarray, h: float, k1: np.ndarray) -> np.ndarray:
+    """One RK4 step from (t, y) given ``k1 = ẏ(t, y)``."""
+    k2 = system.rates(t + 0.5 * h, system.advance(y, k1, 0.5 * h))[0]
+    k3 = system.rates(t + 0.5 * h, system.advance(y, k2, 0.5 * h))[0]
+    k4 = system.rates(t + h, system.advance(y, k3, h))[0]
+    return system.advance(y, (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0, h)
+
+
+def semi_implicit_euler_step(system, t: float, y: np.ndarray, h: float, k1: np.ndarray) -> np.ndarray:
+    """One semi-implicit (symplectic) Euler step from (t, y) given ``k1 = ẏ(t, y)``."""
+    nv = system.nv_total
+    dy = k1.copy()
+    dy[:nv] = k1[:nv] + h * k1[nv : 2 * nv]  # position moves with the *new* velocity
+    return system.advance(y, dy, h)
+
+
+STEPPERS = {"rk4": rk4_step, "semi_implicit_euler": semi_implicit_euler_step}
