@@ -1,0 +1,214 @@
+"""Closed-loop simulation of a fleet: integrate, record, detect divergence, summarise.
+
+``simulate(scenario)`` runs the continuous-time closed loop (plant and
+observers integrated together) or, with ``simulation.control_rate > 0``, the
+sampled loop in which :class:`~fleet.controller.FleetController` computes the
+torques at every tick and holds them (zero-order hold) while the plant is
+integrated. Ctrl-C and divergence stop the run and keep what was recorded.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .build import build_system
+from .errors import SimulationError
+from .integrators import EVALS_PER_STEP, STEPPERS
+from .results import RunData
+from .scenario import Scenario, load_scenario
+from .summary import make_summary
+from .system import FleetSystem
+
+
+@dataclass
+class SimulationResult(RunData):
+    """A finished (or stopped) run: arrays, summary, and why it stopped."""
+
+    status: str = "completed"  # "completed" | "diverged" | "interrupted"
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "completed"
+
+
+class _Recorder:
+    """Preallocated storage for the recorded samples."""
+
+    def __init__(self, system: FleetSystem, n: int):
+        self.system, self.n, self.k = system, n, 0
+        P, m, N = len(system.point_owner), system.m, system.N
+        self.t = np.full(n, np.nan)
+        self.y = np.full((n, system.nq_total + 2 * system.nv_total), np.nan)
+        self.points = np.full((n, P, m), np.nan)
+        self.tau = np.full((n, system.nv_total), np.nan)
+        self.d = np.full((n, system.nv_total), np.nan)
+        self.d_hat = np.full((n, system.nv_total), np.nan)
+        self.e_norm = np.full((n, N), np.nan)
+
+    def add(self, t: float, y: np.ndarray, info: dict) -> None:
+        if self.k >= self.n:
+            return
+        k = self.k
+        self.t[k] = t
+        self.y[k] = y
+        self.points[k] = info["points"]
+        self.tau[k] = np.concatenate(info["tau"])
+        self.d[k] = np.concatenate(info["d"])
+        self.d_hat[k] = np.concatenate(info["d_hat"])
+        self.e_norm[k] = [float(np.linalg.norm(a - b)) for a, b in zip(info["d"], info["d_hat"], strict=True)]
+        self.k += 1
+
+    def arrays(self) -> tuple[dict, dict]:
+        s, k = self.system, self.k
+        nq, nv = s.nq_total, s.nv_total
+        q, v = self.y[:k, :nq], self.y[:k, nq : nq + nv]
+        agent = {
+            "q": [q[:, sl] for sl in s.q_slices],
+            "v": [v[:, sl] for sl in s.v_slices],
+            "tau": [self.tau[:k, sl] for sl in s.v_slices],
+            "d": [self.d[:k, sl] for sl in s.v_slices],
+            "d_hat": [self.d_hat[:k, sl] for sl in s.v_slices],
+        }
+        pts = self.points[:k]
+        x = pts[:, s.point_index[:-1]]
+        V = np.array([s.lyapunov(self.y[j]) for j in range(k)])
+        form = np.array([s.formation_error(pts[j]) for j in range(k)])
+        dmin = np.array([s.min_distance(pts[j]) for j in range(k)]) if s.N > 1 else np.full(k, np.inf)
+        arrays = {
+            "t": self.t[:k],
+            "x": x,
+            "points": pts,
+            "point_owner": s.point_owner.copy(),
+            "e_norm": self.e_norm[:k],
+            "V_col": V,
+            "formation_error": form,
+            "min_distance": dmin,
+            "target": s.target.copy(),
+            "offsets": s.offsets.copy(),
+            "edges": np.array(s.edges, dtype=int).reshape(-1, 2),
+        }
+        return arrays, agent
+
+
+def simulate(
+    scenario: Scenario | str,
+    *,
+    progress: Callable[[float], None] | None = None,
+    on_sample: Callable[[float, list, np.ndarray], None] | None = None,
+) -> SimulationResult:
+    """Run a scenario.
+
+    Args:
+        scenario: a :class:`Scenario` or a path to a scenario file.
+        progress: called with the simulated time [s] now and then.
+        on_sample: called at every recorded sample with (t, q list, points (P, m)),
+            e.g. to update a live viewer.
+
+    Returns:
+        The result; ``result.status`` says whether it completed, diverged or
+        was interrupted (Ctrl-C), the arrays hold everything recorded until then.
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    system, extra = build_system(sc)
+    sim = sc.cfg.simulation
+    if sim.integrator == "scipy":
+        from .reference import simulate_scipy
+
+        return simulate_scipy(sc, system, extra, progress=progress, on_sample=on_sample)
+    dt = sim.dt
+    steps = int(round(sim.duration / dt))
+    every = max(1, int(round(sim.record_dt / dt)))
+    rec = _Recorder(system, steps // every + 1)
+    step = STEPPERS[sim.integrator]
+    sampled = sim.control_rate > 0
+    ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sampled else 0
+    y = system.initial_state()
+    min_close = math.inf
+    status, error = "completed", None
+    evaluations = 0
+    wall0 = time.perf_counter()
+    done = 0
+    plant = None
+    if sampled:
+        from .controller import FleetController
+        from .sampled import SampledPlant
+
+        ctrl = FleetController(system)
+        qs, vs, _ = system.split(y)
+        ctrl.reset(qs, vs)
+        plant = SampledPlant(system, ctrl)
+    try:
+        for n in range(steps + 1):
+            t = n * dt
+            record = n % every == 0
+            if plant is not None:
+                if n % ctrl_every == 0:
+                    plant.tick(t, y)
+                k1, dmin, *info = plant.rates(t, y, record)
+            else:
+                k1, dmin, *info = system.rates(t, y, record)
+            evaluations += 1
+            if dmin < min_close:
+                min_close = dmin
+            if not np.all(np.isfinite(k1)):
+                raise _diverged(system, t, y, k1)
+            if record:
+                rec.add(t, y, info[0])
+                if on_sample is not None:
+                    on_sample(t, system.split(y)[0], info[0]["points"])
+                if progress is not None:
+                    progress(t)
+            if n == steps:
+                break
+            y = step(plant or system, t, y, dt, k1)
+            evaluations += EVALS_PER_STEP[sim.integrator] - 1
+            done = n + 1
+    except SimulationError as exc:
+        status, error = "diverged", str(exc)
+    except KeyboardInterrupt:
+        status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
+    wall = time.perf_counter() - wall0
+    arrays, agent = rec.arrays()
+    summary = make_summary(
+        sc,
+        system,
+        extra,
+        arrays,
+        agent,
+        integrator=sim.integrator,
+        dt=dt,
+        steps=done,
+        evaluations=evaluations,
+        sim_time=done * dt,
+        wall_time=wall,
+        min_close=min_close,
+        status=status,
+        error=error,
+    )
+    return SimulationResult(summary, arrays, agent, status=status, error=error)
+
+
+def _diverged(system: FleetSystem, t: float, y: np.ndarray, dy: np.ndarray) -> SimulationError:
+    """Name the first agent whose state or rate is not finite."""
+    nq, nv = system.nq_total, system.nv_total
+    for i, a in enumerate(system.agents):
+        parts = [
+            y[system.q_slices[i]],
+            y[nq:][system.v_slices[i]],
+            dy[nv:][system.v_slices[i]],
+            dy[2 * nv :][system.v_slices[i]],
+        ]
+        if not all(np.all(np.isfinite(p)) for p in parts):
+            return SimulationError(
+                f"the run diverged at t = {t:.6g} s: agent '{a.name}' has a non-finite state or torque "
+                "(try a smaller simulation.dt, smaller gains, or enable control.boundary_layer)",
+                time=t,
+                agent=a.name,
+            )
+    return SimulationError(f"the run diverged at t = {t:.6g} s", time=t)
