@@ -39,7 +39,6 @@ KDTREE_MIN_POINTS = 28
 METHODS = ("auto", "brute", "kdtree")
 
 
-
 def _check_radii(R: float, r: float) -> tuple[float, float]:
     R, r = float(R), float(r)
     if not (math.isfinite(R) and R > r > 0.0):

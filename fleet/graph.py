@@ -105,7 +105,9 @@ class CommunicationGraph:
         return cls(names, tuple(_topology_edges(len(names), str(topology))))
 
     @classmethod
-    def from_edges(cls, names: Sequence[str], edges: Iterable[Sequence[str | int]]) -> CommunicationGraph:
+    def from_edges(
+        cls, names: Sequence[str], edges: Iterable[Sequence[str | int]]
+    ) -> CommunicationGraph:
         """A graph from edges given as pairs of agent names or of indices.
 
         ``(a, b)`` and ``(b, a)`` are the same edge and are merged.
@@ -243,6 +245,5 @@ class CommunicationGraph:
         a, b = self.names[comps[0][-1]], self.names[comps[1][0]]
         what = "an edge joining them" if len(comps) == 2 else "edges joining them"
         raise GraphError(
-            f"communication graph is disconnected: components {listed}; "
-            f"add {what} (e.g. {a}~{b})"
+            f"communication graph is disconnected: components {listed}; add {what} (e.g. {a}~{b})"
         )

@@ -13,6 +13,12 @@ directory) and writes one file per figure and format:
 - ``formation_error``: the formation error and each agent's distance to the master;
 - ``lyapunov``: the collision Lyapunov function V_col (18), largest increase marked.
 
+A figure whose data the run did not record says so instead of failing, so a
+partial run (diverged, interrupted) still gets every file; non-finite samples
+are left out. With many agents legends name the master and a sample of the
+others, and with more than 15 pairs the distances are drawn thin grey under
+their minimum envelope.
+
 Only :class:`matplotlib.figure.Figure` objects are used (no ``pyplot``), so
 plotting changes no global matplotlib state and needs no display. Existing
 files of the same name in the output directory are replaced: they are derived
@@ -203,21 +209,22 @@ def _per_agent(value, n: int) -> list:
     return [value] * n
 
 
-def _legend(ax: Axes, ctx: _Context, extra: Sequence = (), *, outside: bool = True, **kw):
-    """Legend naming at most MAX_LEGEND agents (master first), plus ``extra`` handles."""
+def _legend(ax: Axes, ctx: _Context, extra: Sequence = (), *, master: bool = True):
+    """Legend outside the axes (right) naming at most MAX_LEGEND agents, plus ``extra``."""
     if ctx.N <= MAX_LEGEND:
         shown = list(range(ctx.N))
     else:  # master plus a sample spread over the colour map
         shown = sorted({0, *np.linspace(1, ctx.N - 1, MAX_LEGEND // 2).round().astype(int)})
+    if not master:
+        shown = [k for k in shown if k != 0]
     handles = [Line2D([], [], color=ctx.colors[k], lw=ctx.style(k)["lw"],
                       label=ctx.agent_label(k)) for k in shown]
     if ctx.N > MAX_LEGEND:
-        handles.append(Line2D([], [], ls="none",
-                              label=f"… {ctx.N - len(shown)} more (colour by index)"))
+        hidden = ctx.N - len(shown) - (0 if master else 1)
+        handles.append(Line2D([], [], ls="none", label=f"… {hidden} more (colour by index)"))
     handles += list(extra)
-    if outside:
-        kw = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), **kw}
-    return ax.legend(handles=handles, fontsize="small", **kw)
+    return ax.legend(handles=handles, fontsize="small", loc="upper left",
+                     bbox_to_anchor=(1.01, 1.0))
 
 
 def _grid(ax: Axes, minor: bool = False):
@@ -252,7 +259,7 @@ def _trajectories(ctx: _Context, snapshots: int) -> Figure:
         ax.set_xlabel(f"{_axis_name(ctx, a, m)} [{ctx.lu}]")
         ax.set_ylabel(f"{_axis_name(ctx, b, m)} [{ctx.lu}]")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(True, alpha=0.4)
+        _grid(ax)
         if m == 3:
             ax.set_title(f"{_axis_name(ctx, a, m, short=True)}–"
                          f"{_axis_name(ctx, b, m, short=True)} view", fontsize="medium")
@@ -304,11 +311,10 @@ def _draw_paths(ax: Axes, ctx: _Context, x: np.ndarray, a: int, b: int, idx: lis
     if ctx.r:
         for j, i in enumerate(idx):
             alpha = 0.25 + 0.65 * (j + 1) / len(idx)
-            circles = [Circle((x[i, k, a], x[i, k, b]), ctx.r) for k in range(ctx.N)
-                       if np.isfinite(x[i, k, [a, b]]).all()]
             owners = [k for k in range(ctx.N) if np.isfinite(x[i, k, [a, b]]).all()]
             ax.add_collection(PatchCollection(
-                circles, facecolor="none", alpha=alpha, zorder=1,
+                [Circle((x[i, k, a], x[i, k, b]), ctx.r) for k in owners],
+                facecolor="none", alpha=alpha, zorder=1,
                 edgecolor=[ctx.colors[k] for k in owners],
                 linewidth=[1.6 if k == 0 else 0.9 for k in owners]))
             for k in owners:
@@ -323,11 +329,15 @@ def _draw_paths(ax: Axes, ctx: _Context, x: np.ndarray, a: int, b: int, idx: lis
 def _pair_distances(x: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """Distances (T, n_pairs) between every pair i < j of the points x (T, N, m)."""
     i, j = np.triu_indices(x.shape[1], k=1)
-    return np.linalg.norm(x[:, i] - x[:, j], axis=-1), list(zip(i.tolist(), j.tolist()))
+    out = np.empty((x.shape[0], i.size))
+    chunk = max(1, 2_000_000 // max(i.size, 1))  # bound the (chunk, n_pairs, m) temporary
+    for s in range(0, x.shape[0], chunk):
+        out[s:s + chunk] = np.linalg.norm(x[s:s + chunk, i] - x[s:s + chunk, j], axis=-1)
+    return out, list(zip(i.tolist(), j.tolist(), strict=True))
 
 
 def _cross_agent_min(points: np.ndarray, owner: np.ndarray) -> np.ndarray:
-    """Per sample, the smallest distance between avoidance points of different agents (T,)."""
+    """Per sample, the smallest distance between points of different owners (T,)."""
     i, j = np.triu_indices(points.shape[1], k=1)
     keep = owner[i] != owner[j]
     i, j = i[keep], j[keep]
@@ -352,59 +362,67 @@ def _nanmax(a: np.ndarray, axis: int) -> np.ndarray:
 
 
 def _distances(ctx: _Context) -> Figure:
-    """Pairwise distances of the tracked points with the r and R lines (paper Fig. 3)."""
+    """Pairwise distances of the tracked points with the r and R lines (paper Fig. 3).
+
+    Lines are drawn at the plotting stride; the closest approach (marker, min
+    envelope) is found at every sample.
+    """
     title = "Distances between agents"
     x = ctx.array("x")
     if x is None or x.ndim != 3 or ctx.N < 2:
         return _no_data(ctx, title, "x with at least two agents")
-    dist, pairs = _pair_distances(x)
     t, s = ctx.t, ctx.stride
+    dist, pairs = _pair_distances(x[::s])
+    envelope = _cross_agent_min(x, np.arange(ctx.N))
     fig, axes = ctx.figure(title)
     ax = axes[0, 0]
     handles = []
     if len(pairs) <= MAX_PAIRS:
         cmap = colormaps["tab10" if len(pairs) <= 10 else "tab20"]
         for p, (i, j) in enumerate(pairs):
-            (h,) = ax.plot(t[::s], dist[::s, p], color=cmap(p % cmap.N), lw=1.2,
+            (h,) = ax.plot(t[::s], dist[:, p], color=cmap(p % cmap.N), lw=1.2,
                            label=f"{ctx.names[i]}–{ctx.names[j]}")
             handles.append(h)
     else:
-        segs = [np.column_stack([t[::s], dist[::s, p]]) for p in range(len(pairs))]
-        ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.4, alpha=0.5))
+        segs = np.stack([np.broadcast_to(t[::s, None], dist.shape), dist], axis=-1)
+        ax.add_collection(LineCollection(segs.transpose(1, 0, 2), colors="0.6",
+                                         linewidths=0.4, alpha=0.5))
         handles.append(Line2D([], [], color="0.6", lw=0.8, label=f"{len(pairs)} agent pairs"))
-        (h,) = ax.plot(t, _nanmin(dist, axis=1), color="C0", lw=2.0, zorder=4,
-                       label="closest pair (min envelope)")
-        handles.append(h)
-    _mark_minimum(ax, ctx, dist, pairs, handles)
+        handles += ax.plot(t, envelope, color="C0", lw=2.0, zorder=4,
+                           label="closest pair (min envelope)")
+    _mark_minimum(ax, ctx, x, envelope, handles)
     points, owner = ctx.array("points"), ctx.run.arrays.get("point_owner")
     if points is not None and owner is not None and points.ndim == 3 and points.shape[1] > ctx.N:
-        (h,) = ax.plot(t, _cross_agent_min(points, np.asarray(owner)), color="C1", lw=1.5,
-                       ls="-.", label="closest avoidance points")
-        handles.append(h)
+        handles += ax.plot(t, _cross_agent_min(points, np.asarray(owner)), color="C1", lw=1.5,
+                           ls="-.", label="closest avoidance points")
     if ctx.r:
         handles.append(ax.axhline(ctx.r, color="red", lw=1.8, label="r (avoidance radius)"))
     if ctx.R:
         handles.append(ax.axhline(ctx.R, color="red", lw=1.4, ls="--",
                                   label="R (sensing radius)"))
-    top = np.nanmax(dist) if np.isfinite(dist).any() else (ctx.R or 1.0)
-    ax.set_ylim(0.0, 1.05 * max(top, ctx.R or 0.0))
+    top = max(float(np.nanmax(dist, initial=0.0)), ctx.R or 0.0) or 1.0
+    if len(pairs) > MAX_PAIRS and ctx.R and top > 4.0 * ctx.R:
+        top = max(4.0 * ctx.R, 1.2 * float(np.nanmax(envelope, initial=0.0)))
+        handles.append(Line2D([], [], ls="none", label=f"(y clipped at {top:.3g} {ctx.lu})"))
+    ax.set_ylim(0.0, 1.05 * top)
     ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
     ax.set(xlabel="time t [s]", ylabel=f"distance ||x_i − x_j|| [{ctx.lu}]")
-    ax.grid(True, alpha=0.4)
+    _grid(ax)
     ax.legend(handles=handles, fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
               ncol=2 if len(handles) > 18 else 1)
     return fig
 
 
-def _mark_minimum(ax: Axes, ctx: _Context, dist, pairs, handles: list):
-    if not np.isfinite(dist).any():
+def _mark_minimum(ax: Axes, ctx: _Context, x: np.ndarray, envelope: np.ndarray, handles: list):
+    """Mark the closest approach of two tracked points over the whole run."""
+    if not np.isfinite(envelope).any():
         return
-    k, p = np.unravel_index(np.nanargmin(dist), dist.shape)
-    i, j = pairs[p]
-    (h,) = ax.plot(ctx.t[k], dist[k, p], "v", color="red", ms=8, zorder=5, clip_on=False,
-                   label=f"min {dist[k, p]:.3g} {ctx.lu} ({ctx.names[i]}–{ctx.names[j]}, "
-                         f"t = {ctx.t[k]:.3g} s)")
-    handles.append(h)
+    k = int(np.nanargmin(envelope))
+    d_k, pairs = _pair_distances(x[k:k + 1])
+    i, j = pairs[int(np.nanargmin(d_k[0]))]
+    label = f"min {envelope[k]:.3g} {ctx.lu} ({ctx.names[i]}–{ctx.names[j]}, t = {ctx.t[k]:.3g} s)"
+    handles += ax.plot(ctx.t[k], envelope[k], "v", color="red", ms=8, zorder=5, clip_on=False,
+                       label=label)
 
 
 # ------------------------------------------------------------- observer errors
@@ -416,7 +434,7 @@ def _error_norms(ctx: _Context) -> np.ndarray | None:
     if not d or not dh:
         return None
     return np.column_stack([np.linalg.norm(np.asarray(a, float) - np.asarray(b, float), axis=1)
-                            for a, b in zip(d, dh)])
+                            for a, b in zip(d, dh, strict=True)])
 
 
 def _observer_errors(ctx: _Context) -> Figure:
@@ -498,7 +516,7 @@ def _torques(ctx: _Context) -> Figure:
                 lw=st["lw"] * 0.8, zorder=st["zorder"])
     ax.set_ylabel(f"||τ_i|| [{ctx.force_u}]")
     ax.set_ylim(bottom=0.0)
-    ax.grid(True, alpha=0.4)
+    _grid(ax)
     extra = []
     if any(use):
         _torque_utilisation(axes[1, 0], ctx, taus, limits)
@@ -511,7 +529,7 @@ def _torques(ctx: _Context) -> Figure:
 def _torque_utilisation(ax: Axes, ctx: _Context, taus: list[np.ndarray], limits: list):
     """max_j |tau_ij| / tau_max,ij [%] per agent that has effort limits."""
     s = ctx.stride
-    for k, (tau, lim) in enumerate(zip(taus, limits)):
+    for k, (tau, lim) in enumerate(zip(taus, limits, strict=True)):
         if lim is None:
             continue
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -522,7 +540,7 @@ def _torque_utilisation(ax: Axes, ctx: _Context, taus: list[np.ndarray], limits:
     ax.axhline(100.0, color="red", lw=1.2)
     ax.set_ylabel("max_j |τ_ij| / limit [%]")
     ax.set_ylim(0.0, max(110.0, ax.get_ylim()[1]))
-    ax.grid(True, alpha=0.4)
+    _grid(ax)
 
 
 def _torques_per_joint(ctx: _Context, title: str, taus: list[np.ndarray]) -> Figure:
@@ -542,7 +560,7 @@ def _torques_per_joint(ctx: _Context, title: str, taus: list[np.ndarray]) -> Fig
                 ax.axhline(-lim[j], color=f"C{j}", ls="--", lw=0.9)
         ax.set_title(ctx.agent_label(k), fontsize="medium")
         ax.set_ylabel(f"τ [{ctx.force_u}]")
-        ax.grid(True, alpha=0.4)
+        _grid(ax)
         if k == 0:
             handles, _ = ax.get_legend_handles_labels()
             if lim is not None:
@@ -571,7 +589,7 @@ def _formation_error(ctx: _Context) -> Figure:
         top.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
     top.set_ylabel(f"formation error [{ctx.lu}]")
     top.set_ylim(bottom=0.0)
-    top.grid(True, alpha=0.4)
+    _grid(top)
     extra = []
     if x is not None:
         target = ctx.array("target")
@@ -588,8 +606,8 @@ def _formation_error(ctx: _Context) -> Figure:
             extra.append(bottom.axhline(ctx.r, color="red", lw=1.2, label="r (avoidance radius)"))
     bottom.set(xlabel="time t [s]", ylabel=f"distance to master [{ctx.lu}]")
     bottom.set_ylim(bottom=0.0)
-    bottom.grid(True, alpha=0.4)
-    _legend(bottom, ctx, extra, outside=True)
+    _grid(bottom)
+    _legend(bottom, ctx, extra, master=False)
     return fig
 
 

@@ -213,14 +213,50 @@ def _all_models():
     return [v for v in vars(schema).values() if isinstance(v, type) and issubclass(v, schema.Section)]
 
 
+_TAGS = {"constant", "pulses", "sine"}
+
+
+def _is_member(part) -> bool:
+    """A union-member segment of a pydantic location (e.g. 'float', 'list[float]')."""
+    return isinstance(part, str) and (
+        "[" in part or part in {"float", "int", "str", "bool", "constrained-float"} or part.startswith("literal")
+    )
+
+
+def _key_loc(loc: list) -> list:
+    return [p for p in loc if not (isinstance(p, str) and (p in _TAGS or _is_member(p)))]
+
+
+def _tags(loc) -> int:
+    return 0
+
+
+def _pretty_type(kind: str) -> str:
+    return {
+        "float": "a number",
+        "int": "an integer",
+        "str": "a string",
+        "bool": "true or false",
+        "list[float]": "a list of numbers",
+        "list[list[float]]": "a matrix (list of lists of numbers)",
+        "constrained-float": "a positive number",
+    }.get(kind, kind.replace("literal[", "one of [").replace("'", '"'))
+
+
 def _to_scenario_error(exc: ValidationError, source: str) -> ScenarioError:
     errs = exc.errors()
     e = errs[0]
     loc = list(e["loc"])
-    tags = {"constant", "pulses", "sine"}
-    key_loc = [p for p in loc if not (isinstance(p, str) and p in tags)]
+    key_loc = _key_loc(loc)
+    same = [x for x in errs if _key_loc(list(x["loc"])) == key_loc]
+    errs = [x for x in errs if _key_loc(list(x["loc"])) != key_loc]
     etype = e["type"]
-    more = f" (and {len(errs) - 1} more problem{'s' if len(errs) > 2 else ''})" if len(errs) > 1 else ""
+    more = f" (and {len(errs)} more problem{'s' if len(errs) > 1 else ''})" if errs else ""
+    if len(same) > 1 and etype != "extra_forbidden":  # a union: every alternative failed
+        kinds = [str(x["loc"][len(key_loc) + _tags(x["loc"])]) for x in same if len(x["loc"]) > len(key_loc)]
+        shown = repr(e.get("input"))[:80]
+        alts = ", ".join(dict.fromkeys(_pretty_type(k) for k in kinds))
+        return ScenarioError(f"must be {alts}; got {shown}{more}", source=source, key=_fmt_loc(key_loc))
     if etype == "extra_forbidden":
         bad = loc[-1]
         model = _model_at(loc[:-1])

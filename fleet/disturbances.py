@@ -1,0 +1,571 @@
+r"""Disturbance signals :math:`d_i(t)` acting on an agent's joints, with their bounds.
+
+A disturbance of agent i enters its dynamics as
+:math:`M_i \ddot q_i + C_i \dot q_i + g_i = \tau_i + d_i(t)`, ``d_i(t)`` of shape
+(dim,) = (nv,) [N or N m per joint]. Every model states bounds that the
+observer theory needs, so that they can be derived instead of guessed:
+
+- :meth:`Disturbance.sup_norm`: :math:`\ge \sup_t \|d(t)\|`;
+- :meth:`Disturbance.sup_rate`: :math:`\ge \sup_t \|\dot d(t)\|` where d is
+  differentiable (the advanced observer's :math:`\omega_i`, property P4);
+- :meth:`Disturbance.max_jump`: :math:`\ge \|d(t^+) - d(t^-)\|` at a jump (the
+  simple observer's error is reset by at most this much at every jump);
+- :meth:`Disturbance.min_jump_interval`: time between two jumps [s] (lower bound).
+
+For many agents use :class:`DisturbanceBank`, which stacks all the terms once
+and evaluates every agent's disturbance in a few vectorised numpy calls.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ScenarioError
+
+#: Pulse values are generated in blocks of this many intervals.
+PULSE_BLOCK = 256
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _check_dim(dim, what: str) -> int:
+    if isinstance(dim, bool) or not isinstance(dim, int | np.integer) or dim < 1:
+        raise ScenarioError(f"{what}: dim must be a positive integer, got {dim!r}")
+    return int(dim)
+
+
+def _number(value, what: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError) as e:
+        raise ScenarioError(f"{what} must be a number, got {value!r}") from e
+
+
+def _vector(value, what: str, dim: int | None = None) -> np.ndarray:
+    """A finite 1-D float vector (scalars broadcast to ``dim``), read-only."""
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ScenarioError(f"{what} must be a number or a list of numbers, got {value!r}") from e
+    if a.ndim == 0 and dim is not None:
+        a = np.full(dim, float(a))
+    if a.ndim != 1 or a.size == 0 or (dim is not None and a.shape != (dim,)):
+        want = f"{dim} numbers" if dim is not None else "a non-empty list of numbers"
+        raise ScenarioError(f"{what} must be {want}, got {value!r}")
+    if not np.all(np.isfinite(a)):
+        raise ScenarioError(f"{what} must be finite numbers, got {a.tolist()!r}")
+    return _readonly(a)
+
+
+class Disturbance(ABC):
+    """A signal d(t) of shape (dim,), with bounds on its size, rate and jumps."""
+
+    dim: int
+
+    @abstractmethod
+    def __call__(self, t: float) -> np.ndarray:
+        """Value d(t), shape (dim,), at time ``t`` [s]."""
+
+    @abstractmethod
+    def rate(self, t: float) -> np.ndarray:
+        """Time derivative :math:`\\dot d(t)`, shape (dim,) (0 on flat parts and at jumps)."""
+
+    @abstractmethod
+    def sup_norm(self) -> float:
+        """Upper bound on :math:`\\sup_t \\|d(t)\\|`."""
+
+    @abstractmethod
+    def sup_rate(self) -> float:
+        """Upper bound on :math:`\\sup_t \\|\\dot d(t)\\|` where d is differentiable."""
+
+    def max_jump(self) -> float:
+        """Upper bound on :math:`\\|d(t^+) - d(t^-)\\|` at a jump (0: continuous)."""
+        return 0.0
+
+    def min_jump_interval(self) -> float:
+        """Lower bound on the time between two jumps [s] (``inf``: no jumps)."""
+        return math.inf
+
+    def jump_grid(self) -> tuple[float, float] | None:
+        """``(period, offset)`` [s] if jumps can only occur at ``offset + k period``."""
+        return None
+
+    def next_jump(self, t: float) -> float:
+        """First time strictly after ``t`` [s] at which d may jump (``inf``: none)."""
+        return math.inf
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        """Values at many times, shape (T, dim), for times of shape (T,)."""
+        values = [self(float(t)) for t in np.asarray(times, dtype=float).ravel()]
+        return np.array(values).reshape(-1, self.dim)
+
+    @property
+    def is_continuous(self) -> bool:
+        """True when d(t) never jumps."""
+        return self.max_jump() == 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Zero(Disturbance):
+    """No disturbance: d(t) = 0, shape (dim,)."""
+
+    dim: int
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "dim", _check_dim(self.dim, "Zero"))
+
+    def __call__(self, t: float) -> np.ndarray:
+        return np.zeros(self.dim)
+
+    def rate(self, t: float) -> np.ndarray:
+        return np.zeros(self.dim)
+
+    def sup_norm(self) -> float:
+        return 0.0
+
+    def sup_rate(self) -> float:
+        return 0.0
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        return np.zeros((np.size(times), self.dim))
+
+
+@dataclass(frozen=True, eq=False)
+class Constant(Disturbance):
+    """A constant disturbance d(t) = value, shape (dim,) = value's shape."""
+
+    value: np.ndarray
+    dim: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        v = _vector(self.value, "Constant value")
+        object.__setattr__(self, "value", v)
+        object.__setattr__(self, "dim", v.size)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.value.copy()
+
+    def rate(self, t: float) -> np.ndarray:
+        return np.zeros(self.dim)
+
+    def sup_norm(self) -> float:
+        return float(np.linalg.norm(self.value))
+
+    def sup_rate(self) -> float:
+        return 0.0
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        return np.tile(self.value, (np.size(times), 1))
+
+
+@dataclass(frozen=True, eq=False)
+class Sine(Disturbance):
+    """Sinusoids per component: :math:`d_k(t) = a_k \\sin(\\omega_k t + \\varphi_k)`.
+
+    Attributes:
+        amplitude: :math:`a`, shape (dim,) or a scalar broadcast to ``dim``.
+        frequency: :math:`\\omega` [rad/s], shape (dim,) or scalar.
+        phase: :math:`\\varphi` [rad], shape (dim,) or scalar.
+        dim: number of components; inferred from the first array argument if omitted.
+    """
+
+    amplitude: np.ndarray
+    frequency: np.ndarray
+    phase: np.ndarray = 0.0
+    dim: int | None = None
+
+    def __post_init__(self) -> None:
+        dim = self.dim
+        if dim is None:
+            sizes = [
+                np.size(v) for v in (self.amplitude, self.frequency, self.phase) if np.ndim(v) > 0
+            ]
+            if not sizes:
+                raise ScenarioError("Sine: give dim, or amplitude/frequency/phase as lists")
+            dim = sizes[0]
+        dim = _check_dim(dim, "Sine")
+        for name in ("amplitude", "frequency", "phase"):
+            v = _vector(getattr(self, name), f"Sine {name}", dim)
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "dim", dim)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.amplitude * np.sin(self.frequency * t + self.phase)
+
+    def rate(self, t: float) -> np.ndarray:
+        return self.amplitude * self.frequency * np.cos(self.frequency * t + self.phase)
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        t = np.asarray(times, dtype=float).reshape(-1, 1)
+        return self.amplitude * np.sin(self.frequency * t + self.phase)
+
+    def sup_norm(self) -> float:
+        """:math:`\\|a\\|`: an upper bound, exact when all components can peak together."""
+        return float(np.linalg.norm(self.amplitude))
+
+    def sup_rate(self) -> float:
+        """:math:`\\sqrt{\\sum_k (a_k \\omega_k)^2}`, an upper bound on :math:`\\|\\dot d\\|`.
+
+        Exact when all the cosines can be ±1 at one time, e.g.
+        :math:`[3 \\sin t, 2 \\sin 2t]` gives 5 (at t = 0).
+        """
+        return float(np.linalg.norm(self.amplitude * self.frequency))
+
+
+@dataclass(frozen=True, eq=False)
+class Pulses(Disturbance):
+    """Seeded piecewise-constant pulses, uniform in [low, high] per component.
+
+    On interval k, :math:`[s + kT, s + (k+1)T)`, the value is
+    ``low + (high - low) * u_k`` where ``u_k`` is row k of
+    ``np.random.default_rng(seed).random((K, dim))``: it depends only on
+    (seed, k), whatever the order of the queries (rows are produced in blocks
+    of :data:`PULSE_BLOCK`; the generator is advanced to a block directly).
+    Before the start s the value is that of interval 0, so the first jump is at
+    s + T and jumps happen only at s + kT, k >= 1.
+
+    Attributes:
+        low: lower bound per component, shape (dim,) or scalar.
+        high: upper bound per component, ``high >= low``.
+        period: T [s], > 0.
+        seed: non-negative integer seed.
+        dim: number of components (inferred from array ``low``/``high`` if omitted).
+        start: s [s].
+    """
+
+    low: np.ndarray
+    high: np.ndarray
+    period: float
+    seed: int
+    dim: int | None = None
+    start: float = 0.0
+    _blocks: dict = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        dim = self.dim
+        if dim is None:
+            sizes = [np.size(v) for v in (self.low, self.high) if np.ndim(v) > 0]
+            if not sizes:
+                raise ScenarioError("Pulses: give dim, or low/high as lists")
+            dim = sizes[0]
+        dim = _check_dim(dim, "Pulses")
+        low, high = _vector(self.low, "Pulses low", dim), _vector(self.high, "Pulses high", dim)
+        if np.any(low > high):
+            raise ScenarioError(
+                f"Pulses needs low <= high per component, got low = {low.tolist()}, "
+                f"high = {high.tolist()}"
+            )
+        period = _number(self.period, "Pulses period")
+        start = _number(self.start, "Pulses start")
+        if not (math.isfinite(period) and period > 0.0):
+            raise ScenarioError(f"Pulses period must be a positive time [s], got {self.period!r}")
+        if not math.isfinite(start):
+            raise ScenarioError(f"Pulses start must be a finite time [s], got {self.start!r}")
+        seed = self.seed
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ScenarioError(f"Pulses seed must be a non-negative integer, got {self.seed!r}")
+        for name, v in (
+            ("low", low),
+            ("high", high),
+            ("period", period),
+            ("start", start),
+            ("dim", dim),
+            ("seed", int(self.seed)),
+        ):
+            object.__setattr__(self, name, v)
+
+    def interval(self, t):
+        """Interval index k (>= 0) of time(s) ``t``: :math:`s + kT \\le t < s + (k+1)T`.
+
+        The test is done on ``start + k * period`` as computed in floating point,
+        so a jump happens exactly at the float ``start + k * period``.
+        """
+        if isinstance(t, float | int):
+            s, T = self.start, self.period
+            k = math.floor((t - s) / T)
+            if s + (k + 1) * T <= t:
+                k += 1
+            elif s + k * T > t:
+                k -= 1
+            return max(k, 0)
+        t = np.asarray(t, dtype=float)
+        k = np.floor((t - self.start) / self.period)
+        # make the edges exact in floating point: k is the k with start + k T <= t
+        k = np.where(self.start + (k + 1) * self.period <= t, k + 1, k)
+        k = np.where(self.start + k * self.period > t, k - 1, k)
+        return np.maximum(k, 0).astype(np.int64)
+
+    def block(self, b: int) -> np.ndarray:
+        """Values of intervals ``b B .. (b+1) B - 1``, shape (B, dim), B = PULSE_BLOCK."""
+        rows = self._blocks.get(b)
+        if rows is None:
+            rows = _readonly(self.generate_block(b))
+            if len(self._blocks) >= 2:
+                self._blocks.clear()
+            self._blocks[b] = rows
+        return rows
+
+    def generate_block(self, b: int) -> np.ndarray:
+        """Like :meth:`block`, freshly computed (not cached), shape (B, dim)."""
+        rng = np.random.default_rng(self.seed)
+        rng.bit_generator.advance(b * PULSE_BLOCK * self.dim)  # PCG64: one uint64 per double
+        return self.low + (self.high - self.low) * rng.random((PULSE_BLOCK, self.dim))
+
+    def __call__(self, t: float) -> np.ndarray:
+        k = int(self.interval(t))
+        return self.block(k // PULSE_BLOCK)[k % PULSE_BLOCK].copy()
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        k = self.interval(np.asarray(times, dtype=float).ravel())
+        out = np.empty((k.size, self.dim))
+        for b in np.unique(k // PULSE_BLOCK):
+            sel = k // PULSE_BLOCK == b
+            out[sel] = self.block(int(b))[k[sel] % PULSE_BLOCK]
+        return out
+
+    def rate(self, t: float) -> np.ndarray:
+        return np.zeros(self.dim)
+
+    def sup_norm(self) -> float:
+        return float(np.linalg.norm(np.maximum(np.abs(self.low), np.abs(self.high))))
+
+    def sup_rate(self) -> float:
+        return 0.0
+
+    def max_jump(self) -> float:
+        """:math:`\\|high - low\\|` (= (high - low) sqrt(dim) for scalar bounds)."""
+        return float(np.linalg.norm(self.high - self.low))
+
+    def min_jump_interval(self) -> float:
+        return self.period if self.max_jump() > 0.0 else math.inf
+
+    def jump_grid(self) -> tuple[float, float] | None:
+        return (self.period, self.start % self.period) if self.max_jump() > 0.0 else None
+
+    def next_jump(self, t: float) -> float:
+        if self.max_jump() == 0.0:
+            return math.inf
+        return self.start + (int(self.interval(t)) + 1) * self.period
+
+
+@dataclass(frozen=True, eq=False)
+class Sum(Disturbance):
+    """Sum of disturbances of one dim, e.g. a constant bias plus pulses.
+
+    Bounds add up (triangle inequality): sup_norm, sup_rate and max_jump are the
+    sums of the terms' bounds (jumps of several terms may coincide).
+    """
+
+    terms: tuple[Disturbance, ...]
+    dim: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        terms = tuple(self.terms)
+        if not terms or not all(isinstance(d, Disturbance) for d in terms):
+            raise ScenarioError(f"Sum needs one or more Disturbance terms, got {self.terms!r}")
+        dims = sorted({d.dim for d in terms})
+        if len(dims) != 1:
+            raise ScenarioError(f"Sum terms must all have the same dim, got dims {dims}")
+        object.__setattr__(self, "terms", terms)
+        object.__setattr__(self, "dim", dims[0])
+
+    def __call__(self, t: float) -> np.ndarray:
+        return sum((d(t) for d in self.terms[1:]), self.terms[0](t))
+
+    def rate(self, t: float) -> np.ndarray:
+        return sum((d.rate(t) for d in self.terms[1:]), self.terms[0].rate(t))
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        return sum((d.sample(times) for d in self.terms[1:]), self.terms[0].sample(times))
+
+    def sup_norm(self) -> float:
+        return float(sum(d.sup_norm() for d in self.terms))
+
+    def sup_rate(self) -> float:
+        return float(sum(d.sup_rate() for d in self.terms))
+
+    def max_jump(self) -> float:
+        return float(sum(d.max_jump() for d in self.terms))
+
+    def jump_grid(self) -> tuple[float, float] | None:
+        grids = {d.jump_grid() for d in self.terms if not d.is_continuous}
+        return grids.pop() if len(grids) == 1 else None
+
+    def min_jump_interval(self) -> float:
+        """Smallest time between jumps of the terms combined [s].
+
+        One jumping term, or several on one grid: its interval. Terms on grids
+        of one period with different offsets: the smallest gap between the
+        offsets. Otherwise jumps of different terms can come arbitrarily close
+        together and the only safe bound is 0.
+        """
+        jumping = [d for d in self.terms if not d.is_continuous]
+        if len(jumping) <= 1:
+            return jumping[0].min_jump_interval() if jumping else math.inf
+        grids = [d.jump_grid() for d in jumping]
+        if any(g is None for g in grids) or len({g[0] for g in grids}) != 1:
+            return 0.0
+        period = grids[0][0]
+        offsets = np.sort([g[1] % period for g in grids])
+        gaps = np.diff(np.append(offsets, offsets[0] + period))
+        gaps = gaps[gaps > 1e-9 * period]  # offsets equal up to rounding share their jumps
+        return float(gaps.min()) if gaps.size else period
+
+    def next_jump(self, t: float) -> float:
+        return min(d.next_jump(t) for d in self.terms)
+
+
+def evaluate(disturbances: Sequence[Disturbance], t: float) -> np.ndarray:
+    """All agents' disturbances at time ``t`` [s], concatenated: shape (Σ dim,).
+
+    A one-off convenience; build a :class:`DisturbanceBank` once to evaluate
+    many agents at many times.
+    """
+    return np.concatenate([d(t) for d in disturbances])
+
+
+def _leaves(d: Disturbance) -> list[Disturbance]:
+    return [leaf for term in d.terms for leaf in _leaves(term)] if isinstance(d, Sum) else [d]
+
+
+class DisturbanceBank:
+    """Every agent's disturbance, evaluated together.
+
+    Terms are grouped once at construction: constants into one vector, sines
+    into stacked amplitude/frequency/phase arrays, pulses by (period, start)
+    into tables of stacked rows; other kinds are called one by one. One
+    evaluation is then a handful of numpy calls whatever the number of agents.
+
+    Args:
+        disturbances: one disturbance per agent, in agent order.
+
+    Attributes:
+        disturbances: the per-agent disturbances.
+        slices: ``slices[i]`` is agent i's part of the flat vector.
+        dim: total size Σ dim.
+    """
+
+    def __init__(self, disturbances: Sequence[Disturbance]):
+        self.disturbances = tuple(disturbances)
+        if not all(isinstance(d, Disturbance) for d in self.disturbances):
+            raise ScenarioError("DisturbanceBank needs one Disturbance per agent")
+        ends = np.cumsum([0] + [d.dim for d in self.disturbances])
+        self.slices = tuple(slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:], strict=True))
+        self.dim = int(ends[-1])
+        self._constant = np.zeros(self.dim)
+        sines: list[tuple[np.ndarray, Sine]] = []
+        pulses: dict[tuple[float, float], list[tuple[np.ndarray, Pulses]]] = {}
+        self._others: list[tuple[slice, Disturbance]] = []
+        for sl, d in zip(self.slices, self.disturbances, strict=True):
+            idx = np.arange(sl.start, sl.stop)
+            for leaf in _leaves(d):
+                if isinstance(leaf, Constant):
+                    self._constant[sl] += leaf.value
+                elif isinstance(leaf, Sine):
+                    sines.append((idx, leaf))
+                elif isinstance(leaf, Pulses):
+                    pulses.setdefault((leaf.period, leaf.start), []).append((idx, leaf))
+                elif not isinstance(leaf, Zero):
+                    self._others.append((sl, leaf))
+        cat = np.concatenate
+        self._sine_add = _Scatter(cat([i for i, _ in sines]) if sines else [], self.dim)
+        self._amp = cat([s.amplitude for _, s in sines]) if sines else np.zeros(0)
+        self._freq = cat([s.frequency for _, s in sines]) if sines else np.zeros(0)
+        self._phase = cat([s.phase for _, s in sines]) if sines else np.zeros(0)
+        self._pulse_groups = [_PulseGroup(ms, self.dim) for ms in pulses.values()]
+
+    def __call__(self, t: float) -> np.ndarray:
+        """Flat vector of all disturbances at ``t`` [s], shape (dim,)."""
+        out = self._constant.copy()
+        if self._amp.size:
+            self._sine_add(out, self._amp * np.sin(self._freq * t + self._phase))
+        for g in self._pulse_groups:
+            g.add(out, g.row(t))
+        for sl, d in self._others:
+            out[sl] += d(t)
+        return out
+
+    def rate(self, t: float) -> np.ndarray:
+        """Flat vector of all rates :math:`\\dot d(t)`, shape (dim,)."""
+        out = np.zeros(self.dim)
+        if self._amp.size:
+            w = self._freq
+            self._sine_add(out, self._amp * w * np.cos(w * t + self._phase))
+        for sl, d in self._others:
+            out[sl] += d.rate(t)
+        return out
+
+    def agent(self, flat: np.ndarray, i: int) -> np.ndarray:
+        """Agent i's part of a flat vector, shape (dim_i,)."""
+        return flat[self.slices[i]]
+
+    def next_jump(self, t: float) -> float:
+        """First time after ``t`` [s] at which some agent's disturbance may jump."""
+        times = [g.next_jump(t) for g in self._pulse_groups if g.jumps]
+        times += [d.next_jump(t) for _, d in self._others]
+        return min(times, default=math.inf)
+
+
+class _Scatter:
+    """``out[idx] += vals`` for a fixed index array, by the cheapest exact route."""
+
+    def __init__(self, idx, size: int):
+        self.idx = np.asarray(idx, dtype=np.intp)
+        self.size = size
+        if np.array_equal(self.idx, np.arange(size)):
+            self.mode = "all"
+        elif np.unique(self.idx).size == self.idx.size:
+            self.mode = "unique"
+        else:
+            self.mode = "bincount"
+
+    def __call__(self, out: np.ndarray, vals: np.ndarray) -> None:
+        if self.mode == "all":
+            out += vals
+        elif self.mode == "unique":
+            out[self.idx] += vals
+        else:
+            out += np.bincount(self.idx, vals, self.size)
+
+
+class _PulseGroup:
+    """Pulse terms sharing (period, start): one interval index, stacked value rows.
+
+    Members with equal (seed, dim, low, high) produce equal values and are
+    generated once per block.
+    """
+
+    def __init__(self, members: list[tuple[np.ndarray, Pulses]], size: int):
+        self.members = [p for _, p in members]
+        self.add = _Scatter(np.concatenate([i for i, _ in members]), size)
+        self.clock = self.members[0]
+        self.jumps = any(p.max_jump() > 0.0 for p in self.members)
+        self._keys = [(p.seed, p.dim, p.low.tobytes(), p.high.tobytes()) for p in self.members]
+        self._tables: dict[int, np.ndarray] = {}
+
+    def next_jump(self, t: float) -> float:
+        c = self.clock
+        return c.start + (int(c.interval(t)) + 1) * c.period
+
+    def row(self, t: float) -> np.ndarray:
+        k = int(self.clock.interval(t))
+        b = k // PULSE_BLOCK
+        table = self._tables.get(b)
+        if table is None:
+            made: dict[tuple, np.ndarray] = {}
+            for p, key in zip(self.members, self._keys, strict=True):
+                if key not in made:
+                    made[key] = p.generate_block(b)
+            table = np.concatenate([made[key] for key in self._keys], axis=1)
+            if len(self._tables) >= 2:
+                self._tables.clear()
+            self._tables[b] = table
+        return table[k % PULSE_BLOCK]
