@@ -216,7 +216,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         gravity_compensation=cfg.control.gravity_compensation,
         torque_limits=cfg.control.torque_limits,
     )
-    spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid)
+    spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain)
     system = FleetSystem(agents, graph, gains, spec)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)

@@ -40,6 +40,7 @@ class FormationCfg(Section):
     sensing_radius: PositiveFloat  # R
     avoidance_radius: PositiveFloat  # r
     avoid: Literal["all", "neighbors"] = "all"
+    avoidance_gain: PositiveFloat = 1.0  # κ scaling every V_ij (1 = the paper)
     r_bar: PositiveFloat | None = None  # r̄ of bound (22); default (r + R)/2
 
 

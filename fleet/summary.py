@@ -27,7 +27,7 @@ def theory_bounds(sc: Scenario, system: FleetSystem, infos: list[dict]) -> dict:
     N = system.N
     R, r = system.R, system.r
     r_bar = sc.cfg.formation.r_bar or 0.5 * (R + r)
-    g = gradient_bound(R, r, r_bar)
+    g = system.kappa * gradient_bound(R, r, r_bar)
     S = system.graph.connection_matrix(1)
     s_norm2 = float(np.linalg.eigvalsh(S.T @ S)[-1])
     b, k = system.gains.b, system.gains.k
@@ -68,6 +68,8 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
                 "points": list(a.extra_frames),
                 "base": {"position": a.robot.base.position.tolist(), "rotation": a.robot.base.rotation.tolist()},
                 "locked_joints": list(a.robot.locked_joints),
+                "effort_limit": a.robot.effort_limit.tolist(),
+                "joint_names": list(a.robot.joint_names),
                 "observer": infos[i],
             }
         )

@@ -39,6 +39,9 @@ class FormationSpec:
         sensing_radius: R [m], > r.
         avoidance_radius: r [m], > 0.
         avoid: ``"all"`` pairs (default; what (18) needs) or ``"neighbors"`` ((14) literally).
+        avoidance_gain: κ > 0 multiplying every V_ij (1 in the paper). Scaling the
+            potential keeps (18)-(19) intact and lets task-space fleets in metres
+            balance repulsion against the formation stiffness.
     """
 
     space: str
@@ -46,6 +49,7 @@ class FormationSpec:
     sensing_radius: float
     avoidance_radius: float
     avoid: str = "all"
+    avoidance_gain: float = 1.0
 
 
 class FleetSystem:
@@ -65,6 +69,7 @@ class FleetSystem:
         self.N = len(self.agents)
         self.R = float(formation.sensing_radius)
         self.r = float(formation.avoidance_radius)
+        self.kappa = float(formation.avoidance_gain)
         self.joint_space = formation.space == "joint"
         self.target = np.array(formation.target, dtype=float)
         self.m = self.target.shape[0]
@@ -162,7 +167,7 @@ class FleetSystem:
         # Inside r the potential is infinite and (2)'s formula changes sign: clamp to
         # just outside r so the push stays repulsive (the run is flagged as a collision).
         d2c = np.maximum(d2, self.r * self.r * (1.0 + 1e-9))
-        f = avoidance.pair_gradient_coefficient(d2c, self.R, self.r)[:, None] * diff
+        f = (self.kappa * avoidance.pair_gradient_coefficient(d2c, self.R, self.r))[:, None] * diff
         np.add.at(A, I, f)
         np.add.at(A, J, -f)
         return A, dmin
@@ -246,7 +251,7 @@ class FleetSystem:
 
     # -------------------------------------------------------------- diagnostics
     def lyapunov(self, y: np.ndarray) -> float:
-        r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + Σ_{pairs} V_ij."""
+        r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + κ Σ_{pairs} V_ij."""
         qs, vs, _ = self.split(y)
         kin = sum(0.5 * float(vs[i] @ a.robot.mass_matrix(qs[i]) @ vs[i]) for i, a in enumerate(self.agents))
         points, _ = self.kinematics(qs)
@@ -255,7 +260,7 @@ class FleetSystem:
         pot = avoidance.avoidance_potential(
             points, self.R, self.r, owner=self.point_owner, allowed=self.allowed
         )
-        return kin + form + float(pot)
+        return kin + form + self.kappa * float(pot)
 
     def formation_error(self, points: np.ndarray) -> float:
         """||S X̃ − goal||: 0 when the master sits at x* and every edge keeps its offsets."""
