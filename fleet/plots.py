@@ -192,6 +192,8 @@ def _float_or_none(v) -> float | None:
 
 def _observer_types(summary: dict, n: int) -> list[str | None]:
     obs = summary.get("observers", summary.get("observer"))
+    if obs is None and isinstance(summary.get("agents"), list):
+        obs = [a.get("observer") if isinstance(a, dict) else None for a in summary["agents"]]
     if not isinstance(obs, list):
         obs = [obs] * n
     out = []
@@ -460,7 +462,10 @@ def _observer_errors(ctx: _Context) -> Figure:
     axes[0, 0].set_title("linear scale", fontsize="medium")
     axes[0, 1].set_yscale("log")
     axes[0, 1].set_title("log scale", fontsize="medium")
-    _legend(axes[0, 1], ctx, [Line2D([], [], color="grey", ls="--", label=_bound_label(ctx))])
+    extra = [Line2D([], [], color="grey", ls="--", label=_bound_label(ctx))]
+    if ctx.N > 1 and np.allclose(e, e[:, :1], rtol=1e-6, atol=1e-9, equal_nan=True):
+        extra.append(Line2D([], [], color="none", label="all agents' errors coincide"))
+    _legend(axes[0, 1], ctx, extra)
     return fig
 
 

@@ -48,7 +48,7 @@ def _arrays(t: np.ndarray, x: np.ndarray, sizes: list[int], r: float, R: float, 
         "t": t, "x": x, "points": x.copy(), "point_owner": np.arange(n),
         "e_norm": e_norm, "V_col": V_col,
         "formation_error": np.linalg.norm(x - x[:, :1], axis=-1).sum(axis=1),
-        "min_distance": dist.min(axis=1), "target": np.zeros(x.shape[2]),
+        "min_distance": dist.min(axis=1, initial=np.inf), "target": np.zeros(x.shape[2]),
         "edges": np.column_stack([np.arange(n - 1), np.arange(1, n)]),
     }
     return arrays, {"tau": tau, "d": d, "d_hat": d_hat}
@@ -164,3 +164,19 @@ def test_missing_arrays_give_a_placeholder_not_an_error(tmp_path):
     run.agent_arrays.pop("d")
     written = plot_run(run, tmp_path)
     assert all(p.is_file() for p in written)
+
+
+def test_diverged_run_with_non_finite_tail(tmp_path):
+    run = planar_run(samples=200)
+    for key in ("x", "points", "e_norm", "formation_error", "min_distance"):
+        run.arrays[key][150:] = np.nan
+    run.arrays["V_col"][150:] = np.inf
+    run.arrays["V_col"][:150] = 0.0  # no pair within R before the failure
+    run.agent_arrays["tau"][2][150:] = np.inf
+    for path in plot_run(run, tmp_path):
+        _check_png(path)
+
+
+def test_single_agent_run(tmp_path):
+    run = planar_run(n=1, samples=100)
+    assert all(p.is_file() for p in plot_run(run, tmp_path))
