@@ -62,7 +62,7 @@ def run_command(args) -> int:
     if not args.quiet:
         print_table(result.summary, out, figures)
     if scene is not None:
-        print(f"viewer still at {scene.url} (Ctrl-C to quit)", file=sys.stderr)
+        _keep_viewer(scene)
     if not result.ok:
         print(f"fleet: error: {result.error}; partial results saved in {out}", file=sys.stderr)
         return 1
@@ -77,9 +77,24 @@ def _live_view(sc):
     print(f"fleet: live viewer at {scene.url}", file=sys.stderr, flush=True)
 
     def on_sample(t, qs, points):
-        scene.show(qs, points)
+        scene.show(qs, points, t)
 
     return scene, on_sample
+
+
+def _keep_viewer(scene) -> None:
+    """Keep the live viewer up after the run until Ctrl-C (only when a person is there)."""
+    try:
+        if sys.stdin is not None and sys.stdin.isatty():
+            import time
+
+            print(f"fleet: viewer still at {scene.url}; press Ctrl-C to quit", file=sys.stderr, flush=True)
+            while True:
+                time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        scene.close()
 
 
 def print_table(s: dict, out: Path, figures) -> None:

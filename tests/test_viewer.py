@@ -1,0 +1,434 @@
+"""fleet.viewer: replays (content, size budget, subsampling), runs, live scene, geometry.
+
+Replays are checked by decoding the Meshcat commands embedded in the HTML and
+comparing them with independent computations (Pinocchio placements, the input
+points); the live scene runs against a real local server that must be gone
+afterwards.
+"""
+
+from __future__ import annotations
+
+import base64
+import os
+import re
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import umsgpack
+
+from fleet.errors import FleetError, RunDirectoryError
+from fleet.placement import Placement
+from fleet.results import RunData
+from fleet.robot import Robot
+from fleet.viewer import FleetScene, camera, replay_from_run, scene_for_system, serve, write_replay
+from fleet.viewer.geometry import quaternions, segment_poses
+from fleet.viewer.server import connect
+from fleet.viewer.static import recording_visualizer
+
+R_SENSE, R_AVOID = 15.0, 10.0  # the paper's R and r [units]
+NAMES = ["p0", "p1", "p2"]
+EDGES = [(0, 1), (1, 2)]
+
+
+# ------------------------------------------------------------------ helpers
+def commands(html: str) -> list[dict]:
+    """Every Meshcat command of a replay page, decoded, in page order."""
+    found = re.findall(r'fleetCommand\("([A-Za-z0-9+/=]+)"\)', html)
+    return [umsgpack.unpackb(base64.b64decode(c)) for c in found]
+
+
+def server_commands(html: str) -> list[dict]:
+    """Every command of meshcat's own static_html (a live server's scene)."""
+    found = re.findall(r"base64,([A-Za-z0-9+/=]+)\"", html)
+    return [umsgpack.unpackb(base64.b64decode(c)) for c in found]
+
+
+def animation(cmds: list[dict]) -> dict[tuple[str, str], list[dict]]:
+    """{(node path, track name): keys} of the (single) set_animation command."""
+    anims = [c for c in cmds if c["type"] == "set_animation"]
+    assert len(anims) == 1
+    return {
+        (a["path"], tr["name"]): tr["keys"]
+        for a in anims[0]["animations"]
+        for tr in a["clip"]["tracks"]
+    }
+
+
+def objects(cmds: list[dict]) -> dict[str, dict]:
+    return {c["path"]: c["object"] for c in cmds if c["type"] == "set_object"}
+
+
+def point_mass_run(T: int = 301, duration: float = 10.0):
+    """Three planar point masses converging on a triangle: (t, qs, points (T, 3, 2))."""
+    t = np.linspace(0.0, duration, T)
+    start = np.array([[0.0, 0.0], [100.0, 0.0], [50.0, 90.0]])
+    goal = np.array([[40.0, 40.0], [60.0, 40.0], [50.0, 57.0]])
+    s = (1.0 - np.exp(-t / 2.0))[:, None, None]
+    x = start + (goal - start) * s
+    return t, [x[:, k].copy() for k in range(3)], x
+
+
+def point_masses(n: int = 3) -> list[Robot]:
+    return [Robot.load("planar_point_mass") for _ in range(n)]
+
+
+def ur5_fleet() -> list[Robot]:
+    bases = [
+        Placement.from_rpy((0.8 * np.cos(a), 0.8 * np.sin(a), 0.0), (0, 0, a + np.pi))
+        for a in 2 * np.pi * np.arange(3) / 3
+    ]
+    return [Robot.load("ur5", base=b) for b in bases]
+
+
+def ur5_motion(robots, T: int = 121):
+    t = np.linspace(0.0, 4.0, T)
+    qs = []
+    for k, _ in enumerate(robots):
+        q = np.zeros((T, 6))
+        q[:, 0] = np.sin(2 * np.pi * t / 4 + k)
+        q[:, 1] = -1.6 + 0.5 * np.sin(2 * np.pi * t / 4)
+        q[:, 2] = 1.5
+        qs.append(q)
+    tools = np.array(
+        [[rb.frame_position(qk, "tool0") for qk in q] for rb, q in zip(robots, qs, strict=True)]
+    )
+    return t, qs, tools.transpose(1, 0, 2)
+
+
+# ------------------------------------------------------------------ replays
+def test_point_mass_replay_holds_scene_and_animation(tmp_path):
+    t, qs, x = point_mass_run()
+    out = tmp_path / "replay.html"
+    info = write_replay(
+        out,
+        point_masses(),
+        NAMES,
+        t,
+        qs,
+        x,
+        R=R_SENSE,
+        r=R_AVOID,
+        edges=EDGES,
+        target=(50.0, 45.0),
+        fps=30,
+    )
+    html = out.read_text()
+    assert info["bytes"] == out.stat().st_size < 20_000_000
+    assert info["frames"] == 301 and info["duration_s"] == pytest.approx(10.0)
+    assert re.search(r"<script[^>]*\bsrc=|<link\b", html) is None  # nothing fetched
+    cmds = commands(html)
+    assert cmds[-1]["type"] == "set_animation"  # bound after every object exists
+    assert cmds[-1]["options"]["play"] and cmds[-1]["options"]["repetitions"] > 1000
+    objs = objects(cmds)
+    for name in NAMES:
+        assert f"/meshcat/fleet/{name}/robot/body_0" in objs
+        for radius in ("r", "R"):  # planar fleet: discs
+            geom = objs[f"/meshcat/fleet/{name}/points/0/{radius}"]["geometries"][0]
+            assert geom["type"] == "CylinderGeometry"
+    assert "/meshcat/target" in objs and "/meshcat/graph/1-2" in objs
+    anim = animation(cmds)
+    keys = anim[("/meshcat/fleet/p1/points/0", ".position")]
+    assert len(keys) == info["frames"]
+    assert keys[0]["time"] == 0.0 and keys[-1]["time"] == pytest.approx(10.0 * 30)
+    for k in (0, -1):  # float32 in the page
+        np.testing.assert_allclose(keys[k]["value"], [*x[k, 1], 0.0], atol=1e-4)
+    body = anim[("/meshcat/fleet/p2/robot/body_0", ".position")]
+    np.testing.assert_allclose(body[-1]["value"], [*x[-1, 2], 0.0], atol=1e-4)  # joints = x, y
+    ghost = anim[("/meshcat/fleet/p0/trace/1", ".position")]
+    np.testing.assert_allclose(ghost[0]["value"], [*x[0, 0], 0.0], atol=1e-4)  # clamped at t0
+    edge = anim[("/meshcat/graph/0-1", ".scale")]
+    d01 = np.linalg.norm(x[-1, 0] - x[-1, 1])
+    np.testing.assert_allclose(edge[-1]["value"], [1.0, d01, 1.0], rtol=1e-5)
+
+
+def test_ur5_replay_matches_pinocchio_placements(tmp_path):
+    robots = ur5_fleet()
+    t, qs, tools = ur5_motion(robots)
+    info = write_replay(
+        tmp_path / "ur5.html",
+        robots,
+        ["a", "b", "c"],
+        t,
+        qs,
+        tools,
+        R=0.3,
+        r=0.15,
+        edges=EDGES,
+        target=(0.0, 0.0, 0.5),
+    )
+    assert info["bytes"] < 20_000_000 and info["frames"] == len(t)
+    cmds = commands((tmp_path / "ur5.html").read_text())
+    objs = objects(cmds)
+    links = [p for p in objs if p.startswith("/meshcat/fleet/b/robot/")]
+    assert len(links) == 7  # every UR5 visual, as a triangle mesh
+    assert objs["/meshcat/fleet/b/points/0/R"]["geometries"][0]["type"] == "SphereGeometry"
+    anim = animation(cmds)
+    rb, k = robots[1], 60
+    visuals = rb.visual_model()
+    data, gdata = rb.model.createData(), pin.GeometryData(visuals)
+    pin.forwardKinematics(rb.model, data, qs[1][k])
+    pin.updateGeometryPlacements(rb.model, data, visuals, gdata)
+    gid = visuals.getGeometryId("forearm_link_0")
+    path = "/meshcat/fleet/b/robot/forearm_link_0"
+    np.testing.assert_allclose(
+        anim[(path, ".position")][k]["value"], gdata.oMg[gid].translation, atol=1e-5
+    )
+    quat = np.array(anim[(path, ".quaternion")][k]["value"])
+    expected = quaternions(gdata.oMg[gid].rotation[None])[0]
+    assert min(np.abs(quat - expected).max(), np.abs(quat + expected).max()) < 1e-5
+    tool = anim[("/meshcat/fleet/b/points/0", ".position")][k]["value"]
+    np.testing.assert_allclose(tool, rb.frame_position(qs[1][k], "tool0"), atol=1e-5)
+
+
+def test_long_run_is_subsampled_under_max_bytes(tmp_path):
+    t, qs, x = point_mass_run(T=60_001, duration=600.0)
+    out = tmp_path / "long.html"
+    info = write_replay(
+        out, point_masses(), NAMES, t, qs, x, R=R_SENSE, r=R_AVOID, edges=EDGES, max_bytes=2_000_000
+    )
+    assert info["bytes"] == out.stat().st_size <= 2_000_000
+    assert 100 < info["frames"] < 600 * 30  # fewer frames than 30 per second of run
+    anim = animation(commands(out.read_text()))
+    keys = anim[("/meshcat/fleet/p0/points/0", ".position")]
+    assert len(keys) == info["frames"]
+    assert keys[-1]["time"] == pytest.approx(600.0 * 30)  # same playback speed: real time
+    np.testing.assert_allclose(keys[-1]["value"], [*x[-1, 0], 0.0], atol=1e-3)
+
+
+def test_replay_too_small_for_meshes_says_how_to_fix(tmp_path):
+    robots = ur5_fleet()
+    t, qs, tools = ur5_motion(robots, T=5)
+    with pytest.raises(FleetError, match="raise max_bytes"):
+        write_replay(
+            tmp_path / "x.html",
+            robots,
+            ["a", "b", "c"],
+            t,
+            qs,
+            tools,
+            R=0.3,
+            r=0.15,
+            edges=EDGES,
+            max_bytes=1_000_000,
+        )
+    assert not (tmp_path / "x.html").exists()
+
+
+def test_replay_does_not_overwrite_silently(tmp_path):
+    t, qs, x = point_mass_run(T=11)
+    out = tmp_path / "replay.html"
+    args = (out, point_masses(), NAMES, t, qs, x)
+    write_replay(*args, R=R_SENSE, r=R_AVOID, edges=EDGES)
+    with pytest.raises(RunDirectoryError, match="exists"):
+        write_replay(*args, R=R_SENSE, r=R_AVOID, edges=EDGES)
+    write_replay(*args, R=R_SENSE, r=R_AVOID, edges=EDGES, overwrite=True)
+
+
+def test_replay_rejects_bad_arrays(tmp_path):
+    t, qs, x = point_mass_run(T=11)
+    kw = dict(R=R_SENSE, r=R_AVOID, edges=EDGES)
+    with pytest.raises(FleetError, match="points need shape"):
+        write_replay(tmp_path / "a.html", point_masses(), NAMES, t, qs, x[:, :2], **kw)
+    x_nan = x.copy()
+    x_nan[5, 1, 0] = np.nan
+    with pytest.raises(FleetError, match="finite"):
+        write_replay(tmp_path / "b.html", point_masses(), NAMES, t, qs, x_nan, **kw)
+    with pytest.raises(FleetError, match="non-decreasing"):
+        write_replay(tmp_path / "c.html", point_masses(), NAMES, t[::-1], qs, x, **kw)
+
+
+# --------------------------------------------------------------------- runs
+def test_replay_from_run_without_a_run_is_a_clear_error(tmp_path):
+    with pytest.raises(RunDirectoryError, match=r"holds no run .*fleet run SCENARIO --out DIR"):
+        replay_from_run(tmp_path)
+    with pytest.raises(RunDirectoryError, match="does not exist"):
+        replay_from_run(tmp_path / "missing")
+
+
+def _saved_run(tmp_path, **summary_changes):
+    t, qs, x = point_mass_run(T=101)
+    base = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    summary = {
+        "agents": [
+            {
+                "name": n,
+                "robot": "planar_point_mass",
+                "nv": 2,
+                "base": {"position": p, "rotation": np.eye(3).tolist()},
+                "locked_joints": [],
+            }
+            for n, p in zip(NAMES, base, strict=True)
+        ],
+        "avoidance_radius": R_AVOID,
+        "sensing_radius": R_SENSE,
+        "edges": [list(e) for e in EDGES],
+        "target": [50.0, 45.0],
+    }
+    summary.update(summary_changes)
+    arrays = {"t": t, "q": np.stack(qs, 1), "x": x, "points": x, "point_owner": np.arange(3)}
+    run_dir = tmp_path / "run"
+    RunData(summary, arrays).save(run_dir)
+    return run_dir, x
+
+
+def test_replay_from_run_rebuilds_the_fleet(tmp_path):
+    run_dir, x = _saved_run(tmp_path)
+    info = replay_from_run(run_dir)
+    out = run_dir / "replay.html"
+    assert info["path"] == str(out) and info["frames"] == 101
+    anim = animation(commands(out.read_text()))
+    keys = anim[("/meshcat/fleet/p2/points/0", ".position")]
+    np.testing.assert_allclose(keys[-1]["value"], [*x[-1, 2], 0.0], atol=1e-4)
+
+
+def test_replay_of_a_diverged_run_stops_before_the_first_nan(tmp_path):
+    run_dir, x = _saved_run(tmp_path)
+    run = RunData.load(run_dir)
+    run.arrays["points"] = run.arrays["points"].copy()
+    run.arrays["points"][60:, 1] = np.nan  # diverged at sample 60
+    run.save(run_dir)
+    info = replay_from_run(run_dir)
+    assert info["frames"] == 60
+    assert info["duration_s"] == pytest.approx(float(run.t[59] - run.t[0]))
+
+
+def test_replay_from_run_names_a_missing_summary_key(tmp_path):
+    run_dir, _ = _saved_run(tmp_path, sensing_radius=None)
+    with pytest.raises(RunDirectoryError, match="sensing_radius"):
+        replay_from_run(run_dir)
+
+
+# ------------------------------------------------------------------- scenes
+def test_scene_rejects_bad_arguments():
+    vis, _ = recording_visualizer()
+    kw = dict(R=R_SENSE, r=R_AVOID, edges=EDGES, vis=vis)
+    with pytest.raises(FleetError, match="unique"):
+        FleetScene(point_masses(), ["a", "a", "b"], **kw)
+    with pytest.raises(FleetError, match="0 < r < R"):
+        FleetScene(point_masses(), NAMES, **{**kw, "R": 5.0})
+    with pytest.raises(FleetError, match="edges"):
+        FleetScene(point_masses(), NAMES, **{**kw, "edges": [(0, 3)]})
+
+
+def test_show_traces_are_earlier_points_and_redraws_are_throttled():
+    vis, rec = recording_visualizer()
+    scene = FleetScene(
+        point_masses(), NAMES, R=R_SENSE, r=R_AVOID, edges=EDGES, vis=vis, trace=5, trace_window=0.5
+    )
+    path = lambda p: vis[p].path.lower()  # noqa: E731
+    for step in range(11):  # t = 0, 0.1, ..., 1.0; x of p0 = (10 t, 0)
+        pts = np.array([[10.0 * step / 10, 0.0], [50.0, 0.0], [0.0, 50.0]])
+        scene.show([p for p in pts], pts, t=step / 10, force=True)
+    last = {}
+    for c in map(umsgpack.unpackb, rec.commands):
+        if c["type"] == "set_transform":
+            last[c["path"]] = np.array(c["matrix"]).reshape(4, 4).T
+    np.testing.assert_allclose(last[path("fleet/p0/points/0")][:3, 3], [10.0, 0.0, 0.0])
+    for g in range(1, 6):  # ghost g is 0.1 g earlier
+        np.testing.assert_allclose(
+            last[path(f"fleet/p0/trace/{g}")][:3, 3], [10.0 * (1.0 - 0.1 * g), 0.0, 0.0], atol=1e-9
+        )
+    n = len(rec.commands)
+    slow = FleetScene(
+        point_masses(), NAMES, R=R_SENSE, r=R_AVOID, edges=EDGES, vis=vis, max_rate=0.01
+    )
+    pts = np.zeros((3, 2)) + np.arange(3)[:, None] * 20.0
+    slow.show(list(pts), pts)
+    drawn = len(rec.commands)
+    assert drawn > n
+    slow.show(list(pts), pts)  # within 100 s of the last draw: history only
+    assert len(rec.commands) == drawn
+
+
+def test_scene_for_system_uses_avoidance_points():
+    robots = point_masses()
+    agents = [
+        SimpleNamespace(name=n, robot=rb, frame="ee") for n, rb in zip(NAMES, robots, strict=True)
+    ]
+    system = SimpleNamespace(
+        agents=agents,
+        R=R_SENSE,
+        r=R_AVOID,
+        edges=EDGES,
+        joint_space=False,
+        m=3,
+        target=np.zeros(3),
+        point_owner=np.array([0, 1, 1, 2]),
+    )
+    vis, rec = recording_visualizer()
+    scene = scene_for_system(system, vis)
+    paths = {umsgpack.unpackb(c)["path"] for c in rec.commands}
+    assert "/meshcat/fleet/p1/points/1/dot" in paths  # the extra avoidance point of p1
+    pts = np.array([[0.0, 0, 0], [30, 0, 0], [30, 5, 0], [0, 30, 0]])
+    scene.show([np.zeros(2)] * 3, pts, force=True)
+    ends = [c for c in map(umsgpack.unpackb, rec.commands) if c["path"].endswith("graph/1-2")]
+    scale = np.linalg.norm(np.array(ends[-1]["matrix"]).reshape(4, 4).T[:3, 1])
+    assert scale == pytest.approx(np.linalg.norm(pts[3] - pts[1]))  # edge between tracked points
+
+
+def test_live_scene_on_a_local_server_then_gone(capsys):
+    t, qs, x = point_mass_run(T=3)
+    scene = serve(point_masses(), NAMES, R=R_SENSE, r=R_AVOID, edges=EDGES, target=(50.0, 45.0))
+    pid = scene.server_pid
+    try:
+        assert capsys.readouterr() == ("", "")  # the caller prints the URL, not serve()
+        assert scene.url.startswith("http://127.0.0.1:")
+        assert scene.vis.window.zmq_url.startswith("tcp://127.0.0.1:")
+        for k in range(3):
+            scene.show([q[k] for q in qs], x[k], t=t[k], force=True)
+        state = server_commands(scene.vis.static_html())
+        moved = [c for c in state if c["path"] == "/meshcat/fleet/p1/points/0"]
+        where = np.array(moved[-1]["matrix"]).reshape(4, 4).T[:3, 3]
+        np.testing.assert_allclose(where, [*x[2, 1], 0.0])
+    finally:
+        scene.close()
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail(f"meshcat server {pid} still running after close()")
+
+
+def test_a_silent_server_is_an_error_not_a_hang():
+    started = time.monotonic()
+    with pytest.raises(FleetError, match="did not answer within 0.3 s"):
+        connect("tcp://127.0.0.1:9", timeout=0.3)  # nothing listens on the discard port
+    assert time.monotonic() - started < 5.0
+
+
+# ----------------------------------------------------------------- geometry
+def test_segment_poses_stretch_the_unit_rod_between_the_ends(rng):
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    b[0] = a[0] - [0.0, 2.0, 0.0]  # antiparallel to the rod's axis
+    pos, quat, scale = segment_poses(a, b)
+    from scipy.spatial.transform import Rotation
+
+    rods = Rotation.from_quat(quat).apply(np.array([0.0, 1.0, 0.0])) * scale[:, 1:2]
+    np.testing.assert_allclose(pos - rods / 2, a, atol=1e-12)
+    np.testing.assert_allclose(pos + rods / 2, b, atol=1e-12)
+
+
+def test_camera_distance_keeps_every_sphere_inside_the_frustum(rng):
+    centers, radii = rng.uniform(-5, 5, size=(40, 3)), rng.uniform(0.1, 1.0, 40)
+    back = camera.direction(-55.0, 25.0)
+    mid = centers.mean(axis=0)
+    d = camera.view_distance(centers, radii, back, mid, aspect=4 / 3)
+    eye, forward = mid + d * back, -back
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    half_v = np.radians(camera.FOV / 2)
+    half_h = np.arctan(np.tan(half_v) * 4 / 3)
+    rel = centers - eye
+    depth = rel @ forward
+    for axis, half in ((right, half_h), (up, half_v)):
+        # signed distance of each centre to both side planes of the frustum
+        margin = depth * np.sin(half) - np.abs(rel @ axis) * np.cos(half)
+        assert np.all(margin >= radii - 1e-9)
