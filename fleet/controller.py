@@ -6,15 +6,18 @@ For another simulator or real arms. At every control tick::
 
 The controller evaluates the control law (14) with its current disturbance
 estimates, and between ticks integrates its observers itself, holding the
-measured (q, q̇) and the torque it commanded (zero-order hold). Each observer's
-δ obeys a linear ODE ``δ̇ = -A δ + u`` over a tick (A = s M⁻¹ for the simple
-observer, A = L for the advanced one, u from the held values), which is
-integrated exactly:
+measured (q, q̇) and the torque it commanded (zero-order hold). Over a tick
+the estimate obeys ``d/dt d̂ = -A d̂ + w + ṗ`` (A = s M⁻¹ for the simple
+observer, A = L for the advanced one; ``w = δ̇ + A(δ + p)`` from the held
+values), with ``ṗ`` taken as the measured ``(p(t+h) - p(t))/h``. This linear
+ODE is integrated exactly,
 
-.. math::  \delta(t+h) = e^{-Ah}\delta(t) + \int_0^h e^{-As}ds\,u
+.. math::  \hat d(t+h) = e^{-Ah}\hat d(t) + \int_0^h e^{-As}ds\,(w + \Delta p/h)
 
 (via the exponential of the augmented matrix ``[[-A, u], [0, 0]] h``), so the
-update is stable at any control rate.
+update is stable at any control rate; then ``δ(t+h) = d̂(t+h) - p(t+h)``.
+Integrating ``δ`` alone with (q, q̇) held would miss the change of ``p``
+during the tick and bias d̂ by about ``h |δ̇| / 2``.
 """
 
 from __future__ import annotations
@@ -72,7 +75,7 @@ class FleetController:
             if h < 0:
                 raise FleetError(f"control ticks must not go back in time (t = {t} after {t_prev})")
             if h > 0:
-                self._advance(h, q_prev, v_prev, tau_prev)
+                self._advance(h, q_prev, v_prev, tau_prev, qs, vs)
         taus = self.torques(qs, vs)
         self._last = (float(t), qs, vs, [tau.copy() for tau in taus])
         self._meas = (qs, vs)
@@ -100,8 +103,14 @@ class FleetController:
         taus, _ = sysm.torques(qs, vs, d_hats, points, jacs)
         return taus
 
-    def _advance(self, h: float, qs, vs, taus) -> None:
-        """Integrate every observer over [t, t + h] with (q, q̇, τ) held."""
+    def _advance(self, h: float, qs, vs, taus, qs_new=None, vs_new=None) -> None:
+        """Integrate every observer over [t, t + h] with (q, q̇, τ) held.
+
+        ``qs_new``, ``vs_new``: the measurement at t + h (default: the held one),
+        whose change of p enters d̂ (see the module docstring).
+        """
+        qs_new = qs if qs_new is None else qs_new
+        vs_new = vs if vs_new is None else vs_new
         for i, a in enumerate(self.system.agents):
             obs, rb = a.observer, a.robot
             q, v, tau = qs[i], vs[i], taus[i]
@@ -115,7 +124,10 @@ class FleetController:
                 u = obs.delta_rate(q, v, np.zeros(a.nv), tau, rb._nle(q, v), Mv, K)
             else:
                 continue
-            self._delta[i] = _linear_flow(A, u, self._delta[i], h)
+            p0 = self.system._p(a, q, v)
+            p1 = self.system._p(a, qs_new[i], vs_new[i])
+            w = u + A @ p0 + (p1 - p0) / h
+            self._delta[i] = _linear_flow(A, w, self._delta[i] + p0, h) - p1
 
     def _check(self, q, v):
         sysm = self.system

@@ -113,7 +113,20 @@ class SimpleObserver:
         """
         if jump <= 0 or not math.isfinite(jump_interval):
             return float(e0_bound)
+        if not jump_interval > 0:
+            raise FleetError(
+                f"no finite bound eta exists: the disturbance jumps (by up to {jump:.4g}) can come "
+                "arbitrarily close together (pulses of different periods or offsets); "
+                "give eta as a number instead of 'auto'"
+            )
         rho = math.exp(-self.s * jump_interval / sigma_max)
+        if not rho < 1.0:  # s T / σ̄ underflows: the error does not visibly decay between jumps
+            raise FleetError(
+                f"no finite bound eta exists: the decay s T/sigma = {self.s:.4g} * "
+                f"{jump_interval:.4g} / {sigma_max:.4g} between jumps is numerically zero "
+                "(is ||M|| enormous?); "
+                "raise s, or give eta as a number instead of 'auto'"
+            )
         return float(max(e0_bound, jump) / (1.0 - rho))
 
 

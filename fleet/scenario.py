@@ -13,6 +13,7 @@ import re
 import tomllib
 import types
 import typing
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,8 +97,8 @@ def validate(raw: dict, source: str) -> Scenario:
         cfg = ScenarioCfg.model_validate(raw)
     except ValidationError as exc:
         raise _to_scenario_error(exc, source) from None
-    names = [a.name for a in cfg.agents]
-    dup = sorted({n for n in names if names.count(n) > 1})
+    counts = Counter(a.name for a in cfg.agents)  # linear: fleets may be large
+    dup = sorted(n for n, c in counts.items() if c > 1)
     if dup:
         raise ScenarioError(f"agent names must be unique; repeated: {', '.join(dup)}", source=source, key="agents")
     return Scenario(cfg, source, raw)
@@ -244,7 +245,8 @@ def _pretty_type(kind: str) -> str:
 
 
 def _to_scenario_error(exc: ValidationError, source: str) -> ScenarioError:
-    errs = exc.errors()
+    # an unknown key is usually a typo of a missing one: report it first (with its suggestion)
+    errs = sorted(exc.errors(), key=lambda x: x["type"] != "extra_forbidden")
     e = errs[0]
     loc = list(e["loc"])
     key_loc = _key_loc(loc)

@@ -1,0 +1,179 @@
+"""simulate(): determinism, integrator order, bookkeeping, divergence and interruption."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+from helpers import PAPER_SIMPLE, point_mass_fleet, scenario, stacked
+
+from fleet.scenario import load_scenario
+from fleet.simulation import simulate
+
+SHORT = ["simulation.duration=2.0", "simulation.dt=0.002", "simulation.record_dt=0.01"]
+TIMING_KEYS = {"wall_time_s", "real_time_factor"}
+
+
+def _assert_same_run(a, b):
+    assert a.arrays.keys() == b.arrays.keys()
+    for key in a.arrays:
+        assert np.array_equal(a.arrays[key], b.arrays[key], equal_nan=True), key
+    assert a.agent_arrays.keys() == b.agent_arrays.keys()
+    for key in a.agent_arrays:
+        for x, y in zip(a.agent_arrays[key], b.agent_arrays[key], strict=True):
+            assert np.array_equal(x, y), key
+    sa = {k: v for k, v in a.summary.items() if k not in TIMING_KEYS}
+    sb = {k: v for k, v in b.summary.items() if k not in TIMING_KEYS}
+    assert sa == sb
+
+
+@pytest.fixture(scope="module")
+def short_simple_run():
+    return simulate(load_scenario(PAPER_SIMPLE, SHORT))
+
+
+def test_same_scenario_twice_gives_bit_identical_results(short_simple_run):
+    again = simulate(load_scenario(PAPER_SIMPLE, SHORT))
+    _assert_same_run(short_simple_run, again)
+
+
+def test_seed_changes_the_pulses_and_nothing_else(short_simple_run):
+    other = simulate(load_scenario(PAPER_SIMPLE, [*SHORT, "simulation.seed=7"]))
+    d0, d1 = stacked(short_simple_run, "d"), stacked(other, "d")
+    assert not np.array_equal(d0, d1)
+    # same bounds on the pulses: the same η, the same robust gains
+    assert other.summary["observer_error_bound"] == short_simple_run.summary["observer_error_bound"]
+
+
+def test_bookkeeping_of_a_run(short_simple_run):
+    s, res = short_simple_run.summary, short_simple_run
+    assert s["status"] == "completed" and res.ok and res.error is None
+    assert s["steps"] == 1000 and s["dt"] == 0.002 and s["integrator"] == "rk4"
+    assert s["evaluations"] == 4 * 1000 + 1  # 4 per RK4 step (k1 reused for the sample)
+    assert s["sim_time_s"] == pytest.approx(2.0)
+    np.testing.assert_allclose(res.t, np.arange(201) * 0.01, atol=1e-12)
+    assert s["samples"] == len(res.t) == 201
+    # joint space: the tracked points are the configurations
+    np.testing.assert_array_equal(res.arrays["x"], stacked(res, "q"))
+    e = np.linalg.norm(stacked(res, "d") - stacked(res, "d_hat"), axis=2)
+    np.testing.assert_allclose(res.arrays["e_norm"], e, rtol=1e-12, atol=1e-12)
+    # the summary's min distance covers every step, so it is at most the recorded one
+    assert s["min_distance"] <= res.arrays["min_distance"].min() + 1e-12
+    assert s["collision_free"] == (s["min_distance"] > s["avoidance_radius"])
+    assert s["observer_error_final"] == pytest.approx(res.arrays["e_norm"][-1].tolist())
+
+
+def test_semi_implicit_euler_counts_one_evaluation_per_step():
+    sc = load_scenario(
+        PAPER_SIMPLE,
+        [*SHORT, "simulation.integrator=semi_implicit_euler", "simulation.duration=0.5"],
+    )
+    s = simulate(sc).summary
+    assert s["evaluations"] == s["steps"] + 1 == 251
+
+
+def _smooth_fleet(dt: float, integrator: str):
+    """A smooth closed loop (no robust term, no contact with the avoidance region)."""
+    raw = point_mass_fleet(
+        [[0.0, 0.0], [60.0, 30.0], [-40.0, 50.0]],
+        k=2.0,
+        duration=1.0,
+        dt=dt,
+        record_dt=0.5,
+        observer={"type": "advanced", "L": [7.0, 7.0], "robust_gain": 0.0},
+        disturbance=[{"type": "sine", "amplitude": [3.0, 2.0], "frequency": [1.0, 2.0]}],
+        simulation={"integrator": integrator},
+    )
+    res = simulate(scenario(raw))
+    assert res.ok and res.summary["min_distance"] > 15.0
+    return np.concatenate(
+        [
+            stacked(res, "q")[-1].ravel(),
+            stacked(res, "v")[-1].ravel(),
+            stacked(res, "d_hat")[-1].ravel(),
+        ]
+    )
+
+
+@pytest.mark.parametrize(("integrator", "order"), [("rk4", 4), ("semi_implicit_euler", 1)])
+def test_integrator_converges_with_its_order(integrator, order):
+    ref = _smooth_fleet(1e-3 / 4, "rk4")
+    err = [np.abs(_smooth_fleet(dt, integrator) - ref).max() for dt in (0.02, 0.01)]
+    ratio = err[0] / err[1]
+    assert 2**order * 0.7 < ratio < 2**order * 1.4, (err, ratio)
+
+
+def test_scipy_reference_integrator_agrees_with_rk4():
+    raw = point_mass_fleet(
+        [[0.0, 0.0], [12.0, 5.0], [-6.0, 11.0]],
+        duration=1.0,
+        dt=1e-3,
+        record_dt=0.1,
+        observer={"type": "advanced", "L": [7.0, 7.0]},
+        control={"boundary_layer": 0.05},
+        disturbance=[{"type": "sine", "amplitude": [3.0, 2.0], "frequency": [1.0, 2.0]}],
+    )
+    rk4 = simulate(scenario(raw))
+    raw["simulation"].update(integrator="scipy", rtol=1e-10, atol=1e-10)
+    ref = simulate(scenario(raw))
+    assert ref.ok and rk4.ok
+    scale = np.abs(ref.arrays["x"]).max()
+    np.testing.assert_allclose(rk4.arrays["x"], ref.arrays["x"], rtol=0, atol=1e-6 * scale)
+    assert rk4.summary["min_distance"] < 15.0  # avoidance engaged
+
+
+# --------------------------------------------------------- failing runs
+def test_diverging_run_stops_with_time_and_agent_and_keeps_its_samples():
+    sc = load_scenario(
+        PAPER_SIMPLE, ["control.b=1e6", "simulation.dt=0.01", "simulation.duration=2.0"]
+    )
+    res = simulate(sc)
+    assert res.status == "diverged" and not res.ok
+    m = re.search(r"diverged at t = ([0-9.]+) s: agent '(a[1-4])'", res.error)
+    assert m, res.error
+    t_div = float(m.group(1))
+    s = res.summary
+    assert s["status"] == "diverged" and s["error"] == res.error
+    assert 0 < t_div < 2.0 and s["steps"] == round(t_div / 0.01)
+    assert s["sim_time_s"] == pytest.approx(t_div)
+    assert 0 < len(res.t) < 201 and res.t[-1] <= t_div + 1e-12
+    assert np.all(np.isfinite(res.arrays["x"][:5]))
+
+
+def test_interrupted_run_keeps_its_samples():
+    sc = load_scenario(PAPER_SIMPLE, SHORT)
+
+    def progress(t):
+        if t >= 0.5:
+            raise KeyboardInterrupt
+
+    res = simulate(sc, progress=progress)
+    assert res.status == "interrupted" and "interrupted" in res.error
+    assert res.t[-1] == pytest.approx(0.5) and len(res.t) == 51
+    assert res.summary["status"] == "interrupted"
+
+
+def test_on_sample_sees_every_recorded_sample():
+    seen = []
+    sc = load_scenario(PAPER_SIMPLE, [*SHORT, "simulation.duration=0.2"])
+    res = simulate(
+        sc, on_sample=lambda t, qs, pts: seen.append((t, [q.copy() for q in qs], pts.copy()))
+    )
+    assert [t for t, _, _ in seen] == pytest.approx(res.t.tolist())
+    np.testing.assert_array_equal(np.array([p for _, _, p in seen]), res.arrays["points"])
+
+
+def test_summary_of_completed_run_is_json_clean(short_simple_run):
+    def walk(o):
+        if isinstance(o, dict):
+            for v in o.values():
+                walk(v)
+        elif isinstance(o, list):
+            for v in o:
+                walk(v)
+        elif isinstance(o, float):
+            assert math.isfinite(o)
+
+    walk({k: v for k, v in short_simple_run.summary.items() if k != "real_time_factor"})
