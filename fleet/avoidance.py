@@ -29,12 +29,12 @@ from scipy.spatial import cKDTree
 from .errors import ScenarioError
 
 #: ``close_pairs(method="auto")`` switches from brute force to a k-d tree at this
-#: many points. Measured on the development machine (2 cores, numpy 2.4, scipy
-#: 1.17) with ``timeit`` on uniform clouds of ~1 neighbour within R per point,
-#: m = 2 and m = 3 alike: brute 4.7 / 7.8 / 11.5 / 16.5 / 52 us at P = 4 / 16 /
-#: 24 / 32 / 64 against k-d tree 10.8 / 11.4 / 12.5 / 13.2 / 18.6 us. The
-#: curves cross between 24 and 32 points; brute force is O(P^2) and loses fast.
-KDTREE_MIN_POINTS = 28
+#: many points. Measured with ``timeit`` (best of 7) on the development machine
+#: (2 cores, numpy 2.4, scipy 1.17), for uniform clouds with ~3 neighbours within
+#: R per point, m = 2 and 3 alike; ``close_pairs`` brute / k-d tree [us]:
+#: P = 4: 5.9 / 17.9, 16: 10.6 / 19.3, 24: 15.9 / 20.0, 32: 23.5 / 21.3,
+#: 48: 47 / 24, 64: 77 / 27, 128: 289 / 39. The curves cross near 30 points.
+KDTREE_MIN_POINTS = 32
 
 METHODS = ("auto", "brute", "kdtree")
 
@@ -129,6 +129,11 @@ def gradient_bound(R: float, r: float, r_bar: float) -> float:
     return 4.0 * R * (R * R - r * r) * (R * R - rb * rb) / (rb * rb - r * r) ** 3
 
 
+def _tree(pts: np.ndarray) -> cKDTree:
+    # an unbalanced, non-compact tree builds faster; measured faster overall here
+    return cKDTree(pts, balanced_tree=False, compact_nodes=False)
+
+
 @lru_cache(maxsize=32)
 def _triu(p: int) -> tuple[np.ndarray, np.ndarray]:
     i, j = np.triu_indices(p, 1)
@@ -215,7 +220,7 @@ def _close(pts, R, owner, allowed, method):
         i, j = _triu(p)
     elif method == "kdtree":
         # query slightly beyond R, then apply the same strict test as brute force
-        found = cKDTree(pts).query_pairs(R * (1.0 + 1e-9), output_type="ndarray")
+        found = _tree(pts).query_pairs(R * (1.0 + 1e-9), output_type="ndarray")
         i, j = found[:, 0].astype(np.intp), found[:, 1].astype(np.intp)
     else:
         raise ScenarioError(f"unknown pair search method {method!r}; valid: {', '.join(METHODS)}")
@@ -332,10 +337,114 @@ def min_pair_distance(
         return math.sqrt(d2[k]), int(i[k]), int(j[k])
     # the nearest foreign point is among the (largest group + 1) nearest points
     k = min(p, int(np.bincount(own - own.min()).max()) + 1)
-    dist, idx = cKDTree(pts).query(pts, k=k)
+    dist, idx = _tree(pts).query(pts, k=k)
     dist = np.where(own[idx] == own[:, None], np.inf, dist)
     a, b = np.unravel_index(int(np.argmin(dist)), dist.shape)
     if not np.isfinite(dist[a, b]):
         return math.inf, -1, -1
     u, v = sorted((int(a), int(idx[a, b])))
     return float(dist[a, b]), u, v
+
+
+_vecdot = getattr(np, "vecdot", None)  # numpy >= 2.0: a gufunc, faster than einsum on small arrays
+
+
+def _sqnorm(x: np.ndarray) -> np.ndarray:
+    """Squared norms of the rows of x (K, m)."""
+    return _vecdot(x, x) if _vecdot is not None else np.einsum("ij,ij->i", x, x)
+
+
+class PairSearch:
+    r"""Close pairs among P points of fixed owners, found again and again (a simulator's query).
+
+    Below :data:`KDTREE_MIN_POINTS` points every candidate pair (different,
+    allowed owners) is kept and handled through its signed incidence matrix
+    :math:`D` (one +1 and one -1 per row), so that differences and sums are two
+    matrix products: ``diff = D @ points`` and ``forces = Dᵀ @ f``. From that
+    size on it keeps a *Verlet list*: the pairs within :math:`R + s` (s the
+    skin) found by a k-d tree, reused until some point has moved more than
+    s/2 since, which then still contains every pair within R. The cost per
+    query is then O(P) plus an O(P log P) rebuild now and then.
+
+    Args:
+        owner: agent index of every point, shape (P,).
+        R: sensing radius [m].
+        allowed: optional (N, N) boolean mask over owners.
+        method: ``"auto"``, ``"brute"`` or ``"kdtree"`` (the Verlet list).
+        skin: s [m] of the Verlet list (default 0.1 R).
+
+    Attributes:
+        candidates: number of pairs in the current list.
+        rebuilds: number of k-d tree searches so far.
+    """
+
+    def __init__(
+        self,
+        owner: np.ndarray,
+        R: float,
+        *,
+        allowed: np.ndarray | None = None,
+        method: str = "auto",
+        skin: float | None = None,
+    ):
+        owner = np.asarray(owner)
+        p = owner.shape[0] if owner.ndim == 1 else -1
+        owner, allowed = _owner_and_mask(p, owner, allowed)
+        self.R = float(R)
+        if not (self.R > 0.0):
+            raise ScenarioError(f"sensing radius R must be positive [m], got {R}")
+        if method not in METHODS:
+            raise ScenarioError(f"unknown pair search method {method!r}; valid: {', '.join(METHODS)}")
+        if method == "auto":
+            method = "kdtree" if p >= KDTREE_MIN_POINTS else "brute"
+        self.method, self.P = method, p
+        self._owner, self._allowed = owner, allowed
+        self.skin = 0.1 * self.R if skin is None else float(skin)
+        self.rebuilds = 0
+        self._ref: np.ndarray | None = None
+        self.incidence: np.ndarray | None = None  # D (K, P), brute force only
+        if method == "brute":
+            self._set_pairs(*_triu(p))
+            D = np.zeros((len(self._I), p))
+            rows = np.arange(len(self._I))
+            D[rows, self._I], D[rows, self._J] = 1.0, -1.0
+            self.incidence, self._Dt = D, np.ascontiguousarray(D.T)
+
+    def _set_pairs(self, i: np.ndarray, j: np.ndarray) -> None:
+        keep = _keep(i, j, self._owner, self._allowed)
+        if keep is not None:
+            i, j = i[keep], j[keep]
+        self._I, self._J = i, j
+        self.candidates = len(i)
+
+    def _rebuild(self, pts: np.ndarray) -> None:
+        found = _tree(pts).query_pairs(self.R + self.skin, output_type="ndarray")
+        self._set_pairs(found[:, 0].astype(np.intp), found[:, 1].astype(np.intp))
+        self._ref = pts.copy()
+        self.rebuilds += 1
+
+    def find(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Differences ``p_I - p_J`` (K, m) and squared distances (K,) of the candidate pairs.
+
+        The candidates include every pair within R and possibly some beyond it
+        (the caller tests ``d2 < R**2``); :meth:`scatter` refers to them.
+        """
+        if self.method == "brute":
+            diff = self.incidence @ points
+        else:
+            ref = self._ref
+            if ref is None or ref.shape != points.shape:
+                self._rebuild(points)
+            else:
+                moved = points - ref
+                half = 0.5 * self.skin
+                if float(np.maximum.reduce(_sqnorm(moved))) > half * half:
+                    self._rebuild(points)
+            diff = points[self._I] - points[self._J]
+        return diff, _sqnorm(diff)
+
+    def scatter(self, f: np.ndarray) -> np.ndarray:
+        """Rows F (P, m) with ``F[I] += f`` and ``F[J] -= f`` over the candidate pairs."""
+        if self.method == "brute":
+            return self._Dt @ f
+        return _scatter(self.P, self._I, self._J, f)

@@ -22,6 +22,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -179,8 +180,8 @@ class Sine(Disturbance):
 
     amplitude: np.ndarray
     frequency: np.ndarray
-    phase: np.ndarray = 0.0
-    dim: int | None = None
+    phase: np.ndarray = 0.0  # type: ignore[assignment]  # scalars are broadcast
+    dim: int = None  # type: ignore[assignment]  # None: inferred from the arrays
 
     def __post_init__(self) -> None:
         dim = self.dim
@@ -220,6 +221,20 @@ class Sine(Disturbance):
         return float(np.linalg.norm(self.amplitude * self.frequency))
 
 
+def _generate_block(seed: int, dim: int, low: np.ndarray, high: np.ndarray, b: int) -> np.ndarray:
+    # default_rng(seed) is Generator(PCG64(seed)); each double uses one 64-bit draw,
+    # so advancing by b * PULSE_BLOCK * dim draws lands on row b * PULSE_BLOCK
+    bits = np.random.PCG64(seed)
+    bits.advance(b * PULSE_BLOCK * dim)
+    return low + (high - low) * np.random.Generator(bits).random((PULSE_BLOCK, dim))
+
+
+@lru_cache(maxsize=1024)  # <= 1024 * PULSE_BLOCK * dim * 8 bytes (2 MB per dim)
+def _cached_block(seed: int, dim: int, low: bytes, high: bytes, b: int) -> np.ndarray:
+    lo, hi = np.frombuffer(low), np.frombuffer(high)
+    return _readonly(_generate_block(seed, dim, lo, hi, b))
+
+
 @dataclass(frozen=True, eq=False)
 class Pulses(Disturbance):
     """Seeded piecewise-constant pulses, uniform in [low, high] per component.
@@ -245,9 +260,8 @@ class Pulses(Disturbance):
     high: np.ndarray
     period: float
     seed: int
-    dim: int | None = None
+    dim: int = None  # type: ignore[assignment]  # None: inferred from the arrays
     start: float = 0.0
-    _blocks: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         dim = self.dim
@@ -304,20 +318,15 @@ class Pulses(Disturbance):
         return np.maximum(k, 0).astype(np.int64)
 
     def block(self, b: int) -> np.ndarray:
-        """Values of intervals ``b B .. (b+1) B - 1``, shape (B, dim), B = PULSE_BLOCK."""
-        rows = self._blocks.get(b)
-        if rows is None:
-            rows = _readonly(self.generate_block(b))
-            if len(self._blocks) >= 2:
-                self._blocks.clear()
-            self._blocks[b] = rows
-        return rows
+        """Values of intervals ``b B .. (b+1) B - 1``, shape (B, dim), B = PULSE_BLOCK (read-only).
+
+        Memoised per (seed, dim, low, high, b) by a small module-level cache.
+        """
+        return _cached_block(self.seed, self.dim, self.low.tobytes(), self.high.tobytes(), b)
 
     def generate_block(self, b: int) -> np.ndarray:
         """Like :meth:`block`, freshly computed (not cached), shape (B, dim)."""
-        rng = np.random.default_rng(self.seed)
-        rng.bit_generator.advance(b * PULSE_BLOCK * self.dim)  # PCG64: one uint64 per double
-        return self.low + (self.high - self.low) * rng.random((PULSE_BLOCK, self.dim))
+        return _generate_block(self.seed, self.dim, self.low, self.high, b)
 
     def __call__(self, t: float) -> np.ndarray:
         k = int(self.interval(t))
@@ -410,8 +419,8 @@ class Sum(Disturbance):
         jumping = [d for d in self.terms if not d.is_continuous]
         if len(jumping) <= 1:
             return jumping[0].min_jump_interval() if jumping else math.inf
-        grids = [d.jump_grid() for d in jumping]
-        if any(g is None for g in grids) or len({g[0] for g in grids}) != 1:
+        grids = [g for g in (d.jump_grid() for d in jumping) if g is not None]
+        if len(grids) < len(jumping) or len({g[0] for g in grids}) != 1:
             return 0.0
         period = grids[0][0]
         offsets = np.sort([g[1] % period for g in grids])
@@ -481,17 +490,36 @@ class DisturbanceBank:
         self._freq = cat([s.frequency for _, s in sines]) if sines else np.zeros(0)
         self._phase = cat([s.phase for _, s in sines]) if sines else np.zeros(0)
         self._pulse_groups = [_PulseGroup(ms, self.dim) for ms in pulses.values()]
+        self._sines_only = (
+            self._sine_add.mode == "all" and not self._constant.any() and not self._pulse_groups and not self._others
+        )
 
     def __call__(self, t: float) -> np.ndarray:
         """Flat vector of all disturbances at ``t`` [s], shape (dim,)."""
-        out = self._constant.copy()
         if self._amp.size:
-            self._sine_add(out, self._amp * np.sin(self._freq * t + self._phase))
+            s = self._freq * t
+            s += self._phase
+            np.sin(s, out=s)
+            s *= self._amp
+            if self._sines_only:  # the sines cover every entry once: out = s
+                return s
+            out = self._constant.copy()
+            self._sine_add(out, s)
+        else:
+            out = self._constant.copy()
         for g in self._pulse_groups:
             g.add(out, g.row(t))
         for sl, d in self._others:
             out[sl] += d(t)
         return out
+
+    def sines(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(ω, φ, a) of shape (dim,) when every entry is one sine ``a sin(ω t + φ)`` (else None).
+
+        Lets a caller evaluate such banks inline: ``a * sin(ω t + φ)`` with the
+        same operations as :meth:`__call__`.
+        """
+        return (self._freq, self._phase, self._amp) if self._sines_only else None
 
     def rate(self, t: float) -> np.ndarray:
         """Flat vector of all rates :math:`\\dot d(t)`, shape (dim,)."""

@@ -19,17 +19,31 @@ EVALS_PER_STEP = {"rk4": 4, "semi_implicit_euler": 1}
 
 def rk4_step(system, t: float, y: np.ndarray, h: float, k1: np.ndarray) -> np.ndarray:
     """One RK4 step from (t, y) given ``k1 = ẏ(t, y)``."""
-    k2 = system.rates(t + 0.5 * h, system.advance(y, k1, 0.5 * h))[0]
-    k3 = system.rates(t + 0.5 * h, system.advance(y, k2, 0.5 * h))[0]
-    k4 = system.rates(t + h, system.advance(y, k3, h))[0]
-    return system.advance(y, (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0, h)
+    rates, advance, half = system.rates, system.advance, 0.5 * h
+    k2 = rates(t + half, advance(y, k1, half))[0]
+    k3 = rates(t + half, advance(y, k2, half))[0]
+    k4 = rates(t + h, advance(y, k3, h))[0]
+    # (k1 + 2 (k2 + k3) + k4) / 6, in place
+    k2 += k3
+    k2 *= 2.0
+    k2 += k1
+    k2 += k4
+    k2 /= 6.0
+    return advance(y, k2, h)
 
 
 def semi_implicit_euler_step(system, t: float, y: np.ndarray, h: float, k1: np.ndarray) -> np.ndarray:
     """One semi-implicit (symplectic) Euler step from (t, y) given ``k1 = ẏ(t, y)``."""
     nv = system.nv_total
+    if getattr(system, "euclidean", False):  # y + h k1, then q moves with the new velocity
+        out = k1 * h
+        out += y
+        out[:nv] += (h * h) * k1[nv : 2 * nv]  # q + h q̇ + h² q̈ = q + h (q̇ + h q̈)
+        return out
     dy = k1.copy()
-    dy[:nv] = k1[:nv] + h * k1[nv : 2 * nv]  # position moves with the *new* velocity
+    v = dy[:nv]  # the position moves with the *new* velocity: q̇ + h q̈
+    np.multiply(k1[nv : 2 * nv], h, out=v)
+    v += k1[:nv]
     return system.advance(y, dy, h)
 
 

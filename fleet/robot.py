@@ -422,11 +422,17 @@ class Robot:
         return self._R @ J[:3]
 
     # ------------------------------------------ unchecked fast paths (simulator)
+    # No validation: q (nq,), v/tau (nv,) float64 arrays. Every method returns
+    # fresh arrays or writes copies into arrays the caller owns; Pinocchio's data
+    # buffers never leave this class.
     def _aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        return np.array(pin.aba(self._model, self._data, q, v, tau))
+        return pin.aba(self._model, self._data, q, v, tau)  # a new array, not data.ddq
 
     def _nle(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return np.array(pin.nonLinearEffects(self._model, self._data, q, v))
+
+    def _gravity(self, q: np.ndarray) -> np.ndarray:
+        return np.array(pin.computeGeneralizedGravity(self._model, self._data, q))
 
     def _mass_terms(self, q: np.ndarray, v: np.ndarray):
         """(M(q), ∂(M(q)v)/∂q, M(q)v) from one RNEA-derivatives call (copies)."""
@@ -447,6 +453,182 @@ class Robot:
         p = pin.updateFramePlacement(self._model, self._data, fid).translation
         return self._R @ p + self._p, self._R @ J[:3]
 
+    def _constant_mass(self) -> bool:
+        r"""True when M(q) is constant by the structure of the model (every joint prismatic).
+
+        No joint rotates, so every body keeps its orientation and the Jacobian of
+        every body point is constant (its columns are the fixed joint axes): then
+        :math:`M = \sum_b J_b^T m_b J_b + \operatorname{diag}(a)` does not depend on q,
+        :math:`\partial (M w)/\partial q = 0` and C(q, q̇) = 0.
+        """
+        prismatic = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
+        joints = [self._model.joints[j] for j in range(1, self._model.njoints)]
+        return all(j.shortname() in prismatic for j in joints if j.nv > 0)
+
+    def _gravity_free(self) -> bool:
+        r"""True when g(q) ≡ 0 follows from the structure of the model alone.
+
+        That is the case when every joint is prismatic and every joint axis is
+        orthogonal to gravity: no joint rotates, so each axis keeps its direction
+        :math:`a_k` in the base frame and :math:`g_k = -(\sum_{b \succeq k} m_b)\,
+        a_k\cdot g_{\text{base}} = 0` for every configuration (e.g. a point mass
+        in a horizontal plane). Orthogonality is tested to 1e-12 relative.
+        """
+        model = self._model
+        gravity = np.array(model.gravity.linear)
+        tol = 1e-12 * float(np.linalg.norm(gravity))
+        unit = {"JointModelPX": (1.0, 0.0, 0.0), "JointModelPY": (0.0, 1.0, 0.0), "JointModelPZ": (0.0, 0.0, 1.0)}
+        rot = [np.eye(3)] * model.njoints
+        for j in range(1, model.njoints):
+            joint, kind = model.joints[j], model.joints[j].shortname()
+            rot[j] = rot[model.parents[j]] @ model.jointPlacements[j].rotation
+            if kind in unit:
+                axis = np.array(unit[kind])
+            elif kind == "JointModelPrismaticUnaligned":
+                axis = np.array(joint.extract().axis)
+            elif joint.nv == 0:
+                continue
+            else:
+                return False
+            if abs(float(gravity @ (rot[j] @ axis))) > tol:
+                return False
+        return True
+
+    def _world_zero_gravity(self) -> tuple[pin.Model, pin.Data]:
+        """A zero-gravity copy of the model with the base placement built into its root joints.
+
+        Its frame placements and Jacobians are in the world frame, and its joint-space
+        dynamics (M, ∂(Mv)/∂q, Cv) are those of the robot: a fixed base placement
+        does not change them once gravity is zero.
+        """
+        if getattr(self, "_model0w", None) is None:
+            model = self._model0.copy()
+            base = pin.SE3(np.array(self._R), np.array(self._p))
+            for j in range(1, model.njoints):
+                if model.parents[j] == 0:
+                    model.jointPlacements[j] = base * model.jointPlacements[j]
+            for k in range(len(model.frames)):
+                frame = model.frames[k]
+                if frame.parentJoint == 0:
+                    frame.placement = base * frame.placement
+                    model.frames[k] = frame
+            self._model0w, self._data0w = model, model.createData()
+        return self._model0w, self._data0w
+
+    def _pre_job(self, q, v, *, mass=None, mv=None, frames=None, gravity=None, nle=None, nle_zero_gravity=False):
+        """One callable for the calls an evaluation needs before the torques, reading q, v at call time.
+
+        Args:
+            q, v: input arrays (nq,), (nv,) owned by the caller.
+            mass: ``(K_out, M_out)`` (nv, nv) each: ∂(M(q)v)/∂q and M(q), from one
+                RNEA-derivatives call of the zero-gravity model (at zero velocity
+                with acceleration v).
+            mv: mv_out (nv,) for M(q) v as that call's RNEA computes it (with ``mass``).
+            frames: ``(fids, P_out, J_out)``: frame ids, and per frame an array (3,)
+                for the *world* position and (6, nv) for the world-aligned (linear
+                first, then angular)
+                Jacobian. After ``mass`` the placements and joint Jacobians its forward
+                kinematics left are reused (both come from the model of
+                :meth:`_world_zero_gravity`; for nq ≠ nv the mass terms come from the
+                base-frame model and the frames from a kinematics call of their own).
+            gravity: g_out (nv,) for g(q).
+            nle: nle_out (nv,) for C(q, v) v + g(q) (without g if ``nle_zero_gravity``).
+
+        Outputs are filled with copies; nothing returned aliases Pinocchio's data.
+        """
+        model, data, zero = self._model, self._data, self._zero_v
+        model0, data0 = self._world_zero_gravity()
+        # (cos, sin) pairs of joints with nq ≠ nv may be unnormalised; the dynamics of such
+        # non-orthonormal "rotations" depend on the frame they are computed in, so their
+        # mass terms come from the base-frame model, as in Robot.mass_matrix_jacobian
+        dyn_model, dyn_data = (model0, data0) if self.nq == self.nv else (self._model0, self._data0)
+        reuse = mass is not None and self.nq == self.nv  # frames from the mass terms' kinematics
+        rnead, lwa = pin.computeRNEADerivatives, pin.LOCAL_WORLD_ALIGNED
+        get_J, frame_J, joint_J, place = (
+            pin.getFrameJacobian, pin.computeFrameJacobian, pin.computeJointJacobians, pin.updateFramePlacement
+        )
+        grav, nle_call = pin.computeGeneralizedGravity, pin.nonLinearEffects
+        K_out, M_out = mass if mass is not None else (None, None)
+        frame_list = list(zip(*frames, strict=True)) if frames is not None else []
+        single = len(frame_list) == 1 and not reuse  # the Jacobian along the frame's support only
+        f0, p0, J0 = frame_list[0] if single else (None, None, None)
+        nle_model, nle_data = (self._model0, self._data0) if nle_zero_gravity else (model, data)
+
+        def job():
+            if K_out is not None:
+                dq, _, M = rnead(dyn_model, dyn_data, q, zero, v)
+                K_out[...] = dq
+                M_out[...] = M
+                if mv is not None:
+                    mv[...] = dyn_data.tau
+            if single:
+                J0[...] = frame_J(model0, data0, q, f0, lwa)
+                p0[...] = place(model0, data0, f0).translation
+            elif frame_list:
+                if not reuse:
+                    joint_J(model0, data0, q)
+                for f, p, J in frame_list:
+                    J[...] = get_J(model0, data0, f, lwa)
+                    p[...] = place(model0, data0, f).translation
+            if gravity is not None:
+                gravity[...] = grav(model, data, q)
+            if nle is not None:
+                nle[...] = nle_call(nle_model, nle_data, q, v)
+
+        return job
+
+    def _points_job(self, q, fids, P_out):
+        """A callable writing world positions of frames into ``P_out[k]`` (3,)."""
+        model, data = self._world_zero_gravity()
+        fk, place = pin.forwardKinematics, pin.updateFramePlacement
+        frames = list(zip(fids, P_out, strict=True))
+
+        def job():
+            fk(model, data, q)
+            for f, p in frames:
+                p[...] = place(model, data, f).translation
+
+        return job
+
+    def _crba_job(self, q, M_out):
+        """A callable writing M(q) (symmetric, as :meth:`mass_matrix`) into M_out."""
+        model, data, crba = self._model, self._data, pin.crba
+
+        def job():
+            M_out[...] = crba(model, data, q)
+
+        return job
+
+    def _gravity_job(self, q, g_out):
+        """A callable writing g(q) into g_out (nv,)."""
+        model, data, grav = self._model, self._data, pin.computeGeneralizedGravity
+
+        def job():
+            g_out[...] = grav(model, data, q)
+
+        return job
+
+    def _aba_job(self, q, v, tau, a_out, *, zero_gravity: bool = False):
+        """A callable writing aba(q, v, tau) into a_out (nv,) (of the zero-gravity model if asked)."""
+        model, data = (self._model0, self._data0) if zero_gravity else (self._model, self._data)
+        aba = pin.aba
+
+        def job():
+            a_out[...] = aba(model, data, q, v, tau)
+
+        return job
+
+    def _dynamics_model(self, zero_gravity: bool = False) -> pin.Model:
+        """The model (or its zero-gravity copy) for batched calls, which copy it. Do not mutate."""
+        return self._model0 if zero_gravity else self._model
+
+    def _shares_dynamics(self, other: Robot, zero_gravity: bool = False) -> bool:
+        """Same Pinocchio model (joints, inertias, armature, and gravity in the base frame
+        unless ``zero_gravity``)."""
+        if self.nq != other.nq or self.nv != other.nv:
+            return False
+        return self._model0 == other._model0 if zero_gravity else self._model == other._model
+
     # ------------------------------------------------------------------ visuals
     def visual_model(self) -> pin.GeometryModel:
         """The URDF's visual geometry (meshes resolved via its package dirs), loaded once."""
@@ -463,3 +645,41 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, source={self.source.origin})"
+
+
+#: OpenMP threads of ``_AbaBatch``. Two threads halve its cost for 1024 point
+#: masses on an idle 2-core machine (0.38 -> 0.20 µs per robot, pin 4.1.0) but
+#: multiply it by ten or more as soon as another process keeps the second core
+#: busy (each call then waits for a time slice), so one thread is the default.
+ABA_THREADS = 1
+
+
+class _AbaBatch:
+    r"""Forward dynamics of n robots that share one model, in one ``pin.abaInParallel``.
+
+    ``Q``, ``V``, ``T``, ``A`` are C-contiguous arrays of shape (n, nq)/(n, nv)
+    owned by the caller: each call reads Q, V, T and writes
+    :math:`A_i = \mathrm{aba}(Q_i, V_i, T_i)` into A. Measured (development
+    machine, µs per robot, loop of ``pin.aba`` vs one batched call): point mass
+    1.1 vs 0.5 (4 robots), UR5 2.4 vs 1.6 (4 robots).
+    """
+
+    def __init__(self, model: pin.Model, Q: np.ndarray, V: np.ndarray, T: np.ndarray, A: np.ndarray):
+        self.threads = max(1, min(ABA_THREADS, os.cpu_count() or 1, Q.shape[0]))
+        self._pool = pin.ModelPool(model, self.threads)
+        self._args = (Q.T, V.T, T.T, A.T)  # (nq, n) Fortran-ordered views: no copies
+
+    def __call__(self) -> None:
+        pin.abaInParallel(self.threads, self._pool, *self._args)
+
+    @staticmethod
+    def works(model: pin.Model, n: int) -> bool:
+        """Whether the batched call writes through views of this layout (checked once)."""
+        rng = np.random.default_rng(0)
+        Q = np.array([pin.randomConfiguration(model) for _ in range(n)])
+        V, T = rng.normal(size=(n, model.nv)), rng.normal(size=(n, model.nv))
+        A = np.zeros((n, model.nv))
+        _AbaBatch(model, Q, V, T, A)()
+        data = model.createData()
+        want = np.array([pin.aba(model, data, Q[i], V[i], T[i]) for i in range(n)])
+        return bool(np.allclose(A, want, rtol=1e-12, atol=1e-12 * (1.0 + np.abs(want).max())))

@@ -31,6 +31,7 @@ class SimulationResult(RunData):
 
     status: str = "completed"  # "completed" | "diverged" | "interrupted"
     error: str | None = None
+    cpu_time_s: float = math.nan  # CPU time of the loop (all threads), less disturbed by other processes
 
     @property
     def ok(self) -> bool:
@@ -58,10 +59,14 @@ class _Recorder:
         self.t[k] = t
         self.y[k] = y
         self.points[k] = info["points"]
-        self.tau[k] = np.concatenate(info["tau"])
-        self.d[k] = np.concatenate(info["d"])
-        self.d_hat[k] = np.concatenate(info["d_hat"])
-        self.e_norm[k] = [float(np.linalg.norm(a - b)) for a, b in zip(info["d"], info["d_hat"], strict=True)]
+        flat = info.get("_flat")  # the stacked evaluator's (τ, d, d̂) already concatenated
+        if flat is None:
+            flat = (np.concatenate(info[key]) for key in ("tau", "d", "d_hat"))
+        self.tau[k], self.d[k], self.d_hat[k] = flat
+        e = info.get("e_norm")
+        if e is None:
+            e = [float(np.linalg.norm(a - b)) for a, b in zip(info["d"], info["d_hat"], strict=True)]
+        self.e_norm[k] = e
         self.k += 1
 
     def arrays(self) -> tuple[dict, dict]:
@@ -96,6 +101,7 @@ class _Recorder:
         return arrays, agent
 
 
+@np.errstate(over="ignore", invalid="ignore")  # a diverging run is reported once, not by warnings
 def simulate(
     scenario: Scenario | str,
     *,
@@ -129,10 +135,12 @@ def simulate(
     sampled = sim.control_rate > 0
     ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sampled else 0
     y = system.initial_state()
+    _ = system.stacked  # build the evaluator (and check its batched calls) before the clock starts
+    zeros = np.zeros(3 * system.nv_total)  # k1 @ zeros is 0 when k1 is finite, NaN otherwise
     min_close = math.inf
     status, error = "completed", None
     evaluations = 0
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     done = 0
     plant = None
     if sampled:
@@ -143,20 +151,19 @@ def simulate(
         qs, vs, _ = system.split(y)
         ctrl.reset(qs, vs)
         plant = SampledPlant(system, ctrl)
+    target = plant or system  # what the integrator steps
+    rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
     try:
         for n in range(steps + 1):
             t = n * dt
             record = n % every == 0
-            if plant is not None:
-                if n % ctrl_every == 0:
-                    plant.tick(t, y)
-                k1, dmin, *info = plant.rates(t, y, record)
-            else:
-                k1, dmin, *info = system.rates(t, y, record)
+            if plant is not None and n % ctrl_every == 0:
+                plant.tick(t, y)
+            k1, dmin, *info = rates(t, y, record)
             evaluations += 1
             if dmin < min_close:
                 min_close = dmin
-            if not np.all(np.isfinite(k1)):
+            if not math.isfinite(k1 @ zeros):  # NaN or inf anywhere in k1 (and only then)
                 raise _diverged(system, t, y, k1)
             if record:
                 rec.add(t, y, info[0])
@@ -166,14 +173,14 @@ def simulate(
                     progress(t)
             if n == steps:
                 break
-            y = step(plant or system, t, y, dt, k1)
-            evaluations += EVALS_PER_STEP[sim.integrator] - 1
+            y = step(target, t, y, dt, k1)
+            evaluations += more_evals
             done = n + 1
     except SimulationError as exc:
         status, error = "diverged", str(exc)
     except KeyboardInterrupt:
         status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
-    wall = time.perf_counter() - wall0
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,
@@ -191,7 +198,7 @@ def simulate(
         status=status,
         error=error,
     )
-    return SimulationResult(summary, arrays, agent, status=status, error=error)
+    return SimulationResult(summary, arrays, agent, status=status, error=error, cpu_time_s=cpu)
 
 
 def _diverged(system: FleetSystem, t: float, y: np.ndarray, dy: np.ndarray) -> SimulationError:

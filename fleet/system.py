@@ -5,13 +5,21 @@ State of the continuous-time closed loop, a flat vector
 tangent coordinates ``ẏ = [q̇ (Σ nv), q̈ (Σ nv), δ̇ (Σ nv)]`` (configurations are
 advanced with Pinocchio's ``integrate`` for joints with nq ≠ nv).
 
-Per agent and evaluation the Pinocchio calls are: one ``aba`` for the plant;
-the simple observer one more ``aba`` (since
-:math:`sM^{-1}(C\dot q + g - \tau - \delta - p) = -s\,\mathrm{aba}(q,\dot q,\tau+\delta+p)`);
-the advanced observer one ``computeRNEADerivatives`` of the zero-gravity model
-(giving M, ∂(Mq̇)/∂q and Mq̇ at once) and one ``nonLinearEffects``; task space
-one frame Jacobian per avoidance point; gravity compensation one
-``computeGeneralizedGravity``.
+Two evaluations of ẏ give the same result up to rounding:
+
+- :meth:`FleetSystem.rates_reference` reads like the paper, agent by agent:
+  :meth:`~FleetSystem.kinematics`, :meth:`~FleetSystem.estimates`,
+  :meth:`~FleetSystem.torques` (the control law (14)) and
+  :meth:`~FleetSystem.delta_rate`. Per agent and evaluation its Pinocchio calls
+  are: one ``aba`` for the plant; the simple observer one more ``aba`` (since
+  :math:`sM^{-1}(C\dot q + g - \tau - \delta - p) = -s\,\mathrm{aba}(q,\dot q,\tau+\delta+p)`);
+  the advanced observer one ``computeRNEADerivatives`` of the zero-gravity
+  model (M, ∂(Mq̇)/∂q and Mq̇ at once) and one ``nonLinearEffects``; task space
+  one frame Jacobian per avoidance point; gravity compensation one
+  ``computeGeneralizedGravity``.
+- :meth:`FleetSystem.rates`, what the simulator uses, evaluates the same loop on
+  agent-stacked arrays (:class:`fleet.stacked.StackedLoop`): fewer Pinocchio
+  calls (each term computed once) and everything else vectorised over agents.
 """
 
 from __future__ import annotations
@@ -24,9 +32,16 @@ import numpy as np
 
 from . import avoidance
 from .agents import Agent
-from .control import ControlGains, formation_energy, formation_error, formation_gradient, robust_term
+from .control import (
+    ControlGains,
+    formation_energy,
+    formation_error,
+    formation_gradient,
+    robust_term,
+)
 from .graph import CommunicationGraph
 from .observers import AdvancedObserver, SimpleObserver
+from .stacked import StackedLoop
 
 
 @dataclass(frozen=True)
@@ -86,7 +101,7 @@ class FleetSystem:
         self.euclidean = all(a.nq == a.nv for a in self.agents)
         self.fids = [a.frame_ids if not self.joint_space else () for a in self.agents]
         owner = []
-        for i, a in enumerate(self.agents):
+        for i in range(self.N):
             owner += [i] * (1 if self.joint_space else len(self.fids[i]))
         self.point_owner = np.array(owner, dtype=int)
         self.point_index = np.cumsum([0] + [int(np.sum(self.point_owner == i)) for i in range(self.N)])
@@ -94,6 +109,8 @@ class FleetSystem:
         self.eps = gains.boundary_layer
         self.limits = [self._limit(a) for a in self.agents]
         self.saturated = np.zeros(self.N, dtype=np.int64)  # count of saturated evaluations
+        self._stacked: StackedLoop | None = None  # built at the first call of rates()
+        self._fast = None  # its evaluation closure
 
     @staticmethod
     def _limit(a: Agent) -> np.ndarray:
@@ -127,7 +144,9 @@ class FleetSystem:
     def advance(self, y: np.ndarray, dy: np.ndarray, h: float) -> np.ndarray:
         """``y ⊕ h dy``: configurations through Pinocchio's integrate where nq ≠ nv."""
         if self.euclidean:
-            return y + h * dy
+            out = dy * h
+            out += y
+            return out
         out = np.empty_like(y)
         out[self.nq_total :] = y[self.nq_total :] + h * dy[self.nv_total :]
         for i, a in enumerate(self.agents):
@@ -157,19 +176,19 @@ class FleetSystem:
 
     def avoidance_gradients(self, points: np.ndarray):
         """Σ_j ∂V_ij/∂x_i at every point, shape (P, m), and the smallest close-pair distance."""
-        I, J = avoidance.close_pairs(points, self.R, owner=self.point_owner, allowed=self.allowed)
+        pi, pj = avoidance.close_pairs(points, self.R, owner=self.point_owner, allowed=self.allowed)
         A = np.zeros_like(points)
-        if len(I) == 0:
+        if len(pi) == 0:
             return A, math.inf
-        diff = points[I] - points[J]
+        diff = points[pi] - points[pj]
         d2 = np.einsum("ij,ij->i", diff, diff)
         dmin = math.sqrt(float(d2.min()))
         # Inside r the potential is infinite and (2)'s formula changes sign: clamp to
         # just outside r so the push stays repulsive (the run is flagged as a collision).
         d2c = np.maximum(d2, self.r * self.r * (1.0 + 1e-9))
         f = (self.kappa * avoidance.pair_gradient_coefficient(d2c, self.R, self.r))[:, None] * diff
-        np.add.at(A, I, f)
-        np.add.at(A, J, -f)
+        np.add.at(A, pi, f)
+        np.add.at(A, pj, -f)
         return A, dmin
 
     # ------------------------------------------------------------------ terms
@@ -228,8 +247,26 @@ class FleetSystem:
         return np.zeros(a.nv)
 
     # -------------------------------------------------------- continuous loop
+    @property
+    def stacked(self) -> StackedLoop:
+        """The vectorised evaluator behind :meth:`rates`, built on first use from the agents,
+        graph, gains and formation (which a FleetSystem never changes afterwards)."""
+        if self._stacked is None:
+            self._stacked = StackedLoop(self)
+            self._fast = self._stacked.rates_closure
+        return self._stacked
+
     def rates(self, t: float, y: np.ndarray, record: bool = False):
-        """``ẏ(t, y)`` of the continuous closed loop (and a record dict if asked)."""
+        """``ẏ(t, y)`` of the continuous closed loop, the closest distance of a pair within R
+        (``inf`` if none) and, if asked, a record dict with the points (P, m) and per-agent
+        lists ``tau``, ``d``, ``d_hat`` (and ``e_norm`` (N,) = ||d_i − d̂_i||)."""
+        fast = self._fast
+        if fast is None:
+            fast = self.stacked.rates_closure
+        return fast(t, y, record)
+
+    def rates_reference(self, t: float, y: np.ndarray, record: bool = False):
+        """:meth:`rates` evaluated agent by agent with the methods above (slower; for checks)."""
         qs, vs, deltas = self.split(y)
         points, jacs = self.kinematics(qs)
         est = self.estimates(qs, vs, deltas)
@@ -247,13 +284,14 @@ class FleetSystem:
         dy = np.concatenate([y[self.nq_total : self.nq_total + self.nv_total], acc, drate])
         if not record:
             return dy, dmin
-        return dy, dmin, {"points": points, "tau": taus, "d": ds, "d_hat": d_hats}
+        e_norm = np.array([float(np.linalg.norm(a - b)) for a, b in zip(ds, d_hats, strict=True)])
+        return dy, dmin, {"points": points, "tau": taus, "d": ds, "d_hat": d_hats, "e_norm": e_norm}
 
     # -------------------------------------------------------------- diagnostics
     def lyapunov(self, y: np.ndarray) -> float:
         r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + κ Σ_{pairs} V_ij."""
         qs, vs, _ = self.split(y)
-        kin = sum(0.5 * float(vs[i] @ a.robot.mass_matrix(qs[i]) @ vs[i]) for i, a in enumerate(self.agents))
+        kin = self.stacked.kinetic_energy(y)
         points, _ = self.kinematics(qs)
         X = self.tracked(points)
         form = formation_energy(X, self.target, self.offsets, self.edges, self.gains.k)
