@@ -76,15 +76,24 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--case", action="append", default=[], help="run only these cases")
     bench.add_argument("--json", default="bench.json", help="where to write the JSON results")
 
-    sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask")
-    sw.add_argument("scenario")
-    sw.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...")
-    sw.add_argument("--seeds", default="0:1", help="range A:B of seeds (B excluded) or a list 1,2,5")
-    sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    sw.add_argument("--workers", type=int, default=2)
-    sw.add_argument("--scheduler", help="address of a running Dask scheduler (default: a local cluster)")
-    sw.add_argument("--out", required=True)
-    sw.add_argument("--quiet", action="store_true")
+    sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask (docs/sweeps.md)")
+    sw.add_argument("scenario", help="scenario .toml file")
+    sw.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="values of one key (TOML syntax); several --vary make a cartesian product")
+    sw.add_argument("--seeds", default="0:1",
+                    help="range A:B of seeds (B excluded) or a list 1,2,5; each seed sets "
+                    "simulation.seed and draws random initial configurations")
+    sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario value for every run")
+    sw.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="worker processes of the local cluster (default: one per CPU)")
+    sw.add_argument("--scheduler", metavar="ADDRESS",
+                    help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+    sw.add_argument("--out", required=True, metavar="DIR", help="sweep directory; rerunning into it resumes the sweep")
+    sw.add_argument("--force", action="store_true", help="delete the sweep found in --out and start over")
+    sw.add_argument("--no-randomize", action="store_true",
+                    help="keep the scenario's initial configurations (seeds then only set simulation.seed)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar or result table")
     return p
 
 

@@ -10,7 +10,15 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    model_validator,
+)
 
 Number = float  # strict mode still accepts TOML integers for floats
 Vector = list[float]
@@ -26,7 +34,7 @@ class SimulationCfg(Section):
     integrator: Literal["rk4", "semi_implicit_euler", "scipy"] = "rk4"
     record_dt: PositiveFloat = 0.01  # [s] spacing of the saved samples
     control_rate: NonNegativeFloat = 0.0  # [Hz]; 0: continuous-time controller
-    seed: int = 0
+    seed: NonNegativeInt = 0  # seeds pulse disturbances without their own seed
     rtol: PositiveFloat = 1e-8  # scipy integrator only
     atol: PositiveFloat = 1e-8  # scipy integrator only
     method: Literal["DOP853", "RK45", "Radau", "LSODA"] = "DOP853"  # scipy integrator only
@@ -87,7 +95,7 @@ class PulsesCfg(Section):
     low: Number
     high: Number
     period: PositiveFloat  # [s]
-    seed: int | None = None  # default: simulation.seed (same seed => the same signal)
+    seed: NonNegativeInt | None = None  # default: simulation.seed (same seed => the same signal)
     start: NonNegativeFloat = 0.0
 
 

@@ -1,0 +1,214 @@
+"""A sweep directory: its manifest, the append-only log of rows, the results table.
+
+Layout::
+
+    DIR/sweep.json        what the sweep is (scenario hash, --set, varied keys, seed
+                          semantics) and every invocation that wrote into DIR
+    DIR/results.jsonl     one JSON row per finished run, appended and flushed (fsync)
+                          as it arrives: the record a rerun resumes from
+    DIR/results.csv       the table: the latest row of every run, sorted by parameters
+    DIR/results.parquet   the same table (per-agent lists as list columns)
+    DIR/runs/<key>.json   the full summary of every run that produced one
+    DIR/summary.png       the summary figure (fleet.sweep.figures)
+
+``results.csv``/``.parquet`` are rewritten from the log at the end of a sweep
+(also after Ctrl-C); a sweep killed outright still has its log, and the next
+invocation writes the tables.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+from ..errors import RunDirectoryError
+from ..results import _jsonable
+
+MANIFEST, LOG, CSV, PARQUET, RUNS, FIGURE = (
+    "sweep.json",
+    "results.jsonl",
+    "results.csv",
+    "results.parquet",
+    "runs",
+    "summary.png",
+)
+OURS = (MANIFEST, LOG, CSV, PARQUET, RUNS, FIGURE)
+LIST_COLUMNS = ("observer_error_final", "observer_error_late_max", "observer_error_bound")
+JSON_COLUMNS = ("overrides", "q0")  # ragged: JSON text in both CSV and parquet
+COLUMNS = (
+    "run_key",
+    "seed",
+    "status",
+    "collision_free",
+    "min_distance",
+    "avoidance_radius",
+    "sensing_radius",
+    *LIST_COLUMNS,
+    "observer_error_ratio",
+    "observer_within_bound",
+    "formation_error_final",
+    "sim_time_s",
+    "steps",
+    "wall_time_s",
+    "run_time_s",
+    "error",
+    "worker",
+    "finished_at",
+    *JSON_COLUMNS,
+)
+
+
+class SweepDir:
+    """The output directory of a sweep; created or reopened by :meth:`open`."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.log_path = path / LOG
+
+    @classmethod
+    def open(cls, path, definition: dict, *, force: bool = False) -> SweepDir:
+        """Open ``path`` for the sweep ``definition``.
+
+        A new or empty directory is created. A directory holding the same sweep
+        (same :meth:`~fleet.sweep.plan.SweepSpec.definition`) is reopened: its
+        finished runs are kept and skipped. Anything else is refused unless
+        ``force``, which deletes the previous sweep's files (and only those).
+
+        Raises:
+            RunDirectoryError: ``path`` is a file, holds something else, or holds
+                another sweep.
+        """
+        p = Path(path)
+        if p.exists() and not p.is_dir():
+            raise RunDirectoryError(f"--out '{p}' is a file, not a directory")
+        if p.is_dir() and any(p.iterdir()):
+            if force:
+                for name in OURS:
+                    c = p / name
+                    if c.is_dir():
+                        shutil.rmtree(c)
+                    else:
+                        c.unlink(missing_ok=True)
+            else:
+                _check_same(p, definition)
+        (p / RUNS).mkdir(parents=True, exist_ok=True)
+        return cls(p)
+
+    # ---------------------------------------------------------------- manifest
+    def record_invocation(self, definition: dict, invocation: dict) -> None:
+        m = self.manifest() or {"fleet_sweep": 1, **definition, "invocations": []}
+        m["invocations"].append(invocation)
+        _atomic_write(self.path / MANIFEST, json.dumps(m, indent=2) + "\n")
+
+    def manifest(self) -> dict | None:
+        f = self.path / MANIFEST
+        return json.loads(f.read_text()) if f.is_file() else None
+
+    # --------------------------------------------------------------------- rows
+    def rows(self) -> list[dict]:
+        """Every row of the log, in arrival order (a torn last line is skipped)."""
+        if not self.log_path.is_file():
+            return []
+        out = []
+        for line in self.log_path.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue  # the process died while writing this line; the run is redone
+        return out
+
+    def latest(self) -> dict[str, dict]:
+        """run_key -> the latest row of that run."""
+        return {r["run_key"]: r for r in self.rows()}
+
+    def append(self, row: dict, summary: dict | None = None) -> None:
+        """Append one row to the log and flush it to disk; save the full summary."""
+        if summary is not None:
+            _atomic_write(
+                self.path / RUNS / f"{row['run_key']}.json",
+                json.dumps(_jsonable(summary), indent=1, default=str),
+            )
+        with self.log_path.open("a") as f:
+            f.write(json.dumps(_jsonable(row), default=str) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    # -------------------------------------------------------------------- table
+    def table(self, keys: tuple[str, ...]):
+        """The results table (pandas DataFrame): the latest row of every run."""
+        import pandas as pd
+
+        rows = sorted(self.latest().values(), key=lambda r: (_sort_key(r, keys), r["seed"]))
+        records = []
+        for r in rows:
+            rec = {k: r.get("params", {}).get(k) for k in keys}
+            rec.update({c: r.get(c) for c in COLUMNS})
+            for c in JSON_COLUMNS:
+                rec[c] = None if rec[c] is None else json.dumps(rec[c])
+            records.append(rec)
+        return pd.DataFrame.from_records(records, columns=[*keys, *COLUMNS])
+
+    def write_tables(self, keys: tuple[str, ...]):
+        """Write ``results.csv`` and ``results.parquet``; returns the table."""
+        df = self.table(keys)
+        flat = df.copy()
+        for c in (*LIST_COLUMNS, *keys):
+            flat[c] = flat[c].map(lambda v: json.dumps(v) if isinstance(v, list | dict) else v)
+        tmp = self.path / (CSV + ".tmp")
+        flat.to_csv(tmp, index=False)
+        os.replace(tmp, self.path / CSV)
+        tmp = self.path / (PARQUET + ".tmp")
+        _parquet(df, keys).to_parquet(tmp, index=False)
+        os.replace(tmp, self.path / PARQUET)
+        return df
+
+
+def _parquet(df, keys):
+    """Parquet wants one type per column: parameter lists become JSON text."""
+    out = df.copy()
+    for k in keys:
+        if out[k].map(lambda v: isinstance(v, list | dict)).any():
+            out[k] = out[k].map(json.dumps)
+    return out
+
+
+def _sort_key(row: dict, keys) -> tuple:
+    vals = row.get("params", {})
+    out = []
+    for k in keys:
+        v = vals.get(k)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            out.append((1, 0.0, json.dumps(v, default=str)))
+        else:
+            out.append((0, float(v) if math.isfinite(v) else math.inf, ""))
+    return tuple(out)
+
+
+def _check_same(p: Path, definition: dict) -> None:
+    f = p / MANIFEST
+    if not f.is_file():
+        raise RunDirectoryError(
+            f"--out '{p}' is not empty and holds no sweep; choose a new directory or pass --force"
+        )
+    try:
+        old = json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RunDirectoryError(
+            f"'{f}' is damaged ({exc}); pass --force to start the sweep over"
+        ) from exc
+    diff = [k for k, v in definition.items() if old.get(k) != v]
+    if diff:
+        what = ", ".join("scenario file content" if k == "scenario_sha256" else k for k in diff)
+        raise RunDirectoryError(
+            f"--out '{p}' holds a different sweep (differs in: {what}); choose a new directory, "
+            "or pass --force to delete its results and start over"
+        )
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
