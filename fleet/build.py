@@ -7,8 +7,6 @@ initial distances), each error naming its key path in the scenario file.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from . import disturbances as dist
@@ -24,6 +22,7 @@ from .schema import ObserverCfg
 from .system import FleetSystem, FormationSpec
 
 MAX_RECORD_BYTES = 4e9  # refuse runs whose recorded arrays would exceed this
+MAX_STEPS = 1e12  # refuse runs with more integration steps (years of wall time, and int overflow)
 
 
 def _vec(sc: Scenario, key: str, value, n: int, what: str) -> np.ndarray:
@@ -91,10 +90,15 @@ def _disturbance(sc: Scenario, key: str, terms, nv: int) -> dist.Disturbance:
     return parts[0] if len(parts) == 1 else dist.Sum(tuple(parts))
 
 
+SIGMA_MARGIN = 1.05  # sampled max eigenvalues underestimate sup ||M||; 5 % margin (exact M: no margin)
+
+
 def _sigma_max(robot: Robot, q0: np.ndarray, rng: np.random.Generator) -> float:
-    """Estimate σ̄ ≥ ||M(q)|| by sampling (exact when M is constant, e.g. point masses)."""
+    """σ̄ ≥ ||M(q)||: exact when M is constant (point masses), else the largest
+    eigenvalue over q0 and 64 random configurations times ``SIGMA_MARGIN``."""
     qs = [q0] + [robot.random_configuration(rng) for _ in range(64)]
-    return max(float(np.linalg.eigvalsh(robot.mass_matrix(q))[-1]) for q in qs)
+    eig = [float(np.linalg.eigvalsh(robot.mass_matrix(q))[-1]) for q in qs]
+    return max(eig) if max(eig) - min(eig) <= 1e-12 * max(eig) else SIGMA_MARGIN * max(eig)
 
 
 def _observer(sc: Scenario, i: int, agent_cfg, robot: Robot, d: dist.Disturbance, d_hat0, q0):
@@ -108,9 +112,11 @@ def _observer(sc: Scenario, i: int, agent_cfg, robot: Robot, d: dist.Disturbance
     if cfg.type == "simple":
         obs = SimpleObserver(cfg.s)
         sigma = _sigma_max(robot, q0, np.random.default_rng(0))
-        eta = (
-            obs.eta(e0, d.max_jump(), d.min_jump_interval(), sigma) if cfg.eta == "auto" else float(cfg.eta)
-        )
+        try:
+            jumps = (d.max_jump(), d.min_jump_interval())
+            eta = obs.eta(e0, *jumps, sigma) if cfg.eta == "auto" else float(cfg.eta)
+        except FleetError as exc:
+            raise sc.error(f"{key}.eta", str(exc)) from None
         rho = eta if cfg.robust_gain == "auto" else float(cfg.robust_gain)
         info.update(s=cfg.s, sigma_max=sigma, eta=eta, decay_rate=cfg.s / sigma)
         bound = eta
@@ -159,10 +165,24 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     sim = cfg.simulation
     if sim.dt > sim.duration:
         raise sc.error("simulation.dt", f"dt = {sim.dt} is longer than the duration {sim.duration}")
+    if not sim.duration / sim.dt <= MAX_STEPS:
+        raise sc.error(
+            "simulation.duration",
+            f"{sim.duration:g} s at dt = {sim.dt:g} s is {sim.duration / sim.dt:.3g} steps "
+            f"(at most {MAX_STEPS:.0e}); shorten the duration or raise dt",
+        )
     if sim.record_dt < sim.dt:
         raise sc.error("simulation.record_dt", f"record_dt = {sim.record_dt} must be >= dt = {sim.dt}")
+    ratio = sim.record_dt / sim.dt
+    if abs(ratio - round(ratio)) > 1e-6 * ratio:
+        raise sc.error(
+            "simulation.record_dt",
+            f"record_dt = {sim.record_dt} must be a whole multiple of dt = {sim.dt} "
+            f"(e.g. {round(ratio) * sim.dt:g})",
+        )
     if sim.control_rate > 0 and 1.0 / sim.control_rate < sim.dt * (1 - 1e-9):
         raise sc.error("simulation.control_rate", f"{sim.control_rate} Hz is faster than 1/dt = {1 / sim.dt:g} Hz")
+    _check_memory_early(sc)
     robots = [_robot(sc, i, a) for i, a in enumerate(cfg.agents)]
     joint = fcfg.space == "joint"
     if joint:
@@ -242,13 +262,30 @@ def _check_initial_distances(sc: Scenario, system: FleetSystem) -> None:
 
 
 def _check_memory(sc: Scenario, system: FleetSystem) -> None:
+    _refuse_big_record(sc, system.N, system.nv_total, system.nq_total, len(system.point_owner))
+
+
+def _check_memory_early(sc: Scenario) -> None:
+    """The record-size check on a lower bound of the sizes, before any robot is loaded.
+
+    Each agent counts len(q0) coordinates (1 when q0 is not given) and one
+    tracked point plus its extra ``points``, so a fleet of 100 000 agents or a
+    duration of 1e9 s is refused in a moment instead of after loading every robot.
+    """
+    agents = sc.cfg.agents
+    n = sum(len(a.q0) if a.q0 else 1 for a in agents)
+    points = sum(1 + len(a.points) for a in agents)
+    _refuse_big_record(sc, len(agents), n, n, points)
+
+
+def _refuse_big_record(sc: Scenario, N: int, nv_total: int, nq_total: int, P: int) -> None:
     sim = sc.cfg.simulation
-    samples = math.floor(sim.duration / sim.record_dt) + 2
-    per_sample = 8 * (5 * system.nv_total + 2 * system.nq_total + 3 * len(system.point_owner) * 2 + 4 * system.N)
+    samples = sim.duration / sim.record_dt + 2  # a float: 1e308 / 0.01 is inf, not an error
+    per_sample = 8 * (5 * nv_total + 2 * nq_total + 3 * P * 2 + 4 * N)
     need = samples * per_sample
     if need > MAX_RECORD_BYTES:
         raise sc.error(
             "simulation.record_dt",
-            f"recording {samples} samples of {system.N} agents needs about {need / 1e9:.1f} GB "
+            f"recording {samples:.4g} samples of {N} agents needs about {need / 1e9:.4g} GB "
             f"(limit {MAX_RECORD_BYTES / 1e9:.0f} GB); raise record_dt or shorten the duration",
         )

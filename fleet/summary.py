@@ -82,7 +82,8 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
         "source": sc.source,
         "status": run["status"],
         "error": run["error"],
-        "collision_free": bool(min_dist > system.r),
+        # a diverged run cannot be certified collision-free, whatever its last finite samples say
+        "collision_free": bool(min_dist > system.r) and run["status"] != "diverged",
         "min_distance": min_dist,
         "avoidance_radius": system.r,
         "sensing_radius": system.R,
