@@ -93,6 +93,24 @@ def _disturbance(sc: Scenario, key: str, terms, nv: int) -> dist.Disturbance:
 SIGMA_MARGIN = 1.05  # sampled max eigenvalues underestimate sup ||M||; 5 % margin (exact M: no margin)
 
 
+def _normalized(sc: Scenario, key: str, robot: Robot, q0: np.ndarray) -> np.ndarray:
+    """Normalise the (cos, sin) pairs of continuous joints; refuse pairs far from unit norm."""
+    import pinocchio as pin
+
+    model = robot.model
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq == 2 and jm.nv == 1:
+            n = float(np.linalg.norm(q0[jm.idx_q : jm.idx_q + 2]))
+            if abs(n - 1.0) > 1e-3:
+                raise sc.error(
+                    key,
+                    f"joint '{model.names[j]}' is continuous: q0[{jm.idx_q}:{jm.idx_q + 2}] must be "
+                    f"(cos θ, sin θ) of unit norm, got norm {n:.4g}",
+                )
+    return np.array(pin.normalize(model, q0))
+
+
 def _sigma_max(robot: Robot, q0: np.ndarray, rng: np.random.Generator) -> float:
     """σ̄ ≥ ||M(q)||: exact when M is constant (point masses), else the largest
     eigenvalue over q0 and 64 random configurations times ``SIGMA_MARGIN``."""
@@ -211,6 +229,8 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     for i, (a, rb) in enumerate(zip(cfg.agents, robots, strict=True)):
         key = f"agents[{i}]"
         q0 = rb.neutral() if a.q0 is None else _vec(sc, f"{key}.q0", a.q0, rb.nq, "q0")
+        if rb.nq != rb.nv:
+            q0 = _normalized(sc, f"{key}.q0", rb, q0)
         v0 = np.zeros(rb.nv) if a.v0 is None else _vec(sc, f"{key}.v0", a.v0, rb.nv, "v0")
         offset = np.zeros(m) if a.offset is None else _vec(sc, f"{key}.offset", a.offset, m, "offset")
         d_hat0 = np.zeros(rb.nv) if a.d_hat0 is None else _vec(sc, f"{key}.d_hat0", a.d_hat0, rb.nv, "d_hat0")

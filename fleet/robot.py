@@ -16,6 +16,8 @@ base frame, which is what its Pinocchio model is given.
 
 from __future__ import annotations
 
+import warnings
+
 import contextlib
 import os
 import sys
@@ -634,9 +636,11 @@ class Robot:
         """The URDF's visual geometry (meshes resolved via its package dirs), loaded once."""
         if self._visual is None:
             full = pin.buildModelFromUrdf(str(self.source.urdf))
-            vis = pin.buildGeomFromUrdf(
-                full, str(self.source.urdf), pin.GeometryType.VISUAL, list(self.source.package_dirs)
-            )
+            with warnings.catch_warnings():  # pin warns about its own package-dir overload
+                warnings.simplefilter("ignore", UserWarning)
+                vis = pin.buildGeomFromUrdf(
+                    full, str(self.source.urdf), pin.GeometryType.VISUAL, list(self.source.package_dirs)
+                )
             if self.locked_joints:
                 ids = [full.getJointId(n) for n in self.locked_joints]
                 _, vis = pin.buildReducedModel(full, vis, ids, pin.neutral(full))

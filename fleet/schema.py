@@ -34,6 +34,7 @@ class SimulationCfg(Section):
     integrator: Literal["rk4", "semi_implicit_euler", "scipy"] = "rk4"
     record_dt: PositiveFloat = 0.01  # [s] spacing of the saved samples
     control_rate: NonNegativeFloat = 0.0  # [Hz]; 0: continuous-time controller
+    divergence_limit: PositiveFloat = 1e6  # a run whose |q|, |q̇| or |δ| exceeds this has diverged
     seed: NonNegativeInt = 0  # seeds pulse disturbances without their own seed
     rtol: PositiveFloat = 1e-8  # scipy integrator only
     atol: PositiveFloat = 1e-8  # scipy integrator only

@@ -153,6 +153,7 @@ def simulate(
         plant = SampledPlant(system, ctrl)
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
+    limit = sim.divergence_limit
     try:
         for n in range(steps + 1):
             t = n * dt
@@ -166,6 +167,8 @@ def simulate(
             if not math.isfinite(k1 @ zeros):  # NaN or inf anywhere in k1 (and only then)
                 raise _diverged(system, t, y, k1)
             if record:
+                if np.max(np.abs(y)) > limit:  # a blow-up that is still finite
+                    raise _blew_up(system, t, y, limit)
                 rec.add(t, y, info[0])
                 if on_sample is not None:
                     on_sample(t, system.split(y)[0], info[0]["points"])
@@ -199,6 +202,23 @@ def simulate(
         error=error,
     )
     return SimulationResult(summary, arrays, agent, status=status, error=error, cpu_time_s=cpu)
+
+
+def _blew_up(system: FleetSystem, t: float, y: np.ndarray, limit: float) -> SimulationError:
+    """Name the first agent whose |q|, |q̇| or |δ| exceeds ``simulation.divergence_limit``."""
+    nq, nv = system.nq_total, system.nv_total
+    name = None
+    for i, a in enumerate(system.agents):
+        parts = (y[system.q_slices[i]], y[nq:][system.v_slices[i]], y[nq + nv :][system.v_slices[i]])
+        if any(np.max(np.abs(p)) > limit for p in parts):
+            name = a.name
+            break
+    return SimulationError(
+        f"the run diverged at t = {t:.6g} s: agent '{name}' has a state entry above "
+        f"simulation.divergence_limit = {limit:g} (try a smaller simulation.dt or smaller gains)",
+        time=t,
+        agent=name,
+    )
 
 
 def _diverged(system: FleetSystem, t: float, y: np.ndarray, dy: np.ndarray) -> SimulationError:

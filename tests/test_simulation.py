@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 import re
 
 import numpy as np
@@ -177,3 +178,15 @@ def test_summary_of_completed_run_is_json_clean(short_simple_run):
             assert math.isfinite(o)
 
     walk({k: v for k, v in short_simple_run.summary.items() if k != "real_time_factor"})
+
+
+def test_finite_blow_up_is_reported_as_divergence(tmp_path):
+    """A state beyond simulation.divergence_limit stops the run like a NaN does."""
+    from fleet.scenario import load_scenario
+    from fleet.simulation import simulate
+
+    demo = Path(__file__).resolve().parents[1] / "demos" / "paper_advanced_do.toml"
+    res = simulate(load_scenario(demo, ["simulation.duration=1.0", "simulation.divergence_limit=49.0"]))
+    assert res.status == "diverged"
+    assert "divergence_limit" in res.error and "'a1'" in res.error
+    assert res.summary["collision_free"] is False
