@@ -189,7 +189,8 @@ def load_cases(path: Path | None = None) -> list[BenchCase]:
         unknown = sorted(set(merged) - CASE_KEYS)
         if unknown or "name" not in merged or "duration" not in merged:
             what = f"unknown key '{unknown[0]}'" if unknown else "'name' and 'duration' are required"
-            raise ScenarioError(f"{what}; valid keys: {', '.join(sorted(CASE_KEYS))}", source=str(path), key=f"case[{k}]")
+            valid = ", ".join(sorted(CASE_KEYS))
+            raise ScenarioError(f"{what}; valid keys: {valid}", source=str(path), key=f"case[{k}]")
         merged["integrators"] = tuple(merged.get("integrators", ("rk4", "semi_implicit_euler")))
         merged.setdefault("quick_duration", 0.05)
         merged.setdefault("dt", 0.001)

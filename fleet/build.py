@@ -207,7 +207,9 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         nvs = {rb.nv for rb in robots}
         if len(nvs) > 1:
             listing = ", ".join(f"{a.name} ({rb.name}) nv={rb.nv}" for a, rb in zip(cfg.agents, robots, strict=True))
-            raise sc.error("formation.space", f"joint space needs every agent with the same nv, got {listing}; use space = 'task'")
+            raise sc.error(
+                "formation.space", f"joint space needs every agent with the same nv, got {listing}; use space = 'task'"
+            )
         for i, rb in enumerate(robots):
             if rb.nq != rb.nv:
                 raise sc.error(
@@ -240,7 +242,8 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
             for f in a.points:
                 rb.frame_id(f)
         except RobotError as exc:
-            raise sc.error(f"{key}.frame" if a.frame and not rb.model.existFrame(a.frame) else f"{key}.points", str(exc)) from None
+            bad_key = f"{key}.frame" if a.frame and not rb.model.existFrame(a.frame) else f"{key}.points"
+            raise sc.error(bad_key, str(exc)) from None
         if joint and a.points:
             raise sc.error(f"{key}.points", "extra avoidance points need space = 'task'")
         terms = a.disturbance if a.disturbance is not None else cfg.disturbance

@@ -16,12 +16,11 @@ base frame, which is what its Pinocchio model is given.
 
 from __future__ import annotations
 
-import warnings
-
 import contextlib
 import os
 import sys
 import tempfile
+import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from pathlib import Path

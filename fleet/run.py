@@ -116,7 +116,8 @@ def print_table(s: dict, out: Path, figures) -> None:
     )
     if s.get("warning"):
         lines.append(f"warning       {s['warning']}")
-    lines.append(f"saved         {out}/summary.json, trajectory.npz" + (f", {len(figures)} figures in {out}/figures" if figures else ""))
+    saved = f"saved         {out}/summary.json, trajectory.npz"
+    lines.append(saved + (f", {len(figures)} figures in {out}/figures" if figures else ""))
     if s.get("replay_frames"):
         lines.append(f"replay        {out}/replay.html ({s['replay_frames']} frames, {s['replay_bytes'] / 1e6:.1f} MB)")
     print("\n".join(lines))

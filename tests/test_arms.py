@@ -194,8 +194,8 @@ def test_unknown_frame_lists_frames(tmp_path, capsys):
 
 def test_initial_points_within_r_name_agents_and_distance(tmp_path, capsys):
     # both UR5s at the same yaw, bases 5 cm apart: their tools start 5 cm apart
-    path = _write(tmp_path, BASE.format(space="task", robot1="ur5", robot2="ur5", extra1="",
-                                        orientation="rpy = [0.0, 0.0, 0.0]").replace("[1.0, 0.0, 0.0]", "[0.05, 0.0, 0.0]"))
+    text = BASE.format(space="task", robot1="ur5", robot2="ur5", extra1="", orientation="rpy = [0.0, 0.0, 0.0]")
+    path = _write(tmp_path, text.replace("[1.0, 0.0, 0.0]", "[0.05, 0.0, 0.0]"))
     assert main(["check", str(path)]) == 2
     err = capsys.readouterr().err
     assert "'a1' and 'a2'" in err and "apart" in err and "r = 0.1" in err
