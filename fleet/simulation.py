@@ -181,6 +181,11 @@ def simulate(
             done = n + 1
     except SimulationError as exc:
         status, error = "diverged", str(exc)
+        if min_close <= 1.01 * system.r:
+            error += (
+                f"; two avoidance points had come within {min_close:.4g} (r = {system.r:g}): near r the "
+                "avoidance barrier is stiff, and a fixed step can jump into it — use a smaller simulation.dt"
+            )
     except KeyboardInterrupt:
         status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0

@@ -112,12 +112,12 @@ def _min_distances(ax, x, groups, table) -> None:
     ax.plot([], [], color="#d62728", lw=2, label="avoidance\nradius r")
     _legend(ax)
     ax.set_ylabel("min distance between agents")
-    ax.set_title("smallest distance over each run (completed runs)")
+    ax.set_title("smallest distance over each run (completed runs)", fontsize="medium")
 
 
 def _observer_ratios(ax, x, groups, ratio: np.ndarray) -> None:
     ax.set_ylabel("late max ‖e‖ / bound")
-    ax.set_title("observer error against its bound (worst agent, second half, completed runs)")
+    ax.set_title("observer error ÷ bound (worst agent, 2nd half, completed runs)", fontsize="medium")
     shown = np.concatenate([ratio[g] for g in groups]) if groups else ratio[:0]
     if not np.any(np.isfinite(shown)):
         ax.text(
