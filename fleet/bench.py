@@ -220,10 +220,10 @@ def _tight(call, n: int, repeats: int = 9) -> tuple[float, float]:
     """(wall, CPU) seconds per call of ``call()``: best of ``repeats`` loops of n calls."""
     wall, cpu = math.inf, math.inf
     for _ in range(repeats):
-        w0, c0 = time.perf_counter(), time.process_time()
+        w0, c0 = time.perf_counter(), time.thread_time()
         for _ in range(n):
             call()
-        w1, c1 = time.perf_counter(), time.process_time()
+        w1, c1 = time.perf_counter(), time.thread_time()
         wall, cpu = min(wall, (w1 - w0) / n), min(cpu, (c1 - c0) / n)
     return wall, cpu
 

@@ -31,7 +31,7 @@ class SimulationResult(RunData):
 
     status: str = "completed"  # "completed" | "diverged" | "interrupted"
     error: str | None = None
-    cpu_time_s: float = math.nan  # CPU time of the loop (all threads), less disturbed by other processes
+    cpu_time_s: float = math.nan  # CPU time of the simulating thread: not inflated by other threads or processes
 
     @property
     def ok(self) -> bool:
@@ -140,7 +140,7 @@ def simulate(
     min_close = math.inf
     status, error = "completed", None
     evaluations = 0
-    wall0, cpu0 = time.perf_counter(), time.process_time()
+    wall0, cpu0 = time.perf_counter(), time.thread_time()
     done = 0
     plant = None
     if sampled:
@@ -188,7 +188,7 @@ def simulate(
             )
     except KeyboardInterrupt:
         status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
-    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,

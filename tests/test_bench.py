@@ -107,6 +107,8 @@ def test_ur5_overhead_ratio_regression_guard():
     """
     case = [c for c in bench.load_cases() if c.name == "ur5_4"][0]
     case = bench.BenchCase(**{**case.__dict__, "quick_duration": 0.5})
+    warm = bench.BenchCase(**{**case.__dict__, "quick_duration": 0.05})
+    bench.run_case(warm, "rk4", quick=True)  # first-run costs (imports, caches) are not overhead
     ratios = []
     for _ in range(2):
         row = bench.run_case(case, "rk4", quick=True)
