@@ -15,7 +15,7 @@ def _progress_bar(total: float, quiet: bool):
         return None
     from tqdm import tqdm
 
-    return tqdm(total=round(total, 6), unit="sim s", file=sys.stderr, dynamic_ncols=True,
+    return tqdm(total=round(total, 6), unit="sim s", file=sys.stderr, dynamic_ncols=True, delay=0.5,
                 bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]")
 
 
