@@ -56,6 +56,9 @@ from .robot import _AbaBatch
 #: From this many agents the formation gradient uses a sparse Laplacian.
 SPARSE_LAPLACIAN_MIN_AGENTS = 64
 
+#: Up to this many agents some per-agent scalars are computed on Python floats.
+SMALL_FLEET = 8
+
 #: Evaluate the plant of gravity-compensated fleets on the zero-gravity model
 #: (see :meth:`StackedLoop._jobs`); False computes g(q) in every evaluation.
 CANCEL_GRAVITY = True
@@ -292,9 +295,9 @@ class StackedLoop:
     def _build_rates(self):
         """:meth:`rates` as one closure over the buffers (the hot path: locals, no lookups)."""
         s = self.system
-        copyto, add, multiply, subtract, divide, sqrt = np.copyto, np.add, np.multiply, np.subtract, np.divide, np.sqrt
+        add, multiply, subtract, divide, sqrt = np.add, np.multiply, np.subtract, np.divide, np.sqrt
         minimum, maximum, matmul, inf, msqrt = np.minimum, np.maximum, np.matmul, math.inf, math.sqrt
-        min_reduce = np.minimum.reduce
+        min_reduce, sin = np.minimum.reduce, np.sin
         y_buf, gather = self._y, self._gather if not self.uniform else None
         pre, post, post2 = tuple(self._pre), tuple(self._post), tuple(self._post2)
         Q, V, DL, ACC, DR, TAU, TD, TS, ACC2 = (
@@ -318,8 +321,20 @@ class StackedLoop:
         all_ident, ident, s_col, neg_s = self._all_ident, self._ident, self._s, self._neg_s
         nle_rows, none_rows = self._nle_rows, self._none if self.has["none"] else None
         MKV, Wb = np.zeros((N, 2 * n)), np.zeros((N, n))
+        MKV_m, MKV_k = MKV[:, :n], MKV[:, n:]
+        DHb = np.zeros((N, n))  # d̂ (its values are copied by info before the next evaluation)
         D2 = None if inc is None else np.zeros(inc.shape[0])
+        has_pairs = None if inc is None else inc.shape[0] > 0  # brute force: a fixed number of pairs
         N2 = np.zeros(N)
+        N2c, NRc = N2[:, None], np.zeros((N, 1))  # ||q̇_i||², then the damping coefficient, as columns
+        rho_c = rho[:, None]
+        # few agents: the damping coefficients on Python floats (same IEEE operations, less call overhead)
+        small = N <= SMALL_FLEET
+        rho_l, NRc0 = rho.tolist(), NRc[:, 0]
+        few_pairs = inc is not None and inc.shape[0] <= SMALL_FLEET * (SMALL_FLEET - 1) // 2
+        FQb = np.zeros((N, n)) if task and one_point and hasattr(np, "vecmat") else None
+        DDb = np.zeros(N * n) if sines is not None else None
+        DD2 = None if DDb is None else DDb.reshape(N, n)
         # every advanced agent with one constant M (all-prismatic robots of one model):
         # L M q̇ = q̇ (L M)ᵀ, and M q̈ = q̈ Mᵀ (q̈ itself when M = I)
         M0 = M[0].copy() if kind == "advanced" and K_zero and np.all(M == M[0]) and LT is not None else None
@@ -330,7 +345,7 @@ class StackedLoop:
         info = self._info
 
         def rates(t: float, y: np.ndarray, record: bool = False):
-            copyto(y_buf, y)
+            y_buf[...] = y
             if gather is not None:
                 gather()
             for job in pre:  # mass terms, frames (world), gravity
@@ -342,12 +357,12 @@ class StackedLoop:
                     D_hat = V @ LMT
                 else:
                     if K_zero:  # [M q̇; K q̇] into MKV
-                        _matvec(M, V, out=MKV[:, :n])
+                        _matvec(M, V, out=MKV_m)
                     else:
                         _matvec(MK, V, out=MKV)
                     if nle_rows is not None:
                         MKV[nle_rows[1], :n] = MV[nle_rows[1]]
-                    D_hat = MKV[:, :n] @ LT if LT is not None else _matvec(L, MKV[:, :n])
+                    D_hat = matmul(MKV_m, LT, out=DHb) if LT is not None else _matvec(L, MKV_m)
                 if all_ident:
                     D_hat += Q
                 else:
@@ -365,8 +380,15 @@ class StackedLoop:
             else:
                 diff, d2 = find(pts)
             A, dmin = None, inf
-            if d2.size:
-                d2min = float(min_reduce(d2))
+            if has_pairs or (has_pairs is None and d2.size):
+                if few_pairs:  # min on floats; NaN if any is NaN, as np.minimum
+                    d2l = d2.tolist()
+                    d2min = min(d2l)
+                    d2s = sum(d2l)
+                    if d2s != d2s:
+                        d2min = math.nan
+                else:
+                    d2min = float(min_reduce(d2))
                 if d2min < R2:
                     dmin = msqrt(d2min)
                     if d2min <= r2c:  # as FleetSystem.avoidance_gradients: clamp just outside r
@@ -394,13 +416,28 @@ class StackedLoop:
                 else:
                     f = A.copy() if A is not None else np.zeros_like(pts)
                     f[tracked] += F
-                Fq = _vecmat(f, Jb)
+                Fq = _vecmat(f, Jb) if FQb is None else _vecmat(f, Jb, out=FQb)
                 if not one_point:
                     Fq = (Fq.reshape(N, per_agent, n).sum(axis=1) if per_agent is not None
                           else np.add.reduceat(Fq, tracked, axis=0))
             add(Fq, D_hat, out=Fq)  # J^T[...] + d̂ (Fq is a fresh array)
             # --- control law (14): τ = −(b + ρ/max(||q̇||, ε)) q̇ − (J^T[...] + d̂) (+ g)
-            if robust:  # the robust term ρ q̇/max(||q̇||, ε) is 0 where q̇ = 0
+            if robust and small:  # as below, agent by agent on floats
+                _vecdot(V, V, out=N2)
+                n2s = zip(rho_l, N2.tolist(), strict=True)
+                if eps > 0.0:
+                    NRc0[:] = [neg_b - (r / max(msqrt(x), eps) if x > 0.0 else 0.0) for r, x in n2s]
+                else:
+                    NRc0[:] = [neg_b - (r / msqrt(x) if x > 0.0 else 0.0) for r, x in n2s]
+                multiply(V, NRc, TAU)
+            elif robust and eps > 0.0:  # as below; rows with q̇ = 0 are 0 whatever the coefficient
+                _vecdot(V, V, out=N2)
+                sqrt(N2c, out=NRc)
+                maximum(NRc, eps, out=NRc)
+                divide(rho_c, NRc, out=NRc)
+                subtract(neg_b, NRc, out=NRc)
+                multiply(V, NRc, out=TAU)
+            elif robust:  # the robust term ρ q̇/max(||q̇||, ε) is 0 where q̇ = 0
                 n2 = _vecdot(V, V, out=N2)
                 norm = sqrt(n2)
                 if eps > 0.0:
@@ -422,11 +459,11 @@ class StackedLoop:
             if t == last_d[0]:
                 D = last_d[1]
             elif sines is not None:  # a sin(ω t + φ), as DisturbanceBank computes it
-                D = sines[0] * t
-                D += sines[1]
-                np.sin(D, out=D)
-                D *= sines[2]
-                D = D.reshape(N, n)
+                multiply(sines[0], t, out=DDb)
+                add(DDb, sines[1], out=DDb)
+                sin(DDb, out=DDb)
+                multiply(DDb, sines[2], out=DDb)
+                D = DD2
                 last_d[0], last_d[1] = t, D
             else:
                 D = disturbance(t)
@@ -446,7 +483,7 @@ class StackedLoop:
                     W[k] = TAU[i] - NLE[i]
                 W += D_hat
                 if not K_zero:
-                    W += MKV[:, n:]
+                    W += MKV_k
                 if negLT is not None:
                     matmul(W, negLT, out=DR)
                 else:
