@@ -58,27 +58,27 @@ class FleetController:
     def reset(self, q: Sequence[np.ndarray], v: Sequence[np.ndarray], t: float = 0.0) -> None:
         """Start from measured q, q̇ with d̂ = each agent's ``d_hat0`` (default 0)."""
         qs, vs = self._check(q, v)
-        self._delta = []
-        for i, a in enumerate(self.system.agents):
-            self._delta.append(np.array(a.d_hat0) - self.system._p(a, qs[i], vs[i]))
+        ps, _ = self._p_terms(qs, vs)
+        self._delta = [np.array(a.d_hat0) - ps[i] for i, a in enumerate(self.system.agents)]
         self._last = None
-        self._meas = (qs, vs)
+        self._meas = (qs, vs, ps)
 
     def __call__(self, t: float, q: Sequence[np.ndarray], v: Sequence[np.ndarray]) -> list[np.ndarray]:
         """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,))."""
         if self._delta is None:
             raise FleetError("call controller.reset(q, v) before the first tick")
         qs, vs = self._check(q, v)
+        ps, terms = self._p_terms(qs, vs)
         if self._last is not None:
-            t_prev, q_prev, v_prev, tau_prev = self._last
+            t_prev, q_prev, v_prev, tau_prev, p_prev, terms_prev = self._last
             h = float(t) - t_prev
             if h < 0:
                 raise FleetError(f"control ticks must not go back in time (t = {t} after {t_prev})")
             if h > 0:
-                self._advance(h, q_prev, v_prev, tau_prev, qs, vs)
-        taus = self.torques(qs, vs)
-        self._last = (float(t), qs, vs, [tau.copy() for tau in taus])
-        self._meas = (qs, vs)
+                self._advance(h, q_prev, v_prev, tau_prev, p_prev, terms_prev, ps)
+        taus = self._torques(qs, vs, ps)
+        self._last = (float(t), qs, vs, [tau.copy() for tau in taus], ps, terms)
+        self._meas = (qs, vs, ps)
         return [tau.copy() for tau in taus]
 
     @property
@@ -86,46 +86,55 @@ class FleetController:
         """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last tick's measurement."""
         if self._delta is None:
             raise FleetError("call controller.reset(q, v) first")
-        return self._current_estimates(*self._meas)
-
-    # --------------------------------------------------------------- internals
-
-    def _current_estimates(self, qs, vs) -> list[np.ndarray]:
-        return [
-            self._delta[i] + self.system._p(a, qs[i], vs[i]) for i, a in enumerate(self.system.agents)
-        ]
+        ps = self._meas[2]
+        return [self._delta[i] + ps[i] for i in range(self.system.N)]
 
     def torques(self, qs, vs) -> list[np.ndarray]:
         """The control law at (q, q̇) with the current estimates (no observer update)."""
+        return self._torques(qs, vs, self._p_terms(qs, vs)[0])
+
+    # --------------------------------------------------------------- internals
+    def _p_terms(self, qs, vs):
+        """Per agent p_i(q, q̇) and, for the advanced observer, (M, ∂(Mq̇)/∂q, Mq̇) from the
+        one RNEA-derivatives call that p needs (reused by the next tick's observer update)."""
+        ps, terms = [], []
+        for i, a in enumerate(self.system.agents):
+            if isinstance(a.observer, AdvancedObserver):
+                mt = a.robot._mass_terms(qs[i], vs[i])
+                ps.append(a.observer.p(qs[i], vs[i], mt[2]))
+                terms.append(mt)
+            else:
+                ps.append(a.observer.p(qs[i], vs[i], None))
+                terms.append(None)
+        return ps, terms
+
+    def _torques(self, qs, vs, ps) -> list[np.ndarray]:
         sysm = self.system
         points, jacs = sysm.kinematics(qs)
-        d_hats = self._current_estimates(qs, vs)
+        d_hats = [self._delta[i] + ps[i] for i in range(sysm.N)]
         taus, _ = sysm.torques(qs, vs, d_hats, points, jacs)
         return taus
 
-    def _advance(self, h: float, qs, vs, taus, qs_new=None, vs_new=None) -> None:
+    def _advance(self, h: float, qs, vs, taus, p0s, terms, p1s) -> None:
         """Integrate every observer over [t, t + h] with (q, q̇, τ) held.
 
-        ``qs_new``, ``vs_new``: the measurement at t + h (default: the held one),
-        whose change of p enters d̂ (see the module docstring).
+        ``p0s``/``terms``: p and the mass terms at the held measurement (from its tick);
+        ``p1s``: p at the measurement at t + h, whose change enters d̂ (module docstring).
         """
-        qs_new = qs if qs_new is None else qs_new
-        vs_new = vs if vs_new is None else vs_new
         for i, a in enumerate(self.system.agents):
             obs, rb = a.observer, a.robot
             q, v, tau = qs[i], vs[i], taus[i]
             if isinstance(obs, SimpleObserver):
                 Minv = np.linalg.inv(rb.mass_matrix(q))
                 A = obs.s * Minv
-                u = obs.s * Minv @ (rb.nonlinear_effects(q, v) - tau - obs.p(q, v))
+                u = obs.s * Minv @ (rb.nonlinear_effects(q, v) - tau - p0s[i])
             elif isinstance(obs, AdvancedObserver):
-                M, K, Mv = rb._mass_terms(q, v)
+                M, K, Mv = terms[i]
                 A = np.array(obs.L)
                 u = obs.delta_rate(q, v, np.zeros(a.nv), tau, rb._nle(q, v), Mv, K)
             else:
                 continue
-            p0 = self.system._p(a, q, v)
-            p1 = self.system._p(a, qs_new[i], vs_new[i])
+            p0, p1 = p0s[i], p1s[i]
             w = u + A @ p0 + (p1 - p0) / h
             self._delta[i] = _linear_flow(A, w, self._delta[i] + p0, h) - p1
 
