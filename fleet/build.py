@@ -51,16 +51,10 @@ def _robot(sc: Scenario, i: int, a) -> Robot:
     key = f"agents[{i}]"
     base = _placement(sc, f"{key}.base", a.base)
     try:
-        robot = Robot.load(a.robot, base=base, locked_joints=a.locked_joints)
+        return Robot.load(a.robot, base=base, locked_joints=a.locked_joints, armature=a.armature)
     except RobotError as exc:
-        raise sc.error(f"{key}.robot", str(exc)) from None
-    if a.armature is not None:
-        arm = _vec(sc, f"{key}.armature", a.armature, robot.nv, "armature")
-        try:
-            robot = Robot.load(a.robot, base=base, locked_joints=a.locked_joints, armature=arm)
-        except (RobotError, TypeError) as exc:
-            raise sc.error(f"{key}.armature", str(exc)) from None
-    return robot
+        bad = "armature" if "armature" in str(exc) else "robot"
+        raise sc.error(f"{key}.{bad}", str(exc)) from None
 
 
 def _disturbance(sc: Scenario, key: str, terms, nv: int) -> dist.Disturbance:
