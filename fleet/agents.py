@@ -6,15 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import readonly
 from .disturbances import Disturbance
 from .observers import Observer
 from .robot import Robot
-
-
-def _readonly(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,7 +46,7 @@ class Agent:
 
     def __post_init__(self) -> None:
         for key in ("q0", "v0", "offset", "d_hat0"):
-            object.__setattr__(self, key, _readonly(getattr(self, key)))
+            object.__setattr__(self, key, readonly(getattr(self, key)))
 
     @property
     def nq(self) -> int:

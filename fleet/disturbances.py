@@ -26,15 +26,11 @@ from functools import lru_cache
 
 import numpy as np
 
+from .arrays import readonly
 from .errors import ScenarioError
 
 #: Pulse values are generated in blocks of this many intervals.
 PULSE_BLOCK = 256
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 def _check_dim(dim, what: str) -> int:
@@ -63,7 +59,7 @@ def _vector(value, what: str, dim: int | None = None) -> np.ndarray:
         raise ScenarioError(f"{what} must be {want}, got {value!r}")
     if not np.all(np.isfinite(a)):
         raise ScenarioError(f"{what} must be finite numbers, got {a.tolist()!r}")
-    return _readonly(a)
+    return readonly(a, copy=False)
 
 
 class Disturbance(ABC):
@@ -232,7 +228,7 @@ def _generate_block(seed: int, dim: int, low: np.ndarray, high: np.ndarray, b: i
 @lru_cache(maxsize=1024)  # <= 1024 * PULSE_BLOCK * dim * 8 bytes (2 MB per dim)
 def _cached_block(seed: int, dim: int, low: bytes, high: bytes, b: int) -> np.ndarray:
     lo, hi = np.frombuffer(low), np.frombuffer(high)
-    return _readonly(_generate_block(seed, dim, lo, hi, b))
+    return readonly(_generate_block(seed, dim, lo, hi, b), copy=False)
 
 
 @dataclass(frozen=True, eq=False)

@@ -25,14 +25,10 @@ import numpy as np
 from scipy.sparse import coo_array
 from scipy.sparse.csgraph import connected_components
 
+from .arrays import readonly
 from .errors import GraphError
 
 TOPOLOGIES = ("path", "ring", "star", "complete")
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 def _topology_edges(n: int, topology: str) -> list[tuple[int, int]]:
@@ -159,7 +155,7 @@ class CommunicationGraph:
         if self.edges:
             i, j = np.array(self.edges).T
             a[i, j] = a[j, i] = 1.0
-        return _readonly(a)
+        return readonly(a, copy=False)
 
     def adjacency(self) -> np.ndarray:
         """Adjacency matrix A, shape (N, N), 0/1, symmetric, zero diagonal (read-only)."""
@@ -168,7 +164,7 @@ class CommunicationGraph:
     @cached_property
     def _laplacian(self) -> np.ndarray:
         a = self._adjacency
-        return _readonly(np.diag(a.sum(axis=1)) - a)
+        return readonly(np.diag(a.sum(axis=1)) - a, copy=False)
 
     def laplacian(self) -> np.ndarray:
         """Graph Laplacian :math:`\\mathcal L = D - A`, shape (N, N) (read-only).

@@ -37,13 +37,8 @@ import numpy as np
 import scipy.integrate
 import scipy.linalg
 
+from .arrays import readonly
 from .errors import FleetError
-
-
-def _readonly(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 def decay_integral(L: np.ndarray) -> float:
@@ -151,7 +146,7 @@ class AdvancedObserver:
             raise FleetError(f"advanced observer L must be a finite square matrix, got shape {L.shape}")
         if self.r_design not in ("identity", "zero"):
             raise FleetError(f"advanced observer r must be 'identity' or 'zero', got {self.r_design!r}")
-        object.__setattr__(self, "L", _readonly(L))
+        object.__setattr__(self, "L", readonly(L))
         object.__setattr__(self, "c", decay_integral(L))
 
     @property

@@ -7,16 +7,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from .arrays import readonly
 from .errors import RobotError
 
 #: Largest |R^T R - I| accepted for a base rotation; smaller errors are projected away.
 ROTATION_TOLERANCE = 1e-6
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 def _floats(value, what: str) -> np.ndarray:
@@ -67,8 +62,8 @@ class Placement:
             )
         if err > 1e-12:
             r = _nearest_rotation(r)
-        object.__setattr__(self, "position", _readonly(p))
-        object.__setattr__(self, "rotation", _readonly(r))
+        object.__setattr__(self, "position", readonly(p))
+        object.__setattr__(self, "rotation", readonly(r))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Placement):

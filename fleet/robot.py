@@ -29,6 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import catalog
+from .arrays import readonly
 from .errors import RobotError
 from .placement import IDENTITY, Placement
 
@@ -44,12 +45,6 @@ END_EFFECTOR_CANDIDATES = (
     "ee_link",
     "end_effector",
 )
-
-
-def _readonly(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 def _movable_joint_names(model: pin.Model) -> tuple[str, ...]:
@@ -262,27 +257,27 @@ class Robot:
     @property
     def armature(self) -> np.ndarray:
         """Reflected rotor inertia on the diagonal of M [kg m^2 or kg], shape (nv,), a copy."""
-        return _readonly(self._model.armature)
+        return readonly(self._model.armature)
 
     @property
     def effort_limit(self) -> np.ndarray:
         """URDF torque limits [N m or N], shape (nv,); 0 or inf means unlimited."""
-        return _readonly(self._model.effortLimit)
+        return readonly(self._model.effortLimit)
 
     @property
     def velocity_limit(self) -> np.ndarray:
         """URDF velocity limits [rad/s or m/s], shape (nv,)."""
-        return _readonly(self._model.velocityLimit)
+        return readonly(self._model.velocityLimit)
 
     @property
     def lower_position_limit(self) -> np.ndarray:
         """URDF lower joint limits, shape (nq,)."""
-        return _readonly(self._model.lowerPositionLimit)
+        return readonly(self._model.lowerPositionLimit)
 
     @property
     def upper_position_limit(self) -> np.ndarray:
         """URDF upper joint limits, shape (nq,)."""
-        return _readonly(self._model.upperPositionLimit)
+        return readonly(self._model.upperPositionLimit)
 
     @property
     def has_nq_ne_nv(self) -> bool:
