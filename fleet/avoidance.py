@@ -423,6 +423,23 @@ class PairSearch:
         self._ref = pts.copy()
         self.rebuilds += 1
 
+    def pairs(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The candidate pairs ``(I, J)`` (K,) each for ``points`` (P, m): every pair within R, maybe more.
+
+        Brute force: every allowed pair, always the same arrays. Verlet list:
+        rebuilt first when some point has moved more than half the skin.
+        """
+        if self.method != "brute":
+            ref = self._ref
+            if ref is None or ref.shape != points.shape:
+                self._rebuild(points)
+            else:
+                moved = points - ref
+                half = 0.5 * self.skin
+                if float(np.maximum.reduce(_sqnorm(moved))) > half * half:
+                    self._rebuild(points)
+        return self._I, self._J
+
     def find(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Differences ``p_I - p_J`` (K, m) and squared distances (K,) of the candidate pairs.
 
@@ -432,15 +449,8 @@ class PairSearch:
         if self.method == "brute":
             diff = self.incidence @ points
         else:
-            ref = self._ref
-            if ref is None or ref.shape != points.shape:
-                self._rebuild(points)
-            else:
-                moved = points - ref
-                half = 0.5 * self.skin
-                if float(np.maximum.reduce(_sqnorm(moved))) > half * half:
-                    self._rebuild(points)
-            diff = points[self._I] - points[self._J]
+            i, j = self.pairs(points)
+            diff = points[i] - points[j]
         return diff, _sqnorm(diff)
 
     def scatter(self, f: np.ndarray) -> np.ndarray:

@@ -185,6 +185,10 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         )
     if sim.record_dt < sim.dt:
         raise sc.error("simulation.record_dt", f"record_dt = {sim.record_dt} must be >= dt = {sim.dt}")
+    if sim.record_dt > sim.duration:
+        raise sc.error(
+            "simulation.record_dt", f"record_dt = {sim.record_dt} is longer than the duration {sim.duration}"
+        )
     ratio = sim.record_dt / sim.dt
     if abs(ratio - round(ratio)) > 1e-6 * ratio:
         raise sc.error(

@@ -48,43 +48,17 @@ import math
 import numpy as np
 import scipy.sparse
 
+from . import kernels
 from .avoidance import PairSearch
 from .disturbances import DisturbanceBank
 from .observers import AdvancedObserver, SimpleObserver
 from .robot import _AbaBatch
 
-#: From this many agents the formation gradient uses a sparse Laplacian.
-SPARSE_LAPLACIAN_MIN_AGENTS = 64
-
-#: Up to this many agents some per-agent scalars are computed on Python floats.
-SMALL_FLEET = 8
-
 #: Evaluate the plant of gravity-compensated fleets on the zero-gravity model
 #: (see :meth:`StackedLoop._jobs`); False computes g(q) in every evaluation.
 CANCEL_GRAVITY = True
 
-# Stacked products over the leading axis; numpy >= 2.2 has them as (faster) gufuncs.
-if hasattr(np, "matvec"):
-    _matvec = np.matvec
-else:  # pragma: no cover - numpy < 2.2
-
-    def _matvec(A, x, out=None):
-        r = np.matmul(A, x[..., None])[..., 0]
-        if out is None:
-            return r
-        out[...] = r
-        return out
-
-
-_vecmat = getattr(np, "vecmat", None) or (lambda x, A: np.matmul(x[..., None, :], A)[..., 0, :])
 _vecdot = getattr(np, "vecdot", None) or (lambda a, b: np.einsum("...i,...i->...", a, b))
-
-
-def _rows(index: np.ndarray, N: int):
-    """``slice(None)`` when ``index`` is every row in order (views, no copies), else the index."""
-    if len(index) == N:
-        return slice(None)
-    return index
 
 
 class StackedLoop:
@@ -155,9 +129,10 @@ class StackedLoop:
         self.ACC, self.DR = np.zeros((N, n)), np.zeros((N, n))
 
     def _buffers(self, N: int, n: int, P: int) -> None:
-        self.TAU = np.zeros((N, n))  # τ
-        self.TD = np.zeros((N, n))  # τ + d: the plant's ABA input
-        self.TS = np.zeros((N, n))  # τ + d̂: the simple observer's ABA input
+        self.OUT = np.zeros((5, N, n))  # what kernels.control writes: d̂, τ, τ + d, τ + d̂, work
+        self.TAU = self.OUT[1]  # τ
+        self.TD = self.OUT[2]  # τ + d: the plant's ABA input
+        self.TS = self.OUT[3]  # τ + d̂: the simple observer's ABA input
         self.ACC2 = np.zeros((N, n))
         self.HELD = np.zeros((N, n))  # torques held by a sampled-data controller
         self.MK = np.zeros((N, 2 * n, n))  # [M; ∂(M q̇)/∂q] stacked: one product gives M q̇ and K q̇
@@ -170,45 +145,40 @@ class StackedLoop:
         self.Jb = self.J6[:, :3]  # the linear parts
 
     def _observers(self, agents) -> None:
-        N = self.N
-        kinds = np.array([type(a.observer).__name__ for a in agents])
-        self._simple = _rows(np.flatnonzero(kinds == "SimpleObserver"), N)
-        self._adv = _rows(np.flatnonzero(kinds == "AdvancedObserver"), N)
-        self._none = _rows(np.flatnonzero((kinds != "SimpleObserver") & (kinds != "AdvancedObserver")), N)
-        n_simple, n_adv = int(np.sum(kinds == "SimpleObserver")), int(np.sum(kinds == "AdvancedObserver"))
-        self.has = {"simple": n_simple > 0, "advanced": n_adv > 0, "none": n_simple + n_adv < N}
-        self._kind = "simple" if n_simple == N else "advanced" if n_adv == N else "mixed"
-        self._s = np.array([[a.observer.s if isinstance(a.observer, SimpleObserver) else 0.0] for a in agents])
-        self._neg_s = -self._s
-        adv = [i for i, a in enumerate(agents) if isinstance(a.observer, AdvancedObserver)]
-        Ls = np.zeros((N, self.n, self.n))
-        for i in adv:
-            k = agents[i].nv
-            Ls[i, :k, :k] = agents[i].observer.L
-        self._L = Ls
-        same = adv and all(agents[i].nv == self.n and np.array_equal(Ls[i], Ls[adv[0]]) for i in adv)
-        self._LT = Ls[adv[0]].T.copy() if same else None  # one L for every advanced agent
-        self._negLT = None if self._LT is None else -self._LT
-        ident = np.array([isinstance(a.observer, AdvancedObserver) and a.observer.uses_identity_r for a in agents])
-        self._ident = ident[:, None].astype(float)  # 1 where r(q) = q
-        self._all_ident = bool(ident[adv].all()) if adv else False
+        """What the kernels read of the observers (:mod:`fleet.kernels`): kinds, gains, (s, ι) per agent."""
+        N, n = self.N, self.n
+        simple = [isinstance(a.observer, SimpleObserver) for a in agents]
+        adv = [isinstance(a.observer, AdvancedObserver) for a in agents]
+        self.has = {"simple": any(simple), "advanced": any(adv)}
+        codes = [kernels.SIMPLE if si else kernels.ADVANCED if ai else kernels.NONE
+                 for si, ai in zip(simple, adv, strict=True)]
+        self._kind_code = np.array(codes, dtype=np.int64)
+        self._L = np.zeros((N, n, n))
+        self._coef = np.zeros((3, N))  # s_i, ι_i (1 where r(q) = q), ρ_i (set by _control)
         # Robots with nq ≠ nv whose (cos, sin) pairs are not normalised get slightly
         # different dynamics from different Pinocchio algorithms: their C q̇ + g and M q̇
-        # are then Pinocchio's own, not the plant's ABA and M @ q̇ (rows within the advanced ones).
-        own = [k for k, i in enumerate(adv) if agents[i].nq != agents[i].nv]
-        self._nle_rows = (np.array(own), np.array([adv[k] for k in own])) if own else None
+        # are then Pinocchio's own, not the plant's ABA and M @ q̇.
+        self._own = np.zeros(N, dtype=np.int64)
+        for i, a in enumerate(agents):
+            if simple[i]:
+                self._coef[0, i] = a.observer.s
+            elif adv[i]:
+                self._L[i, : a.nv, : a.nv] = a.observer.L
+                self._coef[1, i] = 1.0 if a.observer.uses_identity_r else 0.0
+                self._own[i] = a.nq != a.nv
 
     def _control(self, s, agents) -> None:
         N = self.N
         self._neg_b = -s.b
         self._eps = s.eps
         self._rho = np.array([float(a.robust_gain) for a in agents])
+        self._coef[2] = self._rho
         self._robust = bool(np.any(self._rho != 0.0))
         lap = s.laplacian + np.eye(N)[0][:, None] * np.eye(N)[0][None, :]
         Lk = s.gains.k * lap
         self._C0 = s.gains.k * (s.laplacian @ s.offsets)
         self._C0[0] += s.gains.k * s.target
-        self._Lk = scipy.sparse.csr_array(Lk) if N >= SPARSE_LAPLACIAN_MIN_AGENTS else Lk
+        self._Lk = scipy.sparse.csr_array(Lk)  # k 𝓛' in CSR form, as kernels.control reads it
         self._tracked = s.point_index[:-1]
         P = len(s.point_owner)
         self._one_point = P == N
@@ -260,9 +230,6 @@ class StackedLoop:
             if needs_g[i]:
                 self._gravity_jobs.append(rb._gravity_job(qs[i], self.G[i, :k]))
             self._crba.append(rb._crba_job(qs[i], self.M[i, :k, :k]))
-        self._K_zero = all(
-            a.robot._constant_mass() for a in agents if isinstance(a.observer, AdvancedObserver)
-        )  # K q̇ = 0 for every advanced observer
         simple = [isinstance(a.observer, SimpleObserver) for a in agents]
         self._post = self._aba_jobs(agents, qs, vs, self.TD, self.ACC, [True] * self.N, self._cancel)
         self._post2 = self._aba_jobs(agents, qs, vs, self.TS, self.ACC2, simple, self._cancel)
@@ -293,53 +260,39 @@ class StackedLoop:
 
     # ------------------------------------------------------------ evaluation
     def _build_rates(self):
-        """:meth:`rates` as one closure over the buffers (the hot path: locals, no lookups)."""
+        """:meth:`rates` as one closure over the buffers: Pinocchio calls, and the kernels of :mod:`fleet.kernels`."""
         s = self.system
-        add, multiply, subtract, divide, sqrt = np.add, np.multiply, np.subtract, np.divide, np.sqrt
-        minimum, maximum, matmul, inf, msqrt = np.minimum, np.maximum, np.matmul, math.inf, math.sqrt
-        min_reduce, sin = np.minimum.reduce, np.sin
         y_buf, gather = self._y, self._gather if not self.uniform else None
         pre, post, post2 = tuple(self._pre), tuple(self._post), tuple(self._post2)
-        Q, V, DL, ACC, DR, TAU, TD, TS, ACC2 = (
-            self.Q, self.V, self.DL, self.ACC, self.DR, self.TAU, self.TD, self.TS, self.ACC2
-        )
-        MK, M, G, NLE, MV, Jb, K_zero = self.MK, self.M, self.G, self.NLE, self.MV, self.Jb, self._K_zero
+        Q, V, DL, ACC, DR, OUT = self.Q, self.V, self.DL, self.ACC, self.DR, self.OUT
+        DH, TAU, ACC2 = OUT[0], OUT[1], self.ACC2
+        MK, MV, NLE, G, J6 = self.MK, self.MV, self.NLE, self.G, self.J6
         pts = Q if s.joint_space else self.Pb
-        task, one_point, tracked, per_agent = not s.joint_space, self._one_point, self._tracked, self._per_agent
-        N, n = self.N, self.n
-        Lk, C0 = self._Lk, self._C0
-        find, scatter = self._pairs.find, self._pairs.scatter
-        inc = self._pairs.incidence  # brute force: diff = D @ points, forces = Dᵀ @ f
-        incT = None if inc is None else np.ascontiguousarray(inc.T)
+        N, P = self.N, len(s.point_owner)
+        m = pts.shape[1]
+        AV, FX = np.zeros((P, m)), np.zeros((N, m))
+        search = self._pairs
+        fixed = search.method == "brute"
+        # int64 copies once: the kernels are compiled for one array type
+        pi_fixed, pj_fixed = (np.array(a, dtype=np.int64) for a in search.pairs(pts)) if fixed else (None, None)
+        lk = self._Lk
+        lk_ptr, lk_idx, lk_val = (np.ascontiguousarray(lk.indptr, dtype=np.int64),
+                                  np.ascontiguousarray(lk.indices, dtype=np.int64), np.ascontiguousarray(lk.data))
+        C0 = np.ascontiguousarray(self._C0, dtype=float)
+        tracked = np.ascontiguousarray(self._tracked, dtype=np.int64)
+        owner = np.ascontiguousarray(s.point_owner, dtype=np.int64)
+        kind, own, coef, L = self._kind_code, self._own, self._coef, self._L
+        par = np.array([self._R2, self._r2, self._r2c, self._c4k, self._neg_b, self._eps])
+        flags = np.array([self._robust, self._gravity, bool(self._limits), not s.joint_space], dtype=np.int64)
+        lim, saturated = self._lim, s.saturated
+        simple = self.has["simple"]
+        control, observer = kernels.control, kernels.observer
         sines = self._bank.sines() if self.uniform else None
         last_d = [math.nan, None]  # (t, d(t)): RK4 evaluates twice at t + h/2
-        R2, r2, r2c, c4k = self._R2, self._r2, self._r2c, self._c4k
-        neg_b, eps, rho, robust = self._neg_b, self._eps, self._rho, self._robust
-        gravity, limits, lim = self._gravity, self._limits, self._lim
+        multiply, add, sin = np.multiply, np.add, np.sin
+        DDb = np.zeros(N * self.n) if sines is not None else None
+        DD2 = None if DDb is None else DDb.reshape(N, self.n)
         disturbance = self._disturbance
-        kind, LT, negLT, L = self._kind, self._LT, self._negLT, self._L
-        all_ident, ident, s_col, neg_s = self._all_ident, self._ident, self._s, self._neg_s
-        nle_rows, none_rows = self._nle_rows, self._none if self.has["none"] else None
-        MKV, Wb = np.zeros((N, 2 * n)), np.zeros((N, n))
-        MKV_m, MKV_k = MKV[:, :n], MKV[:, n:]
-        DHb = np.zeros((N, n))  # d̂ (its values are copied by info before the next evaluation)
-        D2 = None if inc is None else np.zeros(inc.shape[0])
-        has_pairs = None if inc is None else inc.shape[0] > 0  # brute force: a fixed number of pairs
-        N2 = np.zeros(N)
-        N2c, NRc = N2[:, None], np.zeros((N, 1))  # ||q̇_i||², then the damping coefficient, as columns
-        rho_c = rho[:, None]
-        # few agents: the damping coefficients on Python floats (same IEEE operations, less call overhead)
-        small = N <= SMALL_FLEET
-        rho_l, NRc0 = rho.tolist(), NRc[:, 0]
-        few_pairs = inc is not None and inc.shape[0] <= SMALL_FLEET * (SMALL_FLEET - 1) // 2
-        FQb = np.zeros((N, n)) if task and one_point and hasattr(np, "vecmat") else None
-        DDb = np.zeros(N * n) if sines is not None else None
-        DD2 = None if DDb is None else DDb.reshape(N, n)
-        # every advanced agent with one constant M (all-prismatic robots of one model):
-        # L M q̇ = q̇ (L M)ᵀ, and M q̈ = q̈ Mᵀ (q̈ itself when M = I)
-        M0 = M[0].copy() if kind == "advanced" and K_zero and np.all(M == M[0]) and LT is not None else None
-        LMT = None if M0 is None else (M0.T @ LT)
-        M_eye = M0 is not None and np.array_equal(M0, np.eye(n))
         dy_buf, dy_v, y_v = self._dy, self._dy_v, self._y_v
         scatter_out = self._scatter_out if not self.uniform else None
         info = self._info
@@ -350,112 +303,7 @@ class StackedLoop:
                 gather()
             for job in pre:  # mass terms, frames (world), gravity
                 job()
-            X = pts if one_point else pts[tracked]
-            # --- d̂ = δ + p(q, q̇)
-            if kind == "advanced":
-                if LMT is not None:
-                    D_hat = V @ LMT
-                else:
-                    if K_zero:  # [M q̇; K q̇] into MKV
-                        _matvec(M, V, out=MKV_m)
-                    else:
-                        _matvec(MK, V, out=MKV)
-                    if nle_rows is not None:
-                        MKV[nle_rows[1], :n] = MV[nle_rows[1]]
-                    D_hat = matmul(MKV_m, LT, out=DHb) if LT is not None else _matvec(L, MKV_m)
-                if all_ident:
-                    D_hat += Q
-                else:
-                    D_hat += ident * Q
-                D_hat += DL
-            elif kind == "simple":
-                D_hat = s_col * V
-                D_hat += DL
-            else:
-                D_hat = self._estimates_mixed()
-            # --- avoidance: Σ_j ∂V_ij/∂x_i per point, closest pair within R
-            if inc is not None:
-                diff = inc @ pts
-                d2 = _vecdot(diff, diff, out=D2)
-            else:
-                diff, d2 = find(pts)
-            A, dmin = None, inf
-            if has_pairs or (has_pairs is None and d2.size):
-                if few_pairs:  # min on floats; NaN if any is NaN, as np.minimum
-                    d2l = d2.tolist()
-                    d2min = min(d2l)
-                    d2s = sum(d2l)
-                    if d2s != d2s:
-                        d2min = math.nan
-                else:
-                    d2min = float(min_reduce(d2))
-                if d2min < R2:
-                    dmin = msqrt(d2min)
-                    if d2min <= r2c:  # as FleetSystem.avoidance_gradients: clamp just outside r
-                        d2 = maximum(d2, r2c)  # so that the push stays repulsive
-                    q3 = d2 - r2
-                    c = d2 - R2
-                    c *= c4k  # κ 4 (R² − r²)(d² − R²)/(d² − r²)³, clipped to 0 beyond R
-                    d2 = q3 * q3
-                    d2 *= q3
-                    c /= d2
-                    minimum(c, 0.0, out=c)
-                    A = incT @ (c[:, None] * diff) if incT is not None else scatter(c[:, None] * diff)
-            # --- generalised forces J_iᵀ[formation gradient + avoidance gradients]
-            F = Lk @ X
-            F -= C0
-            if not task:
-                if A is not None:
-                    F += A
-                Fq = F
-            else:
-                if one_point:
-                    if A is not None:
-                        F += A
-                    f = F
-                else:
-                    f = A.copy() if A is not None else np.zeros_like(pts)
-                    f[tracked] += F
-                Fq = _vecmat(f, Jb) if FQb is None else _vecmat(f, Jb, out=FQb)
-                if not one_point:
-                    Fq = (Fq.reshape(N, per_agent, n).sum(axis=1) if per_agent is not None
-                          else np.add.reduceat(Fq, tracked, axis=0))
-            add(Fq, D_hat, out=Fq)  # J^T[...] + d̂ (Fq is a fresh array)
-            # --- control law (14): τ = −(b + ρ/max(||q̇||, ε)) q̇ − (J^T[...] + d̂) (+ g)
-            if robust and small:  # as below, agent by agent on floats
-                _vecdot(V, V, out=N2)
-                n2s = zip(rho_l, N2.tolist(), strict=True)
-                if eps > 0.0:
-                    NRc0[:] = [neg_b - (r / max(msqrt(x), eps) if x > 0.0 else 0.0) for r, x in n2s]
-                else:
-                    NRc0[:] = [neg_b - (r / msqrt(x) if x > 0.0 else 0.0) for r, x in n2s]
-                multiply(V, NRc, TAU)
-            elif robust and eps > 0.0:  # as below; rows with q̇ = 0 are 0 whatever the coefficient
-                _vecdot(V, V, out=N2)
-                sqrt(N2c, out=NRc)
-                maximum(NRc, eps, out=NRc)
-                divide(rho_c, NRc, out=NRc)
-                subtract(neg_b, NRc, out=NRc)
-                multiply(V, NRc, out=TAU)
-            elif robust:  # the robust term ρ q̇/max(||q̇||, ε) is 0 where q̇ = 0
-                n2 = _vecdot(V, V, out=N2)
-                norm = sqrt(n2)
-                if eps > 0.0:
-                    maximum(norm, eps, out=norm)
-                norm = divide(rho, norm, out=np.zeros(N), where=n2 > 0.0)
-                subtract(neg_b, norm, out=norm)
-                multiply(V, norm[:, None], out=TAU)
-            else:
-                multiply(V, neg_b, out=TAU)
-            subtract(TAU, Fq, out=TAU)
-            if gravity:
-                add(TAU, G, out=TAU)
-            if limits:
-                over = (np.abs(TAU) > lim).any(axis=1)
-                if over.any():
-                    s.saturated += over
-                    np.clip(TAU, -lim, lim, out=TAU)
-            # --- the plant: q̈ = aba(q, q̇, τ + d)
+            pi, pj = (pi_fixed, pj_fixed) if fixed else search.pairs(pts)
             if t == last_d[0]:
                 D = last_d[1]
             elif sines is not None:  # a sin(ω t + φ), as DisturbanceBank computes it
@@ -468,39 +316,14 @@ class StackedLoop:
             else:
                 D = disturbance(t)
                 last_d[0], last_d[1] = t, D
-            add(TAU, D, out=TD)
-            for job in post:
+            dmin = control(V, Q, DL, MK, MV, kind, own, coef, L, pts, pi, pj, par, flags, tracked, lk_ptr, lk_idx,
+                           lk_val, C0, owner, J6, G, lim, saturated, D, OUT, AV, FX)
+            for job in post:  # the plant: q̈ = aba(q, q̇, τ + d)
                 job()
-            # --- observers: δ̇
-            if kind == "advanced":  # W = M q̈ − d (= τ − (C q̇ + g)) + d̂ + K q̇
-                if M_eye:
-                    W = subtract(ACC, D, out=Wb)
-                else:
-                    W = _matvec(M, ACC, out=Wb) if M0 is None else ACC @ M0.T
-                    W -= D
-                if nle_rows is not None:
-                    k, i = nle_rows
-                    W[k] = TAU[i] - NLE[i]
-                W += D_hat
-                if not K_zero:
-                    W += MKV_k
-                if negLT is not None:
-                    matmul(W, negLT, out=DR)
-                else:
-                    subtract(0.0, _matvec(L, W), out=DR)
-                if all_ident:
-                    subtract(DR, V, out=DR)
-                else:
-                    subtract(DR, ident * V, out=DR)
-            elif kind == "simple":
-                add(TAU, D_hat, out=TS)
+            if simple:  # aba(q, q̇, τ + d̂) of the simple observers
                 for job in post2:
                     job()
-                multiply(neg_s, ACC2, out=DR)
-            else:
-                self._observer_rates_mixed(D_hat, D)
-            if none_rows is not None and kind != "mixed":
-                DR[none_rows] = 0.0
+            observer(V, ACC, ACC2, MK, NLE, D, DH, TAU, kind, own, coef, L, DR)
             # --- ẏ = [q̇, q̈, δ̇]
             dy_v[...] = y_v
             if scatter_out is not None:
@@ -508,7 +331,7 @@ class StackedLoop:
             dy = dy_buf.copy()
             if not record:
                 return dy, dmin
-            return dy, dmin, info(pts, D, D_hat, TAU)
+            return dy, dmin, info(pts, D, DH, TAU)
 
         return rates
 
@@ -542,46 +365,6 @@ class StackedLoop:
             d = self._dext.take(self._dpad)
         self._d_time, self._d_last = t, d
         return d
-
-    def _estimates_mixed(self) -> np.ndarray:
-        """d̂ = δ + p(q, q̇) per agent, (N, n), for fleets with several kinds of observers."""
-        D_hat = self.DL.copy()
-        if self.has["simple"]:
-            sr = self._simple
-            D_hat[sr] += self._s[sr] * self.V[sr]
-        if self.has["advanced"]:
-            ar = self._adv
-            Mv = _matvec(self.M[ar], self.V[ar])
-            if self._nle_rows is not None:
-                Mv[self._nle_rows[0]] = self.MV[self._nle_rows[1]]
-            p = Mv @ self._LT if self._LT is not None else _matvec(self._L[ar], Mv)
-            p += self._ident[ar] * self.Q[ar]
-            D_hat[ar] += p
-        return D_hat
-
-    def _observer_rates_mixed(self, D_hat: np.ndarray, D: np.ndarray) -> None:
-        """δ̇ per agent into self.DR, for fleets with several kinds of observers."""
-        DR = self.DR
-        if self.has["simple"]:
-            sr = self._simple
-            np.add(self.TAU, D_hat, out=self.TS)
-            for job in self._post2:
-                job()
-            DR[sr] = self._neg_s[sr] * self.ACC2[sr]
-        if self.has["advanced"]:
-            ar = self._adv
-            W = _matvec(self.M[ar], self.ACC[ar])
-            W -= D[ar]
-            if self._nle_rows is not None:
-                k, i = self._nle_rows
-                W[k] = self.TAU[i] - self.NLE[i]
-            W += D_hat[ar]
-            W += _matvec(self.K[ar], self.V[ar])
-            rate = W @ self._negLT if self._negLT is not None else -_matvec(self._L[ar], W)
-            rate -= self._ident[ar] * self.V[ar]
-            DR[ar] = rate
-        if self.has["none"]:
-            DR[self._none] = 0.0
 
     def _output(self) -> np.ndarray:
         self._dy_v[...] = self._y_v

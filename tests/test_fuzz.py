@@ -285,7 +285,11 @@ def test_ctrl_c_during_fleet_run_saves_the_partial_run(tmp_path):
         "--set",
         "simulation.duration=200",
     ]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a shell's background job (e.g. a test run started with `&`) ignores SIGINT, and so would the child
+    def default_sigint():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and _cpu_seconds(p.pid) < 3.0:
         time.sleep(0.1)  # imports and building take about 1.5 s of CPU; then it simulates

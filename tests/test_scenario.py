@@ -198,6 +198,7 @@ def test_schema_errors_name_key_value_and_fix(raw, key, fragments):
             ["2 entries"],
         ),
         (lambda r: r["simulation"].update(dt=30.0), "simulation.dt", ["longer than the duration"]),
+        (lambda r: r["simulation"].update(record_dt=1e308), "simulation.record_dt", ["longer than the duration"]),
         (
             lambda r: r["disturbance"].append(
                 {"type": "pulses", "low": -1.0, "high": 1.0, "period": 0.7}
