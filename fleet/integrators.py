@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .kernels import axpy, rk4_finish, sie_update
+
 INTEGRATORS = ("rk4", "semi_implicit_euler", "scipy")
 EVALS_PER_STEP = {"rk4": 4, "semi_implicit_euler": 1}
 
@@ -20,6 +22,11 @@ EVALS_PER_STEP = {"rk4": 4, "semi_implicit_euler": 1}
 def rk4_step(system, t: float, y: np.ndarray, h: float, k1: np.ndarray) -> np.ndarray:
     """One RK4 step from (t, y) given ``k1 = ẏ(t, y)``."""
     rates, advance, half = getattr(system, "_fast", None) or system.rates, system.advance, 0.5 * h
+    if getattr(system, "euclidean", False):  # the same operations, compiled (fleet.kernels)
+        k2 = rates(t + half, axpy(y, k1, half))[0]
+        k3 = rates(t + half, axpy(y, k2, half))[0]
+        k4 = rates(t + h, axpy(y, k3, h))[0]
+        return rk4_finish(y, k1, k2, k3, k4, h)
     k2 = rates(t + half, advance(y, k1, half))[0]
     k3 = rates(t + half, advance(y, k2, half))[0]
     k4 = rates(t + h, advance(y, k3, h))[0]
@@ -35,11 +42,8 @@ def rk4_step(system, t: float, y: np.ndarray, h: float, k1: np.ndarray) -> np.nd
 def semi_implicit_euler_step(system, t: float, y: np.ndarray, h: float, k1: np.ndarray) -> np.ndarray:
     """One semi-implicit (symplectic) Euler step from (t, y) given ``k1 = ẏ(t, y)``."""
     nv = system.nv_total
-    if getattr(system, "euclidean", False):  # y + h k1, then q moves with the new velocity
-        out = k1 * h
-        out += y
-        out[:nv] += (h * h) * k1[nv : 2 * nv]  # q + h q̇ + h² q̈ = q + h (q̇ + h q̈)
-        return out
+    if getattr(system, "euclidean", False):  # y + h k1, then q + h q̇ + h² q̈ = q + h (q̇ + h q̈)
+        return sie_update(y, k1, h, nv)
     dy = k1.copy()
     v = dy[:nv]  # the position moves with the *new* velocity: q̇ + h q̈
     np.multiply(k1[nv : 2 * nv], h, out=v)

@@ -52,12 +52,14 @@ import math
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 #: Observer kinds of :func:`control` and :func:`observer` (the ``kind`` array).
 NONE, SIMPLE, ADVANCED = 0, 1, 2
 
-#: ``flags`` of :func:`control`: robust term, add g(q) to τ, torque limits, task space.
-ROBUST, GRAVITY, LIMITS, TASK = 0, 1, 2, 3
+#: ``flags`` of :func:`control`: robust term, add g(q) to τ, torque limits, task space, d(t) from sines.
+ROBUST, GRAVITY, LIMITS, TASK, SINES = 0, 1, 2, 3, 4
 
 #: ``par`` of :func:`control`: R², r², the clamp r²(1 + 1e-9), κ 4 (R² − r²), −b, ε.
 R2, r2, R2C, C4K, NEG_B, EPS = 0, 1, 2, 3, 4, 5
@@ -68,7 +70,7 @@ _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False
 @_jit
 def control(
     V, Q, DL, MK, MV, kind, own, coef, L, pts, pi, pj, par, flags, tracked, lk_ptr, lk_idx, lk_val, C0, owner,
-    J6, G, lim, saturated, D, out, AV, FX,
+    J6, G, lim, saturated, t, SN, D, out, AV, FX,
 ):  # pragma: no cover - compiled (covered through StackedLoop, against the per-agent evaluation)
     """d̂, τ, τ + d and τ + d̂ of every agent; returns the closest distance of a pair within R (inf if none).
 
@@ -88,7 +90,8 @@ def control(
         J6: world-aligned point Jacobians (linear rows first), (P, 6, n) (task space only).
         G: g(q), (N, n) (added to τ with ``flags[GRAVITY]``). lim: torque limits, (N, n).
         saturated: (N,) int64, incremented for every agent whose τ was clipped.
-        D: d(t), (N, n).
+        t: the time [s]. SN: (3, N, n) ω, φ, a of disturbances that are all sines.
+        D: d(t), (N, n); written first, a sin(ω t + φ), with ``flags[SINES]``.
         out: (5, N, n) written: d̂, τ, τ + d, τ + d̂, and a work row.
         AV: (P, m) work: avoidance forces. FX: (N, m) work: formation forces.
     """
@@ -96,6 +99,10 @@ def control(
     P, m = pts.shape
     DH, TAU, TD, TS, FQ = out[0], out[1], out[2], out[3], out[4]
     mv = np.empty(n)
+    if flags[SINES]:  # d(t) = a sin(ω t + φ), the operations of DisturbanceBank
+        for i in range(N):
+            for a in range(n):
+                D[i, a] = math.sin(SN[0, i, a] * t + SN[1, i, a]) * SN[2, i, a]
     # --- d̂ = δ + p(q, q̇)
     for i in range(N):
         k = kind[i]
@@ -242,3 +249,109 @@ def observer(V, ACC, ACC2, MK, NLE, D, DH, TAU, kind, own, coef, L, DR):  # prag
         else:
             for a in range(n):
                 DR[i, a] = 0.0
+
+
+@intrinsic
+def _pointer(typingctx, address):  # pragma: no cover - compiled
+    """The int64 ``address`` as a float64 pointer (for :func:`numba.carray`)."""
+    sig = types.CPointer(types.float64)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+
+    return sig, codegen
+
+
+@_jit
+def _view(table, v):  # pragma: no cover - compiled
+    """(flat buffer, row stride, column stride) of view ``v`` of a :func:`gather` table."""
+    return numba.carray(_pointer(table[v, 0]), (table[v, 5],)), table[v, 3], table[v, 4]
+
+
+@_jit
+def gather(table, agent_rows, point_rows, offsets, support, MK, Pb, J6):  # pragma: no cover - compiled
+    r"""Copy Pinocchio's results from its Data into the stacked buffers (see :mod:`fleet.pinviews`).
+
+    ``table`` (V, 6) int64 describes V 2-D float64 arrays in memory that
+    Pinocchio owns: address, rows, columns, row and column strides (in
+    elements) and extent. Per agent a of ``agent_rows`` (its row i), views
+    3a, 3a + 1, 3a + 2 are ∂(M q̇)/∂q (k, k), M (k, k) and the world-frame
+    joint Jacobians J (6, k); per point e of ``point_rows`` (its point index p
+    and agent slot a), views 3A + 2e and 3A + 2e + 1 are the rotation R (3, 3)
+    and translation t (3, 1) of its parent joint's placement. Writes
+    MK[i] = [M; K] (padded), and the world position and world-aligned Jacobian
+    of every point,
+
+    .. math::  p = R o + t, \quad J_p[:, c] = \begin{bmatrix} J_{\mathrm{lin}}[:, c]
+               + J_{\mathrm{ang}}[:, c] \times p \\ J_{\mathrm{ang}}[:, c] \end{bmatrix}
+               \ \text{(columns c supporting the joint, 0 elsewhere)},
+
+    with o = ``offsets[e]`` (3,) the point's offset in its joint and ``support[e]``
+    (n,) int64 the column mask.
+    """
+    n = MK.shape[2]
+    A = agent_rows.shape[0]
+    for a in range(A):
+        i = agent_rows[a]
+        K, k0, k1 = _view(table, 3 * a)
+        M, m0, m1 = _view(table, 3 * a + 1)
+        k = table[3 * a, 1]
+        for r in range(k):
+            for c in range(k):
+                MK[i, r, c] = M[r * m0 + c * m1]
+                MK[i, n + r, c] = K[r * k0 + c * k1]
+    for e in range(point_rows.shape[0]):
+        p, a = point_rows[e, 0], point_rows[e, 1]
+        Jw, j0, j1 = _view(table, 3 * a + 2)
+        R, r0, r1 = _view(table, 3 * A + 2 * e)
+        T, t0, _ = _view(table, 3 * A + 2 * e + 1)
+        o0, o1, o2 = offsets[e, 0], offsets[e, 1], offsets[e, 2]
+        for r in range(3):
+            Pb[p, r] = R[r * r0] * o0 + R[r * r0 + r1] * o1 + R[r * r0 + 2 * r1] * o2 + T[r * t0]
+        px, py, pz = Pb[p, 0], Pb[p, 1], Pb[p, 2]
+        for c in range(table[3 * a + 2, 2]):
+            if support[e, c]:
+                col = c * j1
+                wx, wy, wz = Jw[3 * j0 + col], Jw[4 * j0 + col], Jw[5 * j0 + col]
+                J6[p, 0, c] = Jw[col] + (wy * pz - wz * py)
+                J6[p, 1, c] = Jw[j0 + col] + (wz * px - wx * pz)
+                J6[p, 2, c] = Jw[2 * j0 + col] + (wx * py - wy * px)
+                J6[p, 3, c], J6[p, 4, c], J6[p, 5, c] = wx, wy, wz
+            else:
+                for r in range(6):
+                    J6[p, r, c] = 0.0
+
+
+# ------------------------------------------------------------- integrator updates
+# The Euclidean updates of fleet.integrators (every agent with nq = nv), with the
+# same floating-point operations as their numpy forms, in one call each.
+
+
+@_jit
+def axpy(y, k, h):  # pragma: no cover - compiled
+    """``y + h k`` as a new array (FleetSystem.advance of a Euclidean state: ``k * h + y``)."""
+    out = np.empty_like(y)
+    for i in range(y.shape[0]):
+        out[i] = k[i] * h + y[i]
+    return out
+
+
+@_jit
+def rk4_finish(y, k1, k2, k3, k4, h):  # pragma: no cover - compiled
+    """``y + h (k1 + 2 (k2 + k3) + k4) / 6`` as a new array."""
+    out = np.empty_like(y)
+    for i in range(y.shape[0]):
+        out[i] = (((k2[i] + k3[i]) * 2.0 + k1[i]) + k4[i]) / 6.0 * h + y[i]
+    return out
+
+
+@_jit
+def sie_update(y, k1, h, nv):  # pragma: no cover - compiled
+    """Semi-implicit Euler on y = [q, q̇, δ]: ``y + h k1``, then q += h² q̈ (q moves with the new q̇)."""
+    out = np.empty_like(y)
+    for i in range(y.shape[0]):
+        out[i] = k1[i] * h + y[i]
+    hh = h * h
+    for i in range(nv):
+        out[i] += hh * k1[nv + i]
+    return out

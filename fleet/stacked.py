@@ -52,6 +52,7 @@ from . import kernels
 from .avoidance import PairSearch
 from .disturbances import DisturbanceBank
 from .observers import AdvancedObserver, SimpleObserver
+from .pinviews import MassFrameViews
 from .robot import _AbaBatch
 
 #: Evaluate the plant of gravity-compensated fleets on the zero-gravity model
@@ -203,6 +204,7 @@ class StackedLoop:
         needs_g = [compensate and not a.robot._gravity_free() for a in agents]
         self._gravity = any(needs_g) and not self._cancel  # add G in the torques
         self._pre, self._points_only, self._crba, self._gravity_jobs = [], [], [], []
+        views, copying = MassFrameViews(self.MK, self.Pb, self.J6), []
         for i, a in enumerate(agents):
             rb, k = a.robot, a.nv
             lo, hi = s.point_index[i], s.point_index[i + 1]
@@ -223,13 +225,26 @@ class StackedLoop:
                 nle=self.NLE[i, :k] if advanced and a.nq != a.nv else None,
                 nle_zero_gravity=self._cancel,
             )
-            if (advanced and not constant) or frames is not None or (needs_g[i] and not self._cancel) or (
+            if advanced and not constant and a.nq == a.nv and not (needs_g[i] and not self._cancel):
+                # one RNEA-derivatives call whose Data is read in place (fleet.pinviews), if that works
+                points = [] if s.joint_space else list(zip(range(lo, hi), s.fids[i], strict=True))
+                views.add(i, rb, qs[i], vs[i], points)
+                copying.append(job)
+            elif (advanced and not constant) or frames is not None or (needs_g[i] and not self._cancel) or (
                 advanced and a.nq != a.nv
             ):
                 self._pre.append(job)
             if needs_g[i]:
                 self._gravity_jobs.append(rb._gravity_job(qs[i], self.G[i, :k]))
             self._crba.append(rb._crba_job(qs[i], self.M[i, :k, :k]))
+        self._views = None  # the MassFrameViews, when its agents' Data is read in place
+        if copying:
+            views.build()
+            if views.works():
+                self._pre += views.jobs
+                self._views = views
+            else:  # pragma: no cover - bindings that return copies: copy after every call instead
+                self._pre += copying
         simple = [isinstance(a.observer, SimpleObserver) for a in agents]
         self._post = self._aba_jobs(agents, qs, vs, self.TD, self.ACC, [True] * self.N, self._cancel)
         self._post2 = self._aba_jobs(agents, qs, vs, self.TS, self.ACC2, simple, self._cancel)
@@ -264,6 +279,7 @@ class StackedLoop:
         s = self.system
         y_buf, gather = self._y, self._gather if not self.uniform else None
         pre, post, post2 = tuple(self._pre), tuple(self._post), tuple(self._post2)
+        views = self._views.gather if self._views is not None else None
         Q, V, DL, ACC, DR, OUT = self.Q, self.V, self.DL, self.ACC, self.DR, self.OUT
         DH, TAU, ACC2 = OUT[0], OUT[1], self.ACC2
         MK, MV, NLE, G, J6 = self.MK, self.MV, self.NLE, self.G, self.J6
@@ -283,15 +299,15 @@ class StackedLoop:
         owner = np.ascontiguousarray(s.point_owner, dtype=np.int64)
         kind, own, coef, L = self._kind_code, self._own, self._coef, self._L
         par = np.array([self._R2, self._r2, self._r2c, self._c4k, self._neg_b, self._eps])
-        flags = np.array([self._robust, self._gravity, bool(self._limits), not s.joint_space], dtype=np.int64)
+        flags = np.array([self._robust, self._gravity, bool(self._limits), not s.joint_space, 0], dtype=np.int64)
         lim, saturated = self._lim, s.saturated
         simple = self.has["simple"]
         control, observer = kernels.control, kernels.observer
         sines = self._bank.sines() if self.uniform else None
+        SN = np.zeros((3, N, self.n)) if sines is None else np.stack([a.reshape(N, self.n) for a in sines])
+        D_sines = np.zeros((N, self.n))  # d(t) written by kernels.control when every entry is a sine
+        flags[kernels.SINES] = sines is not None
         last_d = [math.nan, None]  # (t, d(t)): RK4 evaluates twice at t + h/2
-        multiply, add, sin = np.multiply, np.add, np.sin
-        DDb = np.zeros(N * self.n) if sines is not None else None
-        DD2 = None if DDb is None else DDb.reshape(N, self.n)
         disturbance = self._disturbance
         dy_buf, dy_v, y_v = self._dy, self._dy_v, self._y_v
         scatter_out = self._scatter_out if not self.uniform else None
@@ -303,21 +319,18 @@ class StackedLoop:
                 gather()
             for job in pre:  # mass terms, frames (world), gravity
                 job()
+            if views is not None:
+                views()
             pi, pj = (pi_fixed, pj_fixed) if fixed else search.pairs(pts)
-            if t == last_d[0]:
+            if sines is not None:
+                D = D_sines
+            elif t == last_d[0]:
                 D = last_d[1]
-            elif sines is not None:  # a sin(ω t + φ), as DisturbanceBank computes it
-                multiply(sines[0], t, out=DDb)
-                add(DDb, sines[1], out=DDb)
-                sin(DDb, out=DDb)
-                multiply(DDb, sines[2], out=DDb)
-                D = DD2
-                last_d[0], last_d[1] = t, D
             else:
                 D = disturbance(t)
                 last_d[0], last_d[1] = t, D
             dmin = control(V, Q, DL, MK, MV, kind, own, coef, L, pts, pi, pj, par, flags, tracked, lk_ptr, lk_idx,
-                           lk_val, C0, owner, J6, G, lim, saturated, D, OUT, AV, FX)
+                           lk_val, C0, owner, J6, G, lim, saturated, t, SN, D, OUT, AV, FX)
             for job in post:  # the plant: q̈ = aba(q, q̇, τ + d)
                 job()
             if simple:  # aba(q, q̇, τ + d̂) of the simple observers
