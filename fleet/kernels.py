@@ -355,3 +355,10 @@ def sie_update(y, k1, h, nv):  # pragma: no cover - compiled
     for i in range(nv):
         out[i] += hh * k1[nv + i]
     return out
+
+
+def warm_up_updates(y: np.ndarray, nv: int) -> None:
+    """Compile (or load) :func:`axpy`, :func:`rk4_finish` and :func:`sie_update` for states like y (float64, 1-D)."""
+    axpy(y, y, 0.0)
+    rk4_finish(y, y, y, y, y, 0.0)
+    sie_update(y, y, 0.0, nv)

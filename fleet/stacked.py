@@ -312,6 +312,15 @@ class StackedLoop:
         dy_buf, dy_v, y_v = self._dy, self._dy_v, self._y_v
         scatter_out = self._scatter_out if not self.uniform else None
         info = self._info
+        # compile (or load from Numba's cache) every kernel now, with the argument types of the
+        # evaluations, so that the time is not counted as simulation: no pairs, a scratch counter
+        none = np.zeros(0, dtype=np.int64)
+        control(V, Q, DL, MK, MV, kind, own, coef, L, pts, none, none, par, flags, tracked, lk_ptr, lk_idx, lk_val,
+                C0, owner, J6, G, lim, np.zeros_like(saturated), 0.0, SN, D_sines, OUT, AV, FX)
+        observer(V, ACC, ACC2, MK, NLE, D_sines, DH, TAU, kind, own, coef, L, DR)
+        if views is not None:
+            views()
+        kernels.warm_up_updates(self._ybuf[:-1].copy(), s.nv_total)
 
         def rates(t: float, y: np.ndarray, record: bool = False):
             y_buf[...] = y
