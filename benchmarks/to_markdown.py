@@ -13,7 +13,7 @@ def main(path: str) -> None:
     report = json.load(open(path))
     m = report["machine"]
     print(f"Machine: {m['cpu']}, {m['nproc']} CPUs (`nproc`), Python {m['python']}, "
-          f"numpy {m['numpy']}, Pinocchio {m['pinocchio']}; load average at the end "
+          f"numpy {m['numpy']}, Pinocchio {m['pinocchio']}, numba {m.get('numba', '?')}; load average at the end "
           f"{', '.join(f'{x:.2f}' for x in m.get('load_average', []))}.\n")
     print("| case | N | sim [s] | steps | wall [s] | wall / sim s | RTF | µs per agent-step "
           "| floor [s] | overhead ratio | CPU ratio |")

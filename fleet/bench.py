@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
+import numba
 import numpy as np
 import pinocchio as pin
 
@@ -357,7 +358,7 @@ def machine() -> dict:
     """Where the numbers were measured."""
     info = {"nproc": os.cpu_count(), "cpu": platform.processor() or platform.machine(),
             "python": platform.python_version(), "numpy": np.__version__, "pinocchio": pin.__version__,
-            "platform": platform.platform()}
+            "numba": numba.__version__, "platform": platform.platform()}
     try:
         out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10, check=False).stdout
     except (OSError, subprocess.SubprocessError):
