@@ -5,13 +5,16 @@ r"""The closed loop on agent-stacked arrays: the simulator's fast evaluation of 
 control law (14), the observers, the plant), arranged for speed:
 
 - every per-agent quantity is a row of an (N, n) array (n = the largest nv;
-  rows of smaller robots are zero-padded), so what is not a Pinocchio call is
-  a fixed number of numpy operations whatever the number of agents N; the
-  evaluation itself is one closure over persistent buffers;
-- the Pinocchio calls are per-agent closures (the fast paths of
-  :mod:`fleet.robot`) reading persistent input buffers and writing copies into
-  persistent outputs; agents that share one model (and nq = nv) get their ABA
-  in one ``pin.abaInParallel`` call;
+  rows of smaller robots are zero-padded); the evaluation is one closure over
+  persistent buffers that makes the Pinocchio calls and, between them, calls
+  two compiled kernels (:mod:`fleet.kernels`: d̂, avoidance, formation,
+  control law and torques before the plant's ABA, δ̇ after it), so the cost
+  that is not Pinocchio's is a few µs whatever the number of agents N;
+- the Pinocchio calls are per-agent closures (:mod:`fleet.jobs`) reading
+  persistent input buffers and writing copies into persistent outputs, except
+  the advanced observer's RNEA-derivatives call, whose Data is read in place
+  by one more kernel (:mod:`fleet.pinviews`); agents that share one model
+  (and nq = nv) get their ABA in one ``pin.abaInParallel`` call;
 - each dynamics term is computed once per evaluation. The advanced observer's
   RNEA-derivatives call gives M(q) and ∂(M q̇)/∂q, and the forward kinematics
   it runs (on a copy of the model with the base placement built in) gives the
@@ -32,9 +35,10 @@ control law (14), the observers, the plant), arranged for speed:
   plant's own g(q) exactly, so the plant and the observers run on the
   zero-gravity model with τ'; g(q) is computed only for the recorded torques
   (:data:`CANCEL_GRAVITY`);
-- close pairs come from one :class:`~fleet.avoidance.PairSearch` (brute force
-  through an incidence matrix for a few points, a Verlet list over a k-d tree
-  for many); d(t) is evaluated once per time (RK4 asks twice at t + h/2).
+- close pairs come from one :class:`~fleet.avoidance.PairSearch` (every pair
+  for a few points, a Verlet list over a k-d tree for many); d(t) is
+  evaluated once per time (RK4 asks twice at t + h/2), inside the kernel when
+  every disturbance is a sine.
 
 The results equal the per-agent evaluation up to rounding (sums associated
 differently); ``tests/test_fastpath.py`` checks both, and the demos against
@@ -48,12 +52,11 @@ import math
 import numpy as np
 import scipy.sparse
 
-from . import kernels
+from . import jobs, kernels
 from .avoidance import PairSearch
 from .disturbances import DisturbanceBank
 from .observers import AdvancedObserver, SimpleObserver
 from .pinviews import MassFrameViews
-from .robot import _AbaBatch
 
 #: Evaluate the plant of gravity-compensated fleets on the zero-gravity model
 #: (see :meth:`StackedLoop._jobs`); False computes g(q) in every evaluation.
@@ -215,9 +218,9 @@ class StackedLoop:
             frames = None
             if not s.joint_space:
                 frames = (s.fids[i], [self.Pb[p] for p in range(lo, hi)], [self.J6[p, :, :k] for p in range(lo, hi)])
-                self._points_only.append(rb._points_job(qs[i], s.fids[i], frames[1]))
-            job = rb._pre_job(
-                qs[i], vs[i],
+                self._points_only.append(jobs.points_job(rb, qs[i], s.fids[i], frames[1]))
+            job = jobs.pre_job(
+                rb, qs[i], vs[i],
                 mass=(self.K[i, :k, :k], self.M[i, :k, :k]) if advanced and not constant else None,
                 frames=frames,
                 gravity=self.G[i, :k] if needs_g[i] and not self._cancel else None,
@@ -235,8 +238,8 @@ class StackedLoop:
             ):
                 self._pre.append(job)
             if needs_g[i]:
-                self._gravity_jobs.append(rb._gravity_job(qs[i], self.G[i, :k]))
-            self._crba.append(rb._crba_job(qs[i], self.M[i, :k, :k]))
+                self._gravity_jobs.append(jobs.gravity_job(rb, qs[i], self.G[i, :k]))
+            self._crba.append(jobs.crba_job(rb, qs[i], self.M[i, :k, :k]))
         self._views = None  # the MassFrameViews, when its agents' Data is read in place
         if copying:
             views.build()
@@ -257,21 +260,22 @@ class StackedLoop:
         ``pin.abaInParallel`` call when the fleet is uniform (contiguous rows)
         and the batched call was checked to write through such views.
         """
-        jobs, N, a0 = [], self.N, 0
+        out, N, a0 = [], self.N, 0
         for i in range(1, N + 1):
             if i < N and self.uniform and agents[i].robot._shares_dynamics(agents[a0].robot, zero_gravity):
                 continue
             run = [j for j in range(a0, i) if which[j]]
             model = agents[a0].robot._dynamics_model(zero_gravity)
-            if len(run) == i - a0 >= 2 and _AbaBatch.works(model, len(run)):
+            if len(run) == i - a0 >= 2 and jobs.AbaBatch.works(model, len(run)):
                 sl = slice(a0, i)
-                jobs.append(_AbaBatch(model, self.Q[sl], self.V[sl], T[sl], A[sl]))
+                out.append(jobs.AbaBatch(model, self.Q[sl], self.V[sl], T[sl], A[sl]))
             else:
                 for j in run:
                     k = agents[j].nv
-                    jobs.append(agents[j].robot._aba_job(qs[j], vs[j], T[j, :k], A[j, :k], zero_gravity=zero_gravity))
+                    rb = agents[j].robot
+                    out.append(jobs.aba_job(rb, qs[j], vs[j], T[j, :k], A[j, :k], zero_gravity=zero_gravity))
             a0 = i
-        return jobs
+        return out
 
     # ------------------------------------------------------------ evaluation
     def _build_rates(self):

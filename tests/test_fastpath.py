@@ -23,8 +23,9 @@ from fleet import avoidance as av
 from fleet import disturbances as dist
 from fleet import stacked
 from fleet.build import build_system
+from fleet.jobs import AbaBatch, pre_job
 from fleet.placement import Placement
-from fleet.robot import Robot, _AbaBatch
+from fleet.robot import Robot
 from fleet.simulation import simulate
 
 REFERENCE = np.load(REPO / "tests" / "data" / "fastpath_reference.npz")
@@ -260,10 +261,10 @@ def test_batched_aba_equals_one_call_per_robot(rng, name):
     n = 5
     Q = np.array([r.random_configuration(rng) for _ in range(n)])
     V, T, A = rng.normal(size=(n, r.nv)), rng.normal(size=(n, r.nv)), np.zeros((n, r.nv))
-    _AbaBatch(r.model, Q, V, T, A)()
+    AbaBatch(r.model, Q, V, T, A)()
     for i in range(n):
         np.testing.assert_allclose(A[i], r.forward_dynamics(Q[i], V[i], T[i]), rtol=1e-12, atol=1e-12)
-    assert _AbaBatch.works(r.model, n)
+    assert AbaBatch.works(r.model, n)
 
 
 @pytest.mark.parametrize("name", ["two_link_arm", "ur5", "kinova"])
@@ -276,7 +277,7 @@ def test_pre_job_outputs_equal_the_public_methods(rng, name):
     K, M, g, nle = (np.zeros((r.nv, r.nv)), np.zeros((r.nv, r.nv)), np.zeros(r.nv), np.zeros(r.nv))
     for mass in (True, False):
         P, J = [np.zeros(3) for _ in fids], [np.zeros((6, r.nv)) for _ in fids]
-        job = r._pre_job(q, v, mass=(K, M) if mass else None, frames=(fids, P, J), gravity=g, nle=nle)
+        job = pre_job(r, q, v, mass=(K, M) if mass else None, frames=(fids, P, J), gravity=g, nle=nle)
         job()
         for f, p, Jf in zip(frames, P, J, strict=True):
             np.testing.assert_allclose(p, r.frame_position(q, f), atol=1e-13)
@@ -342,10 +343,10 @@ def test_cost_per_agent_is_one_aba_for_point_mass_fleets():
     """Homogeneous point masses: one batched ABA call per ABA, no per-agent Pinocchio call."""
     system, _ = build_system(scenario(_big_grid()))
     st = system.stacked
-    assert st.uniform and st._pre == [] and len(st._post) == 1 and isinstance(st._post[0], _AbaBatch)
+    assert st.uniform and st._pre == [] and len(st._post) == 1 and isinstance(st._post[0], AbaBatch)
     system, _ = build_system(SCENARIOS["paper_simple"])
     st = system.stacked
-    assert st._pre == [] and [type(j) for j in st._post + st._post2] == [_AbaBatch, _AbaBatch]
+    assert st._pre == [] and [type(j) for j in st._post + st._post2] == [AbaBatch, AbaBatch]
 
 
 def test_initial_state_and_advance_unchanged_by_the_fast_paths(rng):
