@@ -68,6 +68,16 @@ _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False
 
 
 @_jit
+def _sqdist(pts, p, o):  # pragma: no cover - compiled
+    """||pts[p] − pts[o]||²."""
+    d2 = 0.0
+    for c in range(pts.shape[1]):
+        x = pts[p, c] - pts[o, c]
+        d2 += x * x
+    return d2
+
+
+@_jit
 def control(
     V, Q, DL, MK, MV, kind, own, coef, L, pts, pi, pj, par, flags, tracked, lk_ptr, lk_idx, lk_val, C0, owner,
     J6, G, lim, saturated, t, SN, D, out, AV, FX,
@@ -131,11 +141,7 @@ def control(
     Rsq, rsq, rsqc, c4k = par[R2], par[r2], par[R2C], par[C4K]
     d2min, nan = math.inf, False
     for k in range(pi.shape[0]):
-        p, o = pi[k], pj[k]
-        d2 = 0.0
-        for c in range(m):
-            x = pts[p, c] - pts[o, c]
-            d2 += x * x
+        d2 = _sqdist(pts, pi[k], pj[k])
         if d2 < d2min:
             d2min = d2
         elif d2 != d2:
@@ -148,10 +154,7 @@ def control(
         dmin = math.sqrt(d2min)
         for k in range(pi.shape[0]):
             p, o = pi[k], pj[k]
-            d2 = 0.0
-            for c in range(m):
-                x = pts[p, c] - pts[o, c]
-                d2 += x * x
+            d2 = _sqdist(pts, p, o)
             if d2 < Rsq:
                 d2c = max(d2, rsqc)  # just outside r, so that the push stays repulsive
                 q3 = d2c - rsq
