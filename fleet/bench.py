@@ -251,7 +251,7 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
                 break
         else:
             groups.append((i, 1))
-    wall = cpu = 0.0
+    wall, cpu = 0.0, 0.0
     calls: dict[str, float] = {}
     rng = np.random.default_rng(0)
     for j, count in groups:
@@ -270,9 +270,9 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
             fid, lwa = system.fids[j][0], pin.LOCAL_WORLD_ALIGNED
             timed.append(("computeFrameJacobian", partial(pin.computeFrameJacobian, model, data, q, fid, lwa)))
         for name, call in timed:
-            w, c = _tight(call, n)
-            wall, cpu = wall + count * w, cpu + count * c
-            calls[f"{a.robot.name}:{name}"] = 1e6 * w
+            w_call, c_call = _tight(call, n)
+            wall, cpu = wall + count * w_call, cpu + count * c_call
+            calls[f"{a.robot.name}:{name}"] = 1e6 * w_call
     return {"wall": wall, "cpu": cpu, "calls": calls}
 
 

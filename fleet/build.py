@@ -120,6 +120,7 @@ def _observer(sc: Scenario, i: int, agent_cfg, robot: Robot, d: dist.Disturbance
     key = f"agents[{i}].observer" if over else "observer"
     nv = robot.nv
     info: dict = {"type": cfg.type}
+    obs: SimpleObserver | AdvancedObserver | NoObserver
     e0 = d.sup_norm() + float(np.linalg.norm(d_hat0))
     if cfg.type == "simple":
         obs = SimpleObserver(cfg.s)

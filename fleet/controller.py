@@ -81,13 +81,17 @@ class FleetController:
         self._meas = (qs, vs, ps)
         return [tau.copy() for tau in taus]
 
+    def _deltas(self) -> list[np.ndarray]:
+        """The observers' δ_i (after :meth:`reset`)."""
+        if self._delta is None:
+            raise FleetError("call controller.reset(q, v) first")
+        return self._delta
+
     @property
     def d_hat(self) -> list[np.ndarray]:
         """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last tick's measurement."""
-        if self._delta is None:
-            raise FleetError("call controller.reset(q, v) first")
-        ps = self._meas[2]
-        return [self._delta[i] + ps[i] for i in range(self.system.N)]
+        deltas, ps = self._deltas(), self._meas[2]
+        return [delta + p for delta, p in zip(deltas, ps, strict=True)]
 
     def torques(self, qs, vs) -> list[np.ndarray]:
         """The control law at (q, q̇) with the current estimates (no observer update)."""
@@ -111,7 +115,7 @@ class FleetController:
     def _torques(self, qs, vs, ps) -> list[np.ndarray]:
         sysm = self.system
         points, jacs = sysm.kinematics(qs)
-        d_hats = [self._delta[i] + ps[i] for i in range(sysm.N)]
+        d_hats = [delta + p for delta, p in zip(self._deltas(), ps, strict=True)]
         taus, _ = sysm.torques(qs, vs, d_hats, points, jacs)
         return taus
 
@@ -121,6 +125,7 @@ class FleetController:
         ``p0s``/``terms``: p and the mass terms at the held measurement (from its tick);
         ``p1s``: p at the measurement at t + h, whose change enters d̂ (module docstring).
         """
+        deltas = self._deltas()
         for i, a in enumerate(self.system.agents):
             obs, rb = a.observer, a.robot
             q, v, tau = qs[i], vs[i], taus[i]
@@ -136,7 +141,7 @@ class FleetController:
                 continue
             p0, p1 = p0s[i], p1s[i]
             w = u + A @ p0 + (p1 - p0) / h
-            self._delta[i] = _linear_flow(A, w, self._delta[i] + p0, h) - p1
+            deltas[i] = _linear_flow(A, w, deltas[i] + p0, h) - p1
 
     def _check(self, q, v):
         sysm = self.system

@@ -175,7 +175,7 @@ class _Context:
 
 def _agent_colors(n: int) -> list:
     if n <= 10:
-        palette = list(colormaps["tab10"].colors)
+        palette = list(colormaps["tab10"].colors)  # type: ignore[attr-defined]  # a ListedColormap
         others = [c for i, c in enumerate(palette) if i != 7]  # tab10 grey is too close to black
         return [MASTER_COLOR] + others[: max(n - 1, 0)]
     cmap = colormaps["viridis"]
@@ -387,7 +387,7 @@ def _distances(ctx: _Context) -> Figure:
             handles.append(h)
     else:
         segs = np.stack([np.broadcast_to(t[::s, None], dist.shape), dist], axis=-1)
-        ax.add_collection(LineCollection(segs.transpose(1, 0, 2), colors="0.6",
+        ax.add_collection(LineCollection(list(segs.transpose(1, 0, 2)), colors="0.6",
                                          linewidths=0.4, alpha=0.5))
         handles.append(Line2D([], [], color="0.6", lw=0.8, label=f"{len(pairs)} agent pairs"))
         handles += ax.plot(t, envelope, color="C0", lw=2.0, zorder=4,

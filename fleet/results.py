@@ -73,7 +73,7 @@ class RunData:
             else:
                 for k, p in enumerate(parts):
                     payload[f"{key}__{k}"] = p
-        np.savez_compressed(out / "trajectory.npz", **payload)
+        np.savez_compressed(out / "trajectory.npz", **payload)  # type: ignore[arg-type]  # numpy's stub
         (out / "summary.json").write_text(json.dumps(_jsonable(self.summary), indent=2) + "\n")
 
     @classmethod
@@ -98,7 +98,8 @@ class RunData:
                 raw = {k: z[k] for k in z.files}
         except (OSError, ValueError) as exc:
             raise RunDirectoryError(f"'{d}' holds a damaged run: {exc}") from exc
-        arrays, agent = {}, {}
+        arrays: dict[str, np.ndarray] = {}
+        agent: dict[str, dict[int, np.ndarray]] = {}
         for k, v in raw.items():
             if "__" in k and k.split("__")[0] in PER_AGENT:
                 base, idx = k.split("__")

@@ -93,6 +93,7 @@ def _build_model(src: catalog.RobotSource) -> pin.Model:
         raise RobotError(f"URDF file '{path}' cannot be read: {exc.strerror or exc}") from exc
     if root.tag != "robot":
         raise RobotError(f"URDF file '{path}' has root element <{root.tag}>, expected <robot>")
+    error: RuntimeError | ValueError | None
     with _stderr_fd_captured() as captured:
         try:
             model = pin.buildModelFromUrdf(str(path))

@@ -153,8 +153,9 @@ def simulate(
         plant = SampledPlant(system, ctrl)
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
-    if plant is None and getattr(system, "_fast", None) is not None:
-        rates = system._fast  # the evaluator behind system.rates, without the wrapper's call
+    fast = getattr(system, "_fast", None)
+    if plant is None and fast is not None:
+        rates = fast  # the evaluator behind system.rates, without the wrapper's call
     limit = sim.divergence_limit
     try:
         for n in range(steps + 1):

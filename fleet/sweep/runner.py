@@ -25,11 +25,15 @@ import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import FleetError
 from .plan import RunJob, SweepSpec
 from .table import SweepDir
 from .worker import FINISHED, base_row, now_iso, run_one
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 CONNECT_TIMEOUT = 30.0  # [s] to reach a scheduler and see its first worker
 
@@ -43,7 +47,7 @@ class SweepReport:
     skipped: int
     counts: dict[str, int] = field(default_factory=dict)
     interrupted: bool = False
-    table: object = None  # pandas.DataFrame
+    table: pd.DataFrame | None = None
     figure: Path | None = None
 
     @property

@@ -63,6 +63,7 @@ def serve(
             missing = [k for k, v in dict(names=names, R=R, r=r, edges=edges).items() if v is None]
             if missing:
                 raise FleetError(f"serve(robots, ...) also needs {', '.join(missing)}")
+            assert names is not None and R is not None and r is not None and edges is not None
             robots: list[Robot] = list(fleet)
             scene = FleetScene(
                 robots, names, R=R, r=r, edges=edges, target=target, vis=vis, **options

@@ -298,7 +298,7 @@ def replay_from_run(
         r=_key(s, "avoidance_radius", where),
         edges=[(int(i), int(j)) for i, j in np.asarray(edges, dtype=int).reshape(-1, 2)],
         target=target,
-        owners=None if owners is None else np.asarray(owners, dtype=int),
+        owners=None if owners is None else [int(o) for o in np.asarray(owners, dtype=int).reshape(-1)],
         frames=frames,
         overwrite=overwrite,
         **options,
@@ -321,7 +321,8 @@ def _key(summary: dict, key: str, where: Path):
 
 def _robot(agent: dict, k: int, where: Path) -> Robot:
     """The agent's robot: by name, else from the recorded URDF path."""
-    if "robot" not in agent and "urdf" not in agent:
+    source = agent.get("robot") or agent.get("urdf")
+    if not isinstance(source, str):
         raise RunDirectoryError(f"'{where}': agents[{k}] names no 'robot'")
     base = agent.get("base") or {}
     placement = Placement(
@@ -330,9 +331,7 @@ def _robot(agent: dict, k: int, where: Path) -> Robot:
     )
     locked = agent.get("locked_joints") or ()
     try:
-        return Robot.load(
-            agent.get("robot", agent.get("urdf")), base=placement, locked_joints=locked
-        )
+        return Robot.load(source, base=placement, locked_joints=locked)
     except RobotError:
         if not agent.get("urdf") or not Path(agent["urdf"]).is_file():
             raise

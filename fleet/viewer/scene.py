@@ -24,6 +24,7 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import meshcat
 import meshcat.geometry as mg
@@ -134,7 +135,8 @@ class FleetScene:
         self._last_draw = -math.inf
         self._framed_live = False
         self.view_center = np.zeros(3)
-        self._server, self._owns_vis, self.vis = None, vis is None, vis
+        self._server, self._owns_vis = None, vis is None
+        self.vis: Any = vis  # a meshcat.Visualizer once built
         try:
             if vis is None:
                 self._server = MeshcatServer()

@@ -128,8 +128,10 @@ class _TimedWindow(ViewerWindow):
         if self.zmq_socket is not None:
             self.zmq_socket.close(linger=0)
         super().connect_zmq()
-        self.zmq_socket.setsockopt(zmq.RCVTIMEO, int(self.timeout * 1000))
-        self.zmq_socket.setsockopt(zmq.LINGER, 0)
+        sock = self.zmq_socket
+        assert sock is not None  # set by ViewerWindow.connect_zmq
+        sock.setsockopt(zmq.RCVTIMEO, int(self.timeout * 1000))
+        sock.setsockopt(zmq.LINGER, 0)
 
     def _ask(self, call):
         try:
