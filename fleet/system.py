@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from . import avoidance
 from .agents import Agent
@@ -99,6 +100,13 @@ class FleetSystem:
         self.q_slices = [slice(int(qo[i]), int(qo[i + 1])) for i in range(self.N)]
         self.v_slices = [slice(int(vo[i]), int(vo[i + 1])) for i in range(self.N)]
         self.euclidean = all(a.nq == a.nv for a in self.agents)
+        # for advance(): the q entries of agents with nq = nv (and their q̇ entries), and the others
+        eu = [i for i, a in enumerate(self.agents) if a.nq == a.nv]
+        self._eu_q = np.array([k for i in eu for k in range(self.q_slices[i].start, self.q_slices[i].stop)], dtype=int)
+        self._eu_v = np.array([k for i in eu for k in range(self.v_slices[i].start, self.v_slices[i].stop)], dtype=int)
+        self._manifold = [
+            (a.robot._model, self.q_slices[i], self.v_slices[i]) for i, a in enumerate(self.agents) if a.nq != a.nv
+        ]
         self.fids = [a.frame_ids if not self.joint_space else () for a in self.agents]
         owner = []
         for i in range(self.N):
@@ -149,12 +157,11 @@ class FleetSystem:
             return out
         out = np.empty_like(y)
         out[self.nq_total :] = y[self.nq_total :] + h * dy[self.nv_total :]
-        for i, a in enumerate(self.agents):
-            qs, vs = self.q_slices[i], self.v_slices[i]
-            if a.nq == a.nv:
-                out[qs] = y[qs] + h * dy[vs]
-            else:
-                out[qs] = a.robot.integrate(y[qs], h * dy[vs])
+        eq = self._eu_q
+        out[eq] = y[eq] + h * dy[self._eu_v]
+        integrate = pin.integrate
+        for model, qs, vs in self._manifold:  # Pinocchio's q ⊕ v of the (cos, sin) joints
+            out[qs] = integrate(model, y[qs], h * dy[vs])
         return out
 
     # ------------------------------------------------------------- kinematics
