@@ -54,7 +54,7 @@ import scipy.sparse
 
 from . import jobs, kernels
 from .avoidance import PairSearch
-from .disturbances import DisturbanceBank
+from .disturbance_bank import DisturbanceBank
 from .observers import AdvancedObserver, SimpleObserver
 from .pinviews import MassFrameViews
 

@@ -8,11 +8,11 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from fleet.disturbance_bank import DisturbanceBank
 from fleet.disturbances import (
     PULSE_BLOCK,
     Constant,
     Disturbance,
-    DisturbanceBank,
     Pulses,
     Sine,
     Sum,

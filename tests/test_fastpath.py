@@ -23,6 +23,7 @@ from fleet import avoidance as av
 from fleet import disturbances as dist
 from fleet import stacked
 from fleet.build import build_system
+from fleet.disturbance_bank import DisturbanceBank
 from fleet.jobs import AbaBatch, pre_job
 from fleet.placement import Placement
 from fleet.robot import Robot
@@ -330,13 +331,13 @@ def test_pair_search_verlet_list_matches_avoidance_forces(rng):
 
 def test_disturbance_bank_sines_are_the_bank_values():
     sines = [dist.Sine([3.0, 2.0], [1.0, 2.0], [0.1, 0.0]), dist.Sine([1.0, 1.0], [0.5, 0.7])]
-    bank = dist.DisturbanceBank(sines)
+    bank = DisturbanceBank(sines)
     freq, phase, amp = bank.sines()
     for t in (0.0, 0.3, 7.25):
         want = np.concatenate([s(t) for s in sines])
         np.testing.assert_array_equal(bank(t), want)
         np.testing.assert_array_equal(amp * np.sin(freq * t + phase), want)
-    assert dist.DisturbanceBank([sines[0], dist.Constant([1.0, 2.0])]).sines() is None
+    assert DisturbanceBank([sines[0], dist.Constant([1.0, 2.0])]).sines() is None
 
 
 def test_cost_per_agent_is_one_aba_for_point_mass_fleets():
