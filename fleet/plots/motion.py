@@ -1,0 +1,196 @@
+"""Where the agents went: tracked-point trajectories (paper Figs. 1-2) and pair distances (Fig. 3)."""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection, PatchCollection
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle
+
+from .common import MAX_PAIRS, SIZE, _Context, _grid, _legend, _no_data
+
+
+# ---------------------------------------------------------------- trajectories
+def _trajectories(ctx: _Context, snapshots: int) -> Figure:
+    """Paths of x_i (T, N, m) with radius-r circles at snapshot times (paper Figs. 1-2)."""
+    title = "Trajectories of the tracked points"
+    x = ctx.array("x")
+    if x is None or x.ndim != 3 or x.shape[0] == 0:
+        return _no_data(ctx, title, "x")
+    m = x.shape[2]
+    views = _views(x) if m == 3 else [(0, 1)]
+    fig, axes = ctx.figure(title, 1, len(views), size=(11.0, 5.0) if m == 3 else SIZE)
+    idx = _snapshot_indices(ctx.t, x, snapshots)
+    for col, (a, b) in enumerate(views):
+        ax = axes[0, col]
+        _draw_paths(ax, ctx, x, a, b, idx)
+        ax.set_xlabel(f"{_axis_name(ctx, a, m)} [{ctx.lu}]")
+        ax.set_ylabel(f"{_axis_name(ctx, b, m)} [{ctx.lu}]")
+        ax.set_aspect("equal", adjustable="datalim")
+        _grid(ax)
+        if m == 3:
+            ax.set_title(f"{_axis_name(ctx, a, m, short=True)}–"
+                         f"{_axis_name(ctx, b, m, short=True)} view", fontsize="medium")
+    times = ", ".join(f"{ctx.t[i]:.3g}" for i in idx)
+    extra = [Line2D([], [], ls="none", marker="o", mfc="none", mec="grey", ms=11,
+                    label=f"radius r = {ctx.r:g} {ctx.lu}" if ctx.r else "radius r"),
+             Line2D([], [], ls="none", label=f"   at t = {times} s"),
+             Line2D([], [], ls="none", marker="o", color="grey", ms=5, label="start"),
+             Line2D([], [], ls="none", marker="s", color="grey", ms=5, label="end")]
+    if ctx.array("target") is not None:
+        extra.append(Line2D([], [], ls="none", marker="X", color="red", ms=9,
+                            label="master target x*"))
+    _legend(axes[0, -1], ctx, extra)
+    return fig
+
+
+def _views(x: np.ndarray) -> list[tuple[int, int]]:
+    """For 3-D points: the two axes of largest spread, then the first of them with the third."""
+    spread = np.nanmax(x, axis=(0, 1)) - np.nanmin(x, axis=(0, 1))
+    order = [int(i) for i in np.argsort(-np.nan_to_num(spread), kind="stable")]
+    a, b = sorted(order[:2])
+    return [(a, b), (order[0], order[2]) if order[0] < order[2] else (order[2], order[0])]
+
+
+def _axis_name(ctx: _Context, i: int, m: int, short: bool = False) -> str:
+    if ctx.s.get("formation_space") == "joint":
+        return f"x{'₁₂₃'[i]}"
+    return f"world {'xyz'[i]}" if m == 3 and not short else "xyz"[i]
+
+
+def _snapshot_indices(t: np.ndarray, x: np.ndarray, n: int) -> list[int]:
+    """n sample indices evenly spread in time, the last one the last finite sample."""
+    finite = np.flatnonzero(np.all(np.isfinite(x), axis=(1, 2)))
+    last = int(finite[-1]) if finite.size else t.size - 1
+    if n == 1:
+        return [last]
+    times = np.linspace(t[0], t[last], n)
+    return sorted({int(min(np.searchsorted(t, ti), last)) for ti in times})
+
+
+def _draw_paths(ax: Axes, ctx: _Context, x: np.ndarray, a: int, b: int, idx: list[int]):
+    s = ctx.stride
+    for k in range(ctx.N):
+        st = ctx.style(k)
+        ax.plot(x[::s, k, a], x[::s, k, b], color=st["color"], lw=st["lw"] * 0.8,
+                zorder=st["zorder"])
+        ax.plot(x[0, k, a], x[0, k, b], "o", color=st["color"], ms=5, zorder=4)
+        ax.plot(x[idx[-1], k, a], x[idx[-1], k, b], "s", color=st["color"], ms=5, zorder=4)
+    if ctx.r:
+        for j, i in enumerate(idx):
+            alpha = 0.25 + 0.65 * (j + 1) / len(idx)
+            owners = [k for k in range(ctx.N) if np.isfinite(x[i, k, [a, b]]).all()]
+            ax.add_collection(PatchCollection(
+                [Circle((x[i, k, a], x[i, k, b]), ctx.r) for k in owners],
+                facecolor="none", alpha=alpha, zorder=1,
+                edgecolor=[ctx.colors[k] for k in owners],
+                linewidth=[1.6 if k == 0 else 0.9 for k in owners]))
+            for k in owners:
+                ax.plot(x[i, k, a], x[i, k, b], ".", color=ctx.colors[k], alpha=alpha, ms=4)
+    target = ctx.array("target")
+    if target is not None and target.size > max(a, b):
+        ax.plot(target[a], target[b], "X", color="red", ms=10, zorder=5)
+    ax.autoscale_view()
+
+
+# ------------------------------------------------------------------- distances
+def _pair_distances(x: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Distances (T, n_pairs) between every pair i < j of the points x (T, N, m)."""
+    i, j = np.triu_indices(x.shape[1], k=1)
+    out = np.empty((x.shape[0], i.size))
+    chunk = max(1, 2_000_000 // max(i.size, 1))  # bound the (chunk, n_pairs, m) temporary
+    for s in range(0, x.shape[0], chunk):
+        out[s:s + chunk] = np.linalg.norm(x[s:s + chunk, i] - x[s:s + chunk, j], axis=-1)
+    return out, list(zip(i.tolist(), j.tolist(), strict=True))
+
+
+def _cross_agent_min(points: np.ndarray, owner: np.ndarray) -> np.ndarray:
+    """Per sample, the smallest distance between points of different owners (T,)."""
+    i, j = np.triu_indices(points.shape[1], k=1)
+    keep = owner[i] != owner[j]
+    i, j = i[keep], j[keep]
+    out = np.full(points.shape[0], np.nan)
+    if i.size == 0:
+        return out
+    chunk = max(1, 2_000_000 // i.size)
+    for s in range(0, points.shape[0], chunk):
+        d = np.linalg.norm(points[s:s + chunk, i] - points[s:s + chunk, j], axis=-1)
+        out[s:s + chunk] = _nanmin(d, axis=1)
+    return out
+
+
+def _nanmin(a: np.ndarray, axis: int) -> np.ndarray:
+    """np.nanmin without the all-nan warning: all-nan slices give nan."""
+    filled = np.where(np.isnan(a), np.inf, a).min(axis=axis)
+    return np.where(np.isinf(filled), np.nan, filled)
+
+
+def _nanmax(a: np.ndarray, axis: int) -> np.ndarray:
+    return -_nanmin(-a, axis)
+
+
+def _distances(ctx: _Context) -> Figure:
+    """Pairwise distances of the tracked points with the r and R lines (paper Fig. 3).
+
+    Lines are drawn at the plotting stride; the closest approach (marker, min
+    envelope) is found at every sample.
+    """
+    title = "Distances between agents"
+    x = ctx.array("x")
+    if x is None or x.ndim != 3 or ctx.N < 2:
+        return _no_data(ctx, title, "x with at least two agents")
+    t, s = ctx.t, ctx.stride
+    dist, pairs = _pair_distances(x[::s])
+    envelope = _cross_agent_min(x, np.arange(ctx.N))
+    fig, axes = ctx.figure(title)
+    ax = axes[0, 0]
+    handles = []
+    if len(pairs) <= MAX_PAIRS:
+        cmap = colormaps["tab10" if len(pairs) <= 10 else "tab20"]
+        for p, (i, j) in enumerate(pairs):
+            (h,) = ax.plot(t[::s], dist[:, p], color=cmap(p % cmap.N), lw=1.2,
+                           label=f"{ctx.names[i]}–{ctx.names[j]}")
+            handles.append(h)
+    else:
+        segs = np.stack([np.broadcast_to(t[::s, None], dist.shape), dist], axis=-1)
+        ax.add_collection(LineCollection(list(segs.transpose(1, 0, 2)), colors="0.6",
+                                         linewidths=0.4, alpha=0.5))
+        handles.append(Line2D([], [], color="0.6", lw=0.8, label=f"{len(pairs)} agent pairs"))
+        handles += ax.plot(t, envelope, color="C0", lw=2.0, zorder=4,
+                           label="closest pair (min envelope)")
+    _mark_minimum(ax, ctx, x, envelope, handles)
+    points, owner = ctx.array("points"), ctx.run.arrays.get("point_owner")
+    if points is not None and owner is not None and points.ndim == 3 and points.shape[1] > ctx.N:
+        handles += ax.plot(t, _cross_agent_min(points, np.asarray(owner)), color="C1", lw=1.5,
+                           ls="-.", label="closest avoidance points")
+    if ctx.r:
+        handles.append(ax.axhline(ctx.r, color="red", lw=1.8, label="r (avoidance radius)"))
+    if ctx.R:
+        handles.append(ax.axhline(ctx.R, color="red", lw=1.4, ls="--",
+                                  label="R (sensing radius)"))
+    top = max(float(np.nanmax(dist, initial=0.0)), ctx.R or 0.0) or 1.0
+    if len(pairs) > MAX_PAIRS and ctx.R and top > 4.0 * ctx.R:
+        top = max(4.0 * ctx.R, 1.2 * float(np.nanmax(envelope, initial=0.0)))
+        handles.append(Line2D([], [], ls="none", label=f"(y clipped at {top:.3g} {ctx.lu})"))
+    ax.set_ylim(0.0, 1.05 * top)
+    ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
+    ax.set(xlabel="time t [s]", ylabel=f"distance ||x_i − x_j|| [{ctx.lu}]")
+    _grid(ax)
+    ax.legend(handles=handles, fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              ncol=2 if len(handles) > 18 else 1)
+    return fig
+
+
+def _mark_minimum(ax: Axes, ctx: _Context, x: np.ndarray, envelope: np.ndarray, handles: list):
+    """Mark the closest approach of two tracked points over the whole run."""
+    if not np.isfinite(envelope).any():
+        return
+    k = int(np.nanargmin(envelope))
+    d_k, pairs = _pair_distances(x[k:k + 1])
+    i, j = pairs[int(np.nanargmin(d_k[0]))]
+    label = f"min {envelope[k]:.3g} {ctx.lu} ({ctx.names[i]}–{ctx.names[j]}, t = {ctx.t[k]:.3g} s)"
+    handles += ax.plot(ctx.t[k], envelope[k], "v", color="red", ms=8, zorder=5, clip_on=False,
+                       label=label)
