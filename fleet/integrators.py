@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import axpy, rk4_finish, sie_update
+from .kernels import rk4_finish, sie_update
 
 INTEGRATORS = ("rk4", "semi_implicit_euler", "scipy")
 EVALS_PER_STEP = {"rk4": 4, "semi_implicit_euler": 1}
@@ -22,14 +22,11 @@ EVALS_PER_STEP = {"rk4": 4, "semi_implicit_euler": 1}
 def rk4_step(system, t: float, y: np.ndarray, h: float, k1: np.ndarray) -> np.ndarray:
     """One RK4 step from (t, y) given ``k1 = ẏ(t, y)``."""
     rates, advance, half = getattr(system, "_fast", None) or system.rates, system.advance, 0.5 * h
-    if getattr(system, "euclidean", False):  # the same operations, compiled (fleet.kernels)
-        k2 = rates(t + half, axpy(y, k1, half))[0]
-        k3 = rates(t + half, axpy(y, k2, half))[0]
-        k4 = rates(t + h, axpy(y, k3, h))[0]
-        return rk4_finish(y, k1, k2, k3, k4, h)
     k2 = rates(t + half, advance(y, k1, half))[0]
     k3 = rates(t + half, advance(y, k2, half))[0]
     k4 = rates(t + h, advance(y, k3, h))[0]
+    if getattr(system, "euclidean", False):  # the operations below and advance's, in one compiled call
+        return rk4_finish(y, k1, k2, k3, k4, h)
     # (k1 + 2 (k2 + k3) + k4) / 6, in place
     k2 += k3
     k2 *= 2.0

@@ -146,14 +146,13 @@ class StackedLoop:
         self.MV = np.zeros((N, n))  # and their M q̇ from RNEA
         self.Pb = np.zeros((P, 3))  # world positions of the avoidance points (task space)
         self.J6 = np.zeros((P, 6, n))  # and their world-aligned Jacobians (linear, angular)
-        self.Jb = self.J6[:, :3]  # the linear parts
 
     def _observers(self, agents) -> None:
         """What the kernels read of the observers (:mod:`fleet.kernels`): kinds, gains, (s, ι) per agent."""
         N, n = self.N, self.n
         simple = [isinstance(a.observer, SimpleObserver) for a in agents]
         adv = [isinstance(a.observer, AdvancedObserver) for a in agents]
-        self.has = {"simple": any(simple), "advanced": any(adv)}
+        self._any_simple = any(simple)  # a second ABA (τ + d̂) is needed
         codes = [kernels.SIMPLE if si else kernels.ADVANCED if ai else kernels.NONE
                  for si, ai in zip(simple, adv, strict=True)]
         self._kind_code = np.array(codes, dtype=np.int64)
@@ -184,10 +183,6 @@ class StackedLoop:
         self._C0[0] += s.gains.k * s.target
         self._Lk = scipy.sparse.csr_array(Lk)  # k 𝓛' in CSR form, as kernels.control reads it
         self._tracked = s.point_index[:-1]
-        P = len(s.point_owner)
-        self._one_point = P == N
-        counts = np.diff(s.point_index)
-        self._per_agent = int(counts[0]) if np.all(counts == counts[0]) else None
         lim = np.full((N, self.n), np.inf)
         for i in range(N):
             lim[i, : agents[i].nv] = s.limits[i]
@@ -303,14 +298,14 @@ class StackedLoop:
         owner = np.ascontiguousarray(s.point_owner, dtype=np.int64)
         kind, own, coef, L = self._kind_code, self._own, self._coef, self._L
         par = np.array([self._R2, self._r2, self._r2c, self._c4k, self._neg_b, self._eps])
-        flags = np.array([self._robust, self._gravity, bool(self._limits), not s.joint_space, 0], dtype=np.int64)
         lim, saturated = self._lim, s.saturated
-        simple = self.has["simple"]
+        simple = self._any_simple
         control, observer = kernels.control, kernels.observer
         sines = self._bank.sines() if self.uniform else None
         SN = np.zeros((3, N, self.n)) if sines is None else np.stack([a.reshape(N, self.n) for a in sines])
         D_sines = np.zeros((N, self.n))  # d(t) written by kernels.control when every entry is a sine
-        flags[kernels.SINES] = sines is not None
+        flags = np.array([self._robust, self._gravity, bool(self._limits), not s.joint_space, sines is not None],
+                         dtype=np.int64)  # indexed by kernels.ROBUST .. kernels.SINES
         last_d = [math.nan, None]  # (t, d(t)): RK4 evaluates twice at t + h/2
         disturbance = self._disturbance
         dy_buf, dy_v, y_v = self._dy, self._dy_v, self._y_v

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from . import avoidance
+from . import avoidance, kernels
 from .agents import Agent
 from .control import (
     ControlGains,
@@ -151,10 +151,8 @@ class FleetSystem:
 
     def advance(self, y: np.ndarray, dy: np.ndarray, h: float) -> np.ndarray:
         """``y ⊕ h dy``: configurations through Pinocchio's integrate where nq ≠ nv."""
-        if self.euclidean:
-            out = dy * h
-            out += y
-            return out
+        if self.euclidean:  # dy * h + y, in one compiled call
+            return kernels.axpy(y, dy, h)
         out = np.empty_like(y)
         out[self.nq_total :] = y[self.nq_total :] + h * dy[self.nv_total :]
         eq = self._eu_q
