@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -10,6 +11,9 @@ from .arrays import readonly
 from .disturbances import Disturbance
 from .observers import Observer
 from .robot import Robot
+
+if TYPE_CHECKING:
+    from .plant import Friction
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,6 +33,9 @@ class Agent:
         robust_gain: ρ_i of (14) (η_i or c_i ω_i, or as given).
         error_bound: the theory's bound on ||e_i|| after the transient (None if unknown).
         d_hat0: initial estimate, shape (nv,) (the paper: 0).
+        plant_robot: the robot as it really is (the plant), joints as ``robot``;
+            default ``robot`` itself (no model error).
+        friction: the plant's joint friction (:class:`fleet.plant.Friction`) or None.
     """
 
     name: str
@@ -43,8 +50,12 @@ class Agent:
     robust_gain: float
     error_bound: float | None
     d_hat0: np.ndarray
+    plant_robot: Robot | None = None
+    friction: Friction | None = None
 
     def __post_init__(self) -> None:
+        if self.plant_robot is None:
+            object.__setattr__(self, "plant_robot", self.robot)
         for key in ("q0", "v0", "offset", "d_hat0"):
             object.__setattr__(self, key, readonly(getattr(self, key)))
 

@@ -14,6 +14,7 @@ from .agents import Agent
 from .control import ControlGains
 from .errors import FleetError, RobotError, ScenarioError
 from .graph import CommunicationGraph
+from .model_error import plant_robot
 from .observers import AdvancedObserver, NoObserver, SimpleObserver
 from .placement import Placement
 from .robot import Robot
@@ -166,6 +167,21 @@ def _observer(sc: Scenario, i: int, agent_cfg, robot: Robot, d: dist.Disturbance
     return obs, rho, bound, info
 
 
+def _plant(sc: Scenario, i: int, a, nominal: Robot):
+    """The plant's robot and friction of agent i (its model error, :mod:`fleet.model_error`)."""
+    if a.plant is None:
+        return nominal, None
+    key = f"agents[{i}].plant"
+    try:
+        return plant_robot(nominal, a.plant, a.armature)
+    except RobotError as exc:
+        msg = str(exc)
+        sub = ("payload" if "payload" in msg or "carry" in msg else "mass_scale" if "scale" in msg
+               else "friction.viscous" if "friction.viscous" in msg else "friction.coulomb" if "friction" in msg
+               else "armature" if "armature" in msg else "robot")
+        raise sc.error(f"{key}.{sub}", msg) from None
+
+
 def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     """Build the closed-loop system of a scenario; also returns per-agent observer info."""
     cfg = sc.cfg
@@ -249,8 +265,12 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         dkey = f"{key}.disturbance" if a.disturbance is not None else "disturbance"
         d = _disturbance(sc, dkey, terms, rb.nv)
         obs, rho, bound, info = _observer(sc, i, a, rb, d, d_hat0, q0)
+        plant_rb, friction = _plant(sc, i, a, rb)
+        if a.plant is not None:
+            info["model_error"] = True
         infos.append(info)
-        agents.append(Agent(a.name, rb, frame, tuple(a.points), q0, v0, offset, d, obs, rho, bound, d_hat0))
+        agents.append(Agent(a.name, rb, frame, tuple(a.points), q0, v0, offset, d, obs, rho, bound, d_hat0,
+                            plant_rb, friction))
     gains = ControlGains(
         b=cfg.control.b,
         k=cfg.control.k,

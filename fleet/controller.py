@@ -4,20 +4,23 @@ For another simulator or real arms. At every control tick::
 
     tau = controller(t, q_list, v_list)
 
-The controller evaluates the control law (14) with its current disturbance
-estimates, and between ticks integrates its observers itself, holding the
-measured (q, q̇) and the torque it commanded (zero-order hold). Over a tick
-the estimate obeys ``d/dt d̂ = -A d̂ + w + ṗ`` (A = s M⁻¹ for the simple
-observer, A = L for the advanced one; ``w = δ̇ + A(δ + p)`` from the held
-values), with ``ṗ`` taken as the measured ``(p(t+h) - p(t))/h``. This linear
-ODE is integrated exactly,
+``q_list[i]`` is agent i's configuration in its robot's Pinocchio order
+(``controller.joint_names[i]``; a URDF ``continuous`` joint takes two entries
+(cos θ, sin θ): use :meth:`fleet.robot.Robot.q_from_angles` to build it from
+joint angles, and locked joints are not part of q — they stay at the values
+given by :attr:`locked_joint_values`); ``v_list[i]`` its joint velocities
+(nv_i,). The torques come back in the same order, shape (nv_i,) [N m or N].
 
-.. math::  \hat d(t+h) = e^{-Ah}\hat d(t) + \int_0^h e^{-As}ds\,(w + \Delta p/h)
-
-(via the exponential of the augmented matrix ``[[-A, u], [0, 0]] h``), so the
-update is stable at any control rate; then ``δ(t+h) = d̂(t+h) - p(t+h)``.
-Integrating ``δ`` alone with (q, q̇) held would miss the change of ``p``
-during the tick and bias d̂ by about ``h |δ̇| / 2``.
+The controller is :class:`fleet.law.FleetLaw` (the one implementation of (14)
+and of the observers) plus the observer states δ. It knows only what a real
+controller knows: the measurements, the torques it sent and its nominal
+models. Between two ticks t_k < t_{k+1} its observers advance with the
+measurement and the torque of tick k held (zero-order hold), by a backward
+Euler step in δ (:func:`fleet.kernels.observer_step`), which is stable at any
+observer gain and control rate; the estimate d̂ = δ + p is then evaluated at the
+new measurement. The discretisation error is first order in the tick
+(``tests/test_controller.py`` checks a fine-rate sampled run against the
+continuous one).
 """
 
 from __future__ import annotations
@@ -25,25 +28,27 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.linalg
 
 from .errors import FleetError
-from .observers import AdvancedObserver, SimpleObserver
 from .system import FleetSystem
 
 
 class FleetController:
     """Discrete-time fleet controller with its own disturbance observers.
 
+    Args:
+        system: the fleet (its agents' ``robot`` are the controller's nominal models).
+
     Attributes:
-        system: the fleet model (robots, gains, graph, observers).
-        d_hat: current estimates d̂_i, list of (nv_i,) arrays (copies).
+        d_hat: current estimates d̂_i at the last tick, list of (nv_i,) arrays (copies).
     """
 
     def __init__(self, system: FleetSystem):
         self.system = system
-        self._delta: list[np.ndarray] | None = None
-        self._last: tuple | None = None
+        self.law = system.make_law()
+        self._t: float | None = None
+        self._sent = False
+        self._ready = False
 
     @classmethod
     def from_scenario(cls, scenario) -> FleetController:
@@ -54,116 +59,79 @@ class FleetController:
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         return cls(build_system(sc)[0])
 
+    # ------------------------------------------------------------ description
+    @property
+    def joint_names(self) -> list[tuple[str, ...]]:
+        """Per agent the names of its movable joints, in the order of q̇ and τ."""
+        return [a.robot.joint_names for a in self.system.agents]
+
+    @property
+    def locked_joint_values(self) -> list[dict[str, float]]:
+        """Per agent the joints the model keeps fixed, and where (their neutral value) [rad or m]."""
+        return [dict(a.robot.locked_joint_values) for a in self.system.agents]
+
+    @property
+    def initial_state(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The scenario's (q0, v0) per agent (copies)."""
+        agents = self.system.agents
+        return [np.array(a.q0) for a in agents], [np.array(a.v0) for a in agents]
+
     # -------------------------------------------------------------- interface
-    def reset(self, q: Sequence[np.ndarray], v: Sequence[np.ndarray], t: float = 0.0) -> None:
-        """Start from measured q, q̇ with d̂ = each agent's ``d_hat0`` (default 0)."""
-        qs, vs = self._check(q, v)
-        ps, _ = self._p_terms(qs, vs)
-        self._delta = [np.array(a.d_hat0) - ps[i] for i, a in enumerate(self.system.agents)]
-        self._last = None
-        self._meas = (qs, vs, ps)
+    def reset(self, q: Sequence, v: Sequence, t: float = 0.0) -> None:
+        """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0)."""
+        law = self.law
+        self._load(q, v)
+        law.DL[...] = 0.0
+        law.measure()
+        law.torques(count=False)
+        p = law.p()
+        for i, a in enumerate(self.system.agents):
+            law.DL[i, : a.nv] = a.d_hat0 - p[i, : a.nv]
+        law.torques(count=False)  # d̂ at the reset measurement (no torque is sent)
+        self._t, self._sent, self._ready = float(t), False, True
 
-    def __call__(self, t: float, q: Sequence[np.ndarray], v: Sequence[np.ndarray]) -> list[np.ndarray]:
-        """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,))."""
-        if self._delta is None:
+    def __call__(self, t: float, q: Sequence, v: Sequence) -> list[np.ndarray]:
+        """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,)) at t [s]."""
+        if not self._ready:
             raise FleetError("call controller.reset(q, v) before the first tick")
-        qs, vs = self._check(q, v)
-        ps, terms = self._p_terms(qs, vs)
-        if self._last is not None:
-            t_prev, q_prev, v_prev, tau_prev, p_prev, terms_prev = self._last
-            h = float(t) - t_prev
-            if h < 0:
-                raise FleetError(f"control ticks must not go back in time (t = {t} after {t_prev})")
-            if h > 0:
-                self._advance(h, q_prev, v_prev, tau_prev, p_prev, terms_prev, ps)
-        taus = self._torques(qs, vs, ps)
-        self._last = (float(t), qs, vs, [tau.copy() for tau in taus], ps, terms)
-        self._meas = (qs, vs, ps)
-        return [tau.copy() for tau in taus]
-
-    def _deltas(self) -> list[np.ndarray]:
-        """The observers' δ_i (after :meth:`reset`)."""
-        if self._delta is None:
-            raise FleetError("call controller.reset(q, v) first")
-        return self._delta
+        t = float(t)
+        h = t - self._t
+        if h < 0:
+            raise FleetError(f"control ticks must not go back in time (t = {t} after {self._t})")
+        law = self.law
+        if h > 0 and self._sent:  # the observers over [t_k, t]: tick k's measurement and torque held
+            law.delta_step(h)
+        self._load(q, v)
+        law.measure()
+        law.torques()
+        self._t, self._sent = t, True
+        return [law.TAU[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]
 
     @property
     def d_hat(self) -> list[np.ndarray]:
-        """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last tick's measurement."""
-        deltas, ps = self._deltas(), self._meas[2]
-        return [delta + p for delta, p in zip(deltas, ps, strict=True)]
+        """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last measurement."""
+        if not self._ready:
+            raise FleetError("call controller.reset(q, v) first")
+        return [self.law.DH[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]
 
-    def torques(self, qs, vs) -> list[np.ndarray]:
-        """The control law at (q, q̇) with the current estimates (no observer update)."""
-        return self._torques(qs, vs, self._p_terms(qs, vs)[0])
+    @property
+    def torque(self) -> list[np.ndarray]:
+        """The torques of the last tick (copies)."""
+        return [self.law.TAU[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]
 
     # --------------------------------------------------------------- internals
-    def _p_terms(self, qs, vs):
-        """Per agent p_i(q, q̇) and, for the advanced observer, (M, ∂(Mq̇)/∂q, Mq̇) from the
-        one RNEA-derivatives call that p needs (reused by the next tick's observer update)."""
-        ps, terms = [], []
-        for i, a in enumerate(self.system.agents):
-            if isinstance(a.observer, AdvancedObserver):
-                mt = a.robot._mass_terms(qs[i], vs[i])
-                ps.append(a.observer.p(qs[i], vs[i], mt[2]))
-                terms.append(mt)
-            else:
-                ps.append(a.observer.p(qs[i], vs[i], None))
-                terms.append(None)
-        return ps, terms
-
-    def _torques(self, qs, vs, ps) -> list[np.ndarray]:
-        sysm = self.system
-        points, jacs = sysm.kinematics(qs)
-        d_hats = [delta + p for delta, p in zip(self._deltas(), ps, strict=True)]
-        taus, _ = sysm.torques(qs, vs, d_hats, points, jacs)
-        return taus
-
-    def _advance(self, h: float, qs, vs, taus, p0s, terms, p1s) -> None:
-        """Integrate every observer over [t, t + h] with (q, q̇, τ) held.
-
-        ``p0s``/``terms``: p and the mass terms at the held measurement (from its tick);
-        ``p1s``: p at the measurement at t + h, whose change enters d̂ (module docstring).
-        """
-        deltas = self._deltas()
-        for i, a in enumerate(self.system.agents):
-            obs, rb = a.observer, a.robot
-            q, v, tau = qs[i], vs[i], taus[i]
-            if isinstance(obs, SimpleObserver):
-                Minv = np.linalg.inv(rb.mass_matrix(q))
-                A = obs.s * Minv
-                u = obs.s * Minv @ (rb.nonlinear_effects(q, v) - tau - p0s[i])
-            elif isinstance(obs, AdvancedObserver):
-                M, K, Mv = terms[i]
-                A = np.array(obs.L)
-                u = obs.delta_rate(q, v, np.zeros(a.nv), tau, rb._nle(q, v), Mv, K)
-            else:
-                continue
-            p0, p1 = p0s[i], p1s[i]
-            w = u + A @ p0 + (p1 - p0) / h
-            deltas[i] = _linear_flow(A, w, deltas[i] + p0, h) - p1
-
-    def _check(self, q, v):
-        sysm = self.system
-        if len(q) != sysm.N or len(v) != sysm.N:
-            raise FleetError(f"expected {sysm.N} configurations and velocities, got {len(q)} and {len(v)}")
-        qs, vs = [], []
-        for i, a in enumerate(sysm.agents):
+    def _load(self, q, v) -> None:
+        """Measured q, q̇ into the law's buffers, checking the shapes."""
+        agents, law = self.system.agents, self.law
+        if len(q) != len(agents) or len(v) != len(agents):
+            raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
+        for i, a in enumerate(agents):
             qi, vi = np.asarray(q[i], dtype=float), np.asarray(v[i], dtype=float)
             if qi.shape != (a.nq,) or vi.shape != (a.nv,):
                 raise FleetError(
                     f"agent '{a.name}': q must have shape ({a.nq},) and v ({a.nv},), got {qi.shape} and {vi.shape}"
                 )
-            qs.append(qi)
-            vs.append(vi)
-        return qs, vs
-
-
-def _linear_flow(A: np.ndarray, u: np.ndarray, x0: np.ndarray, h: float) -> np.ndarray:
-    """Exact solution at time h of ẋ = -A x + u, x(0) = x0 (u constant)."""
-    n = len(x0)
-    aug = np.zeros((n + 1, n + 1))
-    aug[:n, :n] = -A
-    aug[:n, n] = u
-    E = scipy.linalg.expm(aug * h)
-    return E[:n, :n] @ x0 + E[:n, n]
+            law.qs[i][...] = qi
+            law.vs[i][...] = vi
+            if not law.uniform and a.nq == a.nv:
+                law.Q[i, : a.nv] = qi

@@ -21,7 +21,7 @@ EVALS_PER_STEP = {"rk4": 4, "semi_implicit_euler": 1}
 
 def rk4_step(system, t: float, y: np.ndarray, h: float, k1: np.ndarray) -> np.ndarray:
     """One RK4 step from (t, y) given ``k1 = ẏ(t, y)``."""
-    rates, advance, half = getattr(system, "_fast", None) or system.rates, system.advance, 0.5 * h
+    rates, advance, half = getattr(system, "_rates", None) or system.rates, system.advance, 0.5 * h
     k2 = rates(t + half, advance(y, k1, half))[0]
     k3 = rates(t + half, advance(y, k2, half))[0]
     k4 = rates(t + h, advance(y, k3, h))[0]

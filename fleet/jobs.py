@@ -1,12 +1,12 @@
-r"""The simulator's Pinocchio calls, as closures over persistent buffers.
+r"""The plant's forward dynamics, as closures over persistent buffers.
 
-Each builder returns a callable that reads its robot's q, q̇ (and τ) from
-arrays the caller owns, at call time, and writes copies of Pinocchio's results
-into output arrays the caller owns: nothing returned aliases Pinocchio's Data
-(:mod:`fleet.pinviews` is the one place that reads a Data in place). They skip
-every check of the public :class:`fleet.robot.Robot` methods, whose results
-they equal (``tests/test_fastpath.py``), and are what
-:class:`fleet.stacked.StackedLoop` calls in every evaluation.
+Each builder returns a callable that reads its robot's q, q̇ and τ from arrays
+the caller owns, at call time, and writes a copy of Pinocchio's result into an
+output array the caller owns: nothing returned aliases Pinocchio's Data. They
+skip every check of the public :class:`fleet.robot.Robot` methods, whose
+results they equal (``tests/test_fastpath.py``), and are what
+:class:`fleet.plant.Plant` calls in every evaluation. (The controller's calls
+are in :mod:`fleet.law`.)
 """
 
 from __future__ import annotations
@@ -16,99 +16,6 @@ import os
 import numpy as np
 import pinocchio as pin
 
-
-def pre_job(robot, q, v, *, mass=None, mv=None, frames=None, gravity=None, nle=None, nle_zero_gravity=False):
-    """One callable for the calls an evaluation needs before the torques, reading q, v at call time.
-
-    Args:
-        q, v: input arrays (nq,), (nv,) owned by the caller.
-        mass: ``(K_out, M_out)`` (nv, nv) each: ∂(M(q)v)/∂q and M(q), from one
-            RNEA-derivatives call of the zero-gravity model (at zero velocity
-            with acceleration v).
-        mv: mv_out (nv,) for M(q) v as that call's RNEA computes it (with ``mass``).
-        frames: ``(fids, P_out, J_out)``: frame ids, and per frame an array (3,)
-            for the *world* position and (6, nv) for the world-aligned (linear
-            first, then angular)
-            Jacobian. After ``mass`` the placements and joint Jacobians its forward
-            kinematics left are reused (both come from the model of
-            :meth:`_world_zero_gravity`; for nq ≠ nv the mass terms come from the
-            base-frame model and the frames from a kinematics call of their own).
-        gravity: g_out (nv,) for g(q).
-        nle: nle_out (nv,) for C(q, v) v + g(q) (without g if ``nle_zero_gravity``).
-
-    Outputs are filled with copies; nothing returned aliases Pinocchio's data.
-    """
-    model, data, zero = robot._model, robot._data, robot._zero_v
-    model0, data0 = robot._world_zero_gravity()
-    # (cos, sin) pairs of joints with nq ≠ nv may be unnormalised; the dynamics of such
-    # non-orthonormal "rotations" depend on the frame they are computed in, so their
-    # mass terms come from the base-frame model, as in Robot.mass_matrix_jacobian
-    dyn_model, dyn_data = (model0, data0) if robot.nq == robot.nv else (robot._model0, robot._data0)
-    reuse = mass is not None and robot.nq == robot.nv  # frames from the mass terms' kinematics
-    rnead, lwa = pin.computeRNEADerivatives, pin.LOCAL_WORLD_ALIGNED
-    get_J, frame_J, joint_J, place = (
-        pin.getFrameJacobian, pin.computeFrameJacobian, pin.computeJointJacobians, pin.updateFramePlacement
-    )
-    grav, nle_call = pin.computeGeneralizedGravity, pin.nonLinearEffects
-    K_out, M_out = mass if mass is not None else (None, None)
-    frame_list = list(zip(*frames, strict=True)) if frames is not None else []
-    single = len(frame_list) == 1 and not reuse  # the Jacobian along the frame's support only
-    f0, p0, J0 = frame_list[0] if single else (None, None, None)
-    nle_model, nle_data = (robot._model0, robot._data0) if nle_zero_gravity else (model, data)
-
-    def job():
-        if K_out is not None:
-            dq, _, M = rnead(dyn_model, dyn_data, q, zero, v)
-            K_out[...] = dq
-            M_out[...] = M
-            if mv is not None:
-                mv[...] = dyn_data.tau
-        if single:
-            J0[...] = frame_J(model0, data0, q, f0, lwa)
-            p0[...] = place(model0, data0, f0).translation
-        elif frame_list:
-            if not reuse:
-                joint_J(model0, data0, q)
-            for f, p, J in frame_list:
-                J[...] = get_J(model0, data0, f, lwa)
-                p[...] = place(model0, data0, f).translation
-        if gravity is not None:
-            gravity[...] = grav(model, data, q)
-        if nle is not None:
-            nle[...] = nle_call(nle_model, nle_data, q, v)
-
-    return job
-
-def points_job(robot, q, fids, P_out):
-    """A callable writing world positions of frames into ``P_out[k]`` (3,)."""
-    model, data = robot._world_zero_gravity()
-    fk, place = pin.forwardKinematics, pin.updateFramePlacement
-    frames = list(zip(fids, P_out, strict=True))
-
-    def job():
-        fk(model, data, q)
-        for f, p in frames:
-            p[...] = place(model, data, f).translation
-
-    return job
-
-def crba_job(robot, q, M_out):
-    """A callable writing M(q) (symmetric, as :meth:`mass_matrix`) into M_out."""
-    model, data, crba = robot._model, robot._data, pin.crba
-
-    def job():
-        M_out[...] = crba(model, data, q)
-
-    return job
-
-def gravity_job(robot, q, g_out):
-    """A callable writing g(q) into g_out (nv,)."""
-    model, data, grav = robot._model, robot._data, pin.computeGeneralizedGravity
-
-    def job():
-        g_out[...] = grav(model, data, q)
-
-    return job
 
 def aba_job(robot, q, v, tau, a_out, *, zero_gravity: bool = False):
     """A callable writing aba(q, v, tau) into a_out (nv,) (of the zero-gravity model if asked)."""

@@ -10,11 +10,13 @@ Layout of a run directory::
 Arrays in ``trajectory.npz`` (T samples, N agents, P avoidance points, m = 2 or 3):
 
 - ``t`` (T,) [s]
-- ``q``, ``v``, ``d``, ``d_hat``, ``tau``: (T, N, n) when every agent has the same
-  size n; otherwise one array per agent named ``q__<k>`` (T, n_k) and so on.
+- ``q``, ``v``, ``d``, ``d_lumped``, ``d_hat``, ``tau``: (T, N, n) when every agent has
+  the same size n; otherwise one array per agent named ``q__<k>`` (T, n_k) and so on.
+  ``d`` is the external disturbance; ``d_lumped`` what the observers estimate: d plus the
+  model error (:mod:`fleet.plant`), equal to ``d`` when the plant is the nominal model.
 - ``x`` (T, N, m): tracked points (joint space: x = q).
 - ``points`` (T, P, m) and ``point_owner`` (P,): every avoidance point and its agent.
-- ``e_norm`` (T, N): observer error norms ||d_i - d_hat_i||.
+- ``e_norm`` (T, N): observer error norms ||d_lumped_i - d_hat_i||.
 - ``V_col`` (T,): the collision Lyapunov function (18).
 - ``formation_error`` (T,), ``min_distance`` (T,): per-sample diagnostics.
 - ``target`` (m,), ``offsets`` (N, m), ``edges`` (E, 2).
@@ -31,7 +33,7 @@ import numpy as np
 
 from .errors import RunDirectoryError
 
-PER_AGENT = ("q", "v", "d", "d_hat", "tau")
+PER_AGENT = ("q", "v", "d", "d_lumped", "d_hat", "tau")
 
 
 @dataclass

@@ -355,6 +355,40 @@ class Robot:
                 q[jm.idx_q : jm.idx_q + 2] = (np.cos(a), np.sin(a))
         return q
 
+    def q_from_angles(self, angles) -> np.ndarray:
+        """Pinocchio's q (nq,) from one joint value per movable joint (nv,) [rad or m], in
+        :attr:`joint_names` order: a continuous joint's angle θ becomes (cos θ, sin θ)."""
+        a = self._v(angles, "angles")
+        q = np.empty(self.nq)
+        for j in range(1, self._model.njoints):
+            jm = self._model.joints[j]
+            if jm.nv == 0:
+                continue
+            if jm.nq == 2 and jm.nv == 1:
+                q[jm.idx_q : jm.idx_q + 2] = (np.cos(a[jm.idx_v]), np.sin(a[jm.idx_v]))
+            else:
+                q[jm.idx_q : jm.idx_q + jm.nq] = a[jm.idx_v : jm.idx_v + jm.nv]
+        return q
+
+    def angles_from_q(self, q) -> np.ndarray:
+        """The inverse of :meth:`q_from_angles`: one value per movable joint (nv,), θ = atan2(sin, cos)."""
+        q = self._q(q)
+        out = np.empty(self.nv)
+        for j in range(1, self._model.njoints):
+            jm = self._model.joints[j]
+            if jm.nv == 0:
+                continue
+            if jm.nq == 2 and jm.nv == 1:
+                out[jm.idx_v] = np.arctan2(q[jm.idx_q + 1], q[jm.idx_q])
+            else:
+                out[jm.idx_v : jm.idx_v + jm.nv] = q[jm.idx_q : jm.idx_q + jm.nq]
+        return out
+
+    @property
+    def locked_joint_values(self) -> dict[str, float]:
+        """The locked joints and the value each is held at (its neutral value, 0 for revolute joints)."""
+        return dict.fromkeys(self.locked_joints, 0.0)
+
     def integrate(self, q, v) -> np.ndarray:
         """``q ⊕ v`` on the configuration manifold, shape (nq,)."""
         return np.array(pin.integrate(self._model, self._q(q), self._v(v)))

@@ -8,18 +8,18 @@ observers. This is the same code path another simulator or a real arm uses.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .system import FleetSystem
 
 
 class SampledPlant:
-    """Plant dynamics with held torques; exposes the integrator interface of FleetSystem.
+    """The plant of a fleet under held torques; exposes the integrator interface of FleetSystem.
 
-    The plant is evaluated by the system's stacked evaluator
-    (:meth:`fleet.stacked.StackedLoop.held_rates`): one ABA per agent (batched
-    for agents sharing a model), the avoidance points without Jacobians, the
-    disturbances of all agents in one call.
+    The state y keeps the layout of :class:`FleetSystem` (its δ part is unused: the
+    controller owns its observers) and δ̇ = 0.
     """
 
     def __init__(self, system: FleetSystem, controller):
@@ -27,9 +27,9 @@ class SampledPlant:
         self.controller = controller
         self.nv_total = system.nv_total
         self.euclidean = system.euclidean
-        self.taus = [np.zeros(a.nv) for a in system.agents]
-        self._stacked = system.stacked
-        self._stacked.hold(self.taus)
+        self.plant = system.plant
+        self.held = np.zeros_like(self.plant.TAU)
+        self._dy = np.zeros(3 * system.nv_total)
 
     def advance(self, y, dy, h):
         return self.system.advance(y, dy, h)
@@ -37,17 +37,23 @@ class SampledPlant:
     def tick(self, t: float, y: np.ndarray) -> None:
         """Measure (q, q̇), ask the controller for torques, hold them."""
         qs, vs, _ = self.system.split(y)
-        self.taus = self.controller(t, [np.array(q) for q in qs], [np.array(v) for v in vs])
-        self._stacked.hold(self.taus)
+        taus = self.controller(t, qs, vs)
+        for i, tau in enumerate(taus):
+            self.held[i, : len(tau)] = tau
 
     def rates(self, t: float, y: np.ndarray, record: bool = False):
-        dy, dmin, points, D = self._stacked.held_rates(t, y)
+        s, law, plant = self.system, self.system.law, self.plant
+        s._load(y, delta=False)
+        pts = law.points if s.joint_space else law.measure_points()
+        d2 = law.pairs.find(pts)[1]
+        d2min = float(d2.min()) if d2.size else math.inf
+        dmin = math.sqrt(d2min) if d2min < s.R * s.R else math.inf
+        np.copyto(plant.TAU, self.held)
+        acc = plant.acceleration(t)
+        nq, nv = s.nq_total, s.nv_total
+        dy = self._dy
+        dy[:nv] = y[nq : nq + nv]
+        dy[nv : 2 * nv] = s._flatten(acc)
         if not record:
-            return dy, dmin
-        info = {
-            "points": np.array(points, dtype=float),
-            "tau": [t_.copy() for t_ in self.taus],
-            "d": self._stacked._agent_rows(D)[0],
-            "d_hat": self.controller.d_hat,
-        }
-        return dy, dmin, info
+            return dy.copy(), dmin
+        return dy.copy(), dmin, s._record(y, pts, self.held, plant.D, self.controller.law.DH, acc)

@@ -124,6 +124,33 @@ class BaseCfg(Section):
         return self
 
 
+class PayloadCfg(Section):
+    """A rigid payload at a frame of the plant (unknown to the controller)."""
+
+    frame: str = Field(min_length=1)
+    mass: PositiveFloat  # [kg]
+    com: Vector = [0.0, 0.0, 0.0]  # [m] centre of mass in the frame's axes
+    inertia: Vector | list[Vector] = [0.0, 0.0, 0.0]  # [kg m^2] about the com: diagonal or 3x3
+
+
+class FrictionCfg(Section):
+    """Joint friction of the plant: viscous q̇ + coulomb tanh(q̇ / smoothing)."""
+
+    viscous: Number | Vector = 0.0  # [N m s/rad], >= 0: one for all joints or one per joint
+    coulomb: Number | Vector = 0.0  # [N m], >= 0 (checked with the robot's nv in fleet.model_error)
+    smoothing: PositiveFloat = 0.01  # [rad/s]
+
+
+class PlantCfg(Section):
+    """Model error: how the plant differs from the controller's nominal robot (docs/scenarios.md)."""
+
+    robot: str | None = Field(default=None, min_length=1)  # another URDF/name, same joints
+    payload: PayloadCfg | None = None
+    mass_scale: PositiveFloat | dict[str, PositiveFloat] | None = None  # all links, or per link
+    armature: NonNegativeFloat | Vector | None = None  # the plant's own armature
+    friction: FrictionCfg | None = None
+
+
 class AgentCfg(Section):
     name: str = Field(min_length=1)
     robot: str = Field(min_length=1)
@@ -138,6 +165,7 @@ class AgentCfg(Section):
     disturbance: list[DisturbanceTerm] | None = None  # replaces the top-level list
     observer: ObserverOverride | None = None
     d_hat0: Vector | None = None
+    plant: PlantCfg | None = None  # model error of this agent's plant (default: the nominal robot)
 
 
 class ScenarioCfg(Section):

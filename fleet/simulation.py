@@ -50,6 +50,7 @@ class _Recorder:
         self.tau = np.full((n, system.nv_total), np.nan)
         self.d = np.full((n, system.nv_total), np.nan)
         self.d_hat = np.full((n, system.nv_total), np.nan)
+        self.d_lumped = np.full((n, system.nv_total), np.nan)
         self.e_norm = np.full((n, N), np.nan)
 
     def add(self, t: float, y: np.ndarray, info: dict) -> None:
@@ -59,13 +60,15 @@ class _Recorder:
         self.t[k] = t
         self.y[k] = y
         self.points[k] = info["points"]
-        flat = info.get("_flat")  # the stacked evaluator's (τ, d, d̂) already concatenated
+        flat = info.get("_flat")  # the evaluator's (τ, d, d̂, d_lumped) already concatenated
         if flat is None:
-            flat = (np.concatenate(info[key]) for key in ("tau", "d", "d_hat"))
-        self.tau[k], self.d[k], self.d_hat[k] = flat
+            flat = [np.concatenate(info[key]) for key in ("tau", "d", "d_hat")]
+            flat.append(np.concatenate(info["d_lumped"]) if "d_lumped" in info else flat[1])
+        self.tau[k], self.d[k], self.d_hat[k], self.d_lumped[k] = flat
         e = info.get("e_norm")
         if e is None:
-            e = [float(np.linalg.norm(a - b)) for a, b in zip(info["d"], info["d_hat"], strict=True)]
+            lumped = info.get("d_lumped", info["d"])
+            e = [float(np.linalg.norm(a - b)) for a, b in zip(lumped, info["d_hat"], strict=True)]
         self.e_norm[k] = e
         self.k += 1
 
@@ -79,6 +82,7 @@ class _Recorder:
             "tau": [self.tau[:k, sl] for sl in s.v_slices],
             "d": [self.d[:k, sl] for sl in s.v_slices],
             "d_hat": [self.d_hat[:k, sl] for sl in s.v_slices],
+            "d_lumped": [self.d_lumped[:k, sl] for sl in s.v_slices],
         }
         pts = self.points[:k]
         x = pts[:, s.point_index[:-1]]
@@ -135,7 +139,7 @@ def simulate(
     sampled = sim.control_rate > 0
     ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sampled else 0
     y = system.initial_state()
-    _ = system.stacked  # build the evaluator (and check its batched calls) before the clock starts
+    system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
     zeros = np.zeros(3 * system.nv_total)  # k1 @ zeros is 0 when k1 is finite, NaN otherwise
     min_close = math.inf
     status, error = "completed", None
@@ -153,9 +157,8 @@ def simulate(
         plant = SampledPlant(system, ctrl)
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
-    fast = getattr(system, "_fast", None)
-    if plant is None and fast is not None:
-        rates = fast  # the evaluator behind system.rates, without the wrapper's call
+    if plant is None:
+        rates = system._rates  # the evaluator behind system.rates, without the wrapper's call
     limit = sim.divergence_limit
     try:
         for n in range(steps + 1):
@@ -192,6 +195,8 @@ def simulate(
     except KeyboardInterrupt:
         status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
     wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
+    if plant is not None:  # the torques were the sampled controller's: its clipped evaluations count
+        system.law.saturated += ctrl.law.saturated
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,

@@ -1,30 +1,28 @@
-r"""The closed-loop fleet: agents + graph + control law + observers, as one ODE.
+r"""The closed loop of a fleet: the plant and the controller, as one ODE.
 
 State of the continuous-time closed loop, a flat vector
 ``y = [q_1..q_N (Σ nq), q̇_1..q̇_N (Σ nv), δ_1..δ_N (Σ nv)]``, and its rate in
 tangent coordinates ``ẏ = [q̇ (Σ nv), q̈ (Σ nv), δ̇ (Σ nv)]`` (configurations are
 advanced with Pinocchio's ``integrate`` for joints with nq ≠ nv).
 
-Two evaluations of ẏ give the same result up to rounding:
+One evaluation of ẏ (:meth:`FleetSystem.rates`) is the controller and the plant
+apart, as on a real fleet:
 
-- :meth:`FleetSystem.rates_reference` reads like the paper, agent by agent:
-  :meth:`~FleetSystem.kinematics`, :meth:`~FleetSystem.estimates`,
-  :meth:`~FleetSystem.torques` (the control law (14)) and
-  :meth:`~FleetSystem.delta_rate`. Per agent and evaluation its Pinocchio calls
-  are: one ``aba`` for the plant; the simple observer one more ``aba`` (since
-  :math:`sM^{-1}(C\dot q + g - \tau - \delta - p) = -s\,\mathrm{aba}(q,\dot q,\tau+\delta+p)`);
-  the advanced observer one ``computeRNEADerivatives`` of the zero-gravity
-  model (M, ∂(Mq̇)/∂q and Mq̇ at once) and one ``nonLinearEffects``; task space
-  one frame Jacobian per avoidance point; gravity compensation one
-  ``computeGeneralizedGravity``.
-- :meth:`FleetSystem.rates`, what the simulator uses, evaluates the same loop on
-  agent-stacked arrays (:class:`fleet.stacked.StackedLoop`): fewer Pinocchio
-  calls (each term computed once) and everything else vectorised over agents.
+1. the controller (:class:`fleet.law.FleetLaw`) measures (q, q̇), evaluates its
+   nominal models and computes d̂ = δ + p and the torques τ of (14);
+2. the plant (:class:`fleet.plant.Plant`) applies τ: q̈ from its *true* dynamics,
+   the disturbances and any model error;
+3. the controller's observers give δ̇ from the measured (q, q̇), the torques it
+   commanded and its nominal model (never from q̈ or d).
+
+The sampled-data loop (:mod:`fleet.sampled`) uses the same plant with the
+torques held between the ticks of a :class:`~fleet.controller.FleetController`.
+``tests/oracle.py`` evaluates the same closed loop agent by agent, as the paper
+writes it, and is the oracle of this fast evaluation.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -33,16 +31,10 @@ import pinocchio as pin
 
 from . import avoidance, kernels
 from .agents import Agent
-from .control import (
-    ControlGains,
-    formation_energy,
-    formation_error,
-    formation_gradient,
-    robust_term,
-)
+from .control import ControlGains, formation_energy, formation_error
 from .graph import CommunicationGraph
-from .observers import AdvancedObserver, SimpleObserver
-from .stacked import StackedLoop
+from .law import FleetLaw
+from .plant import Plant
 
 
 @dataclass(frozen=True)
@@ -69,7 +61,14 @@ class FormationSpec:
 
 
 class FleetSystem:
-    """Evaluates the closed loop of a fleet. See the module docstring for the state layout."""
+    """The closed loop of a fleet. See the module docstring for the state layout.
+
+    Attributes:
+        agents: the agents; ``agent.robot`` is the controller's nominal model,
+            ``agent.plant_robot`` the true one (the same object without model error).
+        law: the controller's evaluation (:class:`~fleet.law.FleetLaw`).
+        plant: the true dynamics (:class:`~fleet.plant.Plant`).
+    """
 
     def __init__(
         self,
@@ -100,12 +99,11 @@ class FleetSystem:
         self.q_slices = [slice(int(qo[i]), int(qo[i + 1])) for i in range(self.N)]
         self.v_slices = [slice(int(vo[i]), int(vo[i + 1])) for i in range(self.N)]
         self.euclidean = all(a.nq == a.nv for a in self.agents)
-        # for advance(): the q entries of agents with nq = nv (and their q̇ entries), and the others
         eu = [i for i, a in enumerate(self.agents) if a.nq == a.nv]
         self._eu_q = np.array([k for i in eu for k in range(self.q_slices[i].start, self.q_slices[i].stop)], dtype=int)
         self._eu_v = np.array([k for i in eu for k in range(self.v_slices[i].start, self.v_slices[i].stop)], dtype=int)
         self._manifold = [
-            (a.robot._model, self.q_slices[i], self.v_slices[i]) for i, a in enumerate(self.agents) if a.nq != a.nv
+            (a.robot.model, self.q_slices[i], self.v_slices[i]) for i, a in enumerate(self.agents) if a.nq != a.nv
         ]
         self.fids = [a.frame_ids if not self.joint_space else () for a in self.agents]
         owner = []
@@ -115,16 +113,55 @@ class FleetSystem:
         self.point_index = np.cumsum([0] + [int(np.sum(self.point_owner == i)) for i in range(self.N)])
         self.b = gains.b
         self.eps = gains.boundary_layer
-        self.limits = [self._limit(a) for a in self.agents]
-        self.saturated = np.zeros(self.N, dtype=np.int64)  # count of saturated evaluations
-        self._stacked: StackedLoop | None = None  # built at the first call of rates()
-        self._fast = None  # its evaluation closure
+        self._law: FleetLaw | None = None
+        self._plant: Plant | None = None
+        self._rates = None
 
-    @staticmethod
-    def _limit(a: Agent) -> np.ndarray:
-        lim = np.array(a.robot.effort_limit, dtype=float)
-        lim[(lim <= 0) | ~np.isfinite(lim)] = np.inf
-        return lim
+    # ------------------------------------------------------------ components
+    def make_law(self) -> FleetLaw:
+        """A new controller evaluation of this fleet (its own buffers)."""
+        return FleetLaw(self.agents, self.laplacian, self.gains, self.formation, allowed=self.allowed,
+                        owner=self.point_owner, point_index=self.point_index)
+
+    @property
+    def law(self) -> FleetLaw:
+        """The controller evaluation of the continuous loop, built on first use."""
+        if self._law is None:
+            self._law = self.make_law()
+        return self._law
+
+    @property
+    def plant(self) -> Plant:
+        """The true dynamics, on the same (q, q̇) buffers as :attr:`law` (the continuous loop measures exactly)."""
+        if self._plant is None:
+            law = self.law
+            self._plant = Plant(
+                [a.plant_robot for a in self.agents], [a.disturbance for a in self.agents],
+                [a.friction for a in self.agents], law.qs, law.V, law.Q if law.uniform else None,
+            ).with_nominal([a.robot for a in self.agents], [a.plant_robot is not a.robot for a in self.agents])
+            self._build_layout()
+        return self._plant
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """(N,) count of evaluations in which an agent's torque was clipped at its limits."""
+        return self.law.saturated
+
+    @property
+    def has_model_error(self) -> bool:
+        return self.plant.has_model_error
+
+    def _build_layout(self) -> None:
+        """Index arrays between the flat y and the (N, n) rows of the law and plant."""
+        law = self.law
+        N, n, nq_t, nv_t = self.N, law.n, self.nq_total, self.nv_total
+        flat = np.concatenate([i * n + np.arange(a.nv) for i, a in enumerate(self.agents)])
+        self._flat = flat  # (Σ nv,): position of each flat entry in the (N, n) rows
+        self._rows_v = np.full(N * n, nq_t + 2 * nv_t, dtype=np.intp)  # padded entries gather a 0 after y
+        self._rows_v[flat] = nq_t + np.arange(nv_t)
+        self._rows_v = self._rows_v.reshape(N, n)
+        self._rows_d = np.where(self._rows_v == nq_t + 2 * nv_t, nq_t + 2 * nv_t, self._rows_v + nv_t)
+        self._yext = np.zeros(nq_t + 2 * nv_t + 1)
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> np.ndarray:
@@ -132,10 +169,14 @@ class FleetSystem:
         q = np.concatenate([a.q0 for a in self.agents])
         v = np.concatenate([a.v0 for a in self.agents])
         y = np.concatenate([q, v, np.zeros(self.nv_total)])
-        qs, vs = self.split(y)[:2]
+        law = self.law
+        _ = self.plant
+        self._load(y)
+        law.measure()
+        law.torques(count=False)
+        p = law.p()
         for i, a in enumerate(self.agents):
-            p = self._p(a, qs[i], vs[i])
-            y[self.nq_total + self.nv_total + self.v_slices[i].start :][: a.nv] = a.d_hat0 - p
+            y[self.nq_total + self.nv_total + self.v_slices[i].start :][: a.nv] = a.d_hat0 - p[i, : a.nv]
         return y
 
     def split(self, y: np.ndarray):
@@ -162,9 +203,99 @@ class FleetSystem:
             out[qs] = integrate(model, y[qs], h * dy[vs])
         return out
 
+    def _load(self, y: np.ndarray, delta: bool = True) -> None:
+        """Measured (q, q̇) and the observer states δ of y into the law's (and plant's) buffers."""
+        law = self.law
+        nq_t, nv_t = self.nq_total, self.nv_total
+        if law.uniform:
+            if delta:
+                law.load_state(y)
+            else:
+                law.load(y[:nq_t], y[nq_t : nq_t + nv_t].reshape(law.V.shape))
+            return
+        ext = self._yext
+        ext[:-1] = y
+        law.load(y[:nq_t], ext.take(self._rows_v), ext.take(self._rows_d) if delta else None)
+
+    def _flatten(self, rows: np.ndarray) -> np.ndarray:
+        """The (Σ nv,) flat vector of (N, n) rows (a copy)."""
+        return rows.reshape(-1)[self._flat] if not self.law.uniform else rows.reshape(-1).copy()
+
+    def _agent_rows(self, rows: np.ndarray) -> list[np.ndarray]:
+        return [rows[i, : a.nv].copy() for i, a in enumerate(self.agents)]
+
+    # -------------------------------------------------------- continuous loop
+    def rates(self, t: float, y: np.ndarray, record: bool = False):
+        """``ẏ(t, y)`` of the continuous closed loop, the closest distance of a pair within R
+        (``inf`` if none) and, if asked, a record dict with the points (P, m) and per-agent
+        lists ``tau``, ``d`` (external), ``d_lumped`` (what the observers estimate),
+        ``d_hat`` (and ``e_norm`` (N,) = ||d_lumped_i − d̂_i||)."""
+        return self.prepare()(t, y, record)
+
+    def prepare(self):
+        """Build (once) and return the evaluation closure behind :meth:`rates` (compiles its kernels)."""
+        if self._rates is None:
+            self._rates = self._build_rates()
+        return self._rates
+
+    def _build_rates(self):
+        """:meth:`rates` as one closure over the buffers."""
+        law, plant = self.law, self.plant
+        nq_t, nv_t = self.nq_total, self.nv_total
+        dy = np.zeros(3 * nv_t)
+        dy_v, dy_a, dy_d = dy[:nv_t], dy[nv_t : 2 * nv_t], dy[2 * nv_t :]
+        load, measure, torques = self._load, law.measure, law.torques
+        accel, TAU, PTAU = plant.acceleration, law.TAU, plant.TAU
+        copyto = np.copyto
+        uniform, flat = law.uniform, self._flat
+        ACC, DR = plant.ACC, law.DR
+        kernels.warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
+
+        def rates(t: float, y: np.ndarray, record: bool = False):
+            load(y)
+            measure()
+            dmin = torques(True, True)  # τ and δ̇: the controller
+            copyto(PTAU, TAU)
+            accel(t)  # q̈: the plant
+            copyto(dy_v, y[nq_t : nq_t + nv_t])
+            if uniform:
+                copyto(dy_a, ACC.reshape(-1))
+                copyto(dy_d, DR.reshape(-1))
+            else:
+                ACC.reshape(-1).take(flat, out=dy_a)
+                DR.reshape(-1).take(flat, out=dy_d)
+            if not record:
+                return dy.copy(), dmin
+            return dy.copy(), dmin, self._record(y, law.points, TAU, plant.D, law.DH, ACC)
+
+        return rates
+
+    def _record(self, y, points, TAU, D, DH, ACC) -> dict:
+        """The record dict of an evaluation (see :meth:`rates`); ``_flat``: Σnv vectors of τ, d, d̂."""
+        tau_f, d_f, dh_f = self._flatten(TAU), self._flatten(D), self._flatten(DH)
+        ends = [sl.stop for sl in self.v_slices][:-1]
+        if self.plant.has_model_error:
+            qs, vs, _ = self.split(y)
+            taus, accs = np.split(tau_f, ends), np.split(self._flatten(ACC), ends)
+            lumped_f = np.concatenate(self.plant.lumped(qs, vs, taus, accs))
+        else:
+            lumped_f = d_f
+        e = lumped_f - dh_f
+        e_norm = np.sqrt(np.add.reduceat(e * e, np.r_[0, ends])) if len(e) else np.zeros(self.N)
+        return {
+            "points": np.array(points, dtype=float),
+            "tau": np.split(tau_f, ends),
+            "d": np.split(d_f, ends),
+            "d_lumped": np.split(lumped_f, ends),
+            "d_hat": np.split(dh_f, ends),
+            "e_norm": e_norm,
+            "_flat": (tau_f, d_f, dh_f, lumped_f),
+        }
+
     # ------------------------------------------------------------- kinematics
     def kinematics(self, qs):
-        """Avoidance points (P, m) and per-point Jacobians (list of (m, nv), None in joint space)."""
+        """Avoidance points (P, m) and per-point world-aligned linear Jacobians (list of (m, nv);
+        None in joint space), agent by agent (for checks and set-up, not the simulator's path)."""
         if self.joint_space:
             return np.array(qs, dtype=float), None
         pts, jacs = [], []
@@ -179,124 +310,20 @@ class FleetSystem:
         """Tracked point of every agent, shape (N, m)."""
         return points[self.point_index[:-1]]
 
-    def avoidance_gradients(self, points: np.ndarray):
-        """Σ_j ∂V_ij/∂x_i at every point, shape (P, m), and the smallest close-pair distance."""
-        pi, pj = avoidance.close_pairs(points, self.R, owner=self.point_owner, allowed=self.allowed)
-        A = np.zeros_like(points)
-        if len(pi) == 0:
-            return A, math.inf
-        diff = points[pi] - points[pj]
-        d2 = np.einsum("ij,ij->i", diff, diff)
-        dmin = math.sqrt(float(d2.min()))
-        # Inside r the potential is infinite and (2)'s formula changes sign: clamp to
-        # just outside r so the push stays repulsive (the run is flagged as a collision).
-        d2c = np.maximum(d2, self.r * self.r * (1.0 + 1e-9))
-        f = (self.kappa * avoidance.pair_gradient_coefficient(d2c, self.R, self.r))[:, None] * diff
-        np.add.at(A, pi, f)
-        np.add.at(A, pj, -f)
-        return A, dmin
-
-    # ------------------------------------------------------------------ terms
-    def _p(self, a: Agent, q, v) -> np.ndarray:
-        obs = a.observer
-        if isinstance(obs, AdvancedObserver):
-            _, _, Mv = a.robot._mass_terms(q, v)
-            return obs.p(q, v, Mv)
-        return obs.p(q, v, None)
-
-    def estimates(self, qs, vs, deltas):
-        """Per agent: (d̂_i, mass terms or None) with d̂ = δ + p(q, q̇)."""
-        out = []
-        for i, a in enumerate(self.agents):
-            obs = a.observer
-            if isinstance(obs, AdvancedObserver):
-                M, K, Mv = a.robot._mass_terms(qs[i], vs[i])
-                out.append((deltas[i] + obs.p(qs[i], vs[i], Mv), (M, K, Mv)))
-            else:
-                out.append((deltas[i] + obs.p(qs[i], vs[i], None), None))
-        return out
-
-    def torques(self, qs, vs, d_hats, points, jacs):
-        """Control law (14) for every agent; returns (list of τ_i, avoidance-point min distance)."""
-        X = self.tracked(points)
-        F = formation_gradient(X, self.target, self.offsets, self.laplacian, self.gains.k)
-        A, dmin = self.avoidance_gradients(points)
-        taus = []
-        for i, a in enumerate(self.agents):
-            lo, hi = self.point_index[i], self.point_index[i + 1]
-            if self.joint_space:
-                force = F[i] + A[lo]
-            else:
-                force = jacs[lo].T @ F[i]
-                for p in range(lo, hi):
-                    force = force + jacs[p].T @ A[p]
-            tau = -self.b * vs[i] - force - d_hats[i] - robust_term(vs[i], a.robust_gain, self.eps)
-            if self.gains.gravity_compensation:
-                tau = tau + a.robot.gravity(qs[i])
-            if self.gains.torque_limits:
-                lim = self.limits[i]
-                if np.any(np.abs(tau) > lim):
-                    self.saturated[i] += 1
-                    tau = np.clip(tau, -lim, lim)
-            taus.append(tau)
-        return taus, dmin
-
-    def delta_rate(self, a: Agent, q, v, delta, tau, mass_terms) -> np.ndarray:
-        """δ̇ of agent a's observer, shape (nv,)."""
-        obs = a.observer
-        if isinstance(obs, SimpleObserver):
-            return -obs.s * a.robot._aba(q, v, tau + delta + obs.s * v)
-        if isinstance(obs, AdvancedObserver):
-            M, K, Mv = mass_terms
-            return obs.delta_rate(q, v, delta, tau, a.robot._nle(q, v), Mv, K)
-        return np.zeros(a.nv)
-
-    # -------------------------------------------------------- continuous loop
-    @property
-    def stacked(self) -> StackedLoop:
-        """The vectorised evaluator behind :meth:`rates`, built on first use from the agents,
-        graph, gains and formation (which a FleetSystem never changes afterwards)."""
-        if self._stacked is None:
-            self._stacked = StackedLoop(self)
-            self._fast = self._stacked.rates_closure
-        return self._stacked
-
-    def rates(self, t: float, y: np.ndarray, record: bool = False):
-        """``ẏ(t, y)`` of the continuous closed loop, the closest distance of a pair within R
-        (``inf`` if none) and, if asked, a record dict with the points (P, m) and per-agent
-        lists ``tau``, ``d``, ``d_hat`` (and ``e_norm`` (N,) = ||d_i − d̂_i||)."""
-        fast = self._fast
-        if fast is None:
-            fast = self.stacked.rates_closure
-        return fast(t, y, record)
-
-    def rates_reference(self, t: float, y: np.ndarray, record: bool = False):
-        """:meth:`rates` evaluated agent by agent with the methods above (slower; for checks)."""
-        qs, vs, deltas = self.split(y)
-        points, jacs = self.kinematics(qs)
-        est = self.estimates(qs, vs, deltas)
-        d_hats = [e[0] for e in est]
-        taus, dmin = self.torques(qs, vs, d_hats, points, jacs)
-        acc = np.empty(self.nv_total)
-        drate = np.empty(self.nv_total)
-        ds = []
-        for i, a in enumerate(self.agents):
-            d = a.disturbance(t)
-            ds.append(d)
-            sl = self.v_slices[i]
-            acc[sl] = a.robot._aba(qs[i], vs[i], taus[i] + d)
-            drate[sl] = self.delta_rate(a, qs[i], vs[i], deltas[i], taus[i], est[i][1])
-        dy = np.concatenate([y[self.nq_total : self.nq_total + self.nv_total], acc, drate])
-        if not record:
-            return dy, dmin
-        e_norm = np.array([float(np.linalg.norm(a - b)) for a, b in zip(ds, d_hats, strict=True)])
-        return dy, dmin, {"points": points, "tau": taus, "d": ds, "d_hat": d_hats, "e_norm": e_norm}
-
     # -------------------------------------------------------------- diagnostics
+    def kinetic_energy(self, y: np.ndarray) -> float:
+        """½ Σ_i q̇_iᵀ M_i(q_i) q̇_i of the plant (the true inertia)."""
+        qs, vs, _ = self.split(y)
+        e = 0.0
+        for a, q, v in zip(self.agents, qs, vs, strict=True):
+            rb = a.plant_robot
+            e += 0.5 * float(v @ (pin.crba(rb._model, rb._data, q) @ v))
+        return e
+
     def lyapunov(self, y: np.ndarray) -> float:
         r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + κ Σ_{pairs} V_ij."""
-        qs, vs, _ = self.split(y)
-        kin = self.stacked.kinetic_energy(y)
+        qs, _, _ = self.split(y)
+        kin = self.kinetic_energy(y)
         points, _ = self.kinematics(qs)
         X = self.tracked(points)
         form = formation_energy(X, self.target, self.offsets, self.edges, self.gains.k)

@@ -1,17 +1,14 @@
-"""FleetController: the interface, its exact observer update, and the sampled loop."""
+"""FleetController: the interface, its observer update per tick, and the sampled loop."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
-import scipy.integrate
 import scipy.linalg
-from helpers import PAPER_ADVANCED, PAPER_SIMPLE, point_mass_fleet, random_spd, scenario, stacked
+from helpers import PAPER_ADVANCED, PAPER_SIMPLE, point_mass_fleet, scenario, stacked
 
 from fleet.build import build_system
-from fleet.controller import FleetController, _linear_flow
+from fleet.controller import FleetController
 from fleet.errors import FleetError
 from fleet.scenario import load_scenario
 from fleet.simulation import simulate
@@ -84,79 +81,104 @@ def test_controller_rejects_bad_measurements_and_time_going_back():
         ctrl(0.5, q, v)
 
 
-# ------------------------------------------------------ exact observer update
-def test_linear_flow_scalar_closed_form():
-    for a, u, x0, h in [
-        (3.0, 2.0, 1.0, 0.1),
-        (20.0, -5.0, 4.0, 1e-3),
-        (0.01, 1.0, 0.0, 50.0),
-        (7.0, 0.0, 2.0, 10.0),
-    ]:
-        want = math.exp(-a * h) * x0 + (1 - math.exp(-a * h)) * u / a
-        got = _linear_flow(np.array([[a]]), np.array([u]), np.array([x0]), h)
-        assert got[0] == pytest.approx(want, rel=1e-12, abs=1e-14)
-
-
-def test_linear_flow_matrix_closed_form_and_semigroup(rng):
-    for A in (
-        random_spd(rng, 3),
-        np.array([[6.0, 1.0], [0.0, 4.0]]),
-        np.array([[1.0, 2.0], [-2.0, 1.0]]),
-    ):
-        n = len(A)
-        u, x0 = rng.normal(size=n), rng.normal(size=n)
-        h = 0.37
-        E = scipy.linalg.expm(-A * h)
-        want = E @ x0 + np.linalg.solve(
-            A, (np.eye(n) - E) @ u
-        )  # ∫_0^h e^{-As} ds = A⁻¹(I − e^{-Ah})
-        np.testing.assert_allclose(_linear_flow(A, u, x0, h), want, rtol=1e-10, atol=1e-12)
-        two = _linear_flow(A, u, _linear_flow(A, u, x0, 0.1), 0.27)
-        np.testing.assert_allclose(two, want, rtol=1e-10, atol=1e-12)
+# ----------------------------------------------------- observer update per tick
+def _held_terms(a, q, v, tau, delta):
+    """(A, u) of the observer ODE δ̇ = −A δ + u with (q, q̇, τ) held, from the nominal model (oracle)."""
+    rb, obs = a.robot, a.observer
+    M, nle = rb.mass_matrix(q), rb.nonlinear_effects(q, v)
+    if obs.kind == "simple":
+        A = obs.s * np.linalg.inv(M)
+        return A, A @ (nle - tau - obs.p(q, v))
+    K = rb.mass_matrix_jacobian(q, v)
+    L = np.array(obs.L)
+    return L, obs.delta_rate(q, v, np.zeros(a.nv), tau, nle, M @ v, K)
 
 
 @pytest.mark.parametrize("observer", [SIMPLE, ADVANCED])
-def test_observer_update_is_exact_for_held_inputs(rng, observer):
-    """With (q, q̇, τ) held over a tick, the controller's δ equals the solution of the
-    continuous observer's ODE δ̇ = FleetSystem.delta_rate(...) (solved by scipy)."""
+def test_observer_tick_is_backward_euler_of_the_held_observer_ode(rng, observer):
+    """One tick of h: (I + hA) δ⁺ = δ + h u with A, u of the nominal model at the held values."""
     system = _arm_system(observer)
     ctrl = FleetController(system)
-    q = [a.q0 + rng.normal(scale=0.2, size=2) for a in system.agents]
+    q = [a.q0 + rng.normal(scale=0.3, size=2) for a in system.agents]
     v = [rng.normal(size=2) for _ in system.agents]
     ctrl.reset(q, v)
     taus = ctrl(0.0, q, v)
-    delta0 = [d.copy() for d in ctrl._delta]
-    h = 0.05  # a slow tick: many observer time constants would break a naive Euler update
-    ctrl(h, q, v)
+    deltas = [ctrl.law.DL[i, :2].copy() for i in range(2)]
+    for h in (1e-3, 0.05, 2.0):
+        ctrl.reset(q, v)
+        ctrl(0.0, q, v)
+        ctrl.law.delta_step(h)
+        for i, a in enumerate(system.agents):
+            A, u = _held_terms(a, q[i], v[i], taus[i], deltas[i])
+            want = np.linalg.solve(np.eye(2) + h * A, deltas[i] + h * u)
+            np.testing.assert_allclose(ctrl.law.DL[i, :2], want, rtol=1e-11, atol=1e-11)
+
+
+@pytest.mark.parametrize("observer", [SIMPLE, ADVANCED])
+def test_observer_ticks_converge_to_the_exact_flow_at_first_order(rng, observer):
+    """n ticks of T/n with everything held approach exp(−AT) δ + A⁻¹(I − exp(−AT)) u: error ∝ 1/n."""
+    system = _arm_system(observer)
+    ctrl = FleetController(system)
+    q = [a.q0 for a in system.agents]
+    v = [rng.normal(size=2) for _ in system.agents]
+    ctrl.reset(q, v)
+    taus = ctrl(0.0, q, v)
+    a = system.agents[0]
+    delta0 = ctrl.law.DL[0, :2].copy()
+    A, u = _held_terms(a, q[0], v[0], taus[0], delta0)
+    T = 0.2
+    E = scipy.linalg.expm(-A * T)
+    exact = E @ delta0 + np.linalg.solve(A, (np.eye(2) - E) @ u)
+    errors = []
+    for n in (20, 40, 80):
+        ctrl.law.DL[0, :2] = delta0
+        ctrl.law.TAU[0, :2] = taus[0]
+        for _ in range(n):
+            ctrl.law.delta_step(T / n)
+        errors.append(float(np.linalg.norm(ctrl.law.DL[0, :2] - exact)))
+    assert errors[0] > 1e-8
+    for e1, e2 in zip(errors, errors[1:], strict=False):
+        assert 1.7 < e1 / e2 < 2.3  # first order
+
+
+def test_observer_tick_is_stable_at_any_gain_and_rate(rng):
+    """A simple observer with s h / λ_min(M) > 10³ (explicit Euler would explode): with the
+    measurement and τ held, tick after tick δ settles at the ODE's fixed point, where the
+    estimate is the lumped disturbance that the held state implies: d̂ = C q̇ + g − τ (q̈ = 0)."""
+    system = _arm_system({"type": "simple", "s": 2000.0})
+    ctrl = FleetController(system)
+    q = [a.q0 for a in system.agents]
+    v = [rng.normal(size=2) for _ in system.agents]
+    ctrl.reset(q, v)
+    taus = ctrl(0.0, q, v)
+    law = ctrl.law
+    lam = min(np.linalg.eigvalsh(a.robot.mass_matrix(a.q0))[0] for a in system.agents)
+    h = 0.05
+    assert 2000.0 * h / lam > 1e3
+    for _ in range(30):
+        law.delta_step(h)
     for i, a in enumerate(system.agents):
-        mass = a.robot._mass_terms(q[i], v[i])
-
-        def f(t, d, i=i, a=a, mass=mass):
-            return system.delta_rate(a, q[i], v[i], d, taus[i], mass)
-
-        sol = scipy.integrate.solve_ivp(
-            f, (0.0, h), delta0[i], method="DOP853", rtol=1e-12, atol=1e-12
-        )
-        np.testing.assert_allclose(ctrl._delta[i], sol.y[:, -1], rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(
-            ctrl.d_hat[i], sol.y[:, -1] + system._p(a, q[i], v[i]), rtol=1e-9, atol=1e-9
-        )
+        d_hat = law.DL[i, :2] + law.P[i, :2]
+        want = a.robot.nonlinear_effects(q[i], v[i]) - taus[i]
+        np.testing.assert_allclose(d_hat, want, rtol=1e-9, atol=1e-9)
 
 
 # ------------------------------------------------------------- sampled loop
-@pytest.mark.parametrize(("path", "bound"), [(PAPER_ADVANCED, 0.05), (PAPER_SIMPLE, 1e-6)])
-def test_fine_sampled_loop_agrees_with_continuous_loop(path, bound):
-    """simulation.control_rate = 1000 Hz at dt = 1 ms: the FleetController in the loop
-    (zero-order hold) tracks the continuous closed loop, states and observer errors."""
-    common = ["simulation.duration=0.5", "simulation.dt=0.001", "simulation.record_dt=0.01"]
+@pytest.mark.parametrize("path", [PAPER_ADVANCED, PAPER_SIMPLE])
+def test_sampled_loop_converges_to_the_continuous_loop_at_first_order(path):
+    """simulation.control_rate f at dt = 1 ms: the FleetController in the loop (zero-order hold)
+    tracks the continuous closed loop, and halving the tick halves the difference."""
+    common = ["simulation.duration=0.5", "simulation.dt=0.00025", "simulation.record_dt=0.01"]
     cont = simulate(load_scenario(path, common))
-    samp = simulate(load_scenario(path, [*common, "simulation.control_rate=1000"]))
-    assert cont.ok and samp.ok
-    assert samp.summary["control_rate"] == 1000
-    x_c, x_s = cont.arrays["x"], samp.arrays["x"]
-    assert np.abs(x_s - x_c).max() <= 2e-3 * np.abs(x_c).max()
-    v_c, v_s = stacked(cont, "v"), stacked(samp, "v")
-    assert np.abs(v_s - v_c).max() <= 1e-2 * np.abs(v_c).max()
-    # the observers: d̂ follows the continuous observer (well inside the bound c ω = 0.71 / η)
-    assert np.abs(samp.arrays["e_norm"] - cont.arrays["e_norm"]).max() <= bound
-    assert samp.summary["collision_free"]
+    diffs = []
+    for rate in (500, 1000, 2000):
+        samp = simulate(load_scenario(path, [*common, f"simulation.control_rate={rate}"]))
+        assert cont.ok and samp.ok and samp.summary["control_rate"] == rate
+        assert samp.summary["collision_free"]
+        x_c, x_s = cont.arrays["x"], samp.arrays["x"]
+        v_c, v_s = stacked(cont, "v"), stacked(samp, "v")
+        assert np.abs(x_s - x_c).max() <= 1e-2 * np.abs(x_c).max()
+        diffs.append(float(np.abs(v_s - v_c).max()))
+    assert diffs[0] > 1e-9
+    for d1, d2 in zip(diffs, diffs[1:], strict=False):
+        assert 1.6 < d1 / d2 < 2.4, diffs  # first order in the tick

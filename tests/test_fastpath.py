@@ -1,38 +1,34 @@
-"""The simulator's fast paths (fleet/stacked.py, the fast section of fleet/robot.py,
-PairSearch, DisturbanceBank.sines) give the results of the per-agent evaluation.
+"""The fast paths (fleet/law.py + fleet/kernels.py for the controller, fleet/plant.py for the
+plant, PairSearch, DisturbanceBank) give the results of the per-agent oracle (tests/oracle.py).
 
-1. Stored trajectories of the code before the stacked evaluator
-   (tests/data/fastpath_reference.npz, see benchmarks/capture_reference.py):
-   ``simulate`` on the demos and variants stays within 1e-12 of them.
-2. ``FleetSystem.rates`` (stacked) against ``FleetSystem.rates_reference`` (agent by
-   agent) on random states of many kinds of fleets.
+1. Stored trajectories (tests/data/fastpath_reference.npz, see fleet/reference_capture.py):
+   ``simulate`` on the demos and variants stays within 1e-9 of them.
+2. ``FleetSystem.rates`` against ``oracle.rates`` (agent by agent) on random states of many
+   kinds of fleets.
 3. The structural facts the fast paths rely on, checked against Pinocchio.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 
 import numpy as np
 import pinocchio as pin
 import pytest
+import oracle
 from helpers import REPO, point_mass_fleet, scenario
 
 from fleet import avoidance as av
 from fleet import disturbances as dist
-from fleet import stacked
+from fleet import reference_capture as capture
 from fleet.build import build_system
 from fleet.disturbance_bank import DisturbanceBank
-from fleet.jobs import AbaBatch, pre_job
+from fleet.jobs import AbaBatch
 from fleet.placement import Placement
 from fleet.robot import Robot
 from fleet.simulation import simulate
 
 REFERENCE = np.load(REPO / "tests" / "data" / "fastpath_reference.npz")
-_spec = importlib.util.spec_from_file_location("capture_reference", REPO / "benchmarks" / "capture_reference.py")
-capture = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(capture)
 
 
 def _rel_err(got, want) -> float:
@@ -47,9 +43,13 @@ def _rel_err(got, want) -> float:
 
 
 # ------------------------------------------------------- 1. stored trajectories
+#: Relative tolerance per case (default 1e-9: the controller now reads its nominal C q̇ + g
+#: instead of the plant's, which changes rounding only).
+TOLERANCE: dict[str, float] = {}
+
 @pytest.mark.parametrize("name", list(capture.CASES))
 def test_simulation_matches_trajectories_of_the_per_agent_code(name):
-    result = simulate(capture.load(name))
+    result = simulate(capture.load(name, REPO))
     assert result.ok
     got = capture.record(result)
     keys = [k[len(name) + 1 :] for k in REFERENCE.files if k.startswith(name + "/")]
@@ -59,7 +59,7 @@ def test_simulation_matches_trajectories_of_the_per_agent_code(name):
         if key == "summary/saturated":
             np.testing.assert_array_equal(got[key], want)
             continue
-        assert _rel_err(got[key], want) <= 1e-12, f"{name}: {key}"
+        assert _rel_err(got[key], want) <= TOLERANCE.get(name, 1e-9), f"{name}: {key}"
 
 
 # ------------------------------------------- 2. stacked vs per-agent evaluation
@@ -148,7 +148,7 @@ def _random_state(system, rng, scale: float):
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
-def test_stacked_rates_equal_per_agent_rates(rng, name):
+def test_fast_rates_equal_the_per_agent_oracle(rng, name):
     system, _ = build_system(SCENARIOS[name])
     for trial in range(4):
         y = _random_state(system, rng, scale=1.0 if trial else 0.0)  # trial 0: at rest (robust term 0)
@@ -158,8 +158,10 @@ def test_stacked_rates_equal_per_agent_rates(rng, name):
         before = system.saturated.copy()
         dy, dmin, info = system.rates(t, y, record=True)
         fast_sat = system.saturated - before
-        dy_ref, dmin_ref, ref = system.rates_reference(t, y, record=True)
-        ref_sat = system.saturated - before - fast_sat
+        ref_sat = np.zeros_like(before)
+        dy_ref, dmin_ref, ref = oracle.rates(system, t, y, record=True)
+        oracle.torques(system, *system.split(y)[:2], ref["d_hat"], *oracle.kinematics(
+            system, system.split(y)[0]), saturated=ref_sat)
         assert _rel_err(dy, dy_ref) <= 1e-11, name
         assert dmin == pytest.approx(dmin_ref, rel=1e-13) or (dmin == dmin_ref == np.inf)
         for key in ("tau", "d", "d_hat"):
@@ -167,7 +169,8 @@ def test_stacked_rates_equal_per_agent_rates(rng, name):
             for got, want in zip(info[key], ref[key], strict=True):
                 assert got.shape == want.shape
                 assert _rel_err(got, want) <= 1e-11, (name, key)
-        np.testing.assert_allclose(info["e_norm"], ref["e_norm"], rtol=1e-10, atol=1e-12)
+        e_ref = [np.linalg.norm(d - dh) for d, dh in zip(ref["d"], ref["d_hat"], strict=True)]
+        np.testing.assert_allclose(info["e_norm"], e_ref, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(info["points"], ref["points"], rtol=0, atol=1e-12)
         np.testing.assert_array_equal(fast_sat, ref_sat)
     if name == "ur5_simple_limits":
@@ -179,26 +182,9 @@ def test_collided_pair_is_clamped_like_the_per_agent_code():
     y = system.initial_state()
     y[2:4] = [9.0, 0.0]  # closer than r = 10
     dy, dmin, _ = system.rates(0.0, y, record=True)
-    dy_ref, dmin_ref, _ = system.rates_reference(0.0, y, record=True)
+    dy_ref, dmin_ref, _ = oracle.rates(system, 0.0, y, record=True)
     assert dmin == pytest.approx(9.0) and dmin_ref == pytest.approx(9.0)
     assert np.all(np.isfinite(dy)) and _rel_err(dy, dy_ref) <= 1e-12
-
-
-def test_gravity_cancellation_matches_computing_gravity(rng, monkeypatch):
-    """Plant and observers on the zero-gravity model with τ − g equal the full evaluation."""
-    sc = SCENARIOS["ur5_advanced"]
-    a, _ = build_system(sc)
-    assert a.stacked._cancel  # built now, with the default: gravity cancelled
-    monkeypatch.setattr(stacked, "CANCEL_GRAVITY", False)
-    b, _ = build_system(sc)
-    assert not b.stacked._cancel
-    for _ in range(3):
-        y = _random_state(a, rng, 1.0)
-        dy_a, _, info_a = a.rates(0.2, y, record=True)
-        dy_b, _, info_b = b.rates(0.2, y, record=True)
-        assert _rel_err(dy_a, dy_b) <= 1e-12
-        for ta, tb in zip(info_a["tau"], info_b["tau"], strict=True):
-            assert _rel_err(ta, tb) <= 1e-13
 
 
 def test_sampled_plant_rates_are_the_held_torques_dynamics(rng):
@@ -216,7 +202,7 @@ def test_sampled_plant_rates_are_the_held_torques_dynamics(rng):
     nv = system.nv_total
     for i, a in enumerate(system.agents):
         sl = system.v_slices[i]
-        want = a.robot.forward_dynamics(qs[i], vs[i], plant.taus[i] + a.disturbance(0.1))
+        want = a.robot.forward_dynamics(qs[i], vs[i], plant.held[i, : a.nv] + a.disturbance(0.1))
         np.testing.assert_allclose(dy[nv:][sl], want, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(info["d"][i], a.disturbance(0.1), rtol=1e-15)
     np.testing.assert_array_equal(dy[2 * nv :], 0.0)
@@ -269,31 +255,45 @@ def test_batched_aba_equals_one_call_per_robot(rng, name):
 
 
 @pytest.mark.parametrize("name", ["two_link_arm", "ur5", "kinova"])
-def test_pre_job_outputs_equal_the_public_methods(rng, name):
-    base = Placement.from_rpy([0.3, -0.2, 0.1], [0.2, 0.1, 2.0])
-    r = Robot.load(name, base=base)
-    frames = [r.default_frame, r.frame_names[len(r.frame_names) // 2]]
-    fids = [r.frame_id(f) for f in frames]
-    q, v = r.random_configuration(rng), rng.normal(size=r.nv)
-    K, M, g, nle = (np.zeros((r.nv, r.nv)), np.zeros((r.nv, r.nv)), np.zeros(r.nv), np.zeros(r.nv))
-    for mass in (True, False):
-        P, J = [np.zeros(3) for _ in fids], [np.zeros((6, r.nv)) for _ in fids]
-        job = pre_job(r, q, v, mass=(K, M) if mass else None, frames=(fids, P, J), gravity=g, nle=nle)
-        job()
-        for f, p, Jf in zip(frames, P, J, strict=True):
-            np.testing.assert_allclose(p, r.frame_position(q, f), atol=1e-13)
-            np.testing.assert_allclose(Jf[:3], r.frame_jacobian(q, f), atol=1e-13)
-    np.testing.assert_allclose(M, r.mass_matrix(q), atol=1e-12)
-    np.testing.assert_allclose(K, r.mass_matrix_jacobian(q, v), atol=1e-12)
-    np.testing.assert_allclose(g, r.gravity(q), atol=1e-12)
-    np.testing.assert_allclose(nle, r.nonlinear_effects(q, v), atol=1e-12)
-    # the outputs are the caller's arrays, filled with copies: a later call with another
-    # state changes them only through the job, never through Pinocchio's buffers
-    saved = [K.copy(), M.copy(), g.copy()]
-    pin.computeRNEADerivatives(r.model, r.model.createData(), q, v, v)
-    r.mass_matrix(r.random_configuration(rng))
-    for a, b in zip((K, M, g), saved, strict=True):
-        np.testing.assert_array_equal(a, b)
+@pytest.mark.parametrize("observer", ["advanced", "simple"])
+def test_law_measurements_equal_the_public_methods(rng, name, observer):
+    """What FleetLaw.measure copies out of Pinocchio equals the public Robot methods, on tilted bases."""
+    raw = {
+        "formation": {"space": "task", "sensing_radius": 0.2, "avoidance_radius": 0.05},
+        "control": {"b": 3.0, "k": 10.0},
+        "observer": {"type": observer, "L": 5.0, "r": "zero"},
+        "agents": [{"name": f"a{i}", "robot": name, "base": {"position": [2.0 * i, 0.3, -0.2], "rpy": [0.2, 0.1, 2.0]},
+                    "points": [Robot.load(name).frame_names[-2]]} for i in range(2)],
+    }
+    system, _ = build_system(scenario(raw))
+    law = system.make_law()
+    qs = [a.robot.random_configuration(rng) for a in system.agents]
+    vs = [rng.normal(size=a.nv) for a in system.agents]
+    for i in range(2):
+        law.qs[i][...], law.vs[i][...] = qs[i], vs[i]
+    law.measure()
+    law.torques()  # forms C q̇ + g of the advanced observer from K and g (Christoffel identity)
+    for i, a in enumerate(system.agents):
+        r, k, q, v = a.robot, a.nv, qs[i], vs[i]
+        np.testing.assert_allclose(law.M[i, :k, :k], r.mass_matrix(q), atol=1e-12)
+        if observer == "advanced":
+            np.testing.assert_allclose(law.K[i, :k, :k], r.mass_matrix_jacobian(q, v), atol=1e-12)
+        np.testing.assert_allclose(law.G[i, :k], r.gravity(q), atol=1e-12)
+        np.testing.assert_allclose(law.NLE[i, :k], r.nonlinear_effects(q, v), atol=1e-12)
+        for p, f in zip(range(system.point_index[i], system.point_index[i + 1]),
+                        (a.frame, *a.extra_frames), strict=True):
+            np.testing.assert_allclose(law.Pb[p], r.frame_position(q, f), atol=1e-13)
+            np.testing.assert_allclose(law.J6[p, :3, :k], r.frame_jacobian(q, f), atol=1e-13)
+    # the buffers are the law's own, filled with copies: later Pinocchio calls on the robots'
+    # Data (another state) change them only through measure(), never through Pinocchio's buffers
+    saved = [law.M.copy(), law.K.copy(), law.G.copy(), law.NLE.copy(), law.J6.copy()]
+    for a in system.agents:
+        q2 = a.robot.random_configuration(rng)
+        pin.computeRNEADerivatives(a.robot.model, a.robot._data, q2, q2[: a.nv] * 0 + 1, q2[: a.nv] * 0 + 1)
+        a.robot.mass_matrix(q2)
+        a.robot.frame_jacobian(q2, a.frame)
+    for x, y in zip((law.M, law.K, law.G, law.NLE, law.J6), saved, strict=True):
+        np.testing.assert_array_equal(x, y)
 
 
 @pytest.mark.parametrize("method", ["brute", "kdtree"])
@@ -341,13 +341,12 @@ def test_disturbance_bank_sines_are_the_bank_values():
 
 
 def test_cost_per_agent_is_one_aba_for_point_mass_fleets():
-    """Homogeneous point masses: one batched ABA call per ABA, no per-agent Pinocchio call."""
-    system, _ = build_system(scenario(_big_grid()))
-    st = system.stacked
-    assert st.uniform and st._pre == [] and len(st._post) == 1 and isinstance(st._post[0], AbaBatch)
-    system, _ = build_system(SCENARIOS["paper_simple"])
-    st = system.stacked
-    assert st._pre == [] and [type(j) for j in st._post + st._post2] == [AbaBatch, AbaBatch]
+    """Homogeneous point masses: one batched plant ABA call, no per-agent Pinocchio call in the controller."""
+    for sc in (scenario(_big_grid()), SCENARIOS["paper_simple"]):
+        system, _ = build_system(sc)
+        law, plant = system.law, system.plant
+        assert law.uniform and law._measure_jobs == []
+        assert len(plant._aba) == 1 and isinstance(plant._aba[0], AbaBatch)
 
 
 def test_initial_state_and_advance_unchanged_by_the_fast_paths(rng):

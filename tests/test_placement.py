@@ -55,7 +55,7 @@ def test_rotation_is_proper_and_nearly_orthonormal_input_is_projected(rng):
     noisy = R + 0.1 * ROTATION_TOLERANCE * rng.standard_normal((3, 3))
     pl = Placement(rotation=noisy)
     np.testing.assert_allclose(pl.rotation.T @ pl.rotation, np.eye(3), atol=1e-15)
-    assert np.linalg.det(pl.rotation) == pytest.approx(1.0, abs=1e-15)
+    assert np.linalg.det(pl.rotation) == pytest.approx(1.0, abs=1e-14)  # a few ulps of rounding in det
     np.testing.assert_allclose(pl.rotation, R, atol=10 * ROTATION_TOLERANCE)
 
 

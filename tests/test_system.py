@@ -7,6 +7,7 @@ import itertools
 
 import numpy as np
 import pytest
+import oracle
 from helpers import avoidance_gradient, avoidance_value, point_mass_fleet, scenario, stacked
 
 from fleet.build import build_system
@@ -45,14 +46,14 @@ ADVANCED = {"type": "advanced", "L": [[6.0, 1.0], [0.0, 4.0]], "r": "identity"}
 SIMPLE = {"type": "simple", "s": 8.0}
 
 
-@pytest.fixture(params=["rates", "rates_reference"])
+@pytest.fixture(params=["rates", "oracle"])
 def rates_of(request):
-    """Both evaluations of ẏ: the simulator's (stacked) one and the per-agent reference."""
+    """Both evaluations of ẏ: the simulator's (fleet.law + fleet.plant) and the per-agent oracle."""
 
     def get(system):
-        if not hasattr(system, request.param):
-            pytest.skip(f"FleetSystem has no {request.param}()")
-        return getattr(system, request.param)
+        if request.param == "oracle":
+            return lambda t, y, record=False: oracle.rates(system, t, y, record)
+        return system.rates
 
     return get
 
@@ -85,7 +86,7 @@ def test_initial_state_layout_and_initial_estimate():
     qs, vs, deltas = system.split(y)
     np.testing.assert_array_equal(np.concatenate(qs), [0.3, -0.5, 2.0, 1.2])
     np.testing.assert_array_equal(np.concatenate(vs), [0.1, -0.2, 0.0, 0.0])
-    d_hats = [e[0] for e in system.estimates(qs, vs, deltas)]
+    d_hats = oracle.estimates(system, qs, vs, deltas)
     np.testing.assert_allclose(d_hats[0], 0.0, atol=1e-12)
     np.testing.assert_allclose(d_hats[1], [0.5, 0.25], atol=1e-12)
 

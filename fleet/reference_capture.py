@@ -1,16 +1,19 @@
-"""Write tests/data/fastpath_reference.npz: demo trajectories from the per-agent evaluation.
+"""Stored demo trajectories that ``tests/test_fastpath.py`` compares every simulation against.
 
-The stored file holds the trajectories of the code before the stacked
-evaluator (fleet/stacked.py). ``FleetSystem.rates_reference`` evaluates the
-closed loop agent by agent as ``FleetSystem.rates`` did then, so this script
-reproduces that file bit for bit, except for the sampled-data cases (within
-1e-14), whose plant is now evaluated by the stacked evaluator.
-tests/test_fastpath.py checks that ``simulate`` stays within 1e-12 (relative
-to each array's largest entry) of these trajectories.
+``tests/data/fastpath_reference.npz`` holds, for each case of :data:`CASES`, every
+``EVERY``-th recorded sample of a 2 s run. The test requires ``simulate`` to stay
+within 1e-9 (relative to each array's largest entry) of them: a regression guard
+for the results. (The fast path's *correctness* is checked independently, state by
+state, against the per-agent oracle ``tests/oracle.py``.)
 
-Run from the repository root after an *intended* change of the results:
+Regenerate after an *intended* change of results, from a checkout (the demos are
+read from ``--repo``), for all cases or the named ones (the others are kept)::
 
-    .venv/bin/python benchmarks/capture_reference.py
+    python -m fleet.reference_capture --repo . [--case NAME ...]
+
+History: the file was first written by the per-agent evaluation of the code before
+the stacked evaluator; the sampled-data cases were rewritten when the controller's
+observer update became the backward-Euler tick of :func:`fleet.kernels.observer_step`.
 """
 
 from __future__ import annotations
@@ -19,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
+import argparse
+
 from fleet.scenario import load_scenario
 from fleet.simulation import simulate
-from fleet.system import FleetSystem
 
-ROOT = Path(__file__).resolve().parent.parent
-OUT = ROOT / "tests" / "data" / "fastpath_reference.npz"
+OUT = Path("tests") / "data" / "fastpath_reference.npz"  # relative to the repository
 DURATION = 2.0  # [s] simulated
 EVERY = 10  # keep every 10th recorded sample (record_dt = 0.01 s in the demos)
 SIE = 'simulation.integrator="semi_implicit_euler"'
@@ -59,9 +62,10 @@ AGENT_KEYS = ("q", "v", "tau", "d", "d_hat")
 ARRAY_KEYS = ("t", "points", "e_norm")
 
 
-def load(name: str):
+def load(name: str, repo: Path | str = "."):
+    """The scenario of case ``name``, its demo read from the repository ``repo``."""
     path, overrides, end = CASES[name]
-    return load_scenario(ROOT / path, [f"simulation.duration={end!r}", *overrides])
+    return load_scenario(Path(repo) / path, [f"simulation.duration={end!r}", *overrides])
 
 
 def record(result) -> dict[str, np.ndarray]:
@@ -77,21 +81,25 @@ def record(result) -> dict[str, np.ndarray]:
     return out
 
 
-def main() -> None:
-    fast = FleetSystem.rates
-    FleetSystem.rates = FleetSystem.rates_reference
-    try:
-        data = {}
-        for name in CASES:
-            for key, value in record(simulate(load(name))).items():
-                data[f"{name}/{key}"] = value
-            print(name)
-    finally:
-        FleetSystem.rates = fast
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(OUT, **data)
-    print(f"wrote {OUT} ({OUT.stat().st_size / 1e3:.0f} kB)")
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m fleet.reference_capture", description=__doc__.split("\n")[0])
+    parser.add_argument("--repo", default=".", help="repository with demos/ and tests/data/ (default: .)")
+    parser.add_argument("--case", action="append", choices=list(CASES), help="only these cases (repeatable)")
+    args = parser.parse_args(argv)
+    out = Path(args.repo) / OUT
+    data = dict(np.load(out)) if out.is_file() and args.case else {}
+    for name in args.case or list(CASES):
+        data = {k: v for k, v in data.items() if not k.startswith(name + "/")}
+        for key, value in record(simulate(load(name, args.repo))).items():
+            data[f"{name}/{key}"] = value
+        print(name)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **data)
+    tmp.replace(out)
+    print(f"wrote {out} ({out.stat().st_size / 1e3:.0f} kB)")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -1,0 +1,124 @@
+r"""The closed loop agent by agent, as the paper writes it: the oracle of the fast evaluation.
+
+:func:`rates` evaluates ẏ = [q̇, q̈, δ̇] of a :class:`fleet.system.FleetSystem`
+with the readable per-agent functions of :mod:`fleet.control` (formation
+gradient, robust term), :mod:`fleet.avoidance` (pair gradients) and
+:mod:`fleet.observers` (p and δ̇), the controller on each agent's nominal
+``robot`` and the plant on its ``plant_robot``:
+
+.. math::
+    \tau_i = g_i - b\dot q_i - J_i^T[\alpha_i k(x_i - x^*) + k\sum_{j\in N_i}(\tilde x_i - \tilde x_j)
+             + \sum_j \partial V_{ij}/\partial x_i] - \hat d_i - \rho_i\dot q_i/\max(\|\dot q_i\|, \varepsilon)
+
+    M^p\ddot q = \tau + d - f(\dot q) - C^p\dot q - g^p \ \text{(plant)},\qquad
+    \dot\delta \ \text{from the nominal } M, C\dot q + g, \partial(M\dot q)/\partial q \ \text{(controller)}.
+
+Slow (many Pinocchio and numpy calls per agent) and independent of
+:mod:`fleet.law` and :mod:`fleet.kernels`, which must agree with it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fleet import avoidance
+from fleet.control import formation_gradient, robust_term
+from fleet.observers import AdvancedObserver, SimpleObserver
+
+
+def kinematics(system, qs):
+    """Avoidance points (P, m) and their world-aligned linear Jacobians (None in joint space)."""
+    return system.kinematics(qs)
+
+
+def avoidance_gradients(system, points):
+    """Σ_j κ ∂V_ij/∂x_i at every point (P, m), and the smallest close-pair distance."""
+    pi, pj = avoidance.close_pairs(points, system.R, owner=system.point_owner, allowed=system.allowed)
+    A = np.zeros_like(points)
+    if len(pi) == 0:
+        return A, math.inf
+    diff = points[pi] - points[pj]
+    d2 = np.einsum("ij,ij->i", diff, diff)
+    dmin = math.sqrt(float(d2.min()))
+    d2c = np.maximum(d2, system.r * system.r * (1.0 + 1e-9))  # clamped just outside r, as the law does
+    f = (system.kappa * avoidance.pair_gradient_coefficient(d2c, system.R, system.r))[:, None] * diff
+    np.add.at(A, pi, f)
+    np.add.at(A, pj, -f)
+    return A, dmin
+
+
+def estimates(system, qs, vs, deltas):
+    """Per agent d̂_i = δ_i + p_i(q_i, q̇_i) on the nominal model."""
+    out = []
+    for i, a in enumerate(system.agents):
+        obs = a.observer
+        Mv = a.robot.mass_matrix(qs[i]) @ vs[i] if isinstance(obs, AdvancedObserver) else None
+        out.append(deltas[i] + obs.p(qs[i], vs[i], Mv))
+    return out
+
+
+def torques(system, qs, vs, d_hats, points, jacs, saturated=None):
+    """Control law (14) for every agent: list of τ_i, and the close-pair min distance."""
+    X = system.tracked(points)
+    F = formation_gradient(X, system.target, system.offsets, system.laplacian, system.gains.k)
+    A, dmin = avoidance_gradients(system, points)
+    taus = []
+    for i, a in enumerate(system.agents):
+        lo, hi = system.point_index[i], system.point_index[i + 1]
+        if system.joint_space:
+            force = F[i] + A[lo]
+        else:
+            force = jacs[lo].T @ F[i]
+            for p in range(lo, hi):
+                force = force + jacs[p].T @ A[p]
+        tau = -system.b * vs[i] - force - d_hats[i] - robust_term(vs[i], a.robust_gain, system.eps)
+        if system.gains.gravity_compensation:
+            tau = tau + a.robot.gravity(qs[i])
+        if system.gains.torque_limits:
+            lim = np.array(a.robot.effort_limit, dtype=float)
+            lim[(lim <= 0) | ~np.isfinite(lim)] = np.inf
+            if np.any(np.abs(tau) > lim) and saturated is not None:
+                saturated[i] += 1
+            tau = np.clip(tau, -lim, lim)
+        taus.append(tau)
+    return taus, dmin
+
+
+def delta_rate(a, q, v, delta, tau):
+    """δ̇ of agent a's observer from its nominal model, shape (nv,)."""
+    obs, rb = a.observer, a.robot
+    if isinstance(obs, SimpleObserver):
+        M = rb.mass_matrix(q)
+        p = obs.p(q, v)
+        return -obs.s * np.linalg.solve(M, delta + p) + obs.s * np.linalg.solve(M, rb.nonlinear_effects(q, v) - tau)
+    if isinstance(obs, AdvancedObserver):
+        M = rb.mass_matrix(q)
+        K = rb.mass_matrix_jacobian(q, v)
+        return obs.delta_rate(q, v, delta, tau, rb.nonlinear_effects(q, v), M @ v, K)
+    return np.zeros(a.nv)
+
+
+def plant_acceleration(a, q, v, tau, d):
+    """q̈ of agent a's plant under τ and d (friction included)."""
+    f = a.friction(v) if a.friction is not None else 0.0
+    return a.plant_robot.forward_dynamics(q, v, tau + d - f)
+
+
+def rates(system, t: float, y: np.ndarray, record: bool = False):
+    """ẏ of the closed loop agent by agent, the close-pair min distance and (if asked) a record dict."""
+    qs, vs, deltas = system.split(y)
+    points, jacs = kinematics(system, qs)
+    d_hats = estimates(system, qs, vs, deltas)
+    taus, dmin = torques(system, qs, vs, d_hats, points, jacs)
+    acc, drate, ds = [], [], []
+    for i, a in enumerate(system.agents):
+        d = a.disturbance(t)
+        ds.append(d)
+        acc.append(plant_acceleration(a, qs[i], vs[i], taus[i], d))
+        drate.append(delta_rate(a, qs[i], vs[i], deltas[i], taus[i]))
+    dy = np.concatenate([y[system.nq_total : system.nq_total + system.nv_total], *acc, *drate])
+    if not record:
+        return dy, dmin
+    return dy, dmin, {"points": points, "tau": taus, "d": ds, "d_hat": d_hats}
