@@ -385,7 +385,12 @@ def format_row(r: dict) -> str:
 
 def bench_command(args) -> int:
     """``fleet bench [--quick] [--case NAME ...] [--json FILE]``: run, print a table, write JSON."""
-    runs = select(load_cases(), list(args.case))
+    from .bench_controller import TICK_CASES, check_tick_targets, format_tick_row, run_tick_case
+
+    names = list(args.case)
+    ticks = [n for n in names if n in TICK_CASES] if names else list(TICK_CASES)
+    sim_names = [n for n in names if n not in TICK_CASES]
+    runs = select(load_cases(), sim_names) if sim_names or not names else []
     out = Path(args.json)
     if out.is_dir():
         raise FleetError(f"--json '{out}' is a directory; give a file name")
@@ -396,9 +401,19 @@ def bench_command(args) -> int:
         rows.append(row)
         print(format_row(row), flush=True)
     targets = check_targets(rows, args.quick)
+    tick_rows = []
+    if ticks:
+        print("controller ticks (FleetController, one call; floor: aba + computeRNEADerivatives + frame "
+              "Jacobian per agent)")
+    for name in ticks:
+        tick_rows.append(run_tick_case(name, repository, args.quick))
+        print(format_tick_row(tick_rows[-1]), flush=True)
+    if not args.quick:
+        targets += check_tick_targets(tick_rows)
     for t in targets:
         print(f"{'met' if t['met'] else 'NOT MET':>7}  {t['target']} (measured {t['value']:.3g})")
-    report = {"machine": machine(), "quick": bool(args.quick), "cases": rows, "targets": targets,
+    report = {"machine": machine(), "quick": bool(args.quick), "cases": rows, "controller_ticks": tick_rows,
+              "targets": targets,
               "command": " ".join(["fleet", *sys.argv[1:]])}
     existed = out.exists()
     out.parent.mkdir(parents=True, exist_ok=True)
