@@ -278,11 +278,76 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         gravity_compensation=cfg.control.gravity_compensation,
         torque_limits=cfg.control.torque_limits,
     )
+    _check_stiffness(sc, agents, gains)
     spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain)
     system = FleetSystem(agents, graph, gains, spec)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)
     return system, {"observers": infos}
+
+
+#: Largest h·λ of a decaying mode -λ that each fixed-step integrator damps, with a 10 % margin: RK4's
+#: real stability interval ends at 2.785, explicit Euler's (the velocity and δ of semi-implicit Euler) at 2.
+STIFFNESS_LIMIT = {"rk4": 0.9 * 2.785, "semi_implicit_euler": 0.9 * 2.0}
+
+
+def _lambda_min_M(robot: Robot, q0: np.ndarray, cache: dict) -> float:
+    """Smallest eigenvalue of M(q) over q0 and 64 seeded random configurations (M does not depend on the base)."""
+    key = (robot.name, robot.locked_joints, tuple(robot.armature))
+    if key not in cache:
+        rng = np.random.default_rng(0)
+        qs = [q0] + [robot.random_configuration(rng) for _ in range(64)]
+        cache[key] = min(float(np.linalg.eigvalsh(robot.mass_matrix(q))[0]) for q in qs)
+    return cache[key]
+
+
+def _check_stiffness(sc: Scenario, agents, gains: ControlGains) -> None:
+    r"""Refuse continuous-time runs whose fixed step cannot damp the loop's fastest modes.
+
+    The simple observer's error obeys ė = −s M⁻¹ e and the damped velocity q̈ = −b M⁻¹ q̇ + …;
+    the advanced observer's ė = −L e + ḋ. A fixed-step integrator is stable on a mode −λ only
+    while h·λ stays below its limit (:data:`STIFFNESS_LIMIT`), with λ = s/λ_min(M), b/λ_min(M)
+    or the largest |eigenvalue| of L (λ_min(M) sampled as in σ̄). The message gives the fixes:
+    a smaller gain or dt, or more armature.
+
+    Sampled runs (``simulation.control_rate > 0``) have their observers checked with h = the control
+    period and the explicit-Euler limit: the observer's own update (:func:`fleet.kernels.observer_step`)
+    is stable at any rate, but the loop it closes through the held torques is not (a rule of thumb,
+    not a proof: faster observers diverged in ``tests/test_stiffness.py``).
+    """
+    sim = sc.cfg.simulation
+    if sim.control_rate > 0:
+        limit, h, what_h = STIFFNESS_LIMIT["semi_implicit_euler"], 1.0 / sim.control_rate, "the control period"
+    elif sim.integrator in STIFFNESS_LIMIT:
+        limit, h, what_h = STIFFNESS_LIMIT[sim.integrator], sim.dt, "simulation.dt"
+    else:
+        return
+    cache: dict = {}
+    for i, a in enumerate(agents):
+        over = sc.cfg.agents[i].observer
+        okey = f"agents[{i}].observer" if over is not None else "observer"
+        lam_M = _lambda_min_M(a.robot, np.asarray(a.q0), cache)
+        # sampled runs: the observers only (the plant integrates the held torques itself)
+        modes = [] if sim.control_rate > 0 else [("control.b", "the joint damping b", gains.b, gains.b / lam_M)]
+        if isinstance(a.observer, SimpleObserver):
+            modes.append((f"{okey}.s", "the simple observer gain s", a.observer.s, a.observer.s / lam_M))
+        elif isinstance(a.observer, AdvancedObserver):
+            lam_L = float(np.max(np.abs(np.linalg.eigvals(np.asarray(a.observer.L)))))
+            modes.append((f"{okey}.L", "the advanced observer gain L", lam_L, lam_L))
+        for key, what, gain, lam in modes:
+            if h * lam <= limit:
+                continue
+            step = "simulation.dt" if what_h == "simulation.dt" else "1 / simulation.control_rate"
+            fix = f"use a gain <= {gain * limit / (h * lam):.3g}, {step} <= {limit / lam:.3g} s"
+            if not key.endswith(".L"):
+                fix += f", armature >= {max(gain * h / limit - lam_M, 0.0) * 1.01:.3g} on agents[{i}].armature"
+            raise sc.error(
+                key,
+                f"{what} = {gain:g} is too stiff for agent '{a.name}' ({a.robot.name}) at {what_h} = {h:g} s: "
+                f"h·λ = {h * lam:.3g} > {limit:.3g} (the stability limit of the fixed step with a 10 % margin; "
+                f"λ = {'gain' if key.endswith('.L') else 'gain / λ_min(M)'}, λ_min(M) = {lam_M:.3g} sampled at "
+                f"65 configurations); {fix}",
+            )
 
 
 def _check_initial_distances(sc: Scenario, system: FleetSystem) -> None:

@@ -146,7 +146,7 @@ def control(
     V, Q, DL, MK, kind, coef, L, pts, pi, pj, par, flags, tracked, lk_ptr, lk_idx, lk_val, C0, owner,
     J6, G, lim, saturated, EXT, out, AV, FX, NLE, nlek, nv, DR,
 ):  # pragma: no cover - compiled (covered through FleetLaw, against the per-agent oracle in tests/)
-    """d̂ and τ of every agent (control law (14)); returns the closest distance of a pair within R (inf if none).
+    r"""d̂ and τ of every agent (control law (14)); returns the closest distance of a pair within R (inf if none).
 
     Args:
         V, Q, DL: q̇, q (nq = nv rows; zeros where r(q) = q does not exist) and δ, (N, n).

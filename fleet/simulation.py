@@ -218,37 +218,44 @@ def simulate(
 
 
 def _blew_up(system: FleetSystem, t: float, y: np.ndarray, limit: float) -> SimulationError:
-    """Name the first agent whose |q|, |q̇| or |δ| exceeds ``simulation.divergence_limit``."""
+    """Name the first agent whose |q|, |q̇| or |δ| exceeds ``simulation.divergence_limit`` (and its
+    observer when only δ, the observer state, does)."""
     nq, nv = system.nq_total, system.nv_total
-    name = None
     for i, a in enumerate(system.agents):
-        parts = (y[system.q_slices[i]], y[nq:][system.v_slices[i]], y[nq + nv :][system.v_slices[i]])
-        if any(np.max(np.abs(p)) > limit for p in parts):
-            name = a.name
-            break
-    return SimulationError(
-        f"the run diverged at t = {t:.6g} s: agent '{name}' has a state entry above "
-        f"simulation.divergence_limit = {limit:g} (try a smaller simulation.dt or smaller gains)",
-        time=t,
-        agent=name,
-    )
+        mech = (y[system.q_slices[i]], y[nq:][system.v_slices[i]])
+        delta = y[nq + nv :][system.v_slices[i]]
+        if any(np.max(np.abs(p)) > limit for p in mech):
+            what = f"agent '{a.name}' has a state entry above"
+        elif np.max(np.abs(delta)) > limit:
+            what = f"the {a.observer.kind} observer of agent '{a.name}' diverged: its state δ is above"
+        else:
+            continue
+        return SimulationError(
+            f"the run diverged at t = {t:.6g} s: {what} simulation.divergence_limit = {limit:g} "
+            "(try a smaller simulation.dt or smaller gains; a stiff observer needs a smaller gain or armature)",
+            time=t,
+            agent=a.name,
+        )
+    return SimulationError(f"the run diverged at t = {t:.6g} s (above simulation.divergence_limit = {limit:g})",
+                           time=t)
 
 
 def _diverged(system: FleetSystem, t: float, y: np.ndarray, dy: np.ndarray) -> SimulationError:
-    """Name the first agent whose state or rate is not finite."""
+    """Name the first agent whose state or rate is not finite, and its observer when δ is what blew up."""
     nq, nv = system.nq_total, system.nv_total
     for i, a in enumerate(system.agents):
-        parts = [
-            y[system.q_slices[i]],
-            y[nq:][system.v_slices[i]],
-            dy[nv:][system.v_slices[i]],
-            dy[2 * nv :][system.v_slices[i]],
-        ]
-        if not all(np.all(np.isfinite(p)) for p in parts):
-            return SimulationError(
-                f"the run diverged at t = {t:.6g} s: agent '{a.name}' has a non-finite state or torque "
-                "(try a smaller simulation.dt, smaller gains, or enable control.boundary_layer)",
-                time=t,
-                agent=a.name,
-            )
+        sl = system.v_slices[i]
+        mech = [y[system.q_slices[i]], y[nq:][sl], dy[nv:][sl]]
+        obs = [y[nq + nv :][sl], dy[2 * nv :][sl]]
+        mech_ok, obs_ok = all(np.all(np.isfinite(p)) for p in mech), all(np.all(np.isfinite(p)) for p in obs)
+        if mech_ok and obs_ok:
+            continue
+        if mech_ok or np.max(np.abs(obs[0])) > 1e3 * max(1.0, float(np.max(np.abs(mech[1])))):
+            what = (f"the {a.observer.kind} observer of agent '{a.name}' diverged (its state δ is not finite "
+                    "or far larger than the motion): its gain is too stiff for simulation.dt — lower "
+                    "observer.s / observer.L or dt, or add armature")
+        else:
+            what = (f"agent '{a.name}' has a non-finite state or torque (try a smaller simulation.dt, smaller "
+                    "gains, or enable control.boundary_layer)")
+        return SimulationError(f"the run diverged at t = {t:.6g} s: {what}", time=t, agent=a.name)
     return SimulationError(f"the run diverged at t = {t:.6g} s", time=t)

@@ -281,7 +281,7 @@ class FleetSystem:
         else:
             lumped_f = d_f
         e = lumped_f - dh_f
-        e_norm = np.sqrt(np.add.reduceat(e * e, np.r_[0, ends])) if len(e) else np.zeros(self.N)
+        e_norm = np.sqrt(np.add.reduceat(e * e, np.array([0, *ends], dtype=np.intp)))
         return {
             "points": np.array(points, dtype=float),
             "tau": np.split(tau_f, ends),
