@@ -33,8 +33,8 @@ class Agent:
         robust_gain: ρ_i of (14) (η_i or c_i ω_i, or as given).
         error_bound: the theory's bound on ||e_i|| after the transient (None if unknown).
         d_hat0: initial estimate, shape (nv,) (the paper: 0).
-        plant_robot: the robot as it really is (the plant), joints as ``robot``;
-            default ``robot`` itself (no model error).
+        plant: the robot as it really is (the plant), joints as ``robot``; None: ``robot``
+            itself (no model error). Read it as :attr:`plant_robot`.
         friction: the plant's joint friction (:class:`fleet.plant.Friction`) or None.
     """
 
@@ -50,14 +50,17 @@ class Agent:
     robust_gain: float
     error_bound: float | None
     d_hat0: np.ndarray
-    plant_robot: Robot | None = None
+    plant: Robot | None = None
     friction: Friction | None = None
 
     def __post_init__(self) -> None:
-        if self.plant_robot is None:
-            object.__setattr__(self, "plant_robot", self.robot)
         for key in ("q0", "v0", "offset", "d_hat0"):
             object.__setattr__(self, key, readonly(getattr(self, key)))
+
+    @property
+    def plant_robot(self) -> Robot:
+        """The plant's robot: :attr:`plant`, or the nominal :attr:`robot` without model error."""
+        return self.plant if self.plant is not None else self.robot
 
     @property
     def nq(self) -> int:

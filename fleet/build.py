@@ -270,7 +270,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
             info["model_error"] = True
         infos.append(info)
         agents.append(Agent(a.name, rb, frame, tuple(a.points), q0, v0, offset, d, obs, rho, bound, d_hat0,
-                            plant_rb, friction))
+                            plant_rb if plant_rb is not rb else None, friction))
     gains = ControlGains(
         b=cfg.control.b,
         k=cfg.control.k,

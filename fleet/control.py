@@ -1,4 +1,8 @@
-r"""The cooperative control law (paper eq. (14), generalised as in SPEC section 2).
+r"""The cooperative control law (paper eq. (14), generalised as in SPEC section 2): gains and the formation's energy.
+
+The law itself is implemented once, in :func:`fleet.kernels.control` (called by
+:class:`fleet.law.FleetLaw`); ``tests/oracle.py`` keeps its readable per-agent
+form (formation gradient, robust term) as the oracle it is checked against.
 
 For agent i with tracked point x_i (joint space: x_i = q_i, J_i = I; task
 space: x_i = world position of a frame, ẋ_i = J_i q̇_i):
@@ -53,26 +57,6 @@ class ControlGains:
             raise FleetError(f"boundary_layer must be >= 0, got {self.boundary_layer!r}")
 
 
-def formation_gradient(
-    X: np.ndarray, target: np.ndarray, offsets: np.ndarray, laplacian: np.ndarray, k: float
-) -> np.ndarray:
-    r"""Gradient of :math:`\tfrac12 k\|S\tilde X\|^2` (with the master's target), shape (N, m).
-
-    Row i is :math:`\alpha_i k (x_i - x^*) + k\sum_{j\in N_i}(\tilde x_i - \tilde x_j)`,
-    i.e. ``k (Lap @ (X - offsets))`` plus ``k (x_0 - x*)`` on the master's row.
-
-    Args:
-        X: tracked points, shape (N, m).
-        target: master target x*, shape (m,).
-        offsets: formation offsets c_i, shape (N, m).
-        laplacian: graph Laplacian, shape (N, N).
-        k: formation gain.
-    """
-    F = laplacian @ (X - offsets)
-    F[0] += X[0] - target
-    return k * F
-
-
 def formation_energy(X, target, offsets, edges, k: float) -> float:
     r""":math:`\tfrac12 k (\|x_0 - x^*\|^2 + \sum_{(i,j)\in E}\|\tilde x_i - \tilde x_j\|^2)`."""
     Xt = X - offsets
@@ -85,13 +69,3 @@ def formation_energy(X, target, offsets, edges, k: float) -> float:
 def formation_error(X, target, offsets, edges) -> float:
     r"""``||S X̃ - E*||``: distance of the formation from its goal (master at x*, offsets kept)."""
     return math.sqrt(2.0 * formation_energy(X, target, offsets, edges, 1.0))
-
-
-def robust_term(v: np.ndarray, rho: float, eps: float) -> np.ndarray:
-    r"""``ρ v / max(||v||, ε)``, and 0 when ``v = 0`` (shape of v)."""
-    if rho == 0.0:
-        return np.zeros_like(v)
-    n = math.sqrt(float(v @ v))
-    if n == 0.0:
-        return np.zeros_like(v)
-    return (rho / max(n, eps)) * v

@@ -95,7 +95,7 @@ class FleetController:
         if not self._ready:
             raise FleetError("call controller.reset(q, v) before the first tick")
         t = float(t)
-        h = t - self._t
+        h = t - float(self._t if self._t is not None else t)
         if h < 0:
             raise FleetError(f"control ticks must not go back in time (t = {t} after {self._t})")
         law = self.law

@@ -63,6 +63,7 @@ class FleetLaw:
         self.joint_space = formation.space == "joint"
         qo = np.cumsum([0, *nqs])
         self.q_slices = [slice(int(qo[i]), int(qo[i + 1])) for i in range(N)]
+        self.state: np.ndarray | None
         if self.uniform:  # one buffer [q, q̇, δ] laid out like the closed loop's state: one copy loads it
             self.state = np.zeros(3 * N * n)
             self.qflat = self.state[: N * n]
@@ -180,6 +181,8 @@ class FleetLaw:
 
     def load_state(self, y: np.ndarray) -> None:
         """Load a closed-loop state y = [q, q̇, δ] in one copy (fleets with ``uniform`` rows only)."""
+        if self.state is None:
+            raise ValueError("load_state needs a fleet whose agents all have nq = nv = n (FleetLaw.uniform)")
         np.copyto(self.state, y)
 
     def measure(self) -> None:

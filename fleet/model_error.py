@@ -58,7 +58,7 @@ def scale_masses(model: pin.Model, scale, robot_name: str) -> None:
     bodies = {model.frames[k].name: model.frames[k].parentJoint for k in range(len(model.frames))
               if model.frames[k].type == pin.FrameType.BODY}
     if isinstance(scale, dict):
-        items = scale.items()
+        items = list(scale.items())
     else:
         items = [(name, scale) for name in bodies]
     for name, factor in items:

@@ -18,11 +18,10 @@ observer update became the backward-Euler tick of :func:`fleet.kernels.observer_
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
-
-import argparse
 
 from fleet.scenario import load_scenario
 from fleet.simulation import simulate

@@ -158,7 +158,7 @@ def simulate(
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
     if plant is None:
-        rates = system._rates  # the evaluator behind system.rates, without the wrapper's call
+        rates = system.prepare()  # the evaluator behind system.rates, without the wrapper's call
     limit = sim.divergence_limit
     try:
         for n in range(steps + 1):

@@ -157,9 +157,9 @@ class FleetSystem:
         N, n, nq_t, nv_t = self.N, law.n, self.nq_total, self.nv_total
         flat = np.concatenate([i * n + np.arange(a.nv) for i, a in enumerate(self.agents)])
         self._flat = flat  # (Σ nv,): position of each flat entry in the (N, n) rows
-        self._rows_v = np.full(N * n, nq_t + 2 * nv_t, dtype=np.intp)  # padded entries gather a 0 after y
-        self._rows_v[flat] = nq_t + np.arange(nv_t)
-        self._rows_v = self._rows_v.reshape(N, n)
+        rows = np.full(N * n, nq_t + 2 * nv_t, dtype=np.intp)  # padded entries gather a 0 after y
+        rows[flat] = nq_t + np.arange(nv_t)
+        self._rows_v = rows.reshape(N, n)
         self._rows_d = np.where(self._rows_v == nq_t + 2 * nv_t, nq_t + 2 * nv_t, self._rows_v + nv_t)
         self._yext = np.zeros(nq_t + 2 * nv_t + 1)
 

@@ -24,8 +24,37 @@ import math
 import numpy as np
 
 from fleet import avoidance
-from fleet.control import formation_gradient, robust_term
 from fleet.observers import AdvancedObserver, SimpleObserver
+
+
+def formation_gradient(
+    X: np.ndarray, target: np.ndarray, offsets: np.ndarray, laplacian: np.ndarray, k: float
+) -> np.ndarray:
+    r"""Gradient of :math:`\tfrac12 k\|S\tilde X\|^2` (with the master's target), shape (N, m).
+
+    Row i is :math:`\alpha_i k (x_i - x^*) + k\sum_{j\in N_i}(\tilde x_i - \tilde x_j)`,
+    i.e. ``k (Lap @ (X - offsets))`` plus ``k (x_0 - x*)`` on the master's row.
+
+    Args:
+        X: tracked points, shape (N, m).
+        target: master target x*, shape (m,).
+        offsets: formation offsets c_i, shape (N, m).
+        laplacian: graph Laplacian, shape (N, N).
+        k: formation gain.
+    """
+    F = laplacian @ (X - offsets)
+    F[0] += X[0] - target
+    return k * F
+
+
+def robust_term(v: np.ndarray, rho: float, eps: float) -> np.ndarray:
+    r"""``ρ v / max(||v||, ε)``, and 0 when ``v = 0`` (shape of v)."""
+    if rho == 0.0:
+        return np.zeros_like(v)
+    n = math.sqrt(float(v @ v))
+    if n == 0.0:
+        return np.zeros_like(v)
+    return (rho / max(n, eps)) * v
 
 
 def kinematics(system, qs):

@@ -1,4 +1,4 @@
-"""The control law's pieces: formation energy and gradient, robust term, gains."""
+"""The control law's pieces: formation energy and gradient, robust term (the oracle's), gains."""
 
 from __future__ import annotations
 
@@ -7,14 +7,9 @@ import math
 import numpy as np
 import pytest
 from helpers import random_connected_edges
+from oracle import formation_gradient, robust_term
 
-from fleet.control import (
-    ControlGains,
-    formation_energy,
-    formation_error,
-    formation_gradient,
-    robust_term,
-)
+from fleet.control import ControlGains, formation_energy, formation_error
 from fleet.errors import FleetError
 from fleet.graph import CommunicationGraph
 

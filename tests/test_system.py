@@ -6,8 +6,8 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-import pytest
 import oracle
+import pytest
 from helpers import avoidance_gradient, avoidance_value, point_mass_fleet, scenario, stacked
 
 from fleet.build import build_system
