@@ -141,10 +141,14 @@ def test_observer_ticks_converge_to_the_exact_flow_at_first_order(rng, observer)
         assert 1.7 < e1 / e2 < 2.3  # first order
 
 
-def test_observer_tick_is_stable_at_any_gain_and_rate(rng):
+def test_observer_tick_is_stable_at_any_gain_and_rate(rng, monkeypatch):
     """A simple observer with s h / λ_min(M) > 10³ (explicit Euler would explode): with the
     measurement and τ held, tick after tick δ settles at the ODE's fixed point, where the
-    estimate is the lumped disturbance that the held state implies: d̂ = C q̇ + g − τ (q̈ = 0)."""
+    estimate is the lumped disturbance that the held state implies: d̂ = C q̇ + g − τ (q̈ = 0).
+    (A closed loop at such gains is refused by the build's stiffness check; the tick alone is tested.)"""
+    import fleet.build
+
+    monkeypatch.setattr(fleet.build, "_check_stiffness", lambda *a, **k: None)
     system = _arm_system({"type": "simple", "s": 2000.0})
     ctrl = FleetController(system)
     q = [a.q0 for a in system.agents]
