@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from .build import build_system
+from .guarantees import table_lines
 from .scenario import load_scenario
 
 
@@ -105,6 +106,7 @@ def print_table(s: dict, out: Path, figures) -> None:
         f"collision-free {ok}: min distance {s['min_distance']:.4g} vs r = {s['avoidance_radius']:g}",
         f"formation err {s['formation_error_initial']:.4g} -> {s['formation_error_final']:.4g} {s['length_unit']}",
     ]
+    lines += table_lines(s)
     lines.append("observer      agent        late max ||e||   bound")
     for a, late, bound in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], strict=False):
         b = "-" if bound is None else f"{bound:.4g}"

@@ -1,14 +1,9 @@
-r"""The run summary (``summary.json``) and the theory's bounds (SPEC section 2).
+"""The run summary (``summary.json``).
 
-Bounds reported, for N agents:
-
-- (8)  ||D − D̂|| ≤ √N η (simple observer), η = max_i η_i
-- (13) ||D − D̂|| ≤ √N ρ ω_d (advanced), ρ = max_i c_i, ω_d = max_i ω_i
-- (21) ||L(X)|| ≤ N^{3/2} g, g of (22) at r̄
-- (30) ν = (2√N/c₃) √((N g)² + (2 η + N g)²) (η → ρ ω_d for the advanced observer),
-  with c₃ = ½ min(b, min(b, k)·||S||²) so that min(b, k) > c₃/||S||² holds.
-  The ultimate bound of Theorems 1/2 is √(c₂/c₁)·ν (the paper misplaces the root);
-  c₁, c₂ depend on the ε of V_st and are not computed.
+The ``theory`` block (the paper's bounds, corrected, and the named conditions they
+rest on) comes from :func:`fleet.guarantees.theory_report`; docs/guarantees.md
+explains every key. ``guarantees_hold`` is True when every condition the
+collision-avoidance guarantee needs holds.
 """
 
 from __future__ import annotations
@@ -17,33 +12,8 @@ import math
 
 import numpy as np
 
-from .avoidance import gradient_bound
-from .scenario import Scenario
+from .guarantees import AVOID, theory_report
 from .system import FleetSystem
-
-
-def theory_bounds(sc: Scenario, system: FleetSystem, infos: list[dict]) -> dict:
-    """The a-priori bounds of the paper for this fleet (see module docstring)."""
-    N = system.N
-    R, r = system.R, system.r
-    r_bar = sc.cfg.formation.r_bar or 0.5 * (R + r)
-    g = system.kappa * gradient_bound(R, r, r_bar)
-    S = system.graph.connection_matrix(1)
-    s_norm2 = float(np.linalg.eigvalsh(S.T @ S)[-1])
-    b, k = system.gains.b, system.gains.k
-    c3 = 0.5 * min(b, min(b, k) * s_norm2)
-    kinds = {i["type"] for i in infos}
-    out = {"r_bar": r_bar, "g": g, "avoidance_term_bound": N**1.5 * g, "c3": c3, "S_norm": math.sqrt(s_norm2)}
-    if kinds == {"simple"}:
-        eta = max(i["eta"] for i in infos)
-        out["observer_total_bound"] = math.sqrt(N) * eta
-        out["nu"] = 2 * math.sqrt(N) / c3 * math.sqrt((N * g) ** 2 + (2 * eta + N * g) ** 2)
-    elif kinds == {"advanced"}:
-        rho = max(i["c"] for i in infos)
-        om = max(i["omega"] for i in infos)
-        out["observer_total_bound"] = math.sqrt(N) * rho * om
-        out["nu"] = 2 * math.sqrt(N) / c3 * math.sqrt((N * g) ** 2 + (2 * rho * om + N * g) ** 2)
-    return out
 
 
 def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
@@ -118,11 +88,12 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
         "gains": {"b": system.gains.b, "k": system.gains.k, "boundary_layer": system.gains.boundary_layer},
         "torque_limits": system.gains.torque_limits,
         "saturated_evaluations": system.saturated.tolist(),
-        "guarantees_hold": not (system.gains.torque_limits and int(system.saturated.sum()) > 0),
         "joint_limit_violations": _joint_limit_violations(system, agent_arrays),
-        "theory": theory_bounds(sc, system, infos),
+        "theory": theory_report(sc, system, infos, arrays, agent_arrays, min_distance=min_dist, status=run["status"]),
         "agents": agents,
     }
+    needed = [c for c in summary["theory"]["conditions"] if AVOID in c["needed_for"]]
+    summary["guarantees_hold"] = all(c["holds"] for c in needed)
     if system.gains.torque_limits and int(system.saturated.sum()) > 0:
         summary["warning"] = (
             "torques saturated at the URDF effort limits: the collision-avoidance and "
