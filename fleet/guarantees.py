@@ -210,15 +210,11 @@ def _cover_reason(agents, covers: list[ObserverCover], W: float) -> str:
 
 
 def _joint_state(system, arrays, agent_arrays) -> np.ndarray | None:
-    """‖ξ(t)‖ = √(‖Z‖² + ‖Ẋ‖²), shape (T,), with z_i = x_i − x* − (c_i − c_1); None in task space."""
+    """‖ξ(t)‖ of :func:`theory.state_norm`, shape (T,); None in task space."""
     if not system.joint_space or not agent_arrays.get("v"):
         return None
-    x = np.asarray(arrays["x"], float)
     off = np.array([a.offset for a in system.agents], float)
-    goal = system.target[None, :] + off - off[0]
-    z2 = np.sum((x - goal[None]) ** 2, axis=(1, 2))
-    v2 = sum(np.sum(np.asarray(v, float) ** 2, axis=1) for v in agent_arrays["v"])
-    return np.sqrt(z2 + v2)
+    return theory.state_norm(arrays["x"], agent_arrays["v"], system.target, off)
 
 
 def _paper_eta(infos: list[dict]) -> float | None:

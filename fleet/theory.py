@@ -236,3 +236,20 @@ def formation_radius(v_bound: float, k: float, lam_min: float) -> float:
 def state_bound(v_bound: float, k: float, lam_min: float, sigma_min: float) -> float:
     """‖ξ(t)‖ ≤ √(Z_max² + 2V̄/σ_min) for ALL t (from V_col ≤ V̄, ½σ_min‖Ẋ‖² ≤ V_col)."""
     return math.sqrt(formation_radius(v_bound, k, lam_min) ** 2 + 2.0 * v_bound / sigma_min)
+
+
+def state_norm(x: np.ndarray, v: list[np.ndarray], target: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    r"""‖ξ(t)‖ = √(‖Z‖² + ‖Ẋ‖²) per sample, shape (T,), in joint space.
+
+    Args:
+        x: tracked points x_i = q_i, shape (T, N, m).
+        v: per-agent joint velocities, N arrays of shape (T, m).
+        target: x*, shape (m,).
+        offsets: c_i, shape (N, m); z_i = x_i − x* − (c_i − c_1).
+    """
+    x = np.asarray(x, float)
+    off = np.asarray(offsets, float)
+    goal = np.asarray(target, float)[None, :] + off - off[0]
+    z2 = np.sum((x - goal[None]) ** 2, axis=(1, 2))
+    v2 = sum(np.sum(np.asarray(vi, float) ** 2, axis=1) for vi in v)
+    return np.sqrt(z2 + v2)

@@ -117,9 +117,9 @@ def test_every_figure_is_written_valid_and_not_blank(tmp_path, make):
         _check_png(path)
 
 
-def test_figure_names_are_the_six_stems():
+def test_figure_names_are_the_seven_stems():
     assert figure_names() == ["trajectories", "distances", "observer_errors", "torques",
-                              "formation_error", "lyapunov"]
+                              "formation_error", "lyapunov", "bounds"]
 
 
 def test_svg_and_png_together(tmp_path):

@@ -11,7 +11,9 @@ directory) and writes one file per figure and format:
   (eta_i or c_i omega_i), linear and logarithmic (Fig. 4);
 - ``torques``: tau_i per joint (few small agents) or ||tau_i||, with effort limits;
 - ``formation_error``: the formation error and each agent's distance to the master;
-- ``lyapunov``: the collision Lyapunov function V_col (18), largest increase marked.
+- ``lyapunov``: the collision Lyapunov function V_col (18), largest increase marked;
+- ``bounds``: ||xi(t)|| against the ultimate bound and V_col against its bound
+  (:mod:`~fleet.plots.bounds`, docs/guarantees.md).
 
 A figure whose data the run did not record says so instead of failing, so a
 partial run (diverged, interrupted) still gets every file; non-finite samples
@@ -37,6 +39,7 @@ from pathlib import Path
 
 from ..errors import FleetError, RunDirectoryError
 from ..results import RunData
+from .bounds import _bounds
 from .common import DPI, FORMATS, _Context
 from .energy import _formation_error, _lyapunov
 from .estimation import _observer_errors
@@ -44,7 +47,7 @@ from .motion import _distances, _trajectories
 from .torques import _torques
 
 FIGURES = ("trajectories", "distances", "observer_errors", "torques", "formation_error",
-           "lyapunov")
+           "lyapunov", "bounds")
 
 
 def figure_names() -> list[str]:
@@ -99,6 +102,7 @@ def plot_run(
         "torques": lambda: _torques(ctx),
         "formation_error": lambda: _formation_error(ctx),
         "lyapunov": lambda: _lyapunov(ctx),
+        "bounds": lambda: _bounds(ctx),
     }
     written = []
     for name in FIGURES:
