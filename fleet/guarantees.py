@@ -265,6 +265,7 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
         "V_col_initial": v0, "transient_energy": W, "V_col_bound": v_bar,
         "r_bar_lyapunov": d_v, "r_bar": r_bar, "r_bar_source": source,
         "g": g, "avoidance_term_bound": N**1.5 * g,
+        "observer_error_bounds": [c.e_bound for c in covers],
         "observer_total_bound": None if eta is None else math.sqrt(N) * eta,
         "nu": None if eta is None else theory.nu_paper(N, g, eta, c3),
     }
