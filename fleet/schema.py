@@ -50,7 +50,7 @@ class FormationCfg(Section):
     avoidance_radius: PositiveFloat  # r
     avoid: Literal["all", "neighbors"] = "all"
     avoidance_gain: PositiveFloat = 1.0  # κ scaling every V_ij (1 = the paper)
-    r_bar: PositiveFloat | None = None  # r̄ of bound (22); default (r + R)/2
+    r_bar: PositiveFloat | None = None  # r̄ of bound (22); default d_V (fleet/theory.py distance_floor)
 
 
 class ControlCfg(Section):

@@ -112,7 +112,7 @@ def test_paper_state_inside_its_bounds_and_every_condition_holds(paper):
     xi = _xi(paper)
     assert th["measured"]["xi_norm_final"] == pytest.approx(xi[-1])
     assert xi[-1] <= th["ultimate_bound"]
-    assert np.max(xi) <= th["state_bound"]  # V_col ≤ V̄ bounds ‖ξ‖ for all t (800 here; the run: ~160)
+    assert np.max(xi) <= th["state_bound"]  # V_col ≤ V̄ bounds ‖ξ‖ for all t (800 here; the run peaks at ~234)
     assert th["ultimate_bound_guaranteed"] is True and s["guarantees_hold"] is True
     assert all(c["holds"] for c in th["conditions"]), [c for c in th["conditions"] if not c["holds"]]
 
