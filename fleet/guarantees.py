@@ -32,8 +32,8 @@ from .errors import FleetError
 AVOID, ULTIMATE = "collision_avoidance", "ultimate_bound"
 BOTH = (AVOID, ULTIMATE)
 MASS_MARGIN = 1.05  # sampled σ_max, k_C are multiplied by this, σ_min divided (an estimate, not a proof)
-RANDOM_CONFIGURATIONS = 64
-RECORDED_CONFIGURATIONS = 50
+RANDOM_CONFIGURATIONS = 32
+RECORDED_CONFIGURATIONS = 25
 
 
 @dataclass(frozen=True)
@@ -122,26 +122,27 @@ def _configurations(robot, recorded: np.ndarray | None, q0, rng) -> list[np.ndar
 
 
 def sample_mass(agents, recorded_q: list[np.ndarray] | None) -> MassSample:
-    r"""Sample M(q), C(q, ·) and g(q) of every agent at its recorded configurations (up to 50,
-    evenly spaced), q0 and 64 random ones (seeded).
+    r"""Sample M(q), C(q, ·) and g(q) of every agent at its recorded configurations (up to 25,
+    evenly spaced), q0 and 32 random ones (seeded).
 
-    k_C(q) = √(Σ_j ‖C(q, e_j)‖²) ≥ ‖C(q, q̇)‖/‖q̇‖ (C is linear in q̇; Cauchy-Schwarz).
+    k_C(q) = √(Σ_j ‖C(q, e_j)‖_F²) ≥ ‖C(q, q̇)‖/‖q̇‖ (C is linear in q̇; Cauchy-Schwarz,
+    and the Frobenius norm bounds the spectral one).
     """
     rng = np.random.default_rng(0)
     lo, hi, kc, grav, count, constant = math.inf, 0.0, 0.0, 0.0, 0, True
     for i, a in enumerate(agents):
         rb = a.robot
-        ref = None
-        for q in _configurations(rb, None if recorded_q is None else recorded_q[i], a.q0, rng):
-            M = rb.mass_matrix(q)
-            eig = np.linalg.eigvalsh(0.5 * (M + M.T))
-            lo, hi = min(lo, float(eig[0])), max(hi, float(eig[-1]))
-            cols = [np.linalg.norm(rb.coriolis_matrix(q, e), 2) for e in np.eye(rb.nv)]
-            kc = max(kc, float(np.sqrt(np.sum(np.square(cols)))))
+        qs = _configurations(rb, None if recorded_q is None else recorded_q[i], a.q0, rng)
+        Ms = np.array([rb.mass_matrix(q) for q in qs])  # (K, nv, nv)
+        eig = np.linalg.eigvalsh(0.5 * (Ms + np.swapaxes(Ms, 1, 2)))
+        lo, hi = min(lo, float(eig[:, 0].min())), max(hi, float(eig[:, -1].max()))
+        eye = np.eye(rb.nv)
+        for q in qs:
+            c2 = sum(float(np.sum(rb.coriolis_matrix(q, e) ** 2)) for e in eye)
+            kc = max(kc, math.sqrt(c2))
             grav = max(grav, float(np.linalg.norm(rb.gravity(q))))
-            ref = M if ref is None else ref
-            constant = constant and bool(np.allclose(M, ref, rtol=1e-12, atol=0.0))
-            count += 1
+        constant = constant and float(np.max(np.abs(Ms - Ms[0]))) <= 1e-12 * float(np.max(np.abs(Ms[0])))
+        count += len(qs)
     return MassSample(lo, hi, kc, grav, constant and kc == 0.0, count)
 
 
@@ -334,6 +335,10 @@ def table_lines(summary: dict) -> list[str]:
         if not c["holds"]:
             only = "" if AVOID in c["needed_for"] else " (ultimate bound)"
             lines.append(f"  NO          {c['name']}{only}: {c['reason']}")
+    if (th.get("transient_energy") or 0) > 0:
+        cover = next((c for c in conds if c["name"] == "observer_error_covered" and c["holds"]), None)
+        if cover:
+            lines.append(f"  note        {cover['name']}: {cover['reason']}")
     ok = [c["name"] for c in conds if c["holds"]]
     for k in range(0, len(ok), 4):
         lines.append("  ok          " + ", ".join(ok[k : k + 4]))

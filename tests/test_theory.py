@@ -225,6 +225,7 @@ def test_failed_conditions_are_named_in_the_summary_and_the_table(capsys, tmp_pa
     out = capsys.readouterr().out
     assert "collision avoidance: NOT guaranteed (fails: no_saturation)" in out
     assert "NO          no_saturation:" in out and "joint_space (ultimate bound): task space" in out
+    assert "note        observer_error_covered: a1: transient" in out
 
 
 def test_simple_observer_with_a_smooth_disturbance_boundary_layer_and_user_r_bar():
