@@ -60,9 +60,12 @@ def _state_panel(ctx: _Context, ax: Axes, th: dict) -> None:
     _hline(ax, th.get("ultimate_bound"), "red", "-", f"ultimate bound ({ok})")
     _hline(ax, th.get("state_bound"), "darkorange", "-.", r"bound for all t, from $V_{col}$")
     ax.set_yscale("log")
+    top = np.nanmax(xi) if np.any(np.isfinite(xi)) else np.nan
+    if np.isfinite(top) and top > 0:  # ξ(0) = 0 (start at the goal) would stretch the log axis
+        ax.set_ylim(bottom=1e-2 * top)
     ax.set_ylabel(f"[{ctx.lu}, {ctx.lu}/s]")
     _grid(ax, minor=True)
-    ax.legend(fontsize="small", loc="center right")
+    ax.legend(fontsize="small", loc="best")
 
 
 def _lyapunov_panel(ctx: _Context, ax: Axes, th: dict, v: np.ndarray | None) -> None:
@@ -74,6 +77,8 @@ def _lyapunov_panel(ctx: _Context, ax: Axes, th: dict, v: np.ndarray | None) -> 
     w = th.get("transient_energy") or 0.0
     label = r"bound $V_{col}(0) + W$" if w > 0 else r"bound $V_{col}(0)$"
     _hline(ax, th.get("V_col_bound"), "red", "-", label)
+    if w > 0:
+        _hline(ax, th.get("V_col_initial"), "grey", ":", r"$V_{col}(0)$ (the transient can exceed it)")
     pos = v[np.isfinite(v) & (v > 0)]
     if pos.size and pos.max() / pos.min() > 30.0:
         ax.set_yscale("log")
