@@ -307,6 +307,11 @@ def _ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar) -> dict
     return out
 
 
+def avoidance_holds(theory_block: dict) -> bool:
+    """``guarantees_hold``: every condition the collision-avoidance guarantee needs holds."""
+    return all(c["holds"] for c in theory_block["conditions"] if AVOID in c["needed_for"])
+
+
 def table_lines(summary: dict) -> list[str]:
     """Lines of the ``fleet run`` result table about the guarantees (from a summary dict)."""
     th = summary.get("theory") or {}

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .guarantees import AVOID, theory_report
+from .guarantees import avoidance_holds, theory_report
 from .system import FleetSystem
 
 
@@ -47,6 +47,7 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
     sim_time = run["sim_time"]
     x = arrays["x"]
     spread = float(np.max(np.linalg.norm(x[-1] - x[-1][0], axis=1))) if T else math.nan
+    theory = theory_report(sc, system, infos, arrays, agent_arrays, min_distance=min_dist, status=run["status"])
     summary = {
         "scenario": sc.name,
         "source": sc.source,
@@ -88,12 +89,11 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
         "gains": {"b": system.gains.b, "k": system.gains.k, "boundary_layer": system.gains.boundary_layer},
         "torque_limits": system.gains.torque_limits,
         "saturated_evaluations": system.saturated.tolist(),
+        "guarantees_hold": avoidance_holds(theory),
         "joint_limit_violations": _joint_limit_violations(system, agent_arrays),
-        "theory": theory_report(sc, system, infos, arrays, agent_arrays, min_distance=min_dist, status=run["status"]),
+        "theory": theory,
         "agents": agents,
     }
-    needed = [c for c in summary["theory"]["conditions"] if AVOID in c["needed_for"]]
-    summary["guarantees_hold"] = all(c["holds"] for c in needed)
     if system.gains.torque_limits and int(system.saturated.sum()) > 0:
         summary["warning"] = (
             "torques saturated at the URDF effort limits: the collision-avoidance and "

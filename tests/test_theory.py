@@ -241,3 +241,22 @@ def test_simple_observer_with_a_smooth_disturbance_boundary_layer_and_user_r_bar
     assert th["r_bar_source"].startswith("user") and th["r_bar"] == 14.9
     assert not _cond(s, "above_r_bar")["holds"] and s["min_distance"] < 14.9
     assert th["ultimate_bound"] is None and th["ultimate_bound_guaranteed"] is False
+
+
+def test_arms_in_joint_space_sampled_control_neighbours_only_and_no_gravity_compensation():
+    raw = point_mass_fleet([[0.0, 0.5], [1.5, 0.5], [3.0, -0.5]], R=0.8, r=0.3, duration=0.3, robot="two_link_arm",
+                           control={"gravity_compensation": False}, simulation={"control_rate": 200.0})
+    raw["formation"]["avoid"] = "neighbors"
+    res = fleet.simulate(scenario(raw))
+    s, th = res.summary, res.summary["theory"]
+    failing = {c["name"] for c in th["conditions"] if not c["holds"]}
+    assert failing == {"continuous_control", "gravity_compensated", "all_pairs_avoid", "mass_bounds_exact"}
+    assert s["guarantees_hold"] is False and "200 Hz" in _cond(s, "continuous_control")["reason"]
+    mb = th["mass_bounds"]
+    assert not mb["exact"] and mb["k_C"] > 0 and 0 < mb["sigma_min"] < mb["sigma_max"]
+    # the sampled bounds do bound M along the run
+    M = [fleet.Robot.load("two_link_arm").mass_matrix(q) for q in res.agent_arrays["q"][0][::10]]
+    eig = np.linalg.eigvalsh(np.array(M))
+    assert mb["sigma_min"] <= eig.min() and eig.max() <= mb["sigma_max"]
+    assert th["ultimate_bound"] > 0 and th["ultimate_bound_guaranteed"] is False
+    assert th["ultimate_bound_reason"].startswith("fails: ")
