@@ -249,18 +249,8 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     eta = _paper_eta(infos)
     ms = sample_mass(system.agents, agent_arrays.get("q") if T else None)
     mb = mass_bounds(ms)
-    conds = _loop_conditions(sc, system, ms, status)
-    covered = all(c.covered for c in covers)
-    conds.insert(1, Condition("observer_error_covered", covered, _cover_reason(system.agents, covers, W)))
-    conds.insert(2, _boundary_layer(system, agent_arrays.get("v")))
-    above = min_distance >= r_bar
-    conds.append(Condition("above_r_bar", above, f"min distance {min_distance:.4g} {'>=' if above else '<'} "
-                           f"r_bar = {r_bar:.4g} ({'user' if user is not None else 'd_V'}): g holds only if so",
-                           (ULTIMATE,)))
-    conds.append(Condition("joint_space", system.joint_space, "x_i = q_i" if system.joint_space else
-                           "task space: J^T grad = 0 can hold away from the formation", (ULTIMATE,)))
-    conds.append(Condition("mass_bounds_exact", bool(mb and mb.exact), mb.source if mb else
-                           "some sampled M(q) is not positive definite", (ULTIMATE,)))
+    conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
+                        min_distance=min_distance, r_bar=r_bar)
     out = {
         "lambda_min_StS": lam_min, "lambda_max_StS": lam_max, "S_norm": math.sqrt(lam_max), "c3": c3,
         "V_col_initial": v0, "transient_energy": W, "V_col_bound": v_bar,
@@ -280,6 +270,23 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     }
     out["conditions"] = [c.as_dict() for c in conds]
     return out
+
+
+def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance, r_bar) -> list[Condition]:
+    """Every named condition, in the order of the module docstring."""
+    conds = _loop_conditions(sc, system, ms, status)
+    covered = all(c.covered for c in covers)
+    conds.insert(1, Condition("observer_error_covered", covered, _cover_reason(system.agents, covers, W)))
+    conds.insert(2, _boundary_layer(system, v_arrays))
+    above = min_distance >= r_bar
+    which = "user" if sc.cfg.formation.r_bar is not None else "d_V"
+    conds.append(Condition("above_r_bar", above, f"min distance {min_distance:.4g} {'>=' if above else '<'} "
+                           f"r_bar = {r_bar:.4g} ({which}): g holds only if so", (ULTIMATE,)))
+    conds.append(Condition("joint_space", system.joint_space, "x_i = q_i" if system.joint_space else
+                           "task space: J^T grad = 0 can hold away from the formation", (ULTIMATE,)))
+    conds.append(Condition("mass_bounds_exact", bool(mb and mb.exact), mb.source if mb else
+                           "some sampled M(q) is not positive definite", (ULTIMATE,)))
+    return conds
 
 
 def _ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar) -> dict:
