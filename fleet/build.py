@@ -310,25 +310,21 @@ def _check_stiffness(sc: Scenario, agents, gains: ControlGains) -> None:
     or the largest |eigenvalue| of L (λ_min(M) sampled as in σ̄). The message gives the fixes:
     a smaller gain or dt, or more armature.
 
-    Sampled runs (``simulation.control_rate > 0``) have their observers checked with h = the control
-    period and the explicit-Euler limit: the observer's own update (:func:`fleet.kernels.observer_step`)
-    is stable at any rate, but the loop it closes through the held torques is not (a rule of thumb,
-    not a proof: faster observers diverged in ``tests/test_stiffness.py``).
+    Sampled runs (``simulation.control_rate > 0``) are not checked: the observer's own update
+    (:func:`fleet.kernels.observer_prepare`) is stable at any rate, and whether the loop it closes
+    through the held torques is has no simple bound (a three-link arm at s·h/λ_min(M) = 4.7
+    diverged, two-link arms at the same ratio did not).
     """
     sim = sc.cfg.simulation
-    if sim.control_rate > 0:
-        limit, h, what_h = STIFFNESS_LIMIT["semi_implicit_euler"], 1.0 / sim.control_rate, "the control period"
-    elif sim.integrator in STIFFNESS_LIMIT:
-        limit, h, what_h = STIFFNESS_LIMIT[sim.integrator], sim.dt, "simulation.dt"
-    else:
+    if sim.control_rate > 0 or sim.integrator not in STIFFNESS_LIMIT:
         return
+    limit, h = STIFFNESS_LIMIT[sim.integrator], sim.dt
     cache: dict = {}
     for i, a in enumerate(agents):
         over = sc.cfg.agents[i].observer
         okey = f"agents[{i}].observer" if over is not None else "observer"
         lam_M = _lambda_min_M(a.robot, np.asarray(a.q0), cache)
-        # sampled runs: the observers only (the plant integrates the held torques itself)
-        modes = [] if sim.control_rate > 0 else [("control.b", "the joint damping b", gains.b, gains.b / lam_M)]
+        modes = [("control.b", "the joint damping b", gains.b, gains.b / lam_M)]
         if isinstance(a.observer, SimpleObserver):
             modes.append((f"{okey}.s", "the simple observer gain s", a.observer.s, a.observer.s / lam_M))
         elif isinstance(a.observer, AdvancedObserver):
@@ -337,13 +333,12 @@ def _check_stiffness(sc: Scenario, agents, gains: ControlGains) -> None:
         for key, what, gain, lam in modes:
             if h * lam <= limit:
                 continue
-            step = "simulation.dt" if what_h == "simulation.dt" else "1 / simulation.control_rate"
-            fix = f"use a gain <= {gain * limit / (h * lam):.3g}, {step} <= {limit / lam:.3g} s"
+            fix = f"use a gain <= {gain * limit / (h * lam):.3g}, simulation.dt <= {limit / lam:.3g} s"
             if not key.endswith(".L"):
                 fix += f", armature >= {max(gain * h / limit - lam_M, 0.0) * 1.01:.3g} on agents[{i}].armature"
             raise sc.error(
                 key,
-                f"{what} = {gain:g} is too stiff for agent '{a.name}' ({a.robot.name}) at {what_h} = {h:g} s: "
+                f"{what} = {gain:g} is too stiff for agent '{a.name}' ({a.robot.name}) at simulation.dt = {h:g} s: "
                 f"h·λ = {h * lam:.3g} > {limit:.3g} (the stability limit of the fixed step with a 10 % margin; "
                 f"λ = {'gain' if key.endswith('.L') else 'gain / λ_min(M)'}, λ_min(M) = {lam_M:.3g} sampled at "
                 f"65 configurations); {fix}",

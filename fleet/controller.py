@@ -15,12 +15,12 @@ The controller is :class:`fleet.law.FleetLaw` (the one implementation of (14)
 and of the observers) plus the observer states δ. It knows only what a real
 controller knows: the measurements, the torques it sent and its nominal
 models. Between two ticks t_k < t_{k+1} its observers advance with the
-measurement and the torque of tick k held (zero-order hold), by a backward
-Euler step in δ (:func:`fleet.kernels.observer_step`), which is stable at any
-observer gain and control rate; the estimate d̂ = δ + p is then evaluated at the
-new measurement. The discretisation error is first order in the tick
-(``tests/test_controller.py`` checks a fine-rate sampled run against the
-continuous one).
+measurement, model terms and torque of tick k held (zero-order hold) and the
+change of p(q, q̇) measured at t_{k+1}, by a backward-Euler step of the estimate
+(:func:`fleet.kernels.observer_prepare` and :func:`~fleet.kernels.observer_finish`),
+which is stable at any observer gain and control rate. The discretisation
+error is first order in the tick (``tests/test_controller.py`` checks a
+fine-rate sampled run against the continuous one).
 """
 
 from __future__ import annotations
@@ -99,10 +99,13 @@ class FleetController:
         if h < 0:
             raise FleetError(f"control ticks must not go back in time (t = {t} after {self._t})")
         law = self.law
-        if h > 0 and self._sent:  # the observers over [t_k, t]: tick k's measurement and torque held
-            law.delta_step(h)
+        step = h > 0 and self._sent
+        if step:  # the observers over [t_k, t]: tick k's measurement, model terms and torque held, p measured
+            law.tick_prepare(h)
         self._load(q, v)
         law.measure()
+        if step:
+            law.tick_finish()
         law.torques()
         self._t, self._sent = t, True
         return [law.TAU[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]

@@ -25,7 +25,7 @@ version they are checked against.
                   \ (+\, g_i(q_i)),
 
     then saturation (E_i: body-avoidance forces, when enabled);
-:func:`observer_rate` (continuous time) and :func:`observer_step` (one control tick)
+:func:`observer_rate` (continuous time), :func:`observer_prepare` and :func:`observer_finish` (one control tick)
     the observers' δ̇ from the controller's nominal M, ∂(M q̇)/∂q, C q̇ + g and the
     torque it commanded — never from the plant.
 
@@ -291,59 +291,106 @@ def control(
 
 
 @_jit
-def observer_step(V, MK, NLE, PP, TAU, kind, nv, coef, L, DL, h):  # pragma: no cover - compiled
-    r"""Advance every observer state δ (DL, (N, n), in place) over a control tick of h [s], implicitly in δ.
+def _p(V, Q, MK, kind, coef, L, i, out):  # pragma: no cover - compiled
+    """p_i(q_i, q̇_i) into out (n,): L M q̇ + ι q (advanced), s q̇ (simple), 0 (none)."""
+    n = V.shape[1]
+    k = kind[i]
+    if k == ADVANCED:
+        for a in range(n):
+            acc = 0.0
+            for b in range(n):
+                mv = 0.0
+                for c in range(n):
+                    mv += MK[i, b, c] * V[i, c]
+                acc += L[i, a, b] * mv
+            out[a] = acc + coef[1, i] * Q[i, a]
+    elif k == SIMPLE:
+        for a in range(n):
+            out[a] = coef[0, i] * V[i, a]
+    else:
+        for a in range(n):
+            out[a] = 0.0
 
-    With (q, q̇, τ) held at the tick's values (zero-order hold) the observer ODE is
-    linear in δ, :math:`\dot\delta = -A\delta + u`. The backward-Euler update
-    :math:`(I + hA)\,\delta^+ = \delta + h u` is stable for every h and gain:
+
+@_jit
+def observer_prepare(V, MK, NLE, DH, PP, TAU, kind, nv, coef, L, h, AM, RHS, BM, POLD):  # pragma: no cover
+    r"""First half of a control tick of h [s]: the held terms of the observers' update, before the new measurement.
+
+    Over the tick the estimate obeys :math:`\frac{d}{dt}\hat d = -A\hat d + u' + \dot p` with the
+    measurement, τ and the model terms held at the tick's start (zero-order hold) except p, whose
+    change Δp over the tick is measured at its end. Backward Euler:
 
     .. math::
 
-        (I + hL)\,\delta^+ = \delta - h\bigl(L(p + K\dot q + \tau - h_{\mathrm{nle}}) + \iota\dot q\bigr)
+        (I + hL)\,\hat d^+ = \hat d + \Delta p - h\bigl(L(K\dot q + \tau - h_{\mathrm{nle}}) + \iota\dot q\bigr)
         \ \text{(advanced)}, \qquad
-        (M + hsI)\,\delta^+ = M\delta - hs\,(p + \tau - h_{\mathrm{nle}}) \ \text{(simple)},
+        (M + hsI)\,\hat d^+ = M(\hat d + \Delta p) + hs\,(h_{\mathrm{nle}} - \tau) \ \text{(simple)},
 
-    with p = PP (the measured p(q, q̇) of :func:`control`) and :math:`h_{\mathrm{nle}} = C\dot q + g` (NLE);
-    first order in h.
+    stable for every h and gain, first order in h; then δ⁺ = d̂⁺ − p⁺. Writes AM (N, n, n) the matrix on the
+    left, RHS (N, n) the right-hand side without Δp, BM (N, n, n) the matrix multiplying Δp (I or M), and
+    POLD (N, n) = p at the start (from PP).
     """
     N, n = V.shape
-    A = np.empty((n, n))
     w = np.empty(n)
-    x = np.empty(n)
     for i in range(N):
         k = kind[i]
         ki = nv[i]
+        for a in range(n):
+            POLD[i, a] = PP[i, a]
+            RHS[i, a] = 0.0
+            for b in range(n):
+                AM[i, a, b] = 1.0 if a == b else 0.0
+                BM[i, a, b] = 1.0 if a == b else 0.0
         if k == ADVANCED:
             for a in range(ki):
                 kv = 0.0
                 for b in range(ki):
                     kv += MK[i, n + a, b] * V[i, b]
-                w[a] = PP[i, a] + kv + TAU[i, a] - NLE[i, a]
+                w[a] = kv + TAU[i, a] - NLE[i, a]  # K q̇ + τ − h
             for a in range(ki):
                 acc = 0.0
                 for b in range(ki):
                     acc += L[i, a, b] * w[b]
-                    A[a, b] = h * L[i, a, b]
-                A[a, a] += 1.0
-                x[a] = DL[i, a] - h * (acc + coef[1, i] * V[i, a])
-            for a in range(ki):
-                w[a] = x[a]
-            _solve(A, w, ki, x)
-            for a in range(ki):
-                DL[i, a] = x[a]
+                    AM[i, a, b] += h * L[i, a, b]
+                RHS[i, a] = DH[i, a] - h * (acc + coef[1, i] * V[i, a])
         elif k == SIMPLE:
             s = coef[0, i]
             for a in range(ki):
                 acc = 0.0
                 for b in range(ki):
-                    acc += MK[i, a, b] * DL[i, b]
-                    A[a, b] = MK[i, a, b]
-                A[a, a] += h * s
-                w[a] = acc - h * s * (PP[i, a] + TAU[i, a] - NLE[i, a])
-            _solve(A, w, ki, x)
-            for a in range(ki):
-                DL[i, a] = x[a]
+                    acc += MK[i, a, b] * DH[i, b]
+                    AM[i, a, b] = MK[i, a, b]
+                    BM[i, a, b] = MK[i, a, b]
+                AM[i, a, a] += h * s
+                RHS[i, a] = acc + h * s * (NLE[i, a] - TAU[i, a])
+
+
+@_jit
+def observer_finish(V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, PP):  # pragma: no cover - compiled
+    """Second half of a control tick: with the new measurement loaded (V, Q, and MK from it), p⁺, Δp = p⁺ − p,
+    the solve of :func:`observer_prepare`'s system for d̂⁺, and δ⁺ = d̂⁺ − p⁺ into DL, d̂⁺ into DH and p⁺ into PP
+    (observers of kind NONE keep δ)."""
+    N, n = V.shape
+    p = np.empty(n)
+    w = np.empty(n)
+    x = np.empty(n)
+    A = np.empty((n, n))
+    for i in range(N):
+        if kind[i] == NONE:
+            continue
+        ki = nv[i]
+        _p(V, Q, MK, kind, coef, L, i, p)
+        for a in range(ki):
+            acc = RHS[i, a]
+            for b in range(ki):
+                acc += BM[i, a, b] * (p[b] - POLD[i, b])
+                A[a, b] = AM[i, a, b]
+            w[a] = acc
+        _solve(A, w, ki, x)
+        for a in range(ki):
+            DL[i, a] = x[a] - p[a]
+            DH[i, a] = x[a]
+            PP[i, a] = p[a]
 
 
 # ------------------------------------------------------------- integrator updates

@@ -79,6 +79,9 @@ class FleetLaw:
         self.OUT = np.zeros((4, N, n))
         self.DH, self.TAU, self.P = self.OUT[0], self.OUT[1], self.OUT[3]
         self.DR = np.zeros((N, n))
+        # a control tick's observer update (kernels.observer_prepare / observer_finish)
+        self.AM, self.BM = np.zeros((N, n, n)), np.zeros((N, n, n))
+        self.RHS, self.POLD = np.zeros((N, n)), np.zeros((N, n))
         self.MK = np.zeros((N, 2 * n, n))  # [M; ∂(M q̇)/∂q]
         self.M, self.K = self.MK[:, :n], self.MK[:, n:]
         self.NLE, self.G = np.zeros((N, n)), np.zeros((N, n))
@@ -156,8 +159,10 @@ class FleetLaw:
         self._control(none, none, np.zeros_like(self.saturated))
         kernels.observer_rate(self.V, self.MK, self.NLE, self.DH, self.TAU, self.kind, self.nv, self.coef, self.L,
                               np.zeros_like(self.DR))
-        kernels.observer_step(self.V, self.MK, self.NLE, self.P, self.TAU, self.kind, self.nv, self.coef, self.L,
-                              self.DL.copy(), 0.0)
+        saved = self.OUT.copy(), self.DL.copy()
+        self.tick_prepare(0.0)
+        self.tick_finish()
+        self.OUT[...], self.DL[...] = saved
 
     def _control(self, pi, pj, saturated) -> float:
         return kernels.control(
@@ -212,10 +217,22 @@ class FleetLaw:
                               self.DR)
         return self.DR
 
+    def tick_prepare(self, h: float) -> None:
+        """First half of the observers' update over a control tick of h [s] (:func:`fleet.kernels.observer_prepare`):
+        call with the tick's measurement, model terms and commanded ``TAU`` still loaded."""
+        kernels.observer_prepare(self.V, self.MK, self.NLE, self.DH, self.P, self.TAU, self.kind, self.nv, self.coef,
+                                 self.L, float(h), self.AM, self.RHS, self.BM, self.POLD)
+
+    def tick_finish(self) -> None:
+        """Second half (:func:`fleet.kernels.observer_finish`): call after loading and :meth:`measure` of the
+        next measurement; writes δ⁺ into ``DL``."""
+        kernels.observer_finish(self.V, self.Q, self.MK, self.kind, self.nv, self.coef, self.L, self.AM, self.RHS,
+                                self.BM, self.POLD, self.DL, self.DH, self.P)
+
     def delta_step(self, h: float) -> None:
-        """Advance ``DL`` over a tick of h [s] with the loaded (q, q̇) and ``TAU`` held (backward Euler in δ)."""
-        kernels.observer_step(self.V, self.MK, self.NLE, self.P, self.TAU, self.kind, self.nv, self.coef, self.L,
-                              self.DL, float(h))
+        """Advance ``DL`` over a tick of h [s] with the loaded measurement and ``TAU`` held throughout (Δp = 0)."""
+        self.tick_prepare(h)
+        self.tick_finish()
 
     def p(self) -> np.ndarray:
         """p(q, q̇) of every observer at the loaded, measured state, (N, n) (after :meth:`torques`; a copy)."""

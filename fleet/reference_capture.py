@@ -13,7 +13,7 @@ read from ``--repo``), for all cases or the named ones (the others are kept)::
 
 History: the file was first written by the per-agent evaluation of the code before
 the stacked evaluator; the sampled-data cases were rewritten when the controller's
-observer update became the backward-Euler tick of :func:`fleet.kernels.observer_step`.
+observer update became the backward-Euler tick of :func:`fleet.kernels.observer_prepare`.
 """
 
 from __future__ import annotations

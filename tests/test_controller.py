@@ -132,6 +132,7 @@ def test_observer_ticks_converge_to_the_exact_flow_at_first_order(rng, observer)
     errors = []
     for n in (20, 40, 80):
         ctrl.law.DL[0, :2] = delta0
+        ctrl.law.DH[0, :2] = delta0 + ctrl.law.P[0, :2]  # d̂ = δ + p at the held measurement
         ctrl.law.TAU[0, :2] = taus[0]
         for _ in range(n):
             ctrl.law.delta_step(T / n)

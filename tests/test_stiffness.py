@@ -57,16 +57,6 @@ def test_the_unchecked_stiff_run_would_diverge_and_the_message_names_the_observe
     assert "observer" in res.error
 
 
-def test_sampled_runs_are_checked_against_the_control_period():
-    """The observer's own tick is implicit, but the loop it closes through held torques is not: the
-    same gains are refused at 1 kHz control, keyed the same way, and the unchecked run does diverge."""
-    raw = _three_link()
-    raw["simulation"]["control_rate"] = 1000.0
-    with pytest.raises(ScenarioError, match="control period") as err:
-        build_system(scenario(raw))
-    assert err.value.key == "observer.s"
-
-
 @pytest.mark.parametrize(("key", "value", "where"), [("L", 4000.0, "observer.L"), ("b", 600.0, "control.b")])
 def test_stiff_advanced_observer_and_damping_are_refused(key, value, where):
     raw = _three_link()
