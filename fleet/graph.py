@@ -202,6 +202,16 @@ class CommunicationGraph:
         top[0, 0] = 1.0
         return np.kron(np.vstack([top, self.incidence_matrix()]), np.eye(int(m)))
 
+    def connection_gram(self) -> np.ndarray:
+        """:math:`S^T S = e_1 e_1^T + \\mathcal L` for m = 1, shape (N, N), without building S.
+
+        S itself has shape (1 + |E|, N): for a complete graph of 2000 agents that is
+        16 GB, where :math:`S^T S` takes 32 MB. For m > 1, :math:`S^T S` is this ⊗ I_m.
+        """
+        gram = np.array(self._laplacian)
+        gram[0, 0] += 1.0
+        return gram
+
     def pair_mask(self) -> np.ndarray:
         """Boolean (N, N) mask, True for neighbour pairs (the 'neighbors' avoidance option)."""
         return self._adjacency > 0

@@ -21,7 +21,6 @@ import os
 import sys
 import tempfile
 import warnings
-import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -31,7 +30,9 @@ import pinocchio as pin
 from . import catalog
 from .arrays import readonly
 from .errors import RobotError
+from .inertia_check import check_mass_matrix, check_urdf_inertials, inertial_warning
 from .placement import IDENTITY, Placement
+from .urdf_file import check_dof, read_urdf
 
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])  # [m/s^2]
 
@@ -80,23 +81,24 @@ def _stderr_fd_captured() -> Iterator[list[str]]:
 def _build_model(src: catalog.RobotSource) -> pin.Model:
     """Parse ``src.urdf`` into a fixed-base Pinocchio model.
 
+    The file is read once, within the limits of :mod:`fleet.urdf_file`, and its
+    inertials are checked (:func:`fleet.inertia_check.check_urdf_inertials`)
+    before Pinocchio builds the model from the same XML.
+
     Raises:
-        RobotError: unreadable file, invalid XML, no ``<robot>`` root, or a URDF
-            that urdfdom/Pinocchio reject (their first error lines are quoted).
+        RobotError: unreadable file, invalid XML, no ``<robot>`` root, a URDF
+            over the size limits or with invalid inertials, or one that
+            urdfdom/Pinocchio reject (their first error lines are quoted).
     """
     path = src.urdf
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise RobotError(f"URDF file '{path}' is not valid XML: {exc}") from exc
-    except OSError as exc:
-        raise RobotError(f"URDF file '{path}' cannot be read: {exc.strerror or exc}") from exc
-    if root.tag != "robot":
-        raise RobotError(f"URDF file '{path}' has root element <{root.tag}>, expected <robot>")
+    root, xml = read_urdf(path)
+    problems = check_urdf_inertials(root, str(path))
+    if problems:
+        _warn_once(inertial_warning(str(path), problems))
     error: RuntimeError | ValueError | None
     with _stderr_fd_captured() as captured:
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            model = pin.buildModelFromXML(xml)
         except (RuntimeError, ValueError) as exc:
             error = exc
         else:
@@ -105,11 +107,22 @@ def _build_model(src: catalog.RobotSource) -> pin.Model:
     if error is None:
         if noise:  # warnings of a successful parse are not ours to hide
             sys.stderr.write(noise)
+        check_dof(model, path)
         return model
     details = [ln.split(":", 1)[1].strip() for ln in noise.splitlines() if ln.startswith("Error:")]
     first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
     reason = "; ".join(details[:3]) or first
     raise RobotError(f"URDF file '{path}' could not be parsed: {reason}") from error
+
+
+_WARNED: set[str] = set()  # warnings already printed by this process
+
+
+def _warn_once(message: str) -> None:
+    """One line on stderr per distinct warning and process (robots load once per agent)."""
+    if message not in _WARNED:
+        _WARNED.add(message)
+        sys.stderr.write(f"fleet: warning: {message}; loaded anyway\n")
 
 
 def _armature_vector(armature, model: pin.Model, name: str) -> np.ndarray:
@@ -208,6 +221,7 @@ class Robot:
             )
         if armature is not None:
             model.armature = _armature_vector(armature, model, src.name)
+        check_mass_matrix(model, src.name, str(src.urdf))
         return cls(model, src, IDENTITY if base is None else base, locked)
 
     @staticmethod

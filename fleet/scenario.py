@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import difflib
 import re
-import tomllib
 import types
 import typing
 from collections import Counter
@@ -20,10 +19,13 @@ from pathlib import Path
 
 from pydantic import BaseModel, ValidationError
 
+from . import toml_text
 from .errors import ScenarioError
+from .fleet_size import check_fleet_size
+from .input_files import read_regular_file
 from .schema import ScenarioCfg
 
-MAX_FILE_BYTES = 10_000_000
+MAX_FILE_BYTES = 10_000_000  # [bytes] cap on a scenario file (docs/scenarios.md)
 
 
 @dataclass(frozen=True)
@@ -43,23 +45,21 @@ class Scenario:
         return ScenarioError(message, source=self.source, key=key)
 
 
+def read_scenario_bytes(path: str | Path) -> bytes:
+    """The bytes of a scenario file: a regular file of at most MAX_FILE_BYTES bytes."""
+    src = str(path)
+    return read_regular_file(
+        path, max_bytes=MAX_FILE_BYTES, what="a scenario", error=lambda msg: ScenarioError(msg, source=src)
+    )
+
+
 def read_toml(path: str | Path) -> dict:
     """Read a TOML file; every OS or syntax problem becomes a ScenarioError."""
-    p = Path(path)
-    src = str(path)
-    if not p.exists():
-        raise ScenarioError("file does not exist", source=src)
-    if p.is_dir():
-        raise ScenarioError("is a directory; give a scenario .toml file", source=src)
-    try:
-        size = p.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise ScenarioError(f"file is {size} bytes; a scenario is at most {MAX_FILE_BYTES}", source=src)
-        data = p.read_bytes()
-    except PermissionError as exc:
-        raise ScenarioError("file cannot be read (permission denied)", source=src) from exc
-    except OSError as exc:
-        raise ScenarioError(f"file cannot be read: {exc.strerror or exc}", source=src) from exc
+    return parse_toml(read_scenario_bytes(path), str(path))
+
+
+def parse_toml(data: bytes, src: str) -> dict:
+    """Decode and parse the bytes of a scenario file (see :func:`fleet.toml_text.loads`)."""
     if not data.strip():
         raise ScenarioError("file is empty; a scenario needs [formation], [control] and [[agents]]", source=src)
     if b"\x00" in data:
@@ -68,10 +68,7 @@ def read_toml(path: str | Path) -> dict:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"is not UTF-8 text (byte {exc.start})", source=src) from exc
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"invalid TOML: {exc}", source=src) from exc
+    return toml_text.loads(text, source=src)
 
 
 def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
@@ -93,6 +90,8 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
 
 def validate(raw: dict, source: str) -> Scenario:
     """Validate a raw table (as read from TOML) into a :class:`Scenario`."""
+    check_fleet_size(raw, source)  # before anything else: 100 000 agents are refused at once
+    toml_text.check_nesting(raw, source=source)  # --set and --vary can nest too
     try:
         cfg = ScenarioCfg.model_validate(raw)
     except ValidationError as exc:
@@ -122,10 +121,10 @@ def _split_key(key: str, source: str) -> list[str | int]:
     return parts
 
 
-def _parse_value(text: str):
+def _parse_value(text: str, source: str, key: str):
     try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+        return toml_text.loads(f"v = {text}", source=source, key=key, what="the --set/--vary value")["v"]
+    except toml_text.TomlSyntaxError:
         return text  # a bare word: a string
 
 
@@ -154,11 +153,11 @@ def apply_override(raw: dict, item: str, source: str) -> None:
     if isinstance(last, int):
         if not isinstance(node, list) or last >= len(node):
             raise ScenarioError(f"--set: index {last} is out of range", source=source, key=key)
-        node[last] = _parse_value(text)
+        node[last] = _parse_value(text, source, key)
     else:
         if not isinstance(node, dict):
             raise ScenarioError("--set: not a table", source=source, key=key)
-        node[last] = _parse_value(text)
+        node[last] = _parse_value(text, source, key)
 
 
 # ------------------------------------------------------------- error messages
@@ -276,7 +275,7 @@ def _to_scenario_error(exc: ValidationError, source: str) -> ScenarioError:
     shown = repr(value)
     if len(shown) > 80:
         shown = shown[:77] + "..."
-    msg = e["msg"]
+    msg = e["msg"].removeprefix("Value error, ")  # our validators' messages, without pydantic's label
     if etype == "union_tag_invalid":
         msg = "disturbance 'type' must be one of 'constant', 'pulses', 'sine'"
     elif etype == "union_tag_not_found":

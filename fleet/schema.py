@@ -8,9 +8,11 @@ scenario is ever evaluated as code.
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -124,8 +126,22 @@ class BaseCfg(Section):
         return self
 
 
+#: Agent names (docs/scenarios.md): they become Meshcat paths, figure legends, table
+#: columns and parts of messages, so '/', spaces, '$' and control characters are out.
+AGENT_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+
+
+def _agent_name(name: str) -> str:
+    if not AGENT_NAME.fullmatch(name):
+        raise ValueError(
+            "an agent name is 1 to 64 ASCII letters, digits, '_', '-' or '.', "
+            "starting with a letter, a digit or '_' (e.g. a1, ur5_left)"
+        )
+    return name
+
+
 class AgentCfg(Section):
-    name: str = Field(min_length=1)
+    name: Annotated[str, AfterValidator(_agent_name)]
     robot: str = Field(min_length=1)
     q0: Vector | None = None  # default: the robot's neutral configuration
     v0: Vector | None = None  # default: zeros

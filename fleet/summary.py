@@ -28,8 +28,7 @@ def theory_bounds(sc: Scenario, system: FleetSystem, infos: list[dict]) -> dict:
     R, r = system.R, system.r
     r_bar = sc.cfg.formation.r_bar or 0.5 * (R + r)
     g = system.kappa * gradient_bound(R, r, r_bar)
-    S = system.graph.connection_matrix(1)
-    s_norm2 = float(np.linalg.eigvalsh(S.T @ S)[-1])
+    s_norm2 = float(np.linalg.eigvalsh(system.graph.connection_gram())[-1])  # ||S||^2 = λmax(SᵀS)
     b, k = system.gains.b, system.gains.k
     c3 = 0.5 * min(b, min(b, k) * s_norm2)
     kinds = {i["type"] for i in infos}

@@ -17,11 +17,10 @@ import itertools
 import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from ..errors import ScenarioError
-from ..scenario import apply_override, read_toml, validate
+from ..scenario import apply_override, parse_toml, read_scenario_bytes, validate
 from .initial import INIT_METHOD
 
 MAX_RUNS = 1_000_000  # a larger plan is almost certainly a typo in --seeds
@@ -102,14 +101,22 @@ def parse_vary(item: str, source: str) -> Param:
     return Param(key, tuple(texts), tuple(values))
 
 
-def parse_seeds(text: str) -> tuple[int, ...]:
-    """``A:B`` (A included, B excluded), a list ``1,2,5``, or one seed ``7``; seeds are >= 0."""
+def parse_seeds(text: str, limit: int = MAX_RUNS) -> tuple[int, ...]:
+    """``A:B`` (A included, B excluded), a list ``1,2,5``, or one seed ``7``; seeds are >= 0.
+
+    The number of seeds is checked against ``limit`` arithmetically, before the
+    tuple is built: ``0:10000000000`` is refused at once, not after filling the memory.
+    """
     bad = ScenarioError(
         f"--seeds must be A:B (B excluded), a list 1,2,5 or one integer >= 0; got '{text}'"
     )
     try:
         if ":" in text:
             a, b = (int(s) for s in text.split(":"))
+            if b - a > limit:
+                raise ScenarioError(
+                    f"--seeds {text} is {b - a} seeds; a sweep has at most {limit} runs; use a shorter range"
+                )
             seeds = tuple(range(a, b))
         else:
             seeds = tuple(int(s) for s in text.split(","))
@@ -160,8 +167,9 @@ class SweepSpec:
                 a key given twice, or a combination the schema rejects.
         """
         src = str(scenario)
-        raw = read_toml(src)
-        digest = hashlib.sha256(Path(src).read_bytes()).hexdigest()
+        data = read_scenario_bytes(src)  # read once: the digest is of the bytes parsed
+        raw = parse_toml(data, src)
+        digest = hashlib.sha256(data).hexdigest()
         for item in overrides:
             apply_override(raw, item, src)
         validate(raw, src)
