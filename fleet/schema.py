@@ -25,6 +25,19 @@ from pydantic import (
 Number = float  # strict mode still accepts TOML integers for floats
 Vector = list[float]
 
+#: Agent names (docs/scenarios.md): they become Meshcat paths, figure legends, table
+#: columns and parts of messages, so '/', spaces, '$' and control characters are out.
+AGENT_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+
+
+def _agent_name(name: str) -> str:
+    if not AGENT_NAME.fullmatch(name):
+        raise ValueError(
+            "an agent name is 1 to 64 ASCII letters, digits, '_', '-' or '.', "
+            "starting with a letter, a digit or '_' (e.g. a1, ur5_left)"
+        )
+    return name
+
 
 class Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
@@ -124,20 +137,6 @@ class BaseCfg(Section):
         if len(given) > 1:
             raise ValueError(f"give at most one of rpy, quaternion, rotation (got {', '.join(given)})")
         return self
-
-
-#: Agent names (docs/scenarios.md): they become Meshcat paths, figure legends, table
-#: columns and parts of messages, so '/', spaces, '$' and control characters are out.
-AGENT_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
-
-
-def _agent_name(name: str) -> str:
-    if not AGENT_NAME.fullmatch(name):
-        raise ValueError(
-            "an agent name is 1 to 64 ASCII letters, digits, '_', '-' or '.', "
-            "starting with a letter, a digit or '_' (e.g. a1, ur5_left)"
-        )
-    return name
 
 
 class AgentCfg(Section):
