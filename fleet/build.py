@@ -13,6 +13,7 @@ from . import disturbances as dist
 from .agents import Agent
 from .control import ControlGains
 from .errors import FleetError, RobotError, ScenarioError
+from .fleet_size import check_robot_memory
 from .graph import CommunicationGraph
 from .observers import AdvancedObserver, NoObserver, SimpleObserver
 from .placement import Placement
@@ -200,6 +201,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     if sim.control_rate > 0 and 1.0 / sim.control_rate < sim.dt * (1 - 1e-9):
         raise sc.error("simulation.control_rate", f"{sim.control_rate} Hz is faster than 1/dt = {1 / sim.dt:g} Hz")
     _check_memory_early(sc)
+    check_robot_memory(sc)  # fleet_size: Pinocchio data of every agent, before any robot is built
     robots = [_robot(sc, i, a) for i, a in enumerate(cfg.agents)]
     joint = fcfg.space == "joint"
     if joint:

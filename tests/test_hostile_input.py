@@ -20,18 +20,19 @@ import pinocchio as pin
 import pytest
 from helpers import PAPER_SIMPLE, point_mass_fleet, random_connected_edges, to_toml, write_scenario
 
-from fleet import catalog
+from fleet import Robot, catalog
 from fleet.cli import main
 from fleet.errors import ScenarioError
-from fleet.fleet_size import MAX_AGENTS
+from fleet.fleet_size import MAX_AGENTS, urdf_dof
 from fleet.graph import CommunicationGraph
 from fleet.input_files import read_regular_file
 from fleet.robot import _build_model
 from fleet.scenario import MAX_FILE_BYTES, validate
 from fleet.sweep.plan import MAX_RUNS, parse_seeds
 from fleet.toml_text import MAX_NESTING, nesting_depth
-from fleet.urdf_file import MAX_DOF, MAX_URDF_BYTES, MAX_URDF_LINKS
+from fleet.urdf_file import MAX_DOF, MAX_URDF_BYTES, MAX_URDF_LINKS, read_urdf
 
+PANDA_FINGERS = ("panda_finger_joint1", "panda_finger_joint2")
 TIMEOUT = 120  # [s] a subprocess that takes longer is hung; generous for a loaded machine
 
 
@@ -267,3 +268,20 @@ def test_seed_range_over_the_limit_is_refused_before_it_is_built(tmp_path, capsy
 
 def test_seed_range_at_the_limit_is_built():
     assert parse_seeds(f"3:{MAX_RUNS + 3}") == tuple(range(3, MAX_RUNS + 3))
+
+
+def test_fleet_of_large_robots_is_refused_with_the_memory_estimate_before_any_is_built(tmp_path, capsys):
+    raw = point_mass_fleet([[0.0, 0.0]])
+    raw["formation"] = {"space": "task", "sensing_radius": 0.2, "avoidance_radius": 0.1}
+    raw["agents"] = [
+        {"name": f"t{i}", "robot": "tiago_dual", "base": {"position": [2.0 * i, 0.0, 0.0]}} for i in range(40)
+    ]
+    line = _check(capsys, write_scenario(tmp_path, raw))
+    assert "agents:" in line and "40 agents of robot 'tiago_dual' with nv = 101" in line and "GB" in line
+
+
+@pytest.mark.parametrize(("name", "locked"), [("ur5", ()), ("two_link_arm", ()), ("panda", PANDA_FINGERS)])
+def test_urdf_dof_counts_the_models_degrees_of_freedom(name, locked):
+    src = catalog.resolve(name)
+    root, _ = read_urdf(src.urdf)
+    assert urdf_dof(root, locked) == Robot.load(name, locked_joints=locked).nv
