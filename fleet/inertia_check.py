@@ -4,7 +4,8 @@ Two checks, both naming the link at fault:
 
 1. Every ``<inertial>`` of the URDF, read from the XML before Pinocchio sees it
    (urdfdom silently drops an inertial it cannot parse, so ``mass="nan"``
-   would become a massless link). Refused: a mass m [kg] or an entry of
+   would become a massless link). Refused: an ``<origin xyz rpy>`` that is not
+   3 finite numbers, a mass m [kg] or an entry of
 
    .. math::  I = \begin{bmatrix} i_{xx} & i_{xy} & i_{xz} \\ i_{xy} & i_{yy} & i_{yz} \\
               i_{xz} & i_{yz} & i_{zz} \end{bmatrix} \quad [\mathrm{kg\,m^2}]
@@ -56,6 +57,14 @@ def _number(text: str | None, what: str, where: str) -> float:
     return value
 
 
+def _vector3(text: str, what: str, where: str) -> None:
+    parts = text.split()
+    if len(parts) != 3:
+        raise RobotError(f"{where}: {what} = {text!r} must be 3 numbers")
+    for p in parts:
+        _number(p, what, where)
+
+
 def check_urdf_inertials(root: ET.Element, path: str) -> list[tuple[str, str]]:
     """Check every link's ``<inertial>`` in a parsed URDF (see the module docstring).
 
@@ -76,6 +85,9 @@ def check_urdf_inertials(root: ET.Element, path: str) -> list[tuple[str, str]]:
         if inertial is None:
             continue
         where = f"URDF file '{path}': link '{link.get('name')}'"
+        origin = inertial.find("origin")
+        for key in ("xyz", "rpy") if origin is not None else ():
+            _vector3(origin.get(key, "0 0 0"), f"<inertial><origin {key}>", where)
         mass_el = inertial.find("mass")
         mass = 0.0
         if mass_el is not None:

@@ -93,6 +93,13 @@ def test_bad_link_mass_exits_2_naming_the_link(tmp_path, capsys, mass, expected)
     assert "agents[0].robot" in err and "link 'link1'" in err and expected in err
 
 
+def test_non_finite_inertial_origin_exits_2_instead_of_dropping_the_inertial(tmp_path, capsys):
+    path = tmp_path / "arm.urdf"
+    path.write_text(TWO_LINK.replace('<origin xyz="0.25 0 0"/>', '<origin xyz="nan 0 0"/>', 1))
+    code, err = _check_fleet(tmp_path, capsys, path)
+    assert code == 2 and "link 'link1'" in err and "<inertial><origin xyz> = 'nan'" in err
+
+
 def test_negative_moment_about_an_axis_exits_2(tmp_path, capsys):
     bad = '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.04" iyz="0" izz="-0.04"/>'
     code, err = _check_fleet(tmp_path, capsys, _arm(tmp_path, inertia2=bad))
