@@ -15,7 +15,7 @@ Each condition is ``{name, holds, reason, needed_for}`` with ``needed_for`` a su
 
 The system is read only through its public attributes: ``agents`` (``name``, ``robot``,
 ``observer``, ``robust_gain``, ``disturbance``, ``d_hat0``, ``offset``), ``N``, ``R``, ``r``,
-``kappa``, ``joint_space``, ``target``, ``graph.connection_matrix``, ``gains``,
+``kappa``, ``joint_space``, ``target``, ``graph.connection_gram``, ``gains``,
 ``formation.avoid``, ``saturated``, ``lyapunov`` and ``initial_state``.
 """
 
@@ -233,7 +233,7 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     """The ``theory`` block of the summary (keys in docs/guarantees.md)."""
     N, R, r, kap = system.N, system.R, system.r, system.kappa
     b, k = system.gains.b, system.gains.k
-    lam_min, lam_max = theory.gram_spectrum(system.graph.connection_matrix(1))
+    lam_min, lam_max = theory.gram_spectrum(system.graph.connection_gram())
     covers = [observer_cover(a, inf, b) for a, inf in zip(system.agents, infos, strict=True)]
     T = len(arrays["t"])
     v0 = float(arrays["V_col"][0]) if T else float(system.lyapunov(system.initial_state()))

@@ -46,13 +46,14 @@ from .avoidance import gradient_bound
 from .errors import FleetError
 
 
-def gram_spectrum(S: np.ndarray) -> tuple[float, float]:
-    """``(λ_min, λ_max)`` of SᵀS for the connection matrix S, shape ((1+|E|) m, N m).
+def gram_spectrum(StS: np.ndarray) -> tuple[float, float]:
+    """``(λ_min, λ_max)`` of the Gram matrix SᵀS of the connection matrix S (shape (N, N) for m = 1;
+    the spectrum for m > 1 is the same, SᵀS ⊗ I_m).
 
     λ_min > 0 exactly when S has full column rank (a connected graph with the
     master term); λ_max = ‖S‖², the paper's constant.
     """
-    eig = np.linalg.eigvalsh(S.T @ S)
+    eig = np.linalg.eigvalsh(StS)
     return float(eig[0]), float(eig[-1])
 
 
