@@ -30,7 +30,7 @@ SHORT = [
 ]
 DIVERGE = [
     "--set",
-    "control.b=1e6",
+    "control.k=1e6",  # the formation spring at √(k/m)·dt = 10: far past RK4's stability limit
     "--set",
     "simulation.dt=0.01",
     "--set",
