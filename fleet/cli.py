@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from .errors import FleetError, RunDirectoryError
+from .interrupt import sigterm_as_interrupt
 
 EXAMPLES = """\
 examples:
@@ -101,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     try:
         args = build_parser().parse_args(argv)
-        return _dispatch(args)
+        with sigterm_as_interrupt():  # SIGTERM saves the partial run, as Ctrl-C does
+            return _dispatch(args)
     except FleetError as exc:
         print(f"fleet: error: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -133,8 +135,14 @@ def _dispatch(args) -> int:
         from .viewer import replay_from_run
 
         out = Path(args.out) if args.out else Path(args.run_dir) / "replay.html"
+        if out.is_dir():
+            raise RunDirectoryError(f"--out '{out}' is a directory; give the name of an .html file")
         if out.exists() and not args.force:
             raise RunDirectoryError(f"'{out}' exists; pass --force to overwrite it")
+        from .atomic import check_output_dir
+
+        if Path(args.run_dir).is_dir():  # (a missing run is reported by replay_from_run)
+            check_output_dir(out.parent)  # exit 2 before the replay is built
         info = replay_from_run(args.run_dir, out)
         print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)")
         return 0
@@ -176,10 +184,16 @@ def _check(args) -> int:
 
 
 def prepare_out_dir(out: Path, force: bool) -> None:
-    """Create ``out``; refuse to overwrite a directory holding anything unless ``force``."""
-    if out.exists() and not out.is_dir():
-        raise RunDirectoryError(f"--out '{out}' is a file, not a directory")
-    if out.is_dir() and any(out.iterdir()):
+    """Create ``out``; refuse to overwrite a directory holding anything unless ``force``.
+
+    ``out`` must be writable (exit 2 otherwise, before any run); its lock file
+    (:mod:`fleet.dirlock`) does not count as content.
+    """
+    from .atomic import check_output_dir
+    from .dirlock import visible_entries
+
+    check_output_dir(out)
+    if visible_entries(out):
         if not force:
             raise RunDirectoryError(f"--out '{out}' is not empty; choose a new directory or pass --force")
         for child in ("summary.json", "trajectory.npz", "replay.html", "figures"):

@@ -56,3 +56,18 @@ class SimulationError(FleetError):
 
 class RunDirectoryError(FleetError):
     """An output or run directory that cannot be used (exists, holds no run)."""
+
+
+class OutputWriteError(FleetError):
+    """A result file that could not be written (disk full, I/O error). Exit code 1.
+
+    Nothing partial is left under the file's name (see :mod:`fleet.atomic`).
+    """
+
+    exit_code = 1
+
+
+class ClusterError(FleetError):
+    """The Dask scheduler of a sweep was lost mid-sweep. Exit code 1; a rerun resumes."""
+
+    exit_code = 1

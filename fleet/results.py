@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write, atomic_write_text
 from .errors import RunDirectoryError
 
 PER_AGENT = ("q", "v", "d", "d_hat", "tau")
@@ -60,7 +61,12 @@ class RunData:
 
     # ------------------------------------------------------------------ saving
     def save(self, out_dir: str | Path) -> None:
-        """Write ``summary.json`` and ``trajectory.npz`` into ``out_dir`` (created)."""
+        """Write ``summary.json`` and ``trajectory.npz`` into ``out_dir`` (created).
+
+        Raises:
+            OutputWriteError: a file could not be written (disk full, ...); no
+                partial file is left under its name.
+        """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         payload = {k: v for k, v in self.arrays.items() if k not in PER_AGENT}
@@ -73,8 +79,10 @@ class RunData:
             else:
                 for k, p in enumerate(parts):
                     payload[f"{key}__{k}"] = p
-        np.savez_compressed(out / "trajectory.npz", **payload)  # type: ignore[arg-type]  # numpy's stub
-        (out / "summary.json").write_text(json.dumps(_jsonable(self.summary), indent=2) + "\n")
+        # Atomic writes (fleet.atomic): a full disk leaves no truncated file under either name,
+        # and summary.json, which marks a directory as a run, is written last.
+        atomic_write(out / "trajectory.npz", lambda f: np.savez_compressed(f, **payload))  # type: ignore[arg-type]
+        atomic_write_text(out / "summary.json", json.dumps(_jsonable(self.summary), indent=2) + "\n")
 
     @classmethod
     def load(cls, run_dir: str | Path) -> RunData:

@@ -21,12 +21,20 @@ def _progress_bar(total: float, quiet: bool):
 
 def run_command(args) -> int:
     from .cli import prepare_out_dir
-    from .simulation import simulate
+    from .dirlock import locked_dir
 
     sc = load_scenario(args.scenario, args.overrides)
     build_system(sc)  # validate everything before touching the output directory
     out = Path(args.out)
-    prepare_out_dir(out, args.force)
+    with locked_dir(out):  # a second command on the same --out is refused (exit 2)
+        prepare_out_dir(out, args.force)
+        return _run_into(args, sc, out)
+
+
+def _run_into(args, sc, out: Path) -> int:
+    """Simulate ``sc`` and write its results into ``out`` (prepared and locked)."""
+    from .simulation import simulate
+
     bar = _progress_bar(sc.cfg.simulation.duration, args.quiet)
     last = [0.0]
 

@@ -35,6 +35,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..atomic import atomic_write, check_output_dir
 from ..errors import FleetError, RunDirectoryError
 from ..results import RunData
 from .common import DPI, FORMATS, _Context
@@ -89,8 +90,7 @@ def plot_run(
         run_dir = Path(run)
         run = RunData.load(run_dir)
         out_dir = run_dir / "figures" if out_dir is None else out_dir
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_dir(out_dir, "figures directory")
     ctx = _Context(run)
     makers = {
         "trajectories": lambda: _trajectories(ctx, snapshots),
@@ -105,7 +105,7 @@ def plot_run(
         fig = makers[name]()
         for fmt in fmts:
             path = out / f"{name}.{fmt}"
-            fig.savefig(path, format=fmt, dpi=DPI)
+            atomic_write(path, lambda f, fig=fig, fmt=fmt: fig.savefig(f, format=fmt, dpi=DPI))
             written.append(path)
     return written
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..atomic import atomic_write
 from .table import FIGURE
 
 OUTCOMES = (  # (label, colour)
@@ -184,10 +185,7 @@ def save_sweep_figure(table, keys, out_dir) -> Path:
     """Draw :func:`plot_sweep` into ``out_dir/summary.png``; returns the path."""
     path = Path(out_dir) / FIGURE
     fig = plot_sweep(table, keys)
-    tmp = path.with_name("summary.tmp.png")
-    fig.savefig(tmp)
-    tmp.replace(path)
-    return path
+    return atomic_write(path, lambda f: fig.savefig(f, format="png"))
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:

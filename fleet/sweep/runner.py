@@ -6,8 +6,15 @@ Fault handling:
 - a worker that dies: Dask reschedules its run on another worker (up to
   ``distributed.scheduler.allowed-failures`` times, default 3), after which the
   future raises ``KilledWorker`` and the run becomes a ``failed`` row;
-- Ctrl-C: the rows already written stay in the log (each one is flushed), the
-  tables and the figure are written from them, and the rest is cancelled.
+- Ctrl-C or SIGTERM: the rows already written stay in the log (each one is
+  flushed), the tables and the figure are written from them, and the rest is
+  cancelled;
+- the scheduler lost (killed, network down): the sweep stops at once with
+  :class:`~fleet.errors.ClusterError` (exit 1, one message); the runs not
+  finished get no row (they did not fail, they were not run), so a rerun once
+  the scheduler is back does exactly those;
+- a second sweep into the same directory while one runs is refused
+  (:mod:`fleet.dirlock`).
 
 Every run yields exactly one row per invocation (one future per run, keyed by
 the run key). Failed runs are retried by the next invocation into the same
@@ -27,7 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import FleetError
+from ..dirlock import locked_dir
+from ..errors import ClusterError, FleetError
 from .plan import RunJob, SweepSpec
 from .table import SweepDir
 from .worker import FINISHED, base_row, now_iso, run_one
@@ -82,7 +90,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
             raise FleetError(
                 f"--scheduler '{scheduler}' has no workers (waited {CONNECT_TIMEOUT:g} s)"
             ) from None
-        with client:
+        with _quiet_client_log(), client:
             yield client
         return
     if workers is not None and workers < 1:
@@ -110,6 +118,19 @@ def local_cluster(workers: int):
         scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
         silence_logs=logging.ERROR,
     )
+
+
+@contextlib.contextmanager
+def _quiet_client_log():
+    """Silence ``distributed.client``'s own tracebacks when the scheduler goes away:
+    :func:`run_sweep` reports that loss itself, in one line."""
+    log = logging.getLogger("distributed.client")
+    old = log.level
+    log.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        log.setLevel(old)
 
 
 @contextlib.contextmanager
@@ -152,7 +173,13 @@ def run_sweep(
     Raises:
         RunDirectoryError: ``out`` holds something else (see :meth:`SweepDir.open`).
         FleetError: the scheduler cannot be reached.
+        ClusterError: the scheduler was lost mid-sweep (the tables are written first).
     """
+    with locked_dir(out):  # one sweep at a time in a directory
+        return _run_locked(spec, out, client, workers, scheduler, force, progress, on_row)
+
+
+def _run_locked(spec, out, client, workers, scheduler, force, progress, on_row) -> SweepReport:
     d = SweepDir.open(out, spec.definition(), force=force)
     jobs = spec.jobs()
     done = {k for k, r in d.latest().items() if r.get("status") in FINISHED}
@@ -189,7 +216,7 @@ def _submit_and_collect(
     try:
         for fut in as_completed(list(pending.values())):
             job = jobs[fut.key]
-            row, summary = _outcome(fut, job)
+            row, summary = _outcome(fut, job, client, d)
             pending.pop(
                 fut.key
             ).release()  # drop the result: a later worker death must not recompute it
@@ -206,21 +233,34 @@ def _submit_and_collect(
     finally:
         if bar is not None:
             bar.close()
-        if pending:
+        if pending and client.status == "running":  # (a lost scheduler has nothing to cancel)
             client.cancel(list(pending.values()))
 
 
-def _outcome(fut, job: RunJob) -> tuple[dict, dict | None]:
-    """The row of a finished future; a future that errored (worker died) is a failed row."""
+def _outcome(fut, job: RunJob, client, d: SweepDir) -> tuple[dict, dict | None]:
+    """The row of a finished future; a future that errored (worker died) is a failed row.
+
+    Raises:
+        ClusterError: the future was cancelled because the scheduler is gone.
+    """
     try:
         res = fut.result()
         return res["row"], res["summary"]
-    except (
-        Exception
-    ) as exc:  # KilledWorker, a lost connection, ...: the run failed, the sweep goes on
+    except Exception as exc:  # KilledWorker, ...: the run failed, the sweep goes on
+        if getattr(exc, "reason", None) == "scheduler-connection-lost" or client.status != "running":
+            raise _scheduler_lost(client, d) from None
         row = base_row(job)
         row.update(error=f"{type(exc).__name__}: {exc}", worker=None, finished_at=now_iso())
         return row, None
+
+
+def _scheduler_lost(client, d: SweepDir) -> ClusterError:
+    where = getattr(client.scheduler, "address", None) or "?"
+    return ClusterError(
+        f"lost the Dask scheduler ({where}) in the middle of the sweep; the finished runs are "
+        f"saved in {d.log_path}, the others were not run: restart the scheduler and its workers, "
+        "then rerun the same command to do the rest"
+    )
 
 
 def _bar(total: int, initial: int, enabled: bool):

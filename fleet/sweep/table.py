@@ -4,8 +4,9 @@ Layout::
 
     DIR/sweep.json        what the sweep is (scenario hash, --set, varied keys, seed
                           semantics) and every invocation that wrote into DIR
-    DIR/results.jsonl     one JSON row per finished run, appended and flushed (fsync)
-                          as it arrives: the record a rerun resumes from
+    DIR/results.jsonl     one JSON row per finished run, appended as it arrives with a
+                          single write of the whole line (O_APPEND) and fsync: the
+                          record a rerun resumes from
     DIR/results.csv       the table: the latest row of every run, sorted by parameters
     DIR/results.parquet   the same table (per-agent lists as list columns)
     DIR/runs/<key>.json   the full summary of every run that produced one
@@ -13,7 +14,14 @@ Layout::
 
 ``results.csv``/``.parquet`` are rewritten from the log at the end of a sweep
 (also after Ctrl-C); a sweep killed outright still has its log, and the next
-invocation writes the tables.
+invocation writes the tables. Every file but the log is written atomically
+(:mod:`fleet.atomic`).
+
+A process killed in the middle of appending a row (or a full disk) can leave a
+torn last line, without its newline. Reopening the directory repairs the log
+before anything is appended (:meth:`SweepDir.repair_log`): lines that are not
+complete JSON rows are dropped, with a warning naming them, so the runs they
+belonged to are run again; a new row is never glued onto a torn one.
 """
 
 from __future__ import annotations
@@ -22,8 +30,11 @@ import json
 import math
 import os
 import shutil
+import sys
 from pathlib import Path
 
+from ..atomic import atomic_write, atomic_write_text, check_output_dir, write_failure
+from ..dirlock import visible_entries
 from ..errors import RunDirectoryError
 from ..results import _jsonable
 
@@ -82,9 +93,8 @@ class SweepDir:
                 another sweep.
         """
         p = Path(path)
-        if p.exists() and not p.is_dir():
-            raise RunDirectoryError(f"--out '{p}' is a file, not a directory")
-        if p.is_dir() and any(p.iterdir()):
+        check_output_dir(p)  # under a file, read-only, not permitted: exit 2 before any run
+        if visible_entries(p):
             if force:
                 for name in OURS:
                     c = p / name
@@ -95,13 +105,15 @@ class SweepDir:
             else:
                 _check_same(p, definition)
         (p / RUNS).mkdir(parents=True, exist_ok=True)
-        return cls(p)
+        d = cls(p)
+        d.repair_log()
+        return d
 
     # ---------------------------------------------------------------- manifest
     def record_invocation(self, definition: dict, invocation: dict) -> None:
         m = self.manifest() or {"fleet_sweep": 1, **definition, "invocations": []}
         m["invocations"].append(invocation)
-        _atomic_write(self.path / MANIFEST, json.dumps(m, indent=2) + "\n")
+        atomic_write_text(self.path / MANIFEST, json.dumps(m, indent=2) + "\n")
 
     def manifest(self) -> dict | None:
         f = self.path / MANIFEST
@@ -109,32 +121,68 @@ class SweepDir:
 
     # --------------------------------------------------------------------- rows
     def rows(self) -> list[dict]:
-        """Every row of the log, in arrival order (a torn last line is skipped)."""
+        """Every row of the log, in arrival order (lines that are not complete rows are skipped)."""
         if not self.log_path.is_file():
             return []
-        out = []
-        for line in self.log_path.read_text().splitlines():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue  # the process died while writing this line; the run is redone
-        return out
+        return [r for r in map(_parse_row, self.log_path.read_bytes().split(b"\n")) if r is not None]
+
+    def repair_log(self) -> list[int]:
+        """Drop every line of the log that is not a complete JSON row; returns their line numbers.
+
+        A torn last line (no newline: the writer died mid-row) or a line glued from
+        pieces is removed by rewriting the log atomically; the runs those lines
+        belonged to have no row and are run again. A warning names the lines.
+        """
+        if not self.log_path.is_file():
+            return []
+        data = self.log_path.read_bytes()
+        lines = data.split(b"\n")
+        tail = lines.pop()  # b"" when the log ends with a newline, else a torn row
+        bad = [n for n, line in enumerate(lines, 1) if _parse_row(line) is None]
+        if tail:
+            bad.append(len(lines) + 1)
+        if not bad:
+            return []
+        keep = [line for n, line in enumerate(lines, 1) if n not in bad]
+        atomic_write(self.log_path, lambda f: f.write(b"".join(line + b"\n" for line in keep)))
+        print(
+            f"fleet: warning: {self.log_path}: dropped {len(bad)} incomplete row(s) (line "
+            f"{', '.join(map(str, bad))}), left by a sweep killed while writing; those runs are run again",
+            file=sys.stderr,
+        )
+        return bad
 
     def latest(self) -> dict[str, dict]:
         """run_key -> the latest row of that run."""
         return {r["run_key"]: r for r in self.rows()}
 
     def append(self, row: dict, summary: dict | None = None) -> None:
-        """Append one row to the log and flush it to disk; save the full summary."""
+        """Append one row to the log and flush it to disk; save the full summary first.
+
+        The row is one ``os.write`` of the whole line on an ``O_APPEND`` descriptor,
+        then ``fsync``: a reader never sees half a row unless the process dies or the
+        disk fills inside that one call, and :meth:`repair_log` removes such a line.
+
+        Raises:
+            OutputWriteError: the disk refused the row (full, I/O error).
+        """
         if summary is not None:
-            _atomic_write(
+            atomic_write_text(
                 self.path / RUNS / f"{row['run_key']}.json",
                 json.dumps(_jsonable(summary), indent=1, default=str),
             )
-        with self.log_path.open("a") as f:
-            f.write(json.dumps(_jsonable(row), default=str) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
+        line = (json.dumps(_jsonable(row), default=str) + "\n").encode("utf-8")
+        try:
+            fd = os.open(self.log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            try:
+                written = os.write(fd, line)
+                if written != len(line):
+                    raise OSError(28, os.strerror(28))  # a short write: only a full disk does that
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        except OSError as exc:
+            raise write_failure(self.log_path, exc) from exc
 
     # -------------------------------------------------------------------- table
     def table(self, keys: tuple[str, ...]):
@@ -157,12 +205,8 @@ class SweepDir:
         flat = df.copy()
         for c in (*LIST_COLUMNS, *keys):
             flat[c] = flat[c].map(lambda v: json.dumps(v) if isinstance(v, list | dict) else v)
-        tmp = self.path / (CSV + ".tmp")
-        flat.to_csv(tmp, index=False)
-        os.replace(tmp, self.path / CSV)
-        tmp = self.path / (PARQUET + ".tmp")
-        _parquet(df, keys).to_parquet(tmp, index=False)
-        os.replace(tmp, self.path / PARQUET)
+        atomic_write(self.path / CSV, lambda f: flat.to_csv(f, index=False))
+        atomic_write(self.path / PARQUET, lambda f: _parquet(df, keys).to_parquet(f, index=False))
         return df
 
 
@@ -208,7 +252,10 @@ def _check_same(p: Path, definition: dict) -> None:
         )
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+def _parse_row(line: bytes) -> dict | None:
+    """A log line as a row, or None when it is empty, torn or not a row."""
+    try:
+        row = json.loads(line)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return row if isinstance(row, dict) and "run_key" in row else None

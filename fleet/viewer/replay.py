@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import umsgpack
 
+from ..atomic import atomic_write_text, check_output_dir
 from ..errors import FleetError, RobotError, RunDirectoryError
 from ..placement import Placement
 from ..results import RunData
@@ -130,8 +131,8 @@ def write_replay(
     cap = min(len(t), math.ceil(duration / speed * fps) + 1)
     n, anim = _fit(build, cap, static_bytes, max_bytes)
     html = html_page(static + [anim], title=f"fleet replay: {', '.join(scene.names)}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(html, encoding="utf-8")
+    check_output_dir(out.parent, "replay directory")
+    atomic_write_text(out, html)  # no half-written page under the name (fleet.atomic)
     return {
         "frames": len(_indices(t, n)),
         "bytes": out.stat().st_size,
