@@ -247,7 +247,10 @@ def _outcome(fut, job: RunJob, client, d: SweepDir) -> tuple[dict, dict | None]:
         res = fut.result()
         return res["row"], res["summary"]
     except Exception as exc:  # KilledWorker, ...: the run failed, the sweep goes on
-        if getattr(exc, "reason", None) == "scheduler-connection-lost" or client.status != "running":
+        # run_one never raises: an OSError here (distributed's CommClosedError) is the
+        # connection to the scheduler failing while the result was fetched.
+        lost = getattr(exc, "reason", None) == "scheduler-connection-lost" or isinstance(exc, OSError)
+        if lost or client.status != "running":
             raise _scheduler_lost(client, d) from None
         row = base_row(job)
         row.update(error=f"{type(exc).__name__}: {exc}", worker=None, finished_at=now_iso())
