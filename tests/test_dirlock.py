@@ -24,9 +24,9 @@ def test_the_lock_excludes_a_second_holder_and_is_removed_after(tmp_path):
     with locked_dir(d):
         info = holder(d / LOCK_NAME)
         assert info["pid"] == os.getpid()
-        with pytest.raises(RunDirectoryError, match=rf"--out '{d}' is in use by another fleet command \(pid {os.getpid()}"):
-            with locked_dir(d):
-                pass  # pragma: no cover - refused
+        busy = rf"--out '{d}' is in use by another fleet command \(pid {os.getpid()}"
+        with pytest.raises(RunDirectoryError, match=busy), locked_dir(d):
+            pass  # pragma: no cover - refused
     assert list(d.iterdir()) == []
     with locked_dir(d):  # free again
         pass
