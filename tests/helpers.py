@@ -8,13 +8,18 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+import sysconfig
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 DEMOS = REPO / "demos"
-FLEET_EXE = REPO / ".venv" / "bin" / "fleet"
+# The `fleet` console script installed with this interpreter (wherever its environment
+# lives), else `python -m fleet`: never a path guessed from the checkout.
+_SCRIPT = Path(sysconfig.get_path("scripts")) / "fleet"
+FLEET_CMD = (str(_SCRIPT),) if _SCRIPT.is_file() else (sys.executable, "-m", "fleet")
 PAPER_SIMPLE = DEMOS / "paper_simple_do.toml"
 PAPER_ADVANCED = DEMOS / "paper_advanced_do.toml"
 

@@ -19,7 +19,11 @@ from fleet.scenario import load_scenario, validate
 from fleet.simulation import simulate
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
-ARM_DEMOS = ["two_link_fleet", "ur5_fleet", "mixed_fleet"]
+ARM_DEMOS = [
+    "two_link_fleet",
+    pytest.param("ur5_fleet", marks=pytest.mark.slow),  # over 5 s each
+    pytest.param("mixed_fleet", marks=pytest.mark.slow),
+]
 
 
 @pytest.fixture(scope="module", params=ARM_DEMOS)

@@ -28,8 +28,9 @@ from fleet.cli import main
 from fleet.errors import OutputWriteError, RunDirectoryError
 
 SHORT = ["--set", "simulation.duration=0.5", "--set", "simulation.dt=0.002", "--set", "simulation.record_dt=0.01"]
-# about 1.3 MB of trajectory.npz: far more than the small disks below
-LONG_RECORD = ["--set", "simulation.duration=4", "--set", "simulation.dt=0.002", "--set", "simulation.record_dt=0.002"]
+# about 290 kB of trajectory.npz: more than the 200 kB disks below
+LONG_RECORD = ["--set", "simulation.duration=1.5", "--set", "simulation.dt=0.002",
+               "--set", "simulation.record_dt=0.002"]  # fmt: skip
 PNG_END = b"IEND\xaeB`\x82"
 
 
@@ -130,6 +131,7 @@ def test_a_full_disk_mid_trajectory(small_disk):
     assert shutil.disk_usage(small_disk).used < 50_000  # the temp file was removed as well
 
 
+@pytest.mark.slow  # six figures drawn in a subprocess
 def test_a_disk_that_fills_up_with_the_figures(small_disk):
     """The run's own files fit, the figures do not: exit 1, and every figure that is
     there is a whole PNG (none cut off), no temp file."""

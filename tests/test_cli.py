@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 import pytest
-from helpers import FLEET_EXE, PAPER_SIMPLE, REPO, to_toml
+from helpers import FLEET_CMD, PAPER_SIMPLE, REPO, to_toml
 
 from fleet.cli import main
 from fleet.scenario import read_toml
@@ -235,12 +235,12 @@ def test_console_script_reports_bad_scenario_without_traceback(tmp_path):
     raw = _raw()
     raw["control"]["b"] = -3.0
     path = _write(tmp_path, raw)
-    proc = _subprocess(FLEET_EXE, "check", path)
+    proc = _subprocess(*FLEET_CMD, "check", path)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines() == [proc.stderr.strip()]
     assert f"{path}: control.b: " in proc.stderr
-    proc = _subprocess(FLEET_EXE, "check", tmp_path / "nope.toml")
+    proc = _subprocess(*FLEET_CMD, "check", tmp_path / "nope.toml")
     assert (
         proc.returncode == 2 and "Traceback" not in proc.stderr and "does not exist" in proc.stderr
     )
@@ -368,7 +368,7 @@ def test_console_script_diverging_run_prints_one_line(tmp_path):
     """Numpy overflow warnings of the blow-up must not bury the one error line."""
     out = tmp_path / "div"
     proc = _subprocess(
-        FLEET_EXE, "run", PAPER_SIMPLE, "--out", out, "--quiet", "--no-plots", *DIVERGE
+        *FLEET_CMD, "run", PAPER_SIMPLE, "--out", out, "--quiet", "--no-plots", *DIVERGE
     )
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()

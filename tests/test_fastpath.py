@@ -47,7 +47,12 @@ def _rel_err(got, want) -> float:
 
 
 # ------------------------------------------------------- 1. stored trajectories
-@pytest.mark.parametrize("name", list(capture.CASES))
+SLOW_CASES = {"paper_simple_do_sampled", "ur5_fleet_sampled"}  # over 5 s each
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n for n in capture.CASES]
+)
 def test_simulation_matches_trajectories_of_the_per_agent_code(name):
     result = simulate(capture.load(name))
     assert result.ok

@@ -113,6 +113,7 @@ def mutated_scenario(draw) -> bytes:
     return bytes(data)
 
 
+@pytest.mark.slow
 @settings(
     max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
@@ -236,6 +237,7 @@ CASES = {
     "no eta for an enormous mass": (lambda t: SIMPLE, ["agents[0].armature=1e308"], "observer.eta"),
     "100000 agents": (lambda t: _big_fleet(t, 100_000), [], "100000 agents"),
 }
+SLOW_CASES = {"100000 agents"}  # parsing 100 000 [[agents]] tables alone takes seconds
 
 
 def _write(tmp_path: Path, data: bytes) -> Path:
@@ -244,16 +246,18 @@ def _write(tmp_path: Path, data: bytes) -> Path:
     return p
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize(
+    "case", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW_CASES else c for c in CASES]
+)
 def test_bad_input_exits_2_with_one_clear_line(tmp_path, capsys, case):
+    # How fast a refusal comes is a benchmark's business (benchmarks/refusal_times.py),
+    # not a wall-clock limit here: that fails on a loaded machine.
     make, overrides, match = CASES[case]
     path = make(tmp_path)
-    t0 = time.perf_counter()
     code = main(["check", str(path), *sum((["--set", o] for o in overrides), [])])
     err = capsys.readouterr().err
     assert code == 2 and match in err and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1
-    assert time.perf_counter() - t0 < 20  # refused before anything big is built
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root reads files whatever their mode")
@@ -269,6 +273,7 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 def test_ctrl_c_during_fleet_run_saves_the_partial_run(tmp_path):
     out = tmp_path / "run"

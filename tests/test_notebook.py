@@ -4,11 +4,13 @@ import shutil
 from pathlib import Path
 
 import nbformat
+import pytest
 from nbclient import NotebookClient
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
 
 
+@pytest.mark.slow  # a Jupyter kernel and every cell of the notebook
 def test_coursework_notebook_runs(tmp_path):
     shutil.copy(DEMOS / "paper_advanced_do.toml", tmp_path)
     nb = nbformat.read(DEMOS / "coursework.ipynb", as_version=4)

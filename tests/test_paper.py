@@ -285,6 +285,7 @@ def _random_fleet(seed: int) -> tuple[dict, str]:
     return raw, kind
 
 
+@pytest.mark.slow
 def test_random_fleets_never_collide():
     engaged = 0
     for seed in range(20):

@@ -16,7 +16,7 @@ from fleet.placement import Placement
 from fleet.robot import Robot
 from fleet.viewer import write_replay
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 PERIOD = 6.0  # [s] of the synthetic joint motion
 BUDGETS = (1500, 3000)  # [ms] of virtual time: half a period apart (pan +1 rad vs 0 rad)

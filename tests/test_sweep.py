@@ -4,6 +4,7 @@ arrive exactly once, resuming, failed runs, a worker killed mid-sweep, Ctrl-C.
 The clusters are real ``distributed.LocalCluster``s with two single-threaded worker
 processes on 127.0.0.1 (no dashboard), closed at the end of each test or module.
 Runs are the paper's simple-DO scenario shortened to 1 s (about 0.6 s each).
+Every test that starts a cluster is marked ``slow`` (``pytest -m "not slow"`` skips them).
 """
 
 from __future__ import annotations
@@ -170,6 +171,7 @@ def test_task_space_draws_perturb_joints_and_keep_points_apart(demo):
 
 
 # ----------------------------------------------------------------- sweeps on Dask
+@pytest.mark.slow
 def test_sweep_writes_each_row_once_resumes_and_extends(client, tmp_path):
     out = tmp_path / "sweep"
     spec = _spec()
@@ -199,6 +201,7 @@ def test_sweep_writes_each_row_once_resumes_and_extends(client, tmp_path):
     assert len(_log(out)) == 8
 
 
+@pytest.mark.slow
 def test_a_row_reproduces_with_its_overrides(client, tmp_path):
     out = tmp_path / "sweep"
     run_sweep(_spec(vary=(), seeds="7"), out, client=client)
@@ -210,6 +213,7 @@ def test_a_row_reproduces_with_its_overrides(client, tmp_path):
     assert q0 == row["q0"]
 
 
+@pytest.mark.slow
 def test_runs_that_raise_are_failed_rows_and_are_retried(client, tmp_path):
     out = tmp_path / "sweep"
     spec = _spec(vary=("formation.avoidance_radius=10,20",), seeds="0:2")  # r = 20 > R = 15 fails
@@ -225,6 +229,7 @@ def test_runs_that_raise_are_failed_rows_and_are_retried(client, tmp_path):
     assert len(_log(out)) == 6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("allowed_failures", [0, 3])
 def test_a_worker_killed_mid_sweep(tmp_path, allowed_failures):
     """Kill a busy worker process after the first row: with allowed-failures 3 Dask reruns
@@ -326,6 +331,7 @@ def test_summary_figure_copes_with_failed_and_unbounded_runs():
 
 
 # -------------------------------------------------------------------- command line
+@pytest.mark.slow
 def test_fleet_sweep_command(tmp_path, capsys):
     out = tmp_path / "cli"
     argv = [
@@ -373,6 +379,7 @@ def test_fleet_sweep_bad_input_exits_2(tmp_path, capsys, monkeypatch, extra, mat
     assert match in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_every_finished_row(tmp_path):
     """SIGINT to the whole process group (as a terminal's Ctrl-C) mid-sweep: exit 1, the
     rows written so far are in the log and the table, and a rerun only does the rest."""

@@ -219,7 +219,9 @@ def test_observer_error_dynamics_on_two_link_arms(observer, disturbance, rates_o
     assert checked >= 10
 
 
-@pytest.mark.parametrize(("observer", "disturbance"), [(SIMPLE, CONSTANT), (ADVANCED, SINE)])
+@pytest.mark.parametrize(
+    ("observer", "disturbance"), [(SIMPLE, CONSTANT), pytest.param(ADVANCED, SINE, marks=pytest.mark.slow)]
+)
 def test_observer_error_dynamics_along_simulated_trajectory(observer, disturbance):
     """Fourth-order central differences of the recorded e = d − d̂ against the error ODE.
 

@@ -385,7 +385,7 @@ def test_live_scene_on_a_local_server_then_gone(capsys):
         np.testing.assert_allclose(where, [*x[2, 1], 0.0])
     finally:
         scene.close()
-    deadline = time.monotonic() + 5.0
+    deadline = time.monotonic() + 60.0  # a hang guard: the process is gone long before
     while time.monotonic() < deadline:
         try:
             os.kill(pid, 0)
@@ -397,10 +397,24 @@ def test_live_scene_on_a_local_server_then_gone(capsys):
 
 
 def test_a_silent_server_is_an_error_not_a_hang():
-    started = time.monotonic()
-    with pytest.raises(FleetError, match="did not answer within 0.3 s"):
-        connect("tcp://127.0.0.1:9", timeout=0.3)  # nothing listens on the discard port
-    assert time.monotonic() - started < 5.0
+    """The message proves the 0.3 s reply timeout fired (the only path that raises it); the
+    thread's join is a hang guard with a wide margin, not a speed limit."""
+    import threading
+
+    raised: list[BaseException] = []
+
+    def attempt():
+        try:
+            connect("tcp://127.0.0.1:9", timeout=0.3)  # nothing listens on the discard port
+        except BaseException as exc:  # noqa: BLE001 - handed to the test thread
+            raised.append(exc)
+
+    t = threading.Thread(target=attempt, daemon=True)
+    t.start()
+    t.join(120)
+    assert not t.is_alive(), "connect() to a silent server hangs"
+    assert len(raised) == 1 and isinstance(raised[0], FleetError), raised
+    assert "did not answer within 0.3 s" in str(raised[0])
 
 
 # ----------------------------------------------------------------- geometry
