@@ -379,10 +379,27 @@ def test_fleet_sweep_bad_input_exits_2(tmp_path, capsys, monkeypatch, extra, mat
     assert match in err and "Traceback" not in err
 
 
+def _alive(pids: list[int], grace: float = 30.0) -> list[int]:
+    """The processes of ``pids`` still running (not zombies) after up to ``grace`` s."""
+
+    def running(pid: int) -> bool:
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    deadline = time.monotonic() + grace  # a hang guard: they exit within a second or two
+    while time.monotonic() < deadline and any(map(running, pids)):
+        time.sleep(0.1)
+    return [p for p in pids if running(p)]
+
+
 @pytest.mark.slow
-def test_ctrl_c_keeps_every_finished_row(tmp_path):
-    """SIGINT to the whole process group (as a terminal's Ctrl-C) mid-sweep: exit 1, the
-    rows written so far are in the log and the table, and a rerun only does the rest."""
+@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
+def test_ctrl_c_keeps_every_finished_row(tmp_path, how):
+    """SIGINT to the whole process group (as a terminal's Ctrl-C), or SIGTERM to the client
+    alone (as `kill` or a batch system's time limit), mid-sweep: exit 1, the rows written so
+    far are in the log and the table, and no worker process is left running."""
     out = tmp_path / "sweep"
     cmd = [
         sys.executable,
@@ -412,8 +429,14 @@ def test_ctrl_c_keeps_every_finished_row(tmp_path):
         not log.exists() or len(log.read_text().splitlines()) < 3
     ):
         time.sleep(0.1)
-    os.killpg(p.pid, signal.SIGINT)
+    children = [int(x) for t in Path(f"/proc/{p.pid}/task").iterdir() for x in (t / "children").read_text().split()]
+    if how == "ctrl-c":
+        os.killpg(p.pid, signal.SIGINT)
+    else:
+        p.send_signal(signal.SIGTERM)
     stdout, stderr = p.communicate(timeout=60)
+    alive = _alive(children)
+    assert children and not alive, [Path(f"/proc/{c}/cmdline").read_bytes() for c in alive]
     assert p.returncode == 1, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     rows = _log(out)
