@@ -214,3 +214,15 @@ def test_a_saved_run_reads_back_whole(tmp_path):
     assert main(["run", str(PAPER_SIMPLE), "--out", str(out), "--quiet", "--no-plots", *SHORT]) == 0
     assert zipfile.ZipFile(out / "trajectory.npz").testzip() is None
     assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trajectory.npz"]
+
+
+def test_a_replay_that_does_not_fit_leaves_no_page(tmp_path, small_disk, capsys):
+    """`fleet replay` onto a disk too small for the page (it embeds the Meshcat viewer):
+    exit 1, one line, no replay.html (and no temp file) on that disk."""
+    run = tmp_path / "run"
+    assert main(["run", str(PAPER_SIMPLE), "--out", str(run), "--quiet", "--no-plots", *SHORT]) == 0
+    page = small_disk / "replay.html"
+    assert main(["replay", str(run), "--out", str(page)]) == 1
+    line = _one_line(capsys.readouterr().err)
+    assert f"cannot write '{page}': No space left on device" in line
+    assert list(small_disk.iterdir()) == []
