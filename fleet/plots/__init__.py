@@ -33,6 +33,7 @@ data, regenerated from ``trajectory.npz``.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 
 from ..atomic import atomic_write, check_output_dir
@@ -105,7 +106,7 @@ def plot_run(
         fig = makers[name]()
         for fmt in fmts:
             path = out / f"{name}.{fmt}"
-            atomic_write(path, lambda f, fig=fig, fmt=fmt: fig.savefig(f, format=fmt, dpi=DPI))
+            atomic_write(path, partial(fig.savefig, format=fmt, dpi=DPI))  # never a cut-off image
             written.append(path)
     return written
 
