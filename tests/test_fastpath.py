@@ -46,8 +46,12 @@ def _rel_err(got, want) -> float:
 #: Relative tolerance per case (default 1e-9: the controller now reads its nominal C q̇ + g
 #: instead of the plant's, which changes rounding only).
 TOLERANCE: dict[str, float] = {}
+SLOW_CASES = {"paper_simple_do_sampled", "ur5_fleet_sampled"}  # over 5 s each
 
-@pytest.mark.parametrize("name", list(capture.CASES))
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n for n in capture.CASES]
+)
 def test_simulation_matches_trajectories_of_the_per_agent_code(name):
     result = simulate(capture.load(name, REPO))
     assert result.ok

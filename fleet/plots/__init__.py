@@ -35,8 +35,10 @@ data, regenerated from ``trajectory.npz``.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 
+from ..atomic import atomic_write, check_output_dir
 from ..errors import FleetError, RunDirectoryError
 from ..results import RunData
 from .bounds import _bounds
@@ -92,8 +94,7 @@ def plot_run(
         run_dir = Path(run)
         run = RunData.load(run_dir)
         out_dir = run_dir / "figures" if out_dir is None else out_dir
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_dir(out_dir, "figures directory")
     ctx = _Context(run)
     makers = {
         "trajectories": lambda: _trajectories(ctx, snapshots),
@@ -109,7 +110,7 @@ def plot_run(
         fig = makers[name]()
         for fmt in fmts:
             path = out / f"{name}.{fmt}"
-            fig.savefig(path, format=fmt, dpi=DPI)
+            atomic_write(path, partial(fig.savefig, format=fmt, dpi=DPI))  # never a cut-off image
             written.append(path)
     return written
 
