@@ -1,0 +1,29 @@
+"""Avoidance between the bodies of different robots (collision geometry from their URDFs).
+
+Modules: :mod:`~fleet.bodies.shapes` (stand-in capsules and convex hulls),
+:mod:`~fleet.bodies.robot_bodies` (a robot's bodies), :mod:`~fleet.bodies.kinematics`
+(world placements, point Jacobians), :mod:`~fleet.bodies.distance` (pair distance,
+witness points, gradient), :mod:`~fleet.bodies.pairs` (per-pair parameters, broad
+phase), :mod:`~fleet.bodies.avoidance` (the paper's V on body distances),
+:mod:`~fleet.bodies.config` (the ``[bodies]`` scenario table). See ``docs/bodies.md``.
+"""
+
+from .avoidance import BodyAvoidance, BodyDistances, BodyInfo, min_body_distance
+from .distance import Witness, body_distance
+from .kinematics import BodyKinematics
+from .pairs import PairOverride
+from .robot_bodies import Body, BodySet, robot_bodies
+
+__all__ = [
+    "Body",
+    "BodyAvoidance",
+    "BodyDistances",
+    "BodyInfo",
+    "BodyKinematics",
+    "BodySet",
+    "PairOverride",
+    "Witness",
+    "body_distance",
+    "min_body_distance",
+    "robot_bodies",
+]

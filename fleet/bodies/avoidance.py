@@ -1,0 +1,278 @@
+r"""The paper's avoidance function (2) on distances between the bodies of different robots.
+
+For a body pair (a of agent i, b of agent j, i ≠ j) at distance :math:`d(q_i, q_j)`
+[m], with radii :math:`R_{ab} > r_{ab} > 0` and gain :math:`\kappa_{ab}`,
+
+.. math::  V_{ab} = \Big(\min\Big\{0, \frac{d^2 - R^2}{d^2 - r^2}\Big\}\Big)^2, \qquad
+           \frac{\partial V_{ab}}{\partial q_i} = \frac{dV}{dd}\,\frac{\partial d}{\partial q_i}
+           = c(d^2)\, d\; n^T J_a(q_i),
+
+with :math:`c(d^2) = 4(R^2 - r^2)(d^2 - R^2)/(d^2 - r^2)^3` the coefficient of
+:func:`fleet.avoidance.pair_gradient_coefficient` (so that
+:math:`\partial V/\partial x = c\,(x_i - x_j)` for points, and
+:math:`dV/dd = c\,d`) and :math:`\partial d/\partial q` from
+:mod:`fleet.bodies.distance`. :meth:`BodyAvoidance.generalized_forces` returns,
+per agent, :math:`\sum_{\text{pairs}} \kappa_{ab}\,\partial V_{ab}/\partial q_i`
+(nv_i,): the control law *subtracts* it from τ_i, like the point avoidance terms,
+and adds :math:`\sum \kappa_{ab} V_{ab}` to its Lyapunov function.
+
+A pair at :math:`d \le r` (overlap included) has :math:`V = +\infty` and a NaN
+force, so a simulator stops with a non-finite torque, as for points.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+
+from ..avoidance import pair_gradient_coefficient, pair_value
+from ..robot import Robot
+from .distance import DistanceQuery, Witness
+from .kinematics import BodyKinematics
+from .pairs import PairOverride, PairTable
+from .robot_bodies import LINK_RADIUS, BodySet, robot_bodies
+
+Pair = tuple[int, str, int, str]  # (agent i, body name, agent j, body name)
+
+
+@dataclass(frozen=True)
+class BodyInfo:
+    """What one evaluation of the body avoidance saw.
+
+    Attributes:
+        min_distance: smallest body distance [m] among the pairs the broad phase
+            passed on; ``inf`` when none (then every enabled pair is at least its
+            R_body apart).
+        closest: that pair as (agent i, body name, agent j, body name), or ``None``.
+        potential: :math:`\\sum \\kappa_{ab} V_{ab}` over the pairs (the body term of
+            the Lyapunov function); ``inf`` if a pair is within its r_body.
+        candidates: number of pairs passed to coal (the cost grows with it).
+        active: number of pairs within their R_body (non-zero force).
+    """
+
+    min_distance: float
+    closest: Pair | None
+    potential: float
+    candidates: int
+    active: int
+
+
+@dataclass(frozen=True)
+class BodyDistances:
+    """Distances of every enabled inter-robot body pair (see :meth:`BodyAvoidance.distances`).
+
+    Attributes:
+        first, second: global body indices of the pairs, shape (K,) each, first < second.
+        distance: d [m], shape (K,).
+    """
+
+    first: np.ndarray
+    second: np.ndarray
+    distance: np.ndarray
+
+
+def _potential_and_coefficient(d: np.ndarray, R: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """V (K,) and c (K,) of :mod:`fleet.avoidance` for per-pair radii; d <= r gives inf and NaN."""
+    d2 = np.where(d > r, d * d, 0.0)  # overlapping bodies (d < 0) are inside r as well
+    V, c = np.empty_like(d), np.empty_like(d)
+    for Rk, rk in set(zip(R.tolist(), r.tolist(), strict=True)):
+        m = (R == Rk) & (r == rk)
+        V[m] = pair_value(d2[m], Rk, rk)
+        c[m] = pair_gradient_coefficient(d2[m], Rk, rk)
+    return V, c
+
+
+class BodyAvoidance:
+    """Avoidance between the bodies of different robots of a fleet.
+
+    Args:
+        robots: one robot per agent (base placements included).
+        names: agent names, one per robot.
+        sensing_radius: R_body [m].
+        avoidance_radius: r_body [m], ``0 < r_body < R_body``.
+        gain: κ_body (> 0) multiplying every V_ab.
+        shape: stand-in shapes, ``"capsule"`` or ``"convex"`` (:mod:`fleet.bodies.shapes`).
+        link_radius: radius [m] of link-segment capsules for URDFs without geometry.
+        overrides: per-pair parameters (:class:`~fleet.bodies.pairs.PairOverride`).
+
+    Raises:
+        RobotError: a robot without any geometry to stand in for its bodies.
+        ScenarioError: bad radii, gain or override.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[Robot],
+        names: Sequence[str],
+        *,
+        sensing_radius: float,
+        avoidance_radius: float,
+        gain: float = 1.0,
+        shape: str = "capsule",
+        link_radius: float = LINK_RADIUS,
+        overrides: Sequence[PairOverride] = (),
+    ):
+        self.sets: tuple[BodySet, ...] = tuple(robot_bodies(rb, shape, link_radius) for rb in robots)
+        self.kinematics = tuple(BodyKinematics(rb, s) for rb, s in zip(robots, self.sets, strict=True))
+        self.names = tuple(names)
+        owner = np.concatenate([np.full(len(s.bodies), i) for i, s in enumerate(self.sets)]).astype(np.intp)
+        self.radii = np.concatenate([k.radius for k in self.kinematics])
+        self.pairs = PairTable(owner, self.radii, [s.names for s in self.sets], self.names, sensing_radius,
+                               avoidance_radius, gain, overrides)
+        self.shapes = tuple(b.shape for s in self.sets for b in s.bodies)
+        self._query = DistanceQuery()
+        self._geometry: list[_GeometryPlacements] | None = None
+        # global arrays over every body: joint row (last row: the world, for bodies fixed to a base)
+        start = np.cumsum([0] + [len(k.joints) for k in self.kinematics])
+        world = int(start[-1])
+        self._slot = np.concatenate([np.where(k.slot >= 0, k.slot + s0, world)
+                                     for k, s0 in zip(self.kinematics, start, strict=False)]).astype(np.intp)
+        self._local = np.concatenate([k.local for k in self.kinematics])
+        self._centre = np.concatenate([k.centre for k in self.kinematics])
+        self._rotation_views = [v for k in self.kinematics for v in k.rotation_views] + [np.eye(3)]
+        self._translation_views = [v for k in self.kinematics for v in k.translation_views] + [np.zeros(3)]
+
+    @property
+    def N(self) -> int:
+        """Number of agents."""
+        return len(self.kinematics)
+
+    def _pair_name(self, a: int, b: int) -> Pair:
+        (ia, na), (ib, nb) = self.pairs.name(a), self.pairs.name(b)
+        return ia, na, ib, nb
+
+    def _frames(self, qs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward kinematics of every agent: joint rotations (K+1, 3, 3), origins (K+1, 3), body centres (B, 3).
+
+        Row K is the identity: the "joint" of the bodies fixed to a base (their frames are world frames).
+        """
+        for k, q in zip(self.kinematics, qs, strict=True):
+            k.forward(q)
+        R = np.array(self._rotation_views)
+        t = np.array(self._translation_views)
+        slot = self._slot
+        return R, t, (R[slot] @ self._centre[:, :, None])[:, :, 0] + t[slot]
+
+    def _transforms(self, R: np.ndarray, t: np.ndarray, bodies: np.ndarray) -> dict[int, coal.Transform3s]:
+        """coal transforms of the world shape frames of some bodies (global indices)."""
+        Rj, tj = R[self._slot[bodies]], t[self._slot[bodies]]
+        L = self._local[bodies]
+        Rb = Rj @ L[:, :3, :3]
+        tb = (Rj @ L[:, :3, 3, None])[:, :, 0] + tj
+        return {b: coal.Transform3s(Rb[k], tb[k]) for k, b in enumerate(bodies.tolist())}
+
+    def _narrow(self, R: np.ndarray, t: np.ndarray, A: np.ndarray, B: np.ndarray) -> list[Witness]:
+        tf = self._transforms(R, t, np.unique(np.concatenate([A, B])))
+        shapes, query = self.shapes, self._query.between
+        return [query(shapes[a], tf[a], shapes[b], tf[b]) for a, b in zip(A.tolist(), B.tolist(), strict=True)]
+
+    def generalized_forces(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
+        """Per agent :math:`\\sum \\kappa\\,\\partial V_{ab}/\\partial q_i` (nv_i,) and a :class:`BodyInfo`.
+
+        Args:
+            qs: per-agent configurations, shapes (nq_i,).
+        """
+        R, t, centres = self._frames(qs)
+        A, B = self.pairs.candidates(centres)
+        forces = [np.zeros(k.nv) for k in self.kinematics]
+        if len(A) == 0:
+            return forces, BodyInfo(math.inf, None, 0.0, 0, 0)
+        wit = self._narrow(R, t, A, B)
+        d = np.array([w.distance for w in wit])
+        R_ab, r_ab, kappa = self.pairs.R[A, B], self.pairs.r[A, B], self.pairs.gain[A, B]
+        V, c = _potential_and_coefficient(d, R_ab, r_ab)
+        scale = kappa * c * d  # κ dV/dd
+        active = np.nonzero(d < R_ab)[0]
+        for k in active.tolist():
+            a, b, w = int(A[k]), int(B[k]), wit[k]
+            (i, la), (j, lb) = self.pairs.local(a), self.pairs.local(b)
+            forces[i] += scale[k] * (w.normal @ self.kinematics[i].point_jacobian(qs[i], la, w.point_a))
+            forces[j] -= scale[k] * (w.normal @ self.kinematics[j].point_jacobian(qs[j], lb, w.point_b))
+        m = int(np.argmin(d))
+        info = BodyInfo(float(d[m]), self._pair_name(int(A[m]), int(B[m])), float((kappa * V).sum()),
+                        len(A), len(active))
+        return forces, info
+
+    def potential(self, qs: Sequence[np.ndarray]) -> float:
+        """:math:`\\sum \\kappa_{ab} V_{ab}` (exact: pairs beyond R_body contribute 0)."""
+        return self.generalized_forces(qs)[1].potential
+
+    def distances(self, qs: Sequence[np.ndarray]) -> BodyDistances:
+        """Distances of every enabled inter-robot body pair, without the broad phase.
+
+        An independent path for checks: the world placements come from Pinocchio's
+        ``updateGeometryPlacements`` on the robots' own models times their base
+        placements (not from :class:`BodyKinematics`), and coal is called on every pair.
+        """
+        if self._geometry is None:
+            self._geometry = [_GeometryPlacements(k) for k in self.kinematics]
+        H = np.concatenate([g(q) for g, q in zip(self._geometry, qs, strict=True)])
+        A, B = self.pairs.I, self.pairs.J
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        tf = [coal.Transform3s(h[:3, :3], h[:3, 3]) for h in H]
+        d = np.empty(len(A))
+        for k, (a, b) in enumerate(zip(A.tolist(), B.tolist(), strict=True)):
+            res.clear()
+            d[k] = coal.distance(self.shapes[a], tf[a], self.shapes[b], tf[b], req, res)
+        return BodyDistances(A.copy(), B.copy(), d)
+
+    def closest(self, qs: Sequence[np.ndarray]) -> tuple[float, Pair | None]:
+        """(smallest distance of :meth:`distances` [m], its pair), ``(inf, None)`` without pairs."""
+        res = self.distances(qs)
+        if len(res.distance) == 0:
+            return math.inf, None
+        k = int(np.argmin(res.distance))
+        return float(res.distance[k]), self._pair_name(int(res.first[k]), int(res.second[k]))
+
+
+class _GeometryPlacements:
+    """World placements of one robot's bodies through Pinocchio's GeometryModel (an independent path).
+
+    Uses the robot's own model (base not built in) and applies the base placement last.
+    """
+
+    def __init__(self, kin: BodyKinematics):
+        import pinocchio as pin
+
+        robot = kin.robot
+        self._pin, self._model = pin, robot.model
+        self._base = pin.SE3(np.array(robot.base.rotation), np.array(robot.base.position))
+        self._gmodel = pin.GeometryModel()
+        for b in kin.bodies.bodies:  # bodies on joint 0 carry the base placement: take it out again
+            local = pin.SE3(b.local) if b.joint else self._base.inverse() * pin.SE3(b.local)
+            self._gmodel.addGeometryObject(pin.GeometryObject(b.name, b.joint, local, b.shape))
+        self._gdata, self._data = self._gmodel.createData(), self._model.createData()
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """World placements (B, 4, 4) at q (nq,)."""
+        self._pin.updateGeometryPlacements(self._model, self._data, self._gmodel, self._gdata, q)
+        return np.array([(self._base * M).homogeneous for M in self._gdata.oMg]).reshape(-1, 4, 4)
+
+
+def min_body_distance(
+    avoidance: BodyAvoidance, t: np.ndarray, qs: Sequence[np.ndarray]
+) -> tuple[float, Pair | None, float]:
+    """Smallest body distance over a recorded trajectory, by :meth:`BodyAvoidance.distances`.
+
+    Args:
+        avoidance: the fleet's body avoidance.
+        t: sample times [s], shape (T,).
+        qs: per agent its configurations, shape (T, nq_i) each (or one array
+            (T, N, nq) when every agent has the same nq).
+
+    Returns:
+        (distance [m], pair (agent i, body, agent j, body), time [s]);
+        ``(inf, None, nan)`` when there is no enabled pair.
+    """
+    t = np.asarray(t, dtype=float)
+    per_agent = [np.asarray(qs)[:, i] for i in range(avoidance.N)] if isinstance(qs, np.ndarray) else list(qs)
+    best: tuple[float, Pair | None, float] = (math.inf, None, math.nan)
+    for k in range(len(t)):
+        d, pair = avoidance.closest([q[k] for q in per_agent])
+        if d < best[0]:
+            best = (d, pair, float(t[k]))
+    return best
