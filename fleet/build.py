@@ -11,6 +11,7 @@ import numpy as np
 
 from . import disturbances as dist
 from .agents import Agent
+from .bodies.config import build_body_avoidance
 from .control import ControlGains
 from .errors import FleetError, RobotError, ScenarioError
 from .graph import CommunicationGraph
@@ -262,7 +263,8 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     system = FleetSystem(agents, graph, gains, spec)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)
-    return system, {"observers": infos}
+    # issue 12: the body avoidance is built and checked here; the control law does not use it yet
+    return system, {"observers": infos, "bodies": build_body_avoidance(sc, system.agents)}
 
 
 def _check_initial_distances(sc: Scenario, system: FleetSystem) -> None:

@@ -165,13 +165,16 @@ def _check(args) -> int:
     from .scenario import load_scenario
 
     sc = load_scenario(args.scenario, args.overrides)
-    system, _ = build_system(sc)
+    system, extra = build_system(sc)
     kinds = sorted({a.observer.kind for a in system.agents})
     print(
         f"{args.scenario}: ok: {system.N} agents ({', '.join(sorted({a.robot.name for a in system.agents}))}), "
         f"{sc.cfg.formation.space} space, {len(system.edges)} edges, observer {'/'.join(kinds)}, "
         f"{sc.cfg.simulation.duration:g} s at dt = {sc.cfg.simulation.dt:g} s ({sc.cfg.simulation.integrator})"
     )
+    if extra.get("bodies") is not None:  # body avoidance: what stands in for each robot's bodies
+        for line in dict.fromkeys(s.description for s in extra["bodies"].sets):
+            print(f"  bodies: {line}")
     return 0
 
 

@@ -140,6 +140,30 @@ class AgentCfg(Section):
     d_hat0: Vector | None = None
 
 
+class BodyPairCfg(Section):
+    """Per-pair body avoidance keys (``[[bodies.pairs]]``); unset keys come from ``[bodies]``."""
+
+    agents: list[str] = Field(min_length=2, max_length=2)  # two agent names
+    bodies: list[str] | None = Field(default=None, min_length=2, max_length=2)  # one body of each; default all
+    sensing_radius: PositiveFloat | None = None  # R_body [m]
+    avoidance_radius: PositiveFloat | None = None  # r_body [m]
+    gain: PositiveFloat | None = None  # κ_body
+    enabled: bool = True  # false: the pair neither avoids nor is checked
+
+
+class BodiesCfg(Section):
+    """Avoidance between the robots' bodies (``[bodies]``, docs/bodies.md)."""
+
+    enabled: bool = True
+    sensing_radius: PositiveFloat  # R_body [m]
+    avoidance_radius: PositiveFloat  # r_body [m], < R_body
+    gain: PositiveFloat = 1.0  # κ_body scaling every body V_ab
+    shape: Literal["capsule", "convex"] = "capsule"  # stand-ins for the URDF bodies
+    link_radius: PositiveFloat = 0.05  # [m] capsules on link segments of a URDF without geometry
+    agents: list[str] | None = None  # agents whose bodies take part; default every agent
+    pairs: list[BodyPairCfg] = []
+
+
 class ScenarioCfg(Section):
     name: str | None = None
     description: str = ""
@@ -150,3 +174,4 @@ class ScenarioCfg(Section):
     observer: ObserverCfg = ObserverCfg()
     disturbance: list[DisturbanceTerm] = []  # default for every agent (terms add up)
     agents: list[AgentCfg] = Field(min_length=1)
+    bodies: BodiesCfg | None = None  # body avoidance; default off

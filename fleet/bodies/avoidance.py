@@ -34,7 +34,7 @@ from ..robot import Robot
 from .distance import DistanceQuery, Witness
 from .kinematics import BodyKinematics
 from .pairs import PairOverride, PairTable
-from .robot_bodies import LINK_RADIUS, BodySet, robot_bodies
+from .robot_bodies import LINK_RADIUS, BodySet, excluded, robot_bodies
 
 Pair = tuple[int, str, int, str]  # (agent i, body name, agent j, body name)
 
@@ -98,6 +98,9 @@ class BodyAvoidance:
         shape: stand-in shapes, ``"capsule"`` or ``"convex"`` (:mod:`fleet.bodies.shapes`).
         link_radius: radius [m] of link-segment capsules for URDFs without geometry.
         overrides: per-pair parameters (:class:`~fleet.bodies.pairs.PairOverride`).
+        include: per agent, whether its bodies take part (default: all). An agent left
+            out has no bodies; :meth:`generalized_forces` still takes (and returns) one
+            entry per agent, zero for it.
 
     Raises:
         RobotError: a robot without any geometry to stand in for its bodies.
@@ -115,8 +118,14 @@ class BodyAvoidance:
         shape: str = "capsule",
         link_radius: float = LINK_RADIUS,
         overrides: Sequence[PairOverride] = (),
+        include: Sequence[bool] | None = None,
     ):
-        self.sets: tuple[BodySet, ...] = tuple(robot_bodies(rb, shape, link_radius) for rb in robots)
+        if include is None:
+            include = [True] * len(robots)
+        self.sets: tuple[BodySet, ...] = tuple(
+            robot_bodies(rb, shape, link_radius) if inc else excluded(rb)
+            for rb, inc in zip(robots, include, strict=True)
+        )
         self.kinematics = tuple(BodyKinematics(rb, s) for rb, s in zip(robots, self.sets, strict=True))
         self.names = tuple(names)
         owner = np.concatenate([np.full(len(s.bodies), i) for i, s in enumerate(self.sets)]).astype(np.intp)

@@ -80,6 +80,7 @@ class PairTable:
         self.r = np.full((B, B), float(avoidance_radius))
         self.gain = np.full((B, B), float(gain))
         self.enabled = self.owner[:, None] != self.owner[None, :]
+        self._source = np.full((B, B), -1, dtype=np.intp)  # override that last set a pair's radii
         for k, ov in enumerate(overrides):
             self._apply(k, ov)
         self._check()
@@ -119,6 +120,8 @@ class PairTable:
         for M, v in ((self.R, ov.sensing_radius), (self.r, ov.avoidance_radius), (self.gain, ov.gain)):
             if v is not None:
                 M[np.ix_(rows, cols)] = M[np.ix_(cols, rows)] = float(v)
+        if ov.sensing_radius is not None or ov.avoidance_radius is not None:
+            self._source[np.ix_(rows, cols)] = self._source[np.ix_(cols, rows)] = k
         self.enabled[np.ix_(rows, cols)] = self.enabled[np.ix_(cols, rows)] = bool(ov.enabled)
 
     def _check(self) -> None:
@@ -129,10 +132,12 @@ class PairTable:
         bad = ~(np.isfinite(R) & (r > 0) & (R > r))
         if bad.any():
             k = int(np.argmax(bad))
+            a, b = self._pair_of(m, k)
+            src = int(self._source[a, b])
             raise ScenarioError(
                 f"body avoidance needs sensing_radius > avoidance_radius > 0 [m], got R_body = {R[k]:g}, "
-                f"r_body = {r[k]:g} for {self.describe(*self._pair_of(m, k))}; raise sensing_radius or lower "
-                "avoidance_radius", key="bodies.avoidance_radius")
+                f"r_body = {r[k]:g} for {self.describe(a, b)}; raise sensing_radius or lower avoidance_radius",
+                key=f"bodies.pairs[{src}]" if src >= 0 else "bodies.avoidance_radius")
         if not np.all(np.isfinite(g) & (g > 0)):
             raise ScenarioError(f"body avoidance gain must be positive, got {g[g <= 0][0]:g}", key="bodies.gain")
 

@@ -34,7 +34,7 @@ from ..errors import RobotError
 from ..robot import Robot
 from .shapes import bounding_sphere, homogeneous, rotation_z_to, stand_in
 
-ORIGINS = ("collision", "visual", "links")
+ORIGINS = ("collision", "visual", "links", "excluded")
 
 #: Default radius [m] of the capsules put on link segments of a URDF without geometry.
 LINK_RADIUS = 0.05
@@ -152,6 +152,11 @@ def robot_bodies(robot: Robot, shape: str = "capsule", link_radius: float = LINK
     return BodySet(robot.name, tuple(bodies), origin, _describe(robot.name, origin, bodies, link_radius))
 
 
+def excluded(robot: Robot) -> BodySet:
+    """The empty body set of a robot left out of body avoidance."""
+    return BodySet(robot.name, (), "excluded", f"{robot.name}: left out of body avoidance (bodies.agents)")
+
+
 @functools.lru_cache(maxsize=64)
 def _prototypes(urdf: str, package_dirs: tuple[str, ...], locked: tuple[str, ...], name: str, shape: str,
                 link_radius: float) -> tuple[str, tuple]:
@@ -175,6 +180,6 @@ def _prototypes(urdf: str, package_dirs: tuple[str, ...], locked: tuple[str, ...
     if not items:
         raise RobotError(
             f"robot '{name}' ({urdf}) has no collision or visual geometry and no link of non-zero length: "
-            "there is no body to keep apart; remove it from body avoidance or give its URDF <collision> elements"
+            "there is no body to keep apart"
         )
     return "links", tuple(items)
