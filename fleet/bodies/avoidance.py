@@ -31,7 +31,6 @@ import numpy as np
 
 from ..avoidance import pair_gradient_coefficient, pair_value
 from ..robot import Robot
-from .distance import DistanceQuery, Witness
 from .kinematics import BodyKinematics
 from .pairs import PairOverride, PairTable
 from .robot_bodies import LINK_RADIUS, BodySet, excluded, robot_bodies
@@ -78,6 +77,8 @@ class BodyDistances:
 def _potential_and_coefficient(d: np.ndarray, R: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """V (K,) and c (K,) of :mod:`fleet.avoidance` for per-pair radii; d <= r gives inf and NaN."""
     d2 = np.where(d > r, d * d, 0.0)  # overlapping bodies (d < 0) are inside r as well
+    if R.min() == R.max() and r.min() == r.max():  # one pair of radii (no per-pair override)
+        return pair_value(d2, R[0], r[0]), pair_gradient_coefficient(d2, R[0], r[0])
     V, c = np.empty_like(d), np.empty_like(d)
     for Rk, rk in set(zip(R.tolist(), r.tolist(), strict=True)):
         m = (R == Rk) & (r == rk)
@@ -133,7 +134,9 @@ class BodyAvoidance:
         self.pairs = PairTable(owner, self.radii, [s.names for s in self.sets], self.names, sensing_radius,
                                avoidance_radius, gain, overrides)
         self.shapes = tuple(b.shape for s in self.sets for b in s.bodies)
-        self._query = DistanceQuery()
+        self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
+        self._req.enable_signed_distance = True
+        self._functors: dict[tuple[int, int], coal.ComputeDistance] = {}
         self._geometry: list[_GeometryPlacements] | None = None
         # global arrays over every body: joint row (last row: the world, for bodies fixed to a base)
         start = np.cumsum([0] + [len(k.joints) for k in self.kinematics])
@@ -141,6 +144,13 @@ class BodyAvoidance:
         self._slot = np.concatenate([np.where(k.slot >= 0, k.slot + s0, world)
                                      for k, s0 in zip(self.kinematics, start, strict=False)]).astype(np.intp)
         self._local = np.concatenate([k.local for k in self.kinematics])
+        self._joint = np.concatenate([[b.joint for b in s.bodies] for s in self.sets]).astype(np.intp)
+        # per body: the columns of the stacked velocity (Σ nv_i) that move it
+        self._v_offsets = np.cumsum([0] + [k.nv for k in self.kinematics])
+        self._support = np.zeros((len(self._joint), int(self._v_offsets[-1])))
+        for b, (i, j) in enumerate(zip(owner.tolist(), self._joint.tolist(), strict=True)):
+            lo, hi = self._v_offsets[i], self._v_offsets[i + 1]
+            self._support[b, lo:hi] = self.kinematics[i].support[j]
         self._centre = np.concatenate([k.centre for k in self.kinematics])
         self._rotation_views = [v for k in self.kinematics for v in k.rotation_views] + [np.eye(3)]
         self._translation_views = [v for k in self.kinematics for v in k.translation_views] + [np.zeros(3)]
@@ -174,10 +184,46 @@ class BodyAvoidance:
         tb = (Rj @ L[:, :3, 3, None])[:, :, 0] + tj
         return {b: coal.Transform3s(Rb[k], tb[k]) for k, b in enumerate(bodies.tolist())}
 
-    def _narrow(self, R: np.ndarray, t: np.ndarray, A: np.ndarray, B: np.ndarray) -> list[Witness]:
+    def _narrow(self, R: np.ndarray, t: np.ndarray, A: np.ndarray, B: np.ndarray):
+        """coal on the candidate pairs: distances (K,), witnesses on a and b (K, 3), normals b -> a (K, 3)."""
         tf = self._transforms(R, t, np.unique(np.concatenate([A, B])))
-        shapes, query = self.shapes, self._query.between
-        return [query(shapes[a], tf[a], shapes[b], tf[b]) for a, b in zip(A.tolist(), B.tolist(), strict=True)]
+        req, res, fun = self._req, self._res, self._functors
+        d, pa, pb, contact = [], [], [], {}
+        for k, (a, b) in enumerate(zip(A.tolist(), B.tolist(), strict=True)):
+            f = fun.get((a, b))
+            if f is None:
+                f = fun[(a, b)] = coal.ComputeDistance(self.shapes[a], self.shapes[b])
+            res.clear()
+            dk = f(tf[a], tf[b], req, res)
+            d.append(dk)
+            pa.append(res.getNearestPoint1())
+            pb.append(res.getNearestPoint2())
+            if not dk > 0.0:  # touching or overlapping: witnesses coincide, take coal's normal (a -> b)
+                contact[k] = -np.array(res.normal)
+        d, pa, pb = np.array(d), np.array(pa), np.array(pb)
+        diff = pa - pb
+        norm = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        n = diff / np.where(norm > 0.0, norm, 1.0)[:, None]
+        for k, nk in contact.items():
+            n[k] = nk / max(float(np.linalg.norm(nk)), 1e-300)
+        return d, pa, pb, n
+
+    def _accumulate(self, qs, bodies: np.ndarray, p: np.ndarray, f: np.ndarray) -> np.ndarray:
+        r"""Σ_k J_{p_k}ᵀ f_k over contact points p_k (3,) of ``bodies`` with world forces f_k (3,).
+
+        All agents at once: with the joints' world motion subspaces side by side,
+        :math:`J = [J_1 \cdots J_N]` (6, Σ nv_i), and each point's wrench
+        :math:`w_k = (f_k, p_k \times f_k)` about the world origin,
+        :math:`\tau = \sum_k (w_k^T J) \odot s_k` with :math:`s_k` the columns that move
+        the body of point k. Returns the stacked (Σ nv_i,) vector.
+        """
+        W = np.empty((len(f), 6))
+        W[:, :3] = f
+        W[:, 3] = p[:, 1] * f[:, 2] - p[:, 2] * f[:, 1]
+        W[:, 4] = p[:, 2] * f[:, 0] - p[:, 0] * f[:, 2]
+        W[:, 5] = p[:, 0] * f[:, 1] - p[:, 1] * f[:, 0]
+        J = np.concatenate([k.world_jacobians(q) for k, q in zip(self.kinematics, qs, strict=True)], axis=1)
+        return ((W @ J) * self._support[bodies]).sum(axis=0)
 
     def generalized_forces(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
         """Per agent :math:`\\sum \\kappa\\,\\partial V_{ab}/\\partial q_i` (nv_i,) and a :class:`BodyInfo`.
@@ -190,20 +236,18 @@ class BodyAvoidance:
         forces = [np.zeros(k.nv) for k in self.kinematics]
         if len(A) == 0:
             return forces, BodyInfo(math.inf, None, 0.0, 0, 0)
-        wit = self._narrow(R, t, A, B)
-        d = np.array([w.distance for w in wit])
+        d, pa, pb, n = self._narrow(R, t, A, B)
         R_ab, r_ab, kappa = self.pairs.R[A, B], self.pairs.r[A, B], self.pairs.gain[A, B]
         V, c = _potential_and_coefficient(d, R_ab, r_ab)
-        scale = kappa * c * d  # κ dV/dd
-        active = np.nonzero(d < R_ab)[0]
-        for k in active.tolist():
-            a, b, w = int(A[k]), int(B[k]), wit[k]
-            (i, la), (j, lb) = self.pairs.local(a), self.pairs.local(b)
-            forces[i] += scale[k] * (w.normal @ self.kinematics[i].point_jacobian(qs[i], la, w.point_a))
-            forces[j] -= scale[k] * (w.normal @ self.kinematics[j].point_jacobian(qs[j], lb, w.point_b))
+        act = d < R_ab
+        if act.any():
+            f = (kappa * c * d)[act, None] * n[act]  # κ dV/dd n: ∂(κV)/∂q_i = fᵀ J_a, ∂(κV)/∂q_j = -fᵀ J_b
+            tau = self._accumulate(qs, np.concatenate([A[act], B[act]]), np.concatenate([pa[act], pb[act]]),
+                                   np.concatenate([f, -f]))
+            forces = np.split(tau, self._v_offsets[1:-1])
         m = int(np.argmin(d))
         info = BodyInfo(float(d[m]), self._pair_name(int(A[m]), int(B[m])), float((kappa * V).sum()),
-                        len(A), len(active))
+                        len(A), int(act.sum()))
         return forces, info
 
     def potential(self, qs: Sequence[np.ndarray]) -> float:

@@ -74,6 +74,24 @@ class BodyKinematics:
         self.rotation_views = [self.data.oMi[int(j)].rotation for j in self.joints]
         self.translation_views = [self.data.oMi[int(j)].translation for j in self.joints]
         self._jac_q: np.ndarray | None = None
+        # support[j, k]: velocity k moves the body of joint j (k belongs to j or one of its ancestors)
+        self.support = np.zeros((self.model.njoints, self.nv), dtype=bool)
+        for j in range(1, self.model.njoints):
+            self.support[j] = self.support[self.model.parents[j]]
+            jm = self.model.joints[j]
+            self.support[j, jm.idx_v : jm.idx_v + jm.nv] = True
+
+    def world_jacobians(self, q: np.ndarray) -> np.ndarray:
+        r"""Every joint's motion subspace in the world frame at q, shape (6, nv) (a copy).
+
+        Column k is :math:`(v_O, \omega)` of joint k's unit motion, :math:`v_O` the
+        velocity of the body point at the world origin; a point p of the body of
+        joint j then moves with :math:`J_p = (J_v - [p]_\times J_\omega)` restricted
+        to the columns ``support[j]``.
+        """
+        pin.computeJointJacobians(self.model, self.data, q)
+        self._jac_q = np.array(q, copy=True)
+        return np.array(self.data.J)
 
     def forward(self, q: np.ndarray) -> None:
         """Forward kinematics at q (nq,): refreshes what :meth:`joint_frames` reads."""
