@@ -229,6 +229,27 @@ def test_pair_overrides_change_radii_and_disable_pairs():
                       overrides=[PairOverride(("a", "b"), ("nope", "ee_0"))])
 
 
+def test_an_agent_left_out_has_no_bodies_and_no_force():
+    a, b = two_link([0.4, 0.0, 0.0], math.pi), two_link([-0.4, 0.0, 0.0], 0.0)  # overlapping arms
+    ba = BodyAvoidance([a, b], ["a", "b"], sensing_radius=0.3, avoidance_radius=0.01, include=[True, False])
+    forces, info = ba.generalized_forces([np.zeros(2), np.zeros(2)])
+    assert ba.sets[1].bodies == () and ba.sets[1].origin == "excluded"
+    assert info.candidates == 0 and info.potential == 0.0
+    assert all(np.array_equal(f, np.zeros(2)) for f in forces)
+    assert ba.closest([np.zeros(2), np.zeros(2)]) == (math.inf, None)
+
+
+def test_capsules_contain_the_convex_hulls(rng):
+    """Capsule stand-ins contain the hulls, so their distance is never larger (seeded UR5-Panda cells)."""
+    robots = _ur5_panda()
+    caps = BodyAvoidance(robots, ["u", "p"], sensing_radius=0.2, avoidance_radius=0.01)
+    hull = BodyAvoidance(robots, ["u", "p"], sensing_radius=0.2, avoidance_radius=0.01, shape="convex")
+    for _ in range(5):
+        qs = [r.random_configuration(rng) for r in robots]
+        dc, dh = caps.distances(qs).distance, hull.distances(qs).distance
+        assert np.all(dc <= dh + 1e-9)
+
+
 def test_overlap_gives_infinite_potential_and_nan_force():
     a, b = two_link([0.4, 0.0, 0.0], math.pi), two_link([-0.4, 0.0, 0.0], 0.0)  # arms along one line
     ba = BodyAvoidance([a, b], ["a", "b"], sensing_radius=0.3, avoidance_radius=0.01)

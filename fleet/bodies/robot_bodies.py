@@ -164,7 +164,11 @@ def _prototypes(urdf: str, package_dirs: tuple[str, ...], locked: tuple[str, ...
 
     Shapes are shared between robots of one URDF (coal shapes are never modified here).
     """
-    model, collision, visual = _models(urdf, package_dirs, locked)
+    try:
+        model, collision, visual = _models(urdf, package_dirs, locked)
+    except (RuntimeError, ValueError) as exc:  # e.g. a mesh file that cannot be found or read
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RobotError(f"robot '{name}': the geometry of URDF '{urdf}' could not be loaded: {first}") from exc
     for origin, geom in (("collision", collision), ("visual", visual)):
         if len(geom.geometryObjects):
             items = []
