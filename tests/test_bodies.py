@@ -224,6 +224,8 @@ def test_pair_overrides_change_radii_and_disable_pairs():
     assert ba.pairs.R[ea, eb] == ba.pairs.R[eb, ea] == 0.5 and ba.pairs.r[ea, eb] == 0.2
     assert not ba.pairs.enabled[0, 4] and ba.pairs.enabled[0, 5]
     assert len(ba.pairs.I) == 16 - 1
+    q = [np.zeros(2), np.zeros(2)]
+    assert len(ba.distances(q).distance) == 15 and len(ba.distances(q, enabled_only=False).distance) == 16
     with pytest.raises(ScenarioError, match="no body 'nope'"):
         BodyAvoidance([a, b], ["a", "b"], sensing_radius=0.3, avoidance_radius=0.01,
                       overrides=[PairOverride(("a", "b"), ("nope", "ee_0"))])

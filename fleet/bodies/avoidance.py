@@ -244,7 +244,8 @@ class BodyAvoidance:
             f = (kappa * c * d)[act, None] * n[act]  # κ dV/dd n: ∂(κV)/∂q_i = fᵀ J_a, ∂(κV)/∂q_j = -fᵀ J_b
             tau = self._accumulate(qs, np.concatenate([A[act], B[act]]), np.concatenate([pa[act], pb[act]]),
                                    np.concatenate([f, -f]))
-            forces = np.split(tau, self._v_offsets[1:-1])
+            off = self._v_offsets
+            forces = [tau[off[i] : off[i + 1]] for i in range(len(self.kinematics))]
         m = int(np.argmin(d))
         info = BodyInfo(float(d[m]), self._pair_name(int(A[m]), int(B[m])), float((kappa * V).sum()),
                         len(A), int(act.sum()))
@@ -254,17 +255,25 @@ class BodyAvoidance:
         """:math:`\\sum \\kappa_{ab} V_{ab}` (exact: pairs beyond R_body contribute 0)."""
         return self.generalized_forces(qs)[1].potential
 
-    def distances(self, qs: Sequence[np.ndarray]) -> BodyDistances:
+    def distances(self, qs: Sequence[np.ndarray], enabled_only: bool = True) -> BodyDistances:
         """Distances of every enabled inter-robot body pair, without the broad phase.
 
         An independent path for checks: the world placements come from Pinocchio's
         ``updateGeometryPlacements`` on the robots' own models times their base
         placements (not from :class:`BodyKinematics`), and coal is called on every pair.
+
+        Args:
+            qs: per-agent configurations, shapes (nq_i,).
+            enabled_only: ``False`` also measures the pairs disabled in ``[[bodies.pairs]]``.
         """
         if self._geometry is None:
             self._geometry = [_GeometryPlacements(k) for k in self.kinematics]
         H = np.concatenate([g(q) for g, q in zip(self._geometry, qs, strict=True)])
-        A, B = self.pairs.I, self.pairs.J
+        if enabled_only:
+            A, B = self.pairs.I, self.pairs.J
+        else:
+            own = self.pairs.owner
+            A, B = (x.astype(np.intp) for x in np.nonzero(np.triu(own[:, None] != own[None, :], 1)))
         req, res = coal.DistanceRequest(), coal.DistanceResult()
         tf = [coal.Transform3s(h[:3, :3], h[:3, 3]) for h in H]
         d = np.empty(len(A))

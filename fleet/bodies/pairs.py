@@ -88,7 +88,7 @@ class PairTable:
         self.I, self.J = i.astype(np.intp), j.astype(np.intp)
         self._R_pairs = self.R[self.I, self.J]
         self.R_max = float(self._R_pairs.max()) if len(self.I) else 0.0
-        # brute force: R_ab + rho_a + rho_b on enabled pairs I < J, -inf elsewhere
+        # brute force: R_ab + rho_a + rho_b on enabled pairs a < b, -inf elsewhere
         self._thr = np.full(self.R.shape, -np.inf)
         self._thr[self.I, self.J] = self._R_pairs + self.radii[self.I] + self.radii[self.J]
 
