@@ -5,10 +5,12 @@ Modules: :mod:`~fleet.bodies.shapes` (stand-in capsules and convex hulls),
 (world placements, point Jacobians), :mod:`~fleet.bodies.distance` (pair distance,
 witness points, gradient), :mod:`~fleet.bodies.pairs` (per-pair parameters, broad
 phase), :mod:`~fleet.bodies.avoidance` (the paper's V on body distances),
+:mod:`~fleet.bodies.checks` (independent distances over a trajectory),
 :mod:`~fleet.bodies.config` (the ``[bodies]`` scenario table). See ``docs/bodies.md``.
 """
 
-from .avoidance import BodyAvoidance, BodyDistances, BodyInfo, min_body_distance
+from .avoidance import BodyAvoidance, BodyDistances, BodyInfo
+from .checks import min_body_distance
 from .distance import Witness, body_distance
 from .kinematics import BodyKinematics
 from .pairs import PairOverride

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..avoidance import pair_gradient_coefficient, pair_value
 from ..robot import Robot
+from .checks import GeometryPlacements
 from .kinematics import BodyKinematics
 from .pairs import PairOverride, PairTable
 from .robot_bodies import LINK_RADIUS, BodySet, excluded, robot_bodies
@@ -137,7 +138,7 @@ class BodyAvoidance:
         self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
         self._req.enable_signed_distance = True
         self._functors: dict[tuple[int, int], coal.ComputeDistance] = {}
-        self._geometry: list[_GeometryPlacements] | None = None
+        self._geometry: list[GeometryPlacements] | None = None
         # global arrays over every body: joint row (last row: the world, for bodies fixed to a base)
         start = np.cumsum([0] + [len(k.joints) for k in self.kinematics])
         world = int(start[-1])
@@ -267,7 +268,7 @@ class BodyAvoidance:
             enabled_only: ``False`` also measures the pairs disabled in ``[[bodies.pairs]]``.
         """
         if self._geometry is None:
-            self._geometry = [_GeometryPlacements(k) for k in self.kinematics]
+            self._geometry = [GeometryPlacements(k) for k in self.kinematics]
         H = np.concatenate([g(q) for g, q in zip(self._geometry, qs, strict=True)])
         if enabled_only:
             A, B = self.pairs.I, self.pairs.J
@@ -289,52 +290,3 @@ class BodyAvoidance:
             return math.inf, None
         k = int(np.argmin(res.distance))
         return float(res.distance[k]), self._pair_name(int(res.first[k]), int(res.second[k]))
-
-
-class _GeometryPlacements:
-    """World placements of one robot's bodies through Pinocchio's GeometryModel (an independent path).
-
-    Uses the robot's own model (base not built in) and applies the base placement last.
-    """
-
-    def __init__(self, kin: BodyKinematics):
-        import pinocchio as pin
-
-        robot = kin.robot
-        self._pin, self._model = pin, robot.model
-        self._base = pin.SE3(np.array(robot.base.rotation), np.array(robot.base.position))
-        self._gmodel = pin.GeometryModel()
-        for b in kin.bodies.bodies:  # bodies on joint 0 carry the base placement: take it out again
-            local = pin.SE3(b.local) if b.joint else self._base.inverse() * pin.SE3(b.local)
-            self._gmodel.addGeometryObject(pin.GeometryObject(b.name, b.joint, local, b.shape))
-        self._gdata, self._data = self._gmodel.createData(), self._model.createData()
-
-    def __call__(self, q: np.ndarray) -> np.ndarray:
-        """World placements (B, 4, 4) at q (nq,)."""
-        self._pin.updateGeometryPlacements(self._model, self._data, self._gmodel, self._gdata, q)
-        return np.array([(self._base * M).homogeneous for M in self._gdata.oMg]).reshape(-1, 4, 4)
-
-
-def min_body_distance(
-    avoidance: BodyAvoidance, t: np.ndarray, qs: Sequence[np.ndarray]
-) -> tuple[float, Pair | None, float]:
-    """Smallest body distance over a recorded trajectory, by :meth:`BodyAvoidance.distances`.
-
-    Args:
-        avoidance: the fleet's body avoidance.
-        t: sample times [s], shape (T,).
-        qs: per agent its configurations, shape (T, nq_i) each (or one array
-            (T, N, nq) when every agent has the same nq).
-
-    Returns:
-        (distance [m], pair (agent i, body, agent j, body), time [s]);
-        ``(inf, None, nan)`` when there is no enabled pair.
-    """
-    t = np.asarray(t, dtype=float)
-    per_agent = [np.asarray(qs)[:, i] for i in range(avoidance.N)] if isinstance(qs, np.ndarray) else list(qs)
-    best: tuple[float, Pair | None, float] = (math.inf, None, math.nan)
-    for k in range(len(t)):
-        d, pair = avoidance.closest([q[k] for q in per_agent])
-        if d < best[0]:
-            best = (d, pair, float(t[k]))
-    return best
