@@ -11,6 +11,7 @@ import numpy as np
 
 from . import disturbances as dist
 from .agents import Agent
+from .bodies.config import build_body_avoidance
 from .control import ControlGains
 from .errors import FleetError, RobotError, ScenarioError
 from .fleet_size import check_robot_memory
@@ -285,7 +286,8 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     system = FleetSystem(agents, graph, gains, spec)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)
-    return system, {"observers": infos}
+    # issue 12: the body avoidance is built and checked here; the control law does not use it yet
+    return system, {"observers": infos, "bodies": build_body_avoidance(sc, system.agents)}
 
 
 #: Largest h·λ of a decaying mode -λ that each fixed-step integrator damps, with a 10 % margin: RK4's

@@ -1,0 +1,292 @@
+r"""The paper's avoidance function (2) on distances between the bodies of different robots.
+
+For a body pair (a of agent i, b of agent j, i ≠ j) at distance :math:`d(q_i, q_j)`
+[m], with radii :math:`R_{ab} > r_{ab} > 0` and gain :math:`\kappa_{ab}`,
+
+.. math::  V_{ab} = \Big(\min\Big\{0, \frac{d^2 - R^2}{d^2 - r^2}\Big\}\Big)^2, \qquad
+           \frac{\partial V_{ab}}{\partial q_i} = \frac{dV}{dd}\,\frac{\partial d}{\partial q_i}
+           = c(d^2)\, d\; n^T J_a(q_i),
+
+with :math:`c(d^2) = 4(R^2 - r^2)(d^2 - R^2)/(d^2 - r^2)^3` the coefficient of
+:func:`fleet.avoidance.pair_gradient_coefficient` (so that
+:math:`\partial V/\partial x = c\,(x_i - x_j)` for points, and
+:math:`dV/dd = c\,d`) and :math:`\partial d/\partial q` from
+:mod:`fleet.bodies.distance`. :meth:`BodyAvoidance.generalized_forces` returns,
+per agent, :math:`\sum_{\text{pairs}} \kappa_{ab}\,\partial V_{ab}/\partial q_i`
+(nv_i,): the control law *subtracts* it from τ_i, like the point avoidance terms,
+and adds :math:`\sum \kappa_{ab} V_{ab}` to its Lyapunov function.
+
+A pair at :math:`d \le r` (overlap included) has :math:`V = +\infty` and a NaN
+force, so a simulator stops with a non-finite torque, as for points.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+
+from ..avoidance import pair_gradient_coefficient, pair_value
+from ..robot import Robot
+from .checks import GeometryPlacements
+from .kinematics import BodyKinematics
+from .pairs import PairOverride, PairTable
+from .robot_bodies import LINK_RADIUS, BodySet, excluded, robot_bodies
+
+Pair = tuple[int, str, int, str]  # (agent i, body name, agent j, body name)
+
+
+@dataclass(frozen=True)
+class BodyInfo:
+    """What one evaluation of the body avoidance saw.
+
+    Attributes:
+        min_distance: smallest body distance [m] among the pairs the broad phase
+            passed on; ``inf`` when none (then every enabled pair is at least its
+            R_body apart).
+        closest: that pair as (agent i, body name, agent j, body name), or ``None``.
+        potential: :math:`\\sum \\kappa_{ab} V_{ab}` over the pairs (the body term of
+            the Lyapunov function); ``inf`` if a pair is within its r_body.
+        candidates: number of pairs passed to coal (the cost grows with it).
+        active: number of pairs within their R_body (non-zero force).
+    """
+
+    min_distance: float
+    closest: Pair | None
+    potential: float
+    candidates: int
+    active: int
+
+
+@dataclass(frozen=True)
+class BodyDistances:
+    """Distances of every enabled inter-robot body pair (see :meth:`BodyAvoidance.distances`).
+
+    Attributes:
+        first, second: global body indices of the pairs, shape (K,) each, first < second.
+        distance: d [m], shape (K,).
+    """
+
+    first: np.ndarray
+    second: np.ndarray
+    distance: np.ndarray
+
+
+def _potential_and_coefficient(d: np.ndarray, R: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """V (K,) and c (K,) of :mod:`fleet.avoidance` for per-pair radii; d <= r gives inf and NaN."""
+    d2 = np.where(d > r, d * d, 0.0)  # overlapping bodies (d < 0) are inside r as well
+    if R.min() == R.max() and r.min() == r.max():  # one pair of radii (no per-pair override)
+        return pair_value(d2, R[0], r[0]), pair_gradient_coefficient(d2, R[0], r[0])
+    V, c = np.empty_like(d), np.empty_like(d)
+    for Rk, rk in set(zip(R.tolist(), r.tolist(), strict=True)):
+        m = (R == Rk) & (r == rk)
+        V[m] = pair_value(d2[m], Rk, rk)
+        c[m] = pair_gradient_coefficient(d2[m], Rk, rk)
+    return V, c
+
+
+class BodyAvoidance:
+    """Avoidance between the bodies of different robots of a fleet.
+
+    Args:
+        robots: one robot per agent (base placements included).
+        names: agent names, one per robot.
+        sensing_radius: R_body [m].
+        avoidance_radius: r_body [m], ``0 < r_body < R_body``.
+        gain: κ_body (> 0) multiplying every V_ab.
+        shape: stand-in shapes, ``"capsule"`` or ``"convex"`` (:mod:`fleet.bodies.shapes`).
+        link_radius: radius [m] of link-segment capsules for URDFs without geometry.
+        overrides: per-pair parameters (:class:`~fleet.bodies.pairs.PairOverride`).
+        include: per agent, whether its bodies take part (default: all). An agent left
+            out has no bodies; :meth:`generalized_forces` still takes (and returns) one
+            entry per agent, zero for it.
+
+    Raises:
+        RobotError: a robot without any geometry to stand in for its bodies.
+        ScenarioError: bad radii, gain or override.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[Robot],
+        names: Sequence[str],
+        *,
+        sensing_radius: float,
+        avoidance_radius: float,
+        gain: float = 1.0,
+        shape: str = "capsule",
+        link_radius: float = LINK_RADIUS,
+        overrides: Sequence[PairOverride] = (),
+        include: Sequence[bool] | None = None,
+    ):
+        if include is None:
+            include = [True] * len(robots)
+        self.sets: tuple[BodySet, ...] = tuple(
+            robot_bodies(rb, shape, link_radius) if inc else excluded(rb)
+            for rb, inc in zip(robots, include, strict=True)
+        )
+        self.kinematics = tuple(BodyKinematics(rb, s) for rb, s in zip(robots, self.sets, strict=True))
+        self.names = tuple(names)
+        owner = np.concatenate([np.full(len(s.bodies), i) for i, s in enumerate(self.sets)]).astype(np.intp)
+        self.radii = np.concatenate([k.radius for k in self.kinematics])
+        self.pairs = PairTable(owner, self.radii, [s.names for s in self.sets], self.names, sensing_radius,
+                               avoidance_radius, gain, overrides)
+        self.shapes = tuple(b.shape for s in self.sets for b in s.bodies)
+        self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
+        self._req.enable_signed_distance = True
+        self._functors: dict[tuple[int, int], coal.ComputeDistance] = {}
+        self._geometry: list[GeometryPlacements] | None = None
+        # global arrays over every body: joint row (last row: the world, for bodies fixed to a base)
+        start = np.cumsum([0] + [len(k.joints) for k in self.kinematics])
+        world = int(start[-1])
+        self._slot = np.concatenate([np.where(k.slot >= 0, k.slot + s0, world)
+                                     for k, s0 in zip(self.kinematics, start, strict=False)]).astype(np.intp)
+        self._local = np.concatenate([k.local for k in self.kinematics])
+        self._joint = np.concatenate([[b.joint for b in s.bodies] for s in self.sets]).astype(np.intp)
+        # per body: the columns of the stacked velocity (Σ nv_i) that move it
+        self._v_offsets = np.cumsum([0] + [k.nv for k in self.kinematics])
+        self._support = np.zeros((len(self._joint), int(self._v_offsets[-1])))
+        for b, (i, j) in enumerate(zip(owner.tolist(), self._joint.tolist(), strict=True)):
+            lo, hi = self._v_offsets[i], self._v_offsets[i + 1]
+            self._support[b, lo:hi] = self.kinematics[i].support[j]
+        self._centre = np.concatenate([k.centre for k in self.kinematics])
+        self._rotation_views = [v for k in self.kinematics for v in k.rotation_views] + [np.eye(3)]
+        self._translation_views = [v for k in self.kinematics for v in k.translation_views] + [np.zeros(3)]
+
+    @property
+    def N(self) -> int:
+        """Number of agents."""
+        return len(self.kinematics)
+
+    def _pair_name(self, a: int, b: int) -> Pair:
+        (ia, na), (ib, nb) = self.pairs.name(a), self.pairs.name(b)
+        return ia, na, ib, nb
+
+    def _frames(self, qs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward kinematics of every agent: joint rotations (K+1, 3, 3), origins (K+1, 3), body centres (B, 3).
+
+        Row K is the identity: the "joint" of the bodies fixed to a base (their frames are world frames).
+        """
+        for k, q in zip(self.kinematics, qs, strict=True):
+            k.forward(q)
+        R = np.array(self._rotation_views)
+        t = np.array(self._translation_views)
+        slot = self._slot
+        return R, t, (R[slot] @ self._centre[:, :, None])[:, :, 0] + t[slot]
+
+    def _transforms(self, R: np.ndarray, t: np.ndarray, bodies: np.ndarray) -> dict[int, coal.Transform3s]:
+        """coal transforms of the world shape frames of some bodies (global indices)."""
+        Rj, tj = R[self._slot[bodies]], t[self._slot[bodies]]
+        L = self._local[bodies]
+        Rb = Rj @ L[:, :3, :3]
+        tb = (Rj @ L[:, :3, 3, None])[:, :, 0] + tj
+        return {b: coal.Transform3s(Rb[k], tb[k]) for k, b in enumerate(bodies.tolist())}
+
+    def _narrow(self, R: np.ndarray, t: np.ndarray, A: np.ndarray, B: np.ndarray):
+        """coal on the candidate pairs: distances (K,), witnesses on a and b (K, 3), normals b -> a (K, 3)."""
+        tf = self._transforms(R, t, np.unique(np.concatenate([A, B])))
+        req, res, fun = self._req, self._res, self._functors
+        d, pa, pb, contact = [], [], [], {}
+        for k, (a, b) in enumerate(zip(A.tolist(), B.tolist(), strict=True)):
+            f = fun.get((a, b))
+            if f is None:
+                f = fun[(a, b)] = coal.ComputeDistance(self.shapes[a], self.shapes[b])
+            res.clear()
+            dk = f(tf[a], tf[b], req, res)
+            d.append(dk)
+            pa.append(res.getNearestPoint1())
+            pb.append(res.getNearestPoint2())
+            if not dk > 0.0:  # touching or overlapping: witnesses coincide, take coal's normal (a -> b)
+                contact[k] = -np.array(res.normal)
+        d, pa, pb = np.array(d), np.array(pa), np.array(pb)
+        diff = pa - pb
+        norm = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        n = diff / np.where(norm > 0.0, norm, 1.0)[:, None]
+        for k, nk in contact.items():
+            n[k] = nk / max(float(np.linalg.norm(nk)), 1e-300)
+        return d, pa, pb, n
+
+    def _accumulate(self, qs, bodies: np.ndarray, p: np.ndarray, f: np.ndarray) -> np.ndarray:
+        r"""Σ_k J_{p_k}ᵀ f_k over contact points p_k (3,) of ``bodies`` with world forces f_k (3,).
+
+        All agents at once: with the joints' world motion subspaces side by side,
+        :math:`J = [J_1 \cdots J_N]` (6, Σ nv_i), and each point's wrench
+        :math:`w_k = (f_k, p_k \times f_k)` about the world origin,
+        :math:`\tau = \sum_k (w_k^T J) \odot s_k` with :math:`s_k` the columns that move
+        the body of point k. Returns the stacked (Σ nv_i,) vector.
+        """
+        W = np.empty((len(f), 6))
+        W[:, :3] = f
+        W[:, 3] = p[:, 1] * f[:, 2] - p[:, 2] * f[:, 1]
+        W[:, 4] = p[:, 2] * f[:, 0] - p[:, 0] * f[:, 2]
+        W[:, 5] = p[:, 0] * f[:, 1] - p[:, 1] * f[:, 0]
+        J = np.concatenate([k.world_jacobians(q) for k, q in zip(self.kinematics, qs, strict=True)], axis=1)
+        return ((W @ J) * self._support[bodies]).sum(axis=0)
+
+    def generalized_forces(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
+        """Per agent :math:`\\sum \\kappa\\,\\partial V_{ab}/\\partial q_i` (nv_i,) and a :class:`BodyInfo`.
+
+        Args:
+            qs: per-agent configurations, shapes (nq_i,).
+        """
+        R, t, centres = self._frames(qs)
+        A, B = self.pairs.candidates(centres)
+        forces = [np.zeros(k.nv) for k in self.kinematics]
+        if len(A) == 0:
+            return forces, BodyInfo(math.inf, None, 0.0, 0, 0)
+        d, pa, pb, n = self._narrow(R, t, A, B)
+        R_ab, r_ab, kappa = self.pairs.R[A, B], self.pairs.r[A, B], self.pairs.gain[A, B]
+        V, c = _potential_and_coefficient(d, R_ab, r_ab)
+        act = d < R_ab
+        if act.any():
+            f = (kappa * c * d)[act, None] * n[act]  # κ dV/dd n: ∂(κV)/∂q_i = fᵀ J_a, ∂(κV)/∂q_j = -fᵀ J_b
+            tau = self._accumulate(qs, np.concatenate([A[act], B[act]]), np.concatenate([pa[act], pb[act]]),
+                                   np.concatenate([f, -f]))
+            off = self._v_offsets
+            forces = [tau[off[i] : off[i + 1]] for i in range(len(self.kinematics))]
+        m = int(np.argmin(d))
+        info = BodyInfo(float(d[m]), self._pair_name(int(A[m]), int(B[m])), float((kappa * V).sum()),
+                        len(A), int(act.sum()))
+        return forces, info
+
+    def potential(self, qs: Sequence[np.ndarray]) -> float:
+        """:math:`\\sum \\kappa_{ab} V_{ab}` (exact: pairs beyond R_body contribute 0)."""
+        return self.generalized_forces(qs)[1].potential
+
+    def distances(self, qs: Sequence[np.ndarray], enabled_only: bool = True) -> BodyDistances:
+        """Distances of every enabled inter-robot body pair, without the broad phase.
+
+        An independent path for checks: the world placements come from Pinocchio's
+        ``updateGeometryPlacements`` on the robots' own models times their base
+        placements (not from :class:`BodyKinematics`), and coal is called on every pair.
+
+        Args:
+            qs: per-agent configurations, shapes (nq_i,).
+            enabled_only: ``False`` also measures the pairs disabled in ``[[bodies.pairs]]``.
+        """
+        if self._geometry is None:
+            self._geometry = [GeometryPlacements(k) for k in self.kinematics]
+        H = np.concatenate([g(q) for g, q in zip(self._geometry, qs, strict=True)])
+        if enabled_only:
+            A, B = self.pairs.I, self.pairs.J
+        else:
+            own = self.pairs.owner
+            A, B = (x.astype(np.intp) for x in np.nonzero(np.triu(own[:, None] != own[None, :], 1)))
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        tf = [coal.Transform3s(h[:3, :3], h[:3, 3]) for h in H]
+        d = np.empty(len(A))
+        for k, (a, b) in enumerate(zip(A.tolist(), B.tolist(), strict=True)):
+            res.clear()
+            d[k] = coal.distance(self.shapes[a], tf[a], self.shapes[b], tf[b], req, res)
+        return BodyDistances(A.copy(), B.copy(), d)
+
+    def closest(self, qs: Sequence[np.ndarray]) -> tuple[float, Pair | None]:
+        """(smallest distance of :meth:`distances` [m], its pair), ``(inf, None)`` without pairs."""
+        res = self.distances(qs)
+        if len(res.distance) == 0:
+            return math.inf, None
+        k = int(np.argmin(res.distance))
+        return float(res.distance[k]), self._pair_name(int(res.first[k]), int(res.second[k]))
