@@ -36,7 +36,7 @@ def big_fleet(directory: Path, n: int) -> Path:
 
 
 def refusal_time(argv: list[str]) -> float:
-    from fleet.cli import main
+    from fleet.cli.main import main
 
     best = float("inf")
     for _ in range(REPEAT):

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 import fleet
-from fleet.scenario import load_scenario
-from fleet.simulation import simulate
+from fleet.io.scenario import load_scenario
+from fleet.loop.simulation import simulate
 
 COMPILER = '<mujoco><compiler discardvisual="true" fusestatic="false" balanceinertia="false"/></mujoco>'
 

@@ -10,10 +10,11 @@ Main entry points::
 
 from .controller import FleetController
 from .errors import FleetError, RobotError, ScenarioError, SimulationError
-from .placement import Placement
+from .io.scenario import Scenario, load_scenario
+from .loop.recording import SimulationResult
+from .loop.simulation import simulate
 from .robot import Robot
-from .scenario import Scenario, load_scenario
-from .simulation import SimulationResult, simulate
+from .robot.placement import Placement
 
 __all__ = [
     "FleetController",

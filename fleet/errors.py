@@ -61,7 +61,7 @@ class RunDirectoryError(FleetError):
 class OutputWriteError(FleetError):
     """A result file that could not be written (disk full, I/O error). Exit code 1.
 
-    Nothing partial is left under the file's name (see :mod:`fleet.atomic`).
+    Nothing partial is left under the file's name (see :mod:`fleet.io.atomic`).
     """
 
     exit_code = 1

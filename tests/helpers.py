@@ -88,8 +88,8 @@ def point_mass_fleet(
 
 
 def scenario(raw: dict, source: str = "test.toml"):
-    """Validate a raw table into a :class:`fleet.scenario.Scenario` (no file needed)."""
-    from fleet.scenario import validate
+    """Validate a raw table into a :class:`fleet.io.scenario.Scenario` (no file needed)."""
+    from fleet.io.scenario import validate
 
     return validate(raw, source)
 

@@ -1,9 +1,9 @@
 r"""The closed loop agent by agent, as the paper writes it: the oracle of the fast evaluation.
 
-:func:`rates` evaluates ẏ = [q̇, q̈, δ̇] of a :class:`fleet.system.FleetSystem`
-with the readable per-agent functions of :mod:`fleet.control` (formation
-gradient, robust term), :mod:`fleet.avoidance` (pair gradients) and
-:mod:`fleet.observers` (p and δ̇), the controller on each agent's nominal
+:func:`rates` evaluates ẏ = [q̇, q̈, δ̇] of a :class:`fleet.loop.system.FleetSystem`
+with the readable per-agent functions of :mod:`fleet.mathematics.formation` (formation
+gradient, robust term), :mod:`fleet.mathematics.avoidance` (pair gradients) and
+:mod:`fleet.mathematics.observers` (p and δ̇), the controller on each agent's nominal
 ``robot`` and the plant on its ``plant_robot``:
 
 .. math::
@@ -14,7 +14,7 @@ gradient, robust term), :mod:`fleet.avoidance` (pair gradients) and
     \dot\delta \ \text{from the nominal } M, C\dot q + g, \partial(M\dot q)/\partial q \ \text{(controller)}.
 
 Slow (many Pinocchio and numpy calls per agent) and independent of
-:mod:`fleet.law` and :mod:`fleet.kernels`, which must agree with it.
+:mod:`fleet.controller.law` and :mod:`fleet.controller.kernels`, which must agree with it.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ import math
 
 import numpy as np
 
-from fleet import avoidance
-from fleet.observers import AdvancedObserver, SimpleObserver
+from fleet.mathematics import avoidance
+from fleet.mathematics.observers import AdvancedObserver, SimpleObserver
 
 
 def formation_gradient(

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet.build import build_system
-from fleet.cli import main
+from fleet.cli.main import main
 from fleet.errors import ScenarioError
-from fleet.scenario import load_scenario, validate
-from fleet.simulation import simulate
+from fleet.io.build import build_system
+from fleet.io.scenario import load_scenario, validate
+from fleet.loop.simulation import simulate
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
 ARM_DEMOS = [

@@ -1,4 +1,4 @@
-"""Result files are atomic (fleet.atomic): a full disk or a failing writer leaves nothing
+"""Result files are atomic (fleet.io.atomic): a full disk or a failing writer leaves nothing
 partial under a result's name, and the command says so in one line with exit 1; an
 unwritable --out (under a file, read-only, not permitted) is refused with exit 2 first.
 
@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 from helpers import PAPER_SIMPLE, REPO
 
-from fleet.atomic import TMP_SUFFIX, atomic_write, atomic_write_text, check_output_dir
-from fleet.cli import main
+from fleet.cli.main import main
 from fleet.errors import OutputWriteError, RunDirectoryError
+from fleet.io.atomic import TMP_SUFFIX, atomic_write, atomic_write_text, check_output_dir
 
 SHORT = ["--set", "simulation.duration=0.5", "--set", "simulation.dt=0.002", "--set", "simulation.record_dt=0.01"]
 # about 290 kB of trajectory.npz: more than the 200 kB disks below

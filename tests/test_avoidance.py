@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fleet import avoidance as av
 from fleet.errors import FleetError
+from fleet.mathematics import avoidance as av
 
 RADII = [(15.0, 10.0), (1.0, 0.2), (0.3, 0.25), (2.0, 1.9)]
 

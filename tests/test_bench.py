@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from fleet import bench
-from fleet.avoidance import min_pair_distance
-from fleet.build import build_system
-from fleet.cli import main
+from fleet.bench import simulation as bench
+from fleet.cli.main import main
 from fleet.errors import FleetError
+from fleet.io.build import build_system
+from fleet.mathematics.avoidance import min_pair_distance
 
 #: the issue's target for the UR5 fleets, and the guard: 50 % above it
 UR5_RATIO_GUARD = 1.5 * bench.UR5_RATIO_TARGET

@@ -18,10 +18,10 @@ from fleet.bodies import BodyAvoidance, PairOverride, body_distance, min_body_di
 from fleet.bodies import pairs as pairs_module
 from fleet.bodies.kinematics import BodyKinematics
 from fleet.bodies.shapes import capsule_for, enclosing_capsule
-from fleet.cli import main
+from fleet.cli.main import main
 from fleet.errors import RobotError, ScenarioError
-from fleet.placement import Placement
-from fleet.robot import Robot
+from fleet.robot.placement import Placement
+from fleet.robot.robot import Robot
 
 FINGERS = ["panda_finger_joint1", "panda_finger_joint2"]
 
@@ -189,7 +189,7 @@ def test_generalized_forces_are_the_gradient_of_the_potential(rng):
 
 def _all_pairs_reference(ba, qs):
     """min distance and Σ κ V over every pair from the independent all-pairs path."""
-    from fleet.avoidance import pair_value
+    from fleet.mathematics.avoidance import pair_value
 
     res = ba.distances(qs)
     R, r, g = (M[res.first, res.second] for M in (ba.pairs.R, ba.pairs.r, ba.pairs.gain))
@@ -325,8 +325,8 @@ def test_robot_without_geometry_in_a_scenario_exits_2(tmp_path, capsys):
 
 def test_demo_initial_configurations_are_apart():
     """The arm demos start with every body pair more than 0.02 m apart (both stand-ins)."""
-    from fleet.build import build_system
-    from fleet.scenario import load_scenario
+    from fleet.io.build import build_system
+    from fleet.io.scenario import load_scenario
 
     for demo in ("ur5_fleet.toml", "two_link_fleet.toml"):
         raw = tomllib.loads((DEMOS / demo).read_text())

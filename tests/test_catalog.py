@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from fleet import RobotError, catalog
+from fleet import RobotError
+from fleet.robot import catalog
 
 
 def test_project_robots_are_listed_first():

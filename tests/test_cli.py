@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from helpers import FLEET_CMD, PAPER_SIMPLE, REPO, to_toml
 
-from fleet.cli import main
-from fleet.scenario import read_toml
+from fleet.cli.main import main
+from fleet.io.scenario import read_toml
 
 SPEC_SUMMARY_KEYS = {
     "collision_free", "min_distance", "avoidance_radius", "sensing_radius", "observer_error_final",

@@ -9,9 +9,10 @@ import pytest
 from helpers import random_connected_edges
 from oracle import formation_gradient, robust_term
 
-from fleet.control import ControlGains, formation_energy, formation_error
+from fleet.controller.gains import ControlGains
 from fleet.errors import FleetError
-from fleet.graph import CommunicationGraph
+from fleet.mathematics.formation import formation_energy, formation_error
+from fleet.mathematics.graph import CommunicationGraph
 
 
 def _fleet(rng, n, m):

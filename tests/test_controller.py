@@ -7,11 +7,11 @@ import pytest
 import scipy.linalg
 from helpers import PAPER_ADVANCED, PAPER_SIMPLE, point_mass_fleet, scenario, stacked
 
-from fleet.build import build_system
-from fleet.controller import FleetController
+from fleet.controller.controller import FleetController
 from fleet.errors import FleetError
-from fleet.scenario import load_scenario
-from fleet.simulation import simulate
+from fleet.io.build import build_system
+from fleet.io.scenario import load_scenario
+from fleet.loop.simulation import simulate
 
 
 def _arm_system(observer: dict):
@@ -147,9 +147,9 @@ def test_observer_tick_is_stable_at_any_gain_and_rate(rng, monkeypatch):
     measurement and τ held, tick after tick δ settles at the ODE's fixed point, where the
     estimate is the lumped disturbance that the held state implies: d̂ = C q̇ + g − τ (q̈ = 0).
     (A closed loop at such gains is refused by the build's stiffness check; the tick alone is tested.)"""
-    import fleet.build
+    import fleet.io.build
 
-    monkeypatch.setattr(fleet.build, "_check_stiffness", lambda *a, **k: None)
+    monkeypatch.setattr(fleet.io.build, "_check_stiffness", lambda *a, **k: None)
     system = _arm_system({"type": "simple", "s": 2000.0})
     ctrl = FleetController(system)
     q = [a.q0 for a in system.agents]

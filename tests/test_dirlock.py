@@ -1,4 +1,4 @@
-"""One command per output directory (fleet.dirlock): a second `fleet run` on an --out in use
+"""One command per output directory (fleet.io.dirlock): a second `fleet run` on an --out in use
 is refused with exit 2 naming the holder, and nothing of the first run is lost."""
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import time
 import pytest
 from helpers import PAPER_SIMPLE, REPO
 
-from fleet.cli import main
-from fleet.dirlock import LOCK_NAME, holder, locked_dir
+from fleet.cli.main import main
 from fleet.errors import RunDirectoryError
+from fleet.io.dirlock import LOCK_NAME, holder, locked_dir
 
 SHORT = ["--set", "simulation.duration=0.5", "--set", "simulation.dt=0.002", "--set", "simulation.record_dt=0.01"]
 

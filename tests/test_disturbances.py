@@ -8,8 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from fleet.disturbance_bank import DisturbanceBank
-from fleet.disturbances import (
+from fleet.errors import ScenarioError
+from fleet.plant.disturbance_bank import DisturbanceBank
+from fleet.plant.disturbances import (
     PULSE_BLOCK,
     Constant,
     Disturbance,
@@ -19,7 +20,6 @@ from fleet.disturbances import (
     Zero,
     evaluate,
 )
-from fleet.errors import ScenarioError
 
 TIMES = np.linspace(-1.0, 40.0, 40001)  # dense samples [s], 1 ms apart
 

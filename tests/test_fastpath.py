@@ -18,15 +18,15 @@ import pinocchio as pin
 import pytest
 from helpers import REPO, point_mass_fleet, scenario
 
-from fleet import avoidance as av
-from fleet import disturbances as dist
-from fleet import reference_capture as capture
-from fleet.build import build_system
-from fleet.disturbance_bank import DisturbanceBank
-from fleet.jobs import AbaBatch
-from fleet.placement import Placement
-from fleet.robot import Robot
-from fleet.simulation import simulate
+from fleet.bench import reference as capture
+from fleet.io.build import build_system
+from fleet.loop.simulation import simulate
+from fleet.mathematics import avoidance as av
+from fleet.plant import disturbances as dist
+from fleet.plant.aba import AbaBatch
+from fleet.plant.disturbance_bank import DisturbanceBank
+from fleet.robot.placement import Placement
+from fleet.robot.robot import Robot
 
 REFERENCE = np.load(REPO / "tests" / "data" / "fastpath_reference.npz")
 
@@ -131,7 +131,7 @@ def _scenarios():
     yield "arms_no_gravity_comp", scenario(_arms({"type": "advanced", "L": 6.0}, gravity_compensation=False))
     yield "ur5_advanced", scenario(_ur5_pair({"type": "advanced", "L": 20.0}))
     yield "ur5_simple_limits", scenario(_ur5_pair({"type": "simple", "s": 10.0}, torque_limits=True))
-    from fleet.scenario import load_scenario
+    from fleet.io.scenario import load_scenario
 
     yield "mixed_fleet", load_scenario(REPO / "demos" / "mixed_fleet.toml")
     yield "ur5_fleet", load_scenario(REPO / "demos" / "ur5_fleet.toml")
@@ -192,8 +192,8 @@ def test_collided_pair_is_clamped_like_the_per_agent_code():
 
 
 def test_sampled_plant_rates_are_the_held_torques_dynamics(rng):
-    from fleet.controller import FleetController
-    from fleet.sampled import SampledPlant
+    from fleet.controller.controller import FleetController
+    from fleet.loop.sampled import SampledPlant
 
     system, _ = build_system(SCENARIOS["mixed_fleet"])
     y = _random_state(system, rng, 0.5)

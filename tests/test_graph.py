@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fleet.errors import GraphError
-from fleet.graph import TOPOLOGIES, CommunicationGraph
+from fleet.mathematics.graph import TOPOLOGIES, CommunicationGraph
 
 NAMES = ("a1", "a2", "a3", "a4", "a5")
 

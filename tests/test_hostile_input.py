@@ -20,17 +20,18 @@ import pinocchio as pin
 import pytest
 from helpers import PAPER_SIMPLE, point_mass_fleet, random_connected_edges, to_toml, write_scenario
 
-from fleet import Robot, catalog
-from fleet.cli import main
+from fleet import Robot
+from fleet.cli.main import main
 from fleet.errors import ScenarioError
-from fleet.fleet_size import MAX_AGENTS, urdf_dof
-from fleet.graph import CommunicationGraph
-from fleet.input_files import read_regular_file
-from fleet.robot import _build_model
-from fleet.scenario import MAX_FILE_BYTES, validate
+from fleet.io.fleet_size import MAX_AGENTS, urdf_dof
+from fleet.io.input_files import read_regular_file
+from fleet.io.scenario import MAX_FILE_BYTES, validate
+from fleet.io.toml_text import MAX_NESTING, nesting_depth
+from fleet.mathematics.graph import CommunicationGraph
+from fleet.robot import catalog
+from fleet.robot.robot import _build_model
+from fleet.robot.urdf_file import MAX_DOF, MAX_URDF_BYTES, MAX_URDF_LINKS, read_urdf
 from fleet.sweep.plan import MAX_RUNS, parse_seeds
-from fleet.toml_text import MAX_NESTING, nesting_depth
-from fleet.urdf_file import MAX_DOF, MAX_URDF_BYTES, MAX_URDF_LINKS, read_urdf
 
 PANDA_FINGERS = ("panda_finger_joint1", "panda_finger_joint2")
 TIMEOUT = 120  # [s] a subprocess that takes longer is hung; generous for a loaded machine

@@ -1,4 +1,4 @@
-"""fleet.inertia_check: URDF inertials and M(q) positive definiteness.
+"""fleet.robot.inertia_check: URDF inertials and M(q) positive definiteness.
 
 Bad inertias (negative, NaN, infinite mass; negative moments; a joint that
 moves no mass) get exit 2 with the link or joint named; physically possible
@@ -15,9 +15,9 @@ import pytest
 from helpers import REPO
 
 from fleet import Robot
-from fleet.cli import main
+from fleet.cli.main import main
 from fleet.errors import RobotError
-from fleet.inertia_check import inertia_tensor_problem
+from fleet.robot.inertia_check import inertia_tensor_problem
 
 TWO_LINK = (REPO / "robots" / "two_link_arm.urdf").read_text()
 FLEET = (REPO / "demos" / "two_link_fleet.toml").read_text()

@@ -1,4 +1,4 @@
-"""SIGTERM is handled like Ctrl-C (fleet.interrupt): a terminated `fleet run` saves its partial
+"""SIGTERM is handled like Ctrl-C (fleet.cli.interrupt): a terminated `fleet run` saves its partial
 run with status "interrupted" and exits 1, without a traceback."""
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from helpers import PAPER_SIMPLE, REPO
 
-from fleet.dirlock import LOCK_NAME
-from fleet.interrupt import sigterm_as_interrupt
+from fleet.cli.interrupt import sigterm_as_interrupt
+from fleet.io.dirlock import LOCK_NAME
 
 # `fleet run` through fleet.cli.main, with the simulation's progress callback wrapped so
 # that the test knows when the time loop runs (a file appears): no guess from CPU time.
@@ -24,7 +24,7 @@ from fleet.interrupt import sigterm_as_interrupt
 RUN_WITH_MARKER = """
 import sys
 from pathlib import Path
-import fleet.simulation as simulation
+import fleet.loop.simulation as simulation
 
 real, marker = simulation.simulate, Path(sys.argv[1])
 
@@ -37,7 +37,7 @@ def simulate(sc, *, progress=None, on_sample=None):
     return real(sc, progress=tick, on_sample=on_sample)
 
 simulation.simulate = simulate
-from fleet.cli import main
+from fleet.cli.main import main
 sys.exit(main(sys.argv[2:]))
 """
 

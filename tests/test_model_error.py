@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from helpers import point_mass_fleet, scenario, write_scenario
 
-from fleet.build import build_system
-from fleet.model_error import add_payload, scale_masses
-from fleet.placement import Placement
-from fleet.robot import GRAVITY_WORLD, Robot
-from fleet.simulation import simulate
+from fleet.io.build import build_system
+from fleet.loop.simulation import simulate
+from fleet.robot.model_error import add_payload, scale_masses
+from fleet.robot.placement import Placement
+from fleet.robot.robot import GRAVITY_WORLD, Robot
 
 
 def _arms(observer: dict, plant: dict | None, disturbance=None, duration=3.0) -> dict:

@@ -11,7 +11,7 @@ import scipy.linalg
 from helpers import random_spd
 
 from fleet.errors import FleetError
-from fleet.observers import AdvancedObserver, NoObserver, SimpleObserver, decay_integral
+from fleet.mathematics.observers import AdvancedObserver, NoObserver, SimpleObserver, decay_integral
 
 
 def _norm_integral(L: np.ndarray, horizon: float, n: int = 20001) -> float:

@@ -29,8 +29,8 @@ from helpers import (
     stacked,
 )
 
-from fleet.scenario import load_scenario
-from fleet.simulation import simulate
+from fleet.io.scenario import load_scenario
+from fleet.loop.simulation import simulate
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from fleet import Placement, RobotError
-from fleet.placement import IDENTITY, ROTATION_TOLERANCE
+from fleet.robot.placement import IDENTITY, ROTATION_TOLERANCE
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:

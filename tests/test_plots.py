@@ -7,8 +7,8 @@ import pytest
 from matplotlib.image import imread
 
 from fleet.errors import FleetError, RunDirectoryError
+from fleet.io.results import RunData
 from fleet.plots import figure_names, plot_run
-from fleet.results import RunData
 
 R_AVOID, R_SENSE = 10.0, 15.0  # [units], the paper's r and R
 

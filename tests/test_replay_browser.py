@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from browser import colour_count, foreground, green_mask, keep, orange_mask, read_png, screenshots
 
-from fleet.placement import Placement
-from fleet.robot import Robot
+from fleet.robot.placement import Placement
+from fleet.robot.robot import Robot
 from fleet.viewer import write_replay
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]

@@ -12,9 +12,9 @@ from helpers import (
     write_scenario,
 )
 
-from fleet.build import build_system
 from fleet.errors import ScenarioError
-from fleet.scenario import apply_override, load_scenario, read_toml
+from fleet.io.build import build_system
+from fleet.io.scenario import apply_override, load_scenario, read_toml
 
 
 def test_demo_scenarios_load_with_the_papers_parameters():

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from helpers import PAPER_SIMPLE, point_mass_fleet, scenario, stacked
 
-from fleet.scenario import load_scenario
-from fleet.simulation import simulate
+from fleet.io.scenario import load_scenario
+from fleet.loop.simulation import simulate
 
 SHORT = ["simulation.duration=2.0", "simulation.dt=0.002", "simulation.record_dt=0.01"]
 TIMING_KEYS = {"wall_time_s", "real_time_factor"}
@@ -128,7 +128,7 @@ def test_scipy_reference_integrator_agrees_with_rk4():
 # --------------------------------------------------------- failing runs
 def test_diverging_run_stops_with_time_and_agent_and_keeps_its_samples():
     sc = load_scenario(
-        PAPER_SIMPLE, ["control.b=1e6", "simulation.dt=0.01", "simulation.duration=2.0"]
+        PAPER_SIMPLE, ["control.k=1e6", "simulation.dt=0.01", "simulation.duration=2.0"]
     )
     res = simulate(sc)
     assert res.status == "diverged" and not res.ok
@@ -182,8 +182,8 @@ def test_summary_of_completed_run_is_json_clean(short_simple_run):
 
 def test_finite_blow_up_is_reported_as_divergence(tmp_path):
     """A state beyond simulation.divergence_limit stops the run like a NaN does."""
-    from fleet.scenario import load_scenario
-    from fleet.simulation import simulate
+    from fleet.io.scenario import load_scenario
+    from fleet.loop.simulation import simulate
 
     demo = Path(__file__).resolve().parents[1] / "demos" / "paper_advanced_do.toml"
     res = simulate(load_scenario(demo, ["simulation.duration=1.0", "simulation.divergence_limit=49.0"]))

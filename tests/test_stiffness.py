@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from helpers import point_mass_fleet, scenario, write_scenario
 
-from fleet.build import STIFFNESS_LIMIT, build_system
 from fleet.errors import ScenarioError
-from fleet.simulation import simulate
+from fleet.io.build import STIFFNESS_LIMIT, build_system
+from fleet.loop.simulation import simulate
 
 
 def _three_link(**kw) -> dict:
@@ -49,7 +49,7 @@ def test_stiff_simple_observer_is_refused_by_fleet_check_with_the_fixes(tmp_path
 
 def test_the_unchecked_stiff_run_would_diverge_and_the_message_names_the_observer(monkeypatch):
     """Without the check the same run blows up within a few steps, and the error says it is the observer."""
-    import fleet.build as build
+    import fleet.io.build as build
 
     monkeypatch.setattr(build, "_check_stiffness", lambda *a, **k: None)
     res = simulate(scenario(_three_link()))

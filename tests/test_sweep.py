@@ -21,11 +21,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fleet.build import build_system
-from fleet.cli import main
+from fleet.cli.main import main
 from fleet.errors import RunDirectoryError, ScenarioError
-from fleet.scenario import load_scenario
-from fleet.simulation import simulate
+from fleet.io.build import build_system
+from fleet.io.scenario import load_scenario
+from fleet.loop.simulation import simulate
 from fleet.sweep import (
     SweepDir,
     SweepSpec,

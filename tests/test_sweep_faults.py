@@ -105,7 +105,7 @@ def test_a_disk_full_while_appending_a_row_is_an_error_and_the_rerun_repairs(tmp
 
 
 def test_a_second_sweep_into_a_directory_in_use_is_refused(tmp_path):
-    from fleet.dirlock import locked_dir
+    from fleet.io.dirlock import locked_dir
 
     with locked_dir(tmp_path / "s"), pytest.raises(RunDirectoryError, match="is in use by another fleet command"):
         run_sweep(_spec(), tmp_path / "s", client=None, workers=1)

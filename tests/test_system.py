@@ -10,9 +10,9 @@ import oracle
 import pytest
 from helpers import avoidance_gradient, avoidance_value, point_mass_fleet, scenario, stacked
 
-from fleet.build import build_system
-from fleet.integrators import STEPPERS
-from fleet.simulation import simulate
+from fleet.io.build import build_system
+from fleet.loop.integrators import STEPPERS
+from fleet.loop.simulation import simulate
 
 AMP, FREQ, CONST = np.array([3.0, 2.0]), np.array([1.0, 2.0]), np.array([1.0, -0.5])
 
@@ -48,7 +48,7 @@ SIMPLE = {"type": "simple", "s": 8.0}
 
 @pytest.fixture(params=["rates", "oracle"])
 def rates_of(request):
-    """Both evaluations of ẏ: the simulator's (fleet.law + fleet.plant) and the per-agent oracle."""
+    """Both evaluations of ẏ: the simulator's (fleet.controller.law + fleet.plant.plant) and the per-agent oracle."""
 
     def get(system):
         if request.param == "oracle":

@@ -13,8 +13,8 @@ import pytest
 from helpers import DEMOS, PAPER_ADVANCED, PAPER_SIMPLE, point_mass_fleet, scenario
 
 import fleet
-from fleet import theory
-from fleet.run import print_table
+from fleet.cli.run import print_table
+from fleet.mathematics import theory
 
 
 def _cond(s: dict, name: str) -> dict:

@@ -20,9 +20,9 @@ import pytest
 import umsgpack
 
 from fleet.errors import FleetError, RunDirectoryError
-from fleet.placement import Placement
-from fleet.results import RunData
-from fleet.robot import Robot
+from fleet.io.results import RunData
+from fleet.robot.placement import Placement
+from fleet.robot.robot import Robot
 from fleet.viewer import FleetScene, camera, replay_from_run, scene_for_system, serve, write_replay
 from fleet.viewer.geometry import quaternions, segment_poses
 from fleet.viewer.server import connect

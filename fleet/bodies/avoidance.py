@@ -8,7 +8,7 @@ For a body pair (a of agent i, b of agent j, i ≠ j) at distance :math:`d(q_i, 
            = c(d^2)\, d\; n^T J_a(q_i),
 
 with :math:`c(d^2) = 4(R^2 - r^2)(d^2 - R^2)/(d^2 - r^2)^3` the coefficient of
-:func:`fleet.avoidance.pair_gradient_coefficient` (so that
+:func:`fleet.mathematics.avoidance.pair_gradient_coefficient` (so that
 :math:`\partial V/\partial x = c\,(x_i - x_j)` for points, and
 :math:`dV/dd = c\,d`) and :math:`\partial d/\partial q` from
 :mod:`fleet.bodies.distance`. :meth:`BodyAvoidance.generalized_forces` returns,
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 
-from ..avoidance import pair_gradient_coefficient, pair_value
+from ..mathematics.avoidance import pair_gradient_coefficient, pair_value
 from ..robot import Robot
 from .checks import GeometryPlacements
 from .kinematics import BodyKinematics
@@ -76,7 +76,7 @@ class BodyDistances:
 
 
 def _potential_and_coefficient(d: np.ndarray, R: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """V (K,) and c (K,) of :mod:`fleet.avoidance` for per-pair radii; d <= r gives inf and NaN."""
+    """V (K,) and c (K,) of :mod:`fleet.mathematics.avoidance` for per-pair radii; d <= r gives inf and NaN."""
     d2 = np.where(d > r, d * d, 0.0)  # overlapping bodies (d < 0) are inside r as well
     if R.min() == R.max() and r.min() == r.max():  # one pair of radii (no per-pair override)
         return pair_value(d2, R[0], r[0]), pair_gradient_coefficient(d2, R[0], r[0])

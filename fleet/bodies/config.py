@@ -1,6 +1,6 @@
 """The ``[bodies]`` scenario table: building a :class:`BodyAvoidance` and the checks at t = 0.
 
-:func:`build_body_avoidance` is called by :func:`fleet.build.build_system` once
+:func:`build_body_avoidance` is called by :func:`fleet.io.build.build_system` once
 the agents exist; every problem becomes a :class:`~fleet.errors.ScenarioError`
 naming the file and key (exit code 2):
 
@@ -47,8 +47,8 @@ def build_body_avoidance(sc, agents: Sequence) -> BodyAvoidance | None:
     """The scenario's body avoidance (``None`` when ``[bodies]`` is absent or disabled).
 
     Args:
-        sc: the :class:`~fleet.scenario.Scenario`.
-        agents: the built :class:`~fleet.agents.Agent` objects (robots, names, q0).
+        sc: the :class:`~fleet.io.scenario.Scenario`.
+        agents: the built :class:`~fleet.loop.agents.Agent` objects (robots, names, q0).
 
     Raises:
         ScenarioError: see the module docstring.

@@ -26,7 +26,7 @@ from scipy.spatial.distance import cdist
 from ..errors import ScenarioError
 
 #: From this many bodies the broad phase uses a k-d tree instead of testing every pair.
-#: Measured (fleet.bench_bodies): 3 UR5s = 24 bodies, brute force faster; 16 UR5s = 128 bodies, tree faster.
+#: Measured (fleet.bench.bodies): 3 UR5s = 24 bodies, brute force faster; 16 UR5s = 128 bodies, tree faster.
 KDTREE_MIN_BODIES = 64
 
 

@@ -1,6 +1,6 @@
 """Figures of one run: the paper's Figs. 1-4 and the diagnostics behind them.
 
-:func:`plot_run` reads a run (a :class:`~fleet.results.RunData` or a run
+:func:`plot_run` reads a run (a :class:`~fleet.io.results.RunData` or a run
 directory) and writes one file per figure and format:
 
 - ``trajectories``: paths of the tracked points x_i with avoidance circles of
@@ -38,9 +38,9 @@ from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
 
-from ..atomic import atomic_write, check_output_dir
 from ..errors import FleetError, RunDirectoryError
-from ..results import RunData
+from ..io.atomic import atomic_write, check_output_dir
+from ..io.results import RunData
 from .bounds import _bounds
 from .common import DPI, FORMATS, _Context
 from .energy import _formation_error, _lyapunov

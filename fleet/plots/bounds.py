@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from ..theory import state_norm
+from ..mathematics.theory import state_norm
 from .common import _Context, _grid, _no_data
 
 

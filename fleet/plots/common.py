@@ -10,7 +10,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from ..results import RunData
+from ..io.results import RunData
 
 FORMATS = ("png", "svg", "pdf")
 SIZE = (8.0, 5.0)  # [in], at DPI below

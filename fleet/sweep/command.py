@@ -6,9 +6,9 @@ import sys
 
 import numpy as np
 
-from ..build import build_system
 from ..errors import FleetError
-from ..scenario import validate
+from ..io.build import build_system
+from ..io.scenario import validate
 from .figures import combinations, wilson_interval
 from .plan import SweepSpec
 from .runner import SweepReport, run_sweep

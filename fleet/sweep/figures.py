@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..atomic import atomic_write
+from ..io.atomic import atomic_write
 from .table import FIGURE
 
 OUTCOMES = (  # (label, colour)

@@ -42,7 +42,7 @@ def random_initial_configurations(system, seed: int) -> list[np.ndarray]:
     """One configuration per agent (shapes (nq_i,)), pairwise clear of Ω by the margin.
 
     Args:
-        system: a :class:`~fleet.system.FleetSystem` built from the scenario (its
+        system: a :class:`~fleet.loop.system.FleetSystem` built from the scenario (its
             agents' ``q0`` are the nominal initial configurations).
         seed: seeds ``numpy.random.default_rng``.
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import ScenarioError
-from ..scenario import apply_override, parse_toml, read_scenario_bytes, validate
+from ..io.scenario import apply_override, parse_toml, read_scenario_bytes, validate
 from .initial import INIT_METHOD
 
 MAX_RUNS = 1_000_000  # a larger plan is almost certainly a typo in --seeds

@@ -14,7 +14,7 @@ Fault handling:
   finished get no row (they did not fail, they were not run), so a rerun once
   the scheduler is back does exactly those;
 - a second sweep into the same directory while one runs is refused
-  (:mod:`fleet.dirlock`).
+  (:mod:`fleet.io.dirlock`).
 
 Every run yields exactly one row per invocation (one future per run, keyed by
 the run key). Failed runs are retried by the next invocation into the same
@@ -34,8 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..dirlock import locked_dir
 from ..errors import ClusterError, FleetError
+from ..io.dirlock import locked_dir
 from .plan import RunJob, SweepSpec
 from .table import SweepDir
 from .worker import FINISHED, base_row, now_iso, run_one

@@ -15,7 +15,7 @@ Layout::
 ``results.csv``/``.parquet`` are rewritten from the log at the end of a sweep
 (also after Ctrl-C); a sweep killed outright still has its log, and the next
 invocation writes the tables. Every file but the log is written atomically
-(:mod:`fleet.atomic`).
+(:mod:`fleet.io.atomic`).
 
 A process killed in the middle of appending a row (or a full disk) can leave a
 torn last line, without its newline. Reopening the directory repairs the log
@@ -33,10 +33,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from ..atomic import atomic_write, atomic_write_text, check_output_dir, write_failure
-from ..dirlock import visible_entries
 from ..errors import RunDirectoryError
-from ..results import _jsonable
+from ..io.atomic import atomic_write, atomic_write_text, check_output_dir, write_failure
+from ..io.dirlock import visible_entries
+from ..io.results import _jsonable
 
 MANIFEST, LOG, CSV, PARQUET, RUNS, FIGURE = (
     "sweep.json",

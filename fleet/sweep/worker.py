@@ -30,9 +30,9 @@ def toml_array(q) -> str:
 
 def run_one(job: RunJob) -> dict[str, Any]:
     """Run one job; returns ``{"row": table row, "summary": full summary or None}``."""
-    from ..build import build_system
-    from ..scenario import apply_override, validate
-    from ..simulation import simulate
+    from ..io.build import build_system
+    from ..io.scenario import apply_override, validate
+    from ..loop.simulation import simulate
     from .initial import random_initial_configurations
 
     t0 = time.perf_counter()

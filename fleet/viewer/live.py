@@ -13,7 +13,7 @@ from .server import connect, disconnect
 
 
 def scene_for_system(system, vis: meshcat.Visualizer | None = None, **options) -> FleetScene:
-    """A scene for a :class:`fleet.system.FleetSystem` (the simulator's closed loop).
+    """A scene for a :class:`fleet.loop.system.FleetSystem` (the simulator's closed loop).
 
     In task space, or in joint space with x of size 2 or 3 (point masses), the
     points given to :meth:`FleetScene.show` are the simulator's avoidance

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import umsgpack
 
-from ..atomic import atomic_write_text, check_output_dir
 from ..errors import FleetError, RobotError, RunDirectoryError
-from ..placement import Placement
-from ..results import RunData
+from ..io.atomic import atomic_write_text, check_output_dir
+from ..io.results import RunData
 from ..robot import Robot
+from ..robot.placement import Placement
 from .scene import FleetScene, Track, is_planar
 from .static import command_bytes, html_page, page_overhead, recording_visualizer
 
@@ -132,7 +132,7 @@ def write_replay(
     n, anim = _fit(build, cap, static_bytes, max_bytes)
     html = html_page(static + [anim], title=f"fleet replay: {', '.join(scene.names)}")
     check_output_dir(out.parent, "replay directory")
-    atomic_write_text(out, html)  # no half-written page under the name (fleet.atomic)
+    atomic_write_text(out, html)  # no half-written page under the name (fleet.io.atomic)
     return {
         "frames": len(_indices(t, n)),
         "bytes": out.stat().st_size,

@@ -78,7 +78,7 @@ class FleetScene:
     """A fleet drawn in one Meshcat scene (a live server or an offline recording).
 
     Args:
-        robots: one :class:`~fleet.robot.Robot` per agent (its ``base`` is used).
+        robots: one :class:`~fleet.robot.robot.Robot` per agent (its ``base`` is used).
         names: agent names, unique, without ``/``; agent 0 is the master.
         R: sensing radius (unit of the points: [m] for arms).
         r: avoidance radius, 0 < r < R; every marker size is scaled from it.

@@ -1,0 +1,185 @@
+"""The ``fleet`` command line (also ``python -m fleet``).
+
+Exit codes: 0 success, 2 invalid input (one message on stderr, no traceback),
+1 a run that failed or was interrupted (partial results saved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import FleetError, RunDirectoryError
+from .interrupt import sigterm_as_interrupt
+
+EXAMPLES = """\
+examples:
+  fleet run demos/paper_advanced_do.toml --out runs/advanced
+  fleet run demos/ur5_fleet.toml --out runs/ur5 --replay
+  fleet run demos/paper_simple_do.toml --out runs/b20 --set control.b=20 --set observer.s=40
+  fleet run demos/two_link_fleet.toml --out runs/live --view
+  fleet check demos/mixed_fleet.toml
+  fleet plot runs/advanced
+  fleet replay runs/ur5
+  fleet robots
+  fleet bench --quick
+  fleet sweep demos/paper_simple_do.toml --vary control.b=5,10,20 --seeds 0:10 --out sweeps/b
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # exit 2 with one line, like every user error
+        self.print_usage(sys.stderr)
+        raise FleetError(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="fleet",
+        description="Cooperative collision-free control of Lagrangian multi-agent formations.",
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="simulate a scenario and save its results", epilog=EXAMPLES,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    run.add_argument("scenario", help="scenario .toml file")
+    run.add_argument("--out", required=True, help="output directory (must not hold a run unless --force)")
+    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario value, e.g. control.b=20 or 'agents[0].q0=[1, 2]'")
+    run.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
+    run.add_argument("--replay", action="store_true", help="also write DIR/replay.html (Meshcat)")
+    run.add_argument("--view", action="store_true", help="live Meshcat viewer on 127.0.0.1 while running")
+    run.add_argument("--no-plots", action="store_true", help="skip DIR/figures")
+    run.add_argument("--svg", action="store_true", help="also write SVG figures")
+    run.add_argument("--quiet", action="store_true", help="no progress bar or result table")
+
+    chk = sub.add_parser("check", help="validate a scenario without running it")
+    chk.add_argument("scenario")
+    chk.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+
+    sub.add_parser("robots", help="list loadable robots")
+
+    plot = sub.add_parser("plot", help="redraw the figures of a saved run")
+    plot.add_argument("run_dir")
+    plot.add_argument("--svg", action="store_true")
+
+    rep = sub.add_parser("replay", help="write RUN_DIR/replay.html from a saved run")
+    rep.add_argument("run_dir")
+    rep.add_argument("--out", help="html file (default RUN_DIR/replay.html)")
+    rep.add_argument("--force", action="store_true", help="overwrite an existing replay")
+
+    bench = sub.add_parser("bench", help="measure speed against the bare Pinocchio cost")
+    bench.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
+    bench.add_argument("--case", action="append", default=[], help="run only these cases")
+    bench.add_argument("--json", default="bench.json", help="where to write the JSON results")
+
+    sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask (docs/sweeps.md)")
+    sw.add_argument("scenario", help="scenario .toml file")
+    sw.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="values of one key (TOML syntax); several --vary make a cartesian product")
+    sw.add_argument("--seeds", default="0:1",
+                    help="range A:B of seeds (B excluded) or a list 1,2,5; each seed sets "
+                    "simulation.seed and draws random initial configurations")
+    sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario value for every run")
+    sw.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="worker processes of the local cluster (default: one per CPU)")
+    sw.add_argument("--scheduler", metavar="ADDRESS",
+                    help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+    sw.add_argument("--out", required=True, metavar="DIR", help="sweep directory; rerunning into it resumes the sweep")
+    sw.add_argument("--force", action="store_true", help="delete the sweep found in --out and start over")
+    sw.add_argument("--no-randomize", action="store_true",
+                    help="keep the scenario's initial configurations (seeds then only set simulation.seed)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar or result table")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit code."""
+    try:
+        args = build_parser().parse_args(argv)
+        with sigterm_as_interrupt():  # SIGTERM saves the partial run, as Ctrl-C does
+            return _dispatch(args)
+    except FleetError as exc:
+        print(f"fleet: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("fleet: interrupted", file=sys.stderr)
+        return 1
+    except BrokenPipeError:
+        return 1
+
+
+def _dispatch(args) -> int:
+    cmd = args.command
+    if cmd == "robots":
+        return _robots()
+    if cmd == "check":
+        return _check(args)
+    if cmd == "run":
+        from .run import run_command
+
+        return run_command(args)
+    if cmd == "plot":
+        from ..plots import plot_run
+
+        files = plot_run(args.run_dir, formats=("png", "svg") if args.svg else ("png",))
+        for f in files:
+            print(f)
+        return 0
+    if cmd == "replay":
+        from ..viewer import replay_from_run
+
+        out = Path(args.out) if args.out else Path(args.run_dir) / "replay.html"
+        if out.is_dir():
+            raise RunDirectoryError(f"--out '{out}' is a directory; give the name of an .html file")
+        if out.exists() and not args.force:
+            raise RunDirectoryError(f"'{out}' exists; pass --force to overwrite it")
+        from ..io.atomic import check_output_dir
+
+        if Path(args.run_dir).is_dir():  # (a missing run is reported by replay_from_run)
+            check_output_dir(out.parent)  # exit 2 before the replay is built
+        info = replay_from_run(args.run_dir, out)
+        print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)")
+        return 0
+    if cmd == "bench":
+        from ..bench.simulation import bench_command
+
+        return bench_command(args)
+    if cmd == "sweep":
+        from ..sweep import sweep_command
+
+        return sweep_command(args)
+    raise FleetError(f"unknown command {cmd!r}")  # pragma: no cover - argparse rejects it first
+
+
+def _robots() -> int:
+    from ..robot.listing import list_robots
+
+    rows = list_robots()
+    w = max(len(r["name"]) for r in rows)
+    print(f"{'name':<{w}}  {'nq':>3} {'nv':>3} {'frames':>6}  source")
+    for r in rows:
+        print(f"{r['name']:<{w}}  {r['nq']:>3} {r['nv']:>3} {r['frames']:>6}  {r['origin']}")
+    return 0
+
+
+def _check(args) -> int:
+    from ..io.build import build_system
+    from ..io.scenario import load_scenario
+
+    sc = load_scenario(args.scenario, args.overrides)
+    system, extra = build_system(sc)
+    kinds = sorted({a.observer.kind for a in system.agents})
+    print(
+        f"{args.scenario}: ok: {system.N} agents ({', '.join(sorted({a.robot.name for a in system.agents}))}), "
+        f"{sc.cfg.formation.space} space, {len(system.edges)} edges, observer {'/'.join(kinds)}, "
+        f"{sc.cfg.simulation.duration:g} s at dt = {sc.cfg.simulation.dt:g} s ({sc.cfg.simulation.integrator})"
+    )
+    if extra.get("bodies") is not None:  # body avoidance: what stands in for each robot's bodies
+        for line in dict.fromkeys(s.description for s in extra["bodies"].sets):
+            print(f"  bodies: {line}")
+    return 0

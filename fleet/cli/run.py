@@ -1,0 +1,133 @@
+"""``fleet run``: simulate a scenario, save the run, draw figures, print a result table."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..io.build import build_system
+from ..io.guarantees import table_lines
+from ..io.scenario import load_scenario
+
+
+def _progress_bar(total: float, quiet: bool):
+    """A tqdm bar on stderr over simulated seconds, or None when quiet/not a terminal."""
+    if quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=round(total, 6), unit="sim s", file=sys.stderr, dynamic_ncols=True, delay=0.5,
+                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]")
+
+
+def run_command(args) -> int:
+    from ..io.dirlock import locked_dir
+    from .outdir import prepare_out_dir
+
+    sc = load_scenario(args.scenario, args.overrides)
+    build_system(sc)  # validate everything before touching the output directory
+    out = Path(args.out)
+    with locked_dir(out):  # a second command on the same --out is refused (exit 2)
+        prepare_out_dir(out, args.force)
+        return _run_into(args, sc, out)
+
+
+def _run_into(args, sc, out: Path) -> int:
+    """Simulate ``sc`` and write its results into ``out`` (prepared and locked)."""
+    from ..loop.simulation import simulate
+
+    bar = _progress_bar(sc.cfg.simulation.duration, args.quiet)
+    last = [0.0]
+
+    def progress(t: float) -> None:
+        if bar is None:
+            return
+        if t - last[0] >= 0.01 * sc.cfg.simulation.duration or t >= sc.cfg.simulation.duration:
+            bar.update(t - last[0])
+            last[0] = t
+
+    on_sample = None
+    scene = None
+    if args.view:
+        scene, on_sample = _live_view(sc)
+    try:
+        result = simulate(sc, progress=progress, on_sample=on_sample)
+    finally:
+        if bar is not None:
+            bar.close()
+    result.save(out)
+    figures = []
+    if not args.no_plots and len(result.t) > 1:
+        from ..plots import plot_run
+
+        figures = plot_run(out, formats=("png", "svg") if args.svg else ("png",))
+    if args.replay and len(result.t) > 1:
+        from ..viewer import replay_from_run
+
+        info = replay_from_run(out, out / "replay.html")
+        result.summary["replay_frames"] = info["frames"]
+        result.summary["replay_bytes"] = info["bytes"]
+        result.save(out)
+    if not args.quiet:
+        print_table(result.summary, out, figures)
+    if scene is not None:
+        _keep_viewer(scene)
+    if not result.ok:
+        print(f"fleet: error: {result.error}; partial results saved in {out}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _live_view(sc):
+    from ..viewer import serve
+
+    system, _ = build_system(sc)
+    scene = serve(system)
+    print(f"fleet: live viewer at {scene.url}", file=sys.stderr, flush=True)
+
+    def on_sample(t, qs, points):
+        scene.show(qs, points, t)
+
+    return scene, on_sample
+
+
+def _keep_viewer(scene) -> None:
+    """Keep the live viewer up after the run until Ctrl-C (only when a person is there)."""
+    try:
+        if sys.stdin is not None and sys.stdin.isatty():
+            import time
+
+            print(f"fleet: viewer still at {scene.url}; press Ctrl-C to quit", file=sys.stderr, flush=True)
+            while True:
+                time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        scene.close()
+
+
+def print_table(s: dict, out: Path, figures) -> None:
+    """The short result table at the end of a run."""
+    ok = "yes" if s["collision_free"] else "NO"
+    lines = [
+        f"run           {s['scenario']}  ({s['status']})",
+        f"collision-free {ok}: min distance {s['min_distance']:.4g} vs r = {s['avoidance_radius']:g}",
+        f"formation err {s['formation_error_initial']:.4g} -> {s['formation_error_final']:.4g} {s['length_unit']}",
+    ]
+    lines += table_lines(s)
+    lines.append("observer      agent        late max ||e||   bound")
+    for a, late, bound in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], strict=False):
+        b = "-" if bound is None else f"{bound:.4g}"
+        mark = "" if bound is None else ("  ok" if late <= bound else "  EXCEEDS")
+        lines.append(f"              {a['name']:<12} {late:>14.4g}   {b}{mark}")
+    lines.append(
+        f"time          {s['sim_time_s']:.4g} s simulated in {s['wall_time_s']:.3g} s wall "
+        f"(real-time factor {s['real_time_factor']:.3g}, {s['integrator']}, {s['evaluations']} evaluations)"
+    )
+    if s.get("warning"):
+        lines.append(f"warning       {s['warning']}")
+    saved = f"saved         {out}/summary.json, trajectory.npz"
+    lines.append(saved + (f", {len(figures)} figures in {out}/figures" if figures else ""))
+    if s.get("replay_frames"):
+        lines.append(f"replay        {out}/replay.html ({s['replay_frames']} frames, {s['replay_bytes'] / 1e6:.1f} MB)")
+    print("\n".join(lines))

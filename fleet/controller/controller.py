@@ -1,0 +1,142 @@
+r"""The fleet controller as a component: measured (q, q̇) in, torques out.
+
+For another simulator or real arms. At every control tick::
+
+    tau = controller(t, q_list, v_list)
+
+``q_list[i]`` is agent i's configuration in its robot's Pinocchio order
+(``controller.joint_names[i]``; a URDF ``continuous`` joint takes two entries
+(cos θ, sin θ): use :meth:`fleet.robot.robot.Robot.q_from_angles` to build it from
+joint angles, and locked joints are not part of q — they stay at the values
+given by :attr:`locked_joint_values`); ``v_list[i]`` its joint velocities
+(nv_i,). The torques come back in the same order, shape (nv_i,) [N m or N].
+
+The controller is :class:`fleet.controller.law.FleetLaw` (the one implementation of (14)
+and of the observers) plus the observer states δ. It knows only what a real
+controller knows: the measurements, the torques it sent and its nominal
+models. Between two ticks t_k < t_{k+1} its observers advance with the
+measurement, model terms and torque of tick k held (zero-order hold) and the
+change of p(q, q̇) measured at t_{k+1}, by a backward-Euler step of the estimate
+(:func:`fleet.controller.kernels.observer_prepare` and :func:`~fleet.controller.kernels.observer_finish`),
+which is stable at any observer gain and control rate. The discretisation
+error is first order in the tick (``tests/test_controller.py`` checks a
+fine-rate sampled run against the continuous one).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import FleetError
+from ..loop.system import FleetSystem
+
+
+class FleetController:
+    """Discrete-time fleet controller with its own disturbance observers.
+
+    Args:
+        system: the fleet (its agents' ``robot`` are the controller's nominal models).
+
+    Attributes:
+        d_hat: current estimates d̂_i at the last tick, list of (nv_i,) arrays (copies).
+    """
+
+    def __init__(self, system: FleetSystem):
+        self.system = system
+        self.law = system.make_law()
+        self._t: float | None = None
+        self._sent = False
+        self._ready = False
+
+    @classmethod
+    def from_scenario(cls, scenario) -> FleetController:
+        """Build from a :class:`~fleet.io.scenario.Scenario` or a path to a scenario file."""
+        from ..io.build import build_system
+        from ..io.scenario import Scenario, load_scenario
+
+        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        return cls(build_system(sc)[0])
+
+    # ------------------------------------------------------------ description
+    @property
+    def joint_names(self) -> list[tuple[str, ...]]:
+        """Per agent the names of its movable joints, in the order of q̇ and τ."""
+        return [a.robot.joint_names for a in self.system.agents]
+
+    @property
+    def locked_joint_values(self) -> list[dict[str, float]]:
+        """Per agent the joints the model keeps fixed, and where (their neutral value) [rad or m]."""
+        return [dict(a.robot.locked_joint_values) for a in self.system.agents]
+
+    @property
+    def initial_state(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The scenario's (q0, v0) per agent (copies)."""
+        agents = self.system.agents
+        return [np.array(a.q0) for a in agents], [np.array(a.v0) for a in agents]
+
+    # -------------------------------------------------------------- interface
+    def reset(self, q: Sequence, v: Sequence, t: float = 0.0) -> None:
+        """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0)."""
+        law = self.law
+        self._load(q, v)
+        law.DL[...] = 0.0
+        law.measure()
+        law.torques(count=False)
+        p = law.p()
+        for i, a in enumerate(self.system.agents):
+            law.DL[i, : a.nv] = a.d_hat0 - p[i, : a.nv]
+        law.torques(count=False)  # d̂ at the reset measurement (no torque is sent)
+        self._t, self._sent, self._ready = float(t), False, True
+
+    def __call__(self, t: float, q: Sequence, v: Sequence) -> list[np.ndarray]:
+        """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,)) at t [s]."""
+        if not self._ready:
+            raise FleetError("call controller.reset(q, v) before the first tick")
+        t = float(t)
+        h = t - float(self._t if self._t is not None else t)
+        if h < 0:
+            raise FleetError(f"control ticks must not go back in time (t = {t} after {self._t})")
+        law = self.law
+        step = h > 0 and self._sent
+        if step:  # the observers over [t_k, t]: tick k's measurement, model terms and torque held, p measured
+            law.tick_prepare(h)
+        self._load(q, v)
+        law.measure()
+        if step:
+            law.tick_finish()
+        law.torques()
+        self._t, self._sent = t, True
+        return [law.TAU[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]
+
+    @property
+    def d_hat(self) -> list[np.ndarray]:
+        """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last measurement."""
+        if not self._ready:
+            raise FleetError("call controller.reset(q, v) first")
+        return [self.law.DH[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]
+
+    @property
+    def torque(self) -> list[np.ndarray]:
+        """The torques of the last tick (copies)."""
+        return [self.law.TAU[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]
+
+    # --------------------------------------------------------------- internals
+    def _load(self, q, v) -> None:
+        """Measured q, q̇ into the law's buffers, checking the shapes (any sequence of array-likes)."""
+        agents, law = self.system.agents, self.law
+        if len(q) != len(agents) or len(v) != len(agents):
+            raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
+        padded = not law.uniform
+        for i, a in enumerate(agents):
+            qi, vi = q[i], v[i]
+            if getattr(qi, "shape", None) != (a.nq,) or getattr(vi, "shape", None) != (a.nv,):
+                qi, vi = np.asarray(qi, dtype=float), np.asarray(vi, dtype=float)
+                if qi.shape != (a.nq,) or vi.shape != (a.nv,):
+                    raise FleetError(f"agent '{a.name}': q must have shape ({a.nq},) and v ({a.nv},), "
+                                     f"got {qi.shape} and {vi.shape}")
+            law.qs[i][...] = qi
+            law.vs[i][...] = vi
+            if padded and a.nq == a.nv:
+                law.Q[i, : a.nv] = qi

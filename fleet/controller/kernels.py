@@ -1,0 +1,435 @@
+r"""Compiled kernels of the controller: everything of one evaluation between Pinocchio calls.
+
+One evaluation of the controller (:class:`fleet.controller.law.FleetLaw`) is Pinocchio
+calls on its nominal model (RNEA derivatives, frames, C q̇ + g, g; per agent,
+from Python) and the arithmetic around them. That arithmetic is small (a few
+hundred flops per agent) but, as numpy operations on (N, n) arrays, it costs
+about 1 µs of call overhead per operation whatever N: for a few agents more
+than the Pinocchio calls themselves. Here it is Numba-compiled loops, called
+once per evaluation. They are *the* implementation of the paper's control law
+(14) and of both observers; ``tests/oracle.py`` holds the readable per-agent
+version they are checked against.
+
+:func:`control` (control law (14))
+    .. math::
+
+        \hat d_i &= \delta_i + p_i(q_i, \dot q_i), \quad
+        p_i = L_i M_i(q_i)\dot q_i + \iota_i q_i \ \text{(advanced)}, \
+        p_i = s_i \dot q_i \ \text{(simple)}, \ 0 \ \text{(none)}, \\
+        A_p &= \sum_{\text{pairs } (p, o)} \kappa\,\frac{4 (R^2 - r^2)(d^2 - R^2)}{(d^2 - r^2)^3}
+               (x_p - x_o) \quad (d < R;\ d^2 \text{ clamped to } r^2 (1 + 10^{-9})
+               \text{ from below}), \\
+        F_i &= \sum_j (k \mathcal{L}')_{ij} X_j - C^0_i \quad (X_j \text{ the tracked points}), \\
+        \tau_i &= -\Bigl(b + \frac{\rho_i}{\max(\lVert\dot q_i\rVert, \varepsilon)}\Bigr)\dot q_i
+                  - \Bigl(\sum_{p \in i} J_p^\top (A_p + [p \text{ tracked}] F_i) + E_i + \hat d_i\Bigr)
+                  \ (+\, g_i(q_i)),
+
+    then saturation (E_i: body-avoidance forces, when enabled);
+:func:`observer_rate` (continuous time), :func:`observer_prepare` and :func:`observer_finish` (one control tick)
+    the observers' δ̇ from the controller's nominal M, ∂(M q̇)/∂q, C q̇ + g and the
+    torque it commanded — never from the plant.
+
+Shapes: N agents, n = the largest nv (rows of smaller robots are zero-padded,
+so padded entries stay 0), P avoidance points of dimension m (3 in task space;
+in joint space the points are q itself, P = N, m = n), K candidate pairs.
+Every array is float64 and C-contiguous unless said otherwise; the kernels
+allocate nothing per call but a few (n,) and (n, n) temporaries.
+
+Compiled on first use and cached on disk (``cache=True``: next to this file,
+or in Numba's user cache directory when that is not writable); the first run
+on a new machine spends a few seconds compiling.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Observer kinds of :func:`control` and :func:`observer` (the ``kind`` array).
+NONE, SIMPLE, ADVANCED = 0, 1, 2
+
+#: ``flags`` of :func:`control`: robust term, add g(q) to τ, torque limits, task space, external forces,
+#: and the observers' δ̇ (:func:`observer_rate`) at the end of the same call.
+ROBUST, GRAVITY, LIMITS, TASK, EXTERNAL, RATE = 0, 1, 2, 3, 4, 5
+
+#: ``par`` of :func:`control`: R², r², the clamp r²(1 + 1e-9), κ 4 (R² − r²), −b, ε.
+R2, r2, R2C, C4K, NEG_B, EPS = 0, 1, 2, 3, 4, 5
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+
+
+@_jit
+def _sqdist(pts, p, o):  # pragma: no cover - compiled
+    """||pts[p] − pts[o]||²."""
+    d2 = 0.0
+    for c in range(pts.shape[1]):
+        x = pts[p, c] - pts[o, c]
+        d2 += x * x
+    return d2
+
+
+@_jit
+def _solve(A, b, k, x):  # pragma: no cover - compiled
+    """x[:k] = A[:k, :k]⁻¹ b[:k] by Gaussian elimination with partial pivoting (A and b are overwritten)."""
+    for c in range(k):
+        piv, best = c, abs(A[c, c])
+        for r in range(c + 1, k):
+            if abs(A[r, c]) > best:
+                piv, best = r, abs(A[r, c])
+        if piv != c:
+            for j in range(k):
+                A[c, j], A[piv, j] = A[piv, j], A[c, j]
+            b[c], b[piv] = b[piv], b[c]
+        for r in range(c + 1, k):
+            f = A[r, c] / A[c, c]
+            for j in range(c, k):
+                A[r, j] -= f * A[c, j]
+            b[r] -= f * b[c]
+    for r in range(k - 1, -1, -1):
+        acc = b[r]
+        for j in range(r + 1, k):
+            acc -= A[r, j] * x[j]
+        x[r] = acc / A[r, r]
+
+
+@_jit
+def observer_rate(V, MK, NLE, DH, TAU, kind, nv, coef, L, DR):  # pragma: no cover - compiled
+    r"""δ̇ of every agent into DR (N, n), from the controller's nominal model and the torque it commanded.
+
+    .. math::
+
+        \dot\delta_i = -L_i\bigl(\hat d_i + K_i\dot q_i + \tau_i - h_i\bigr) - \iota_i\dot q_i
+        \ \text{(advanced)}, \qquad
+        \dot\delta_i = -s_i M_i^{-1}\bigl(\tau_i + \hat d_i - h_i\bigr) \ \text{(simple)}, \qquad 0 \ \text{(none)},
+
+    with :math:`h_i = C_i(q_i, \dot q_i)\dot q_i + g_i(q_i)` (NLE) and
+    :math:`K_i = \partial(M_i\dot q_i)/\partial q_i`: the observer laws of :mod:`fleet.mathematics.observers`
+    with :math:`\hat d = \delta + p`. ``nv`` (N,) int64: each agent's real size.
+    """
+    N, n = V.shape
+    w = np.empty(n)
+    A = np.empty((n, n))
+    x = np.empty(n)
+    for i in range(N):
+        k = kind[i]
+        if k == ADVANCED:
+            for a in range(n):
+                kv = 0.0
+                for b in range(n):
+                    kv += MK[i, n + a, b] * V[i, b]
+                w[a] = DH[i, a] + kv + TAU[i, a] - NLE[i, a]
+            for a in range(n):
+                acc = 0.0
+                for b in range(n):
+                    acc += L[i, a, b] * w[b]
+                DR[i, a] = -acc - coef[1, i] * V[i, a]
+        elif k == SIMPLE:
+            ki = nv[i]
+            for a in range(ki):
+                w[a] = TAU[i, a] + DH[i, a] - NLE[i, a]
+                for b in range(ki):
+                    A[a, b] = MK[i, a, b]
+            _solve(A, w, ki, x)
+            for a in range(ki):
+                DR[i, a] = -coef[0, i] * x[a]
+            for a in range(ki, n):
+                DR[i, a] = 0.0
+        else:
+            for a in range(n):
+                DR[i, a] = 0.0
+
+
+@_jit
+def control(
+    V, Q, DL, MK, kind, coef, L, pts, pi, pj, par, flags, tracked, lk_ptr, lk_idx, lk_val, C0, owner,
+    J6, G, lim, saturated, EXT, out, AV, FX, NLE, nlek, nv, DR,
+):  # pragma: no cover - compiled (covered through FleetLaw, against the per-agent oracle in tests/)
+    r"""d̂ and τ of every agent (control law (14)); returns the closest distance of a pair within R (inf if none).
+
+    Args:
+        V, Q, DL: q̇, q (nq = nv rows; zeros where r(q) = q does not exist) and δ, (N, n).
+        MK: [M; ∂(M q̇)/∂q] per agent from the controller's nominal model, (N, 2n, n).
+        kind: observer kind per agent, (N,) int64 (:data:`NONE`, :data:`SIMPLE`, :data:`ADVANCED`).
+        coef: (3, N): s_i (simple observer), ι_i (1 where r(q) = q), ρ_i (robust gain).
+        L: advanced observer gains, (N, n, n).
+        pts: avoidance points, (P, m). pi, pj: candidate pairs, (K,) int64.
+        par: (6,) see :data:`R2` .. :data:`EPS`. flags: (6,) int64, see :data:`ROBUST` .. :data:`EXTERNAL`.
+        tracked: index of each agent's tracked point, (N,) int64.
+        lk_ptr, lk_idx, lk_val: k 𝓛' (the Laplacian with the master's anchor) in CSR form.
+        C0: the formation's constant term, (N, m). owner: agent of each point, (P,) int64.
+        J6: world-aligned point Jacobians (linear rows first), (P, 6, n) (task space only).
+        G: g(q), (N, n) (added to τ with ``flags[GRAVITY]``). lim: torque limits, (N, n).
+        saturated: (N,) int64, incremented for every agent whose τ was clipped.
+        EXT: further generalised avoidance forces (N, n) added to Jᵀ(...) with ``flags[EXTERNAL]``
+            (body avoidance).
+        out: (4, N, n) written: d̂, τ, the generalised forces J^T(...) and p(q, q̇).
+        AV: (P, m) work: avoidance forces. FX: (N, m) work: formation forces.
+        NLE: C q̇ + g, (N, n): read, and written for the agents with ``nlek[i]`` (advanced observer),
+            from the Christoffel identity :math:`C(q,\dot q)\dot q = K\dot q - \tfrac12 K^T\dot q`
+            (K = ∂(M q̇)/∂q: :math:`\dot M\dot q = K\dot q` and
+            :math:`\partial(\dot q^T M\dot q)/\partial q = K^T\dot q`) plus G.
+        nv, DR: as :func:`observer_rate`, which runs at the end with ``flags[RATE]``.
+    """
+    N, n = V.shape
+    P, m = pts.shape
+    DH, TAU, FQ, PP = out[0], out[1], out[2], out[3]
+    mv = np.empty(n)
+    # --- d̂ = δ + p(q, q̇)
+    for i in range(N):
+        k = kind[i]
+        if k == ADVANCED:
+            for a in range(n):
+                acc = 0.0
+                for b in range(n):
+                    acc += MK[i, a, b] * V[i, b]
+                mv[a] = acc
+            if nlek[i]:  # C q̇ = K q̇ − ½ Kᵀ q̇ (Christoffel form, K = ∂(M q̇)/∂q), then + g
+                for a in range(n):
+                    kv = 0.0
+                    kt = 0.0
+                    for b in range(n):
+                        kv += MK[i, n + a, b] * V[i, b]
+                        kt += MK[i, n + b, a] * V[i, b]
+                    NLE[i, a] = kv - 0.5 * kt + G[i, a]
+            for a in range(n):
+                acc = 0.0
+                for b in range(n):
+                    acc += L[i, a, b] * mv[b]
+                PP[i, a] = acc + coef[1, i] * Q[i, a]
+        elif k == SIMPLE:
+            for a in range(n):
+                PP[i, a] = coef[0, i] * V[i, a]
+        else:
+            for a in range(n):
+                PP[i, a] = 0.0
+        for a in range(n):
+            DH[i, a] = PP[i, a] + DL[i, a]
+    # --- avoidance: the closest candidate pair, then the forces of the pairs within R
+    Rsq, rsq, rsqc, c4k = par[R2], par[r2], par[R2C], par[C4K]
+    d2min, nan = math.inf, False
+    for k in range(pi.shape[0]):
+        d2 = _sqdist(pts, pi[k], pj[k])
+        if d2 < d2min:
+            d2min = d2
+        elif d2 != d2:
+            nan = True
+    for p in range(P):
+        for c in range(m):
+            AV[p, c] = 0.0
+    dmin = math.inf
+    if not nan and d2min < Rsq:
+        dmin = math.sqrt(d2min)
+        for k in range(pi.shape[0]):
+            p, o = pi[k], pj[k]
+            d2 = _sqdist(pts, p, o)
+            if d2 < Rsq:
+                d2c = max(d2, rsqc)  # just outside r, so that the push stays repulsive
+                q3 = d2c - rsq
+                w = (d2c - Rsq) * c4k / (q3 * q3 * q3)
+                for c in range(m):
+                    f = w * (pts[p, c] - pts[o, c])
+                    AV[p, c] += f
+                    AV[o, c] -= f
+    # --- formation: F = k 𝓛' X − C0 on the tracked points
+    for i in range(N):
+        for c in range(m):
+            FX[i, c] = -C0[i, c]
+        for e in range(lk_ptr[i], lk_ptr[i + 1]):
+            j, w = lk_idx[e], lk_val[e]
+            tj = tracked[j]
+            for c in range(m):
+                FX[i, c] += w * pts[tj, c]
+    # --- generalised forces J_iᵀ[formation gradient + avoidance gradients] (+ body avoidance)
+    if flags[TASK]:
+        for i in range(N):
+            for a in range(n):
+                FQ[i, a] = 0.0
+        for p in range(P):
+            i = owner[p]
+            is_tracked = tracked[i] == p
+            for a in range(n):
+                acc = 0.0
+                for c in range(3):
+                    f = AV[p, c] + FX[i, c] if is_tracked else AV[p, c]
+                    acc += J6[p, c, a] * f
+                FQ[i, a] += acc
+    else:
+        for i in range(N):
+            for a in range(n):
+                FQ[i, a] = FX[i, a] + AV[i, a]
+    if flags[EXTERNAL]:
+        for i in range(N):
+            for a in range(n):
+                FQ[i, a] += EXT[i, a]
+    # --- control law (14) and saturation
+    neg_b, eps = par[NEG_B], par[EPS]
+    robust, gravity, limits = flags[ROBUST], flags[GRAVITY], flags[LIMITS]
+    for i in range(N):
+        gain = neg_b
+        if robust:
+            n2 = 0.0
+            for a in range(n):
+                n2 += V[i, a] * V[i, a]
+            if n2 > 0.0:  # the robust term ρ q̇/max(||q̇||, ε) is 0 where q̇ = 0
+                gain = neg_b - coef[2, i] / max(math.sqrt(n2), eps)
+        clipped = False
+        for a in range(n):
+            tau = V[i, a] * gain - (FQ[i, a] + DH[i, a])
+            if gravity:
+                tau += G[i, a]
+            if limits and abs(tau) > lim[i, a]:
+                tau = min(max(tau, -lim[i, a]), lim[i, a])
+                clipped = True
+            TAU[i, a] = tau
+        if clipped:
+            saturated[i] += 1
+    if flags[RATE]:
+        observer_rate(V, MK, NLE, DH, TAU, kind, nv, coef, L, DR)
+    return dmin
+
+
+@_jit
+def _p(V, Q, MK, kind, coef, L, i, out):  # pragma: no cover - compiled
+    """p_i(q_i, q̇_i) into out (n,): L M q̇ + ι q (advanced), s q̇ (simple), 0 (none)."""
+    n = V.shape[1]
+    k = kind[i]
+    if k == ADVANCED:
+        for a in range(n):
+            acc = 0.0
+            for b in range(n):
+                mv = 0.0
+                for c in range(n):
+                    mv += MK[i, b, c] * V[i, c]
+                acc += L[i, a, b] * mv
+            out[a] = acc + coef[1, i] * Q[i, a]
+    elif k == SIMPLE:
+        for a in range(n):
+            out[a] = coef[0, i] * V[i, a]
+    else:
+        for a in range(n):
+            out[a] = 0.0
+
+
+@_jit
+def observer_prepare(V, MK, NLE, DH, PP, TAU, kind, nv, coef, L, h, AM, RHS, BM, POLD):  # pragma: no cover
+    r"""First half of a control tick of h [s]: the held terms of the observers' update, before the new measurement.
+
+    Over the tick the estimate obeys :math:`\frac{d}{dt}\hat d = -A\hat d + u' + \dot p` with the
+    measurement, τ and the model terms held at the tick's start (zero-order hold) except p, whose
+    change Δp over the tick is measured at its end. Backward Euler:
+
+    .. math::
+
+        (I + hL)\,\hat d^+ = \hat d + \Delta p - h\bigl(L(K\dot q + \tau - h_{\mathrm{nle}}) + \iota\dot q\bigr)
+        \ \text{(advanced)}, \qquad
+        (M + hsI)\,\hat d^+ = M(\hat d + \Delta p) + hs\,(h_{\mathrm{nle}} - \tau) \ \text{(simple)},
+
+    stable for every h and gain, first order in h; then δ⁺ = d̂⁺ − p⁺. Writes AM (N, n, n) the matrix on the
+    left, RHS (N, n) the right-hand side without Δp, BM (N, n, n) the matrix multiplying Δp (I or M), and
+    POLD (N, n) = p at the start (from PP).
+    """
+    N, n = V.shape
+    w = np.empty(n)
+    for i in range(N):
+        k = kind[i]
+        ki = nv[i]
+        for a in range(n):
+            POLD[i, a] = PP[i, a]
+            RHS[i, a] = 0.0
+            for b in range(n):
+                AM[i, a, b] = 1.0 if a == b else 0.0
+                BM[i, a, b] = 1.0 if a == b else 0.0
+        if k == ADVANCED:
+            for a in range(ki):
+                kv = 0.0
+                for b in range(ki):
+                    kv += MK[i, n + a, b] * V[i, b]
+                w[a] = kv + TAU[i, a] - NLE[i, a]  # K q̇ + τ − h
+            for a in range(ki):
+                acc = 0.0
+                for b in range(ki):
+                    acc += L[i, a, b] * w[b]
+                    AM[i, a, b] += h * L[i, a, b]
+                RHS[i, a] = DH[i, a] - h * (acc + coef[1, i] * V[i, a])
+        elif k == SIMPLE:
+            s = coef[0, i]
+            for a in range(ki):
+                acc = 0.0
+                for b in range(ki):
+                    acc += MK[i, a, b] * DH[i, b]
+                    AM[i, a, b] = MK[i, a, b]
+                    BM[i, a, b] = MK[i, a, b]
+                AM[i, a, a] += h * s
+                RHS[i, a] = acc + h * s * (NLE[i, a] - TAU[i, a])
+
+
+@_jit
+def observer_finish(V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, PP):  # pragma: no cover - compiled
+    """Second half of a control tick: with the new measurement loaded (V, Q, and MK from it), p⁺, Δp = p⁺ − p,
+    the solve of :func:`observer_prepare`'s system for d̂⁺, and δ⁺ = d̂⁺ − p⁺ into DL, d̂⁺ into DH and p⁺ into PP
+    (observers of kind NONE keep δ)."""
+    N, n = V.shape
+    p = np.empty(n)
+    w = np.empty(n)
+    x = np.empty(n)
+    A = np.empty((n, n))
+    for i in range(N):
+        if kind[i] == NONE:
+            continue
+        ki = nv[i]
+        _p(V, Q, MK, kind, coef, L, i, p)
+        for a in range(ki):
+            acc = RHS[i, a]
+            for b in range(ki):
+                acc += BM[i, a, b] * (p[b] - POLD[i, b])
+                A[a, b] = AM[i, a, b]
+            w[a] = acc
+        _solve(A, w, ki, x)
+        for a in range(ki):
+            DL[i, a] = x[a] - p[a]
+            DH[i, a] = x[a]
+            PP[i, a] = p[a]
+
+
+# ------------------------------------------------------------- integrator updates
+# The Euclidean updates of fleet.loop.integrators (every agent with nq = nv), with the
+# same floating-point operations as their numpy forms, in one call each.
+
+
+@_jit
+def axpy(y, k, h):  # pragma: no cover - compiled
+    """``y + h k`` as a new array (FleetSystem.advance of a Euclidean state: ``k * h + y``)."""
+    out = np.empty_like(y)
+    for i in range(y.shape[0]):
+        out[i] = k[i] * h + y[i]
+    return out
+
+
+@_jit
+def rk4_finish(y, k1, k2, k3, k4, h):  # pragma: no cover - compiled
+    """``y + h (k1 + 2 (k2 + k3) + k4) / 6`` as a new array."""
+    out = np.empty_like(y)
+    for i in range(y.shape[0]):
+        out[i] = (((k2[i] + k3[i]) * 2.0 + k1[i]) + k4[i]) / 6.0 * h + y[i]
+    return out
+
+
+@_jit
+def sie_update(y, k1, h, nv):  # pragma: no cover - compiled
+    """Semi-implicit Euler on y = [q, q̇, δ]: ``y + h k1``, then q += h² q̈ (q moves with the new q̇)."""
+    out = np.empty_like(y)
+    for i in range(y.shape[0]):
+        out[i] = k1[i] * h + y[i]
+    hh = h * h
+    for i in range(nv):
+        out[i] += hh * k1[nv + i]
+    return out
+
+
+def warm_up_updates(y: np.ndarray, nv: int) -> None:
+    """Compile (or load) :func:`axpy`, :func:`rk4_finish` and :func:`sie_update` for states like y (float64, 1-D)."""
+    axpy(y, y, 0.0)
+    rk4_finish(y, y, y, y, y, 0.0)
+    sie_update(y, y, 0.0, nv)

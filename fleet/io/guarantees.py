@@ -1,0 +1,357 @@
+r"""What the theory guarantees for one run: the bounds of :mod:`fleet.mathematics.theory` and the named
+conditions they rest on (``summary.json["theory"]``; docs/guarantees.md explains every entry).
+
+Each condition is ``{name, holds, reason, needed_for}`` with ``needed_for`` a subset of
+``("collision_avoidance", "ultimate_bound")``:
+
+- ``no_saturation``, ``continuous_control``, ``gravity_compensated``: the closed loop is (15);
+- ``observer_error_covered``: ‖e_i(t)‖ ≤ ρ_i for all t a priori, or (advanced observer) the
+  transient's injected energy is bounded and counted in V̄;
+- ``no_boundary_layer``: ε = 0, or no recorded sample had 0 < ‖q̇_i‖ < ε;
+- ``mass_matrix_positive_definite``: at every sampled configuration;
+- ``all_pairs_avoid``: (18) sums over all pairs;
+- ``run_completed``; ``above_r_bar`` (measured: the run never went below r̄);
+- ``joint_space`` and ``mass_bounds_exact``: for the ultimate bound only.
+
+The system is read only through its public attributes: ``agents`` (``name``, ``robot``,
+``observer``, ``robust_gain``, ``disturbance``, ``d_hat0``, ``offset``), ``N``, ``R``, ``r``,
+``kappa``, ``joint_space``, ``target``, ``graph.connection_gram``, ``gains``,
+``formation.avoid``, ``saturated``, ``lyapunov`` and ``initial_state``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import FleetError
+from ..mathematics import theory
+
+AVOID, ULTIMATE = "collision_avoidance", "ultimate_bound"
+BOTH = (AVOID, ULTIMATE)
+MASS_MARGIN = 1.05  # sampled σ_max, k_C are multiplied by this, σ_min divided (an estimate, not a proof)
+RANDOM_CONFIGURATIONS = 32
+RECORDED_CONFIGURATIONS = 25
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One named condition of a guarantee; ``reason`` is one line."""
+
+    name: str
+    holds: bool
+    reason: str
+    needed_for: tuple[str, ...] = BOTH
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "holds": bool(self.holds), "reason": self.reason,
+                "needed_for": list(self.needed_for)}
+
+
+@dataclass(frozen=True)
+class ObserverCover:
+    """Per agent: is ‖e_i‖ ≤ ρ_i covered, the bound ē_i on ‖e_i‖ (ultimately), the energy W_i."""
+
+    covered: bool
+    e_bound: float | None
+    energy: float
+    reason: str
+
+
+def observer_cover(agent, info: dict, b: float) -> ObserverCover:
+    """Whether the robust term ρ_i dominates agent i's observer error, a priori (SPEC section 2)."""
+    d, obs, rho = agent.disturbance, agent.observer, float(agent.robust_gain)
+    e0 = float(np.linalg.norm(np.asarray(d(0.0)) - np.asarray(agent.d_hat0)))
+    name = agent.name
+    if obs.kind == "simple":
+        if d.sup_rate() > 0:
+            return ObserverCover(False, None, 0.0, f"{name}: the simple observer assumes piecewise-constant d, "
+                                 f"but sup||d'|| = {d.sup_rate():.4g}")
+        try:
+            eta = obs.eta(e0, d.max_jump(), d.min_jump_interval(), info["sigma_max"])
+        except FleetError as exc:
+            return ObserverCover(False, None, 0.0, f"{name}: {exc}")
+        ok = rho >= eta * (1 - 1e-12)
+        rel = "<=" if ok else ">"
+        return ObserverCover(ok, eta, 0.0, f"{name}: ||e|| <= eta = {eta:.4g} {rel} rho = {rho:.4g}")
+    if obs.kind == "advanced":
+        L = np.asarray(obs.L)
+        if not np.allclose(L, L.T, atol=1e-12):
+            return ObserverCover(False, None, 0.0, f"{name}: L is not symmetric; the transient bound needs "
+                                 "a symmetric positive-definite L")
+        if not d.is_continuous:
+            return ObserverCover(False, None, 0.0, f"{name}: d jumps, so ||d'|| <= omega fails at the jumps")
+        omega = float(info["omega"])
+        if omega < d.sup_rate() * (1 - 1e-12):
+            return ObserverCover(False, None, 0.0, f"{name}: omega = {omega:.4g} < sup||d'|| = {d.sup_rate():.4g}")
+        lam = float(np.linalg.eigvalsh(L)[0])
+        cw = omega / lam
+        if rho < cw * (1 - 1e-12):
+            return ObserverCover(False, cw, 0.0, f"{name}: rho = {rho:.4g} < c*omega = {cw:.4g}")
+        if e0 <= rho:
+            return ObserverCover(True, cw, 0.0, f"{name}: ||e(0)|| = {e0:.4g} <= rho = {rho:.4g}, so ||e|| <= rho")
+        w = theory.transient_energy(np.array([e0]), np.array([rho]), np.array([lam]), b)
+        return ObserverCover(True, cw, w, f"{name}: transient ||e(0)|| = {e0:.4g} > rho = {rho:.4g} adds at most "
+                             f"W = {w:.4g} to V_col (V_col may rise)")
+    sup = d.sup_norm()  # no observer: e = d
+    ok = rho >= sup
+    return ObserverCover(ok, sup, 0.0, f"{name}: no observer, ||e|| = ||d|| <= {sup:.4g} "
+                         f"{'<=' if ok else '>'} rho = {rho:.4g}")
+
+
+@dataclass(frozen=True)
+class MassSample:
+    """Extreme eigenvalues of M(q), ‖C‖/‖q̇‖ and ‖g(q)‖ over the sampled configurations."""
+
+    sigma_min: float
+    sigma_max: float
+    k_C: float
+    gravity_max: float
+    constant: bool
+    count: int
+
+
+def _configurations(robot, recorded: np.ndarray | None, q0, rng) -> list[np.ndarray]:
+    qs = [np.asarray(q0, float)]
+    if recorded is not None and len(recorded):
+        idx = np.unique(np.linspace(0, len(recorded) - 1, RECORDED_CONFIGURATIONS).astype(int))
+        qs += [q for q in recorded[idx] if np.all(np.isfinite(q))]
+    return qs + [robot.random_configuration(rng) for _ in range(RANDOM_CONFIGURATIONS)]
+
+
+def sample_mass(agents, recorded_q: list[np.ndarray] | None) -> MassSample:
+    r"""Sample M(q), C(q, ·) and g(q) of every agent at its recorded configurations (up to 25,
+    evenly spaced), q0 and 32 random ones (seeded).
+
+    k_C(q) = √(Σ_j ‖C(q, e_j)‖_F²) ≥ ‖C(q, q̇)‖/‖q̇‖ (C is linear in q̇; Cauchy-Schwarz,
+    and the Frobenius norm bounds the spectral one).
+    """
+    rng = np.random.default_rng(0)
+    lo, hi, kc, grav, count, constant = math.inf, 0.0, 0.0, 0.0, 0, True
+    for i, a in enumerate(agents):
+        rb = a.robot
+        qs = _configurations(rb, None if recorded_q is None else recorded_q[i], a.q0, rng)
+        Ms = np.array([rb.mass_matrix(q) for q in qs])  # (K, nv, nv)
+        eig = np.linalg.eigvalsh(0.5 * (Ms + np.swapaxes(Ms, 1, 2)))
+        lo, hi = min(lo, float(eig[:, 0].min())), max(hi, float(eig[:, -1].max()))
+        eye = np.eye(rb.nv)
+        for q in qs:
+            c2 = sum(float(np.sum(rb.coriolis_matrix(q, e) ** 2)) for e in eye)
+            kc = max(kc, math.sqrt(c2))
+            grav = max(grav, float(np.linalg.norm(rb.gravity(q))))
+        constant = constant and float(np.max(np.abs(Ms - Ms[0]))) <= 1e-12 * float(np.max(np.abs(Ms[0])))
+        count += len(qs)
+    return MassSample(lo, hi, kc, grav, constant and kc == 0.0, count)
+
+
+def mass_bounds(ms: MassSample) -> theory.MassBounds | None:
+    """Bounds for :func:`theory.ultimate_bound` (None if some sampled M is not positive definite)."""
+    if not ms.sigma_min > 0:
+        return None
+    if ms.constant:
+        return theory.MassBounds(ms.sigma_min, ms.sigma_max, 0.0, True,
+                                 f"exact: M(q) constant and C = 0 at all {ms.count} sampled configurations")
+    return theory.MassBounds(
+        ms.sigma_min / MASS_MARGIN, ms.sigma_max * MASS_MARGIN, ms.k_C * MASS_MARGIN, False,
+        f"sampled: {ms.count} configurations (recorded, q0, {RANDOM_CONFIGURATIONS} random per agent), "
+        f"{MASS_MARGIN:g}x margin: an estimate, not a proof",
+    )
+
+
+def _boundary_layer(system, v_arrays) -> Condition:
+    eps = system.gains.boundary_layer
+    if eps == 0:
+        return Condition("no_boundary_layer", True, "boundary_layer = 0: the paper's unit vector")
+    inside = []
+    for a, v in zip(system.agents, v_arrays or [], strict=False):
+        n = np.linalg.norm(v, axis=1)
+        k = int(np.sum((n > 0) & (n < eps)))
+        if k:
+            inside.append(f"{a.name} ({k})")
+    if not inside:
+        return Condition("no_boundary_layer", True, f"no recorded sample had 0 < ||q'|| < epsilon = {eps:g}")
+    return Condition("no_boundary_layer", False, f"inside the layer ||q'|| < epsilon = {eps:g} at recorded samples of "
+                     f"{', '.join(inside[:3])}{', ...' if len(inside) > 3 else ''}: there (19) fails")
+
+
+def _loop_conditions(sc, system, ms: MassSample, status: str) -> list[Condition]:
+    sat = int(np.sum(system.saturated)) if system.gains.torque_limits else 0
+    rate = sc.cfg.simulation.control_rate
+    grav = system.gains.gravity_compensation or ms.gravity_max == 0.0
+    out = [
+        Condition("no_saturation", sat == 0, "torque limits off" if not system.gains.torque_limits else
+                  (f"{sat} saturated evaluations: tau is not (14)" if sat else "torque limits on, never reached")),
+        Condition("continuous_control", rate == 0, "continuous-time control law" if rate == 0 else
+                  f"sampled control at {rate:g} Hz (zero-order hold): the proofs are for continuous time"),
+        Condition("gravity_compensated", grav, "g(q) compensated" if system.gains.gravity_compensation else
+                  ("g(q) = 0 at every sampled configuration" if grav else
+                   f"gravity not compensated (||g|| up to {ms.gravity_max:.4g}): not in V_col")),
+        Condition("mass_matrix_positive_definite", ms.sigma_min > 0,
+                  f"smallest eigenvalue of M(q) over {ms.count} sampled configurations: {ms.sigma_min:.4g}"),
+        Condition("all_pairs_avoid", system.formation.avoid == "all", "every pair within R repels"
+                  if system.formation.avoid == "all" else "avoid = 'neighbors': only neighbour pairs are covered"),
+        Condition("run_completed", status == "completed", f"run {status}"),
+    ]
+    return out
+
+
+def _cover_reason(agents, covers: list[ObserverCover], W: float) -> str:
+    """One line: the first failing agent (and how many fail), else the transients, else all covered."""
+    bad = [c.reason for c in covers if not c.covered]
+    if bad:
+        return bad[0] + (f" (and {len(bad) - 1} more agents)" if len(bad) > 1 else "")
+    tr = [a.name for a, c in zip(agents, covers, strict=True) if c.energy > 0]
+    if tr:
+        first = next(c.reason for c in covers if c.energy > 0)
+        more = f"; also {', '.join(tr[1:4])}{', ...' if len(tr) > 4 else ''}" if len(tr) > 1 else ""
+        return f"{first}{more}; total W = {W:.4g} counted in the V_col bound"
+    return "||e_i(t)|| <= rho_i for all t, every agent"
+
+
+def _joint_state(system, arrays, agent_arrays) -> np.ndarray | None:
+    """‖ξ(t)‖ of :func:`theory.state_norm`, shape (T,); None in task space."""
+    if not system.joint_space or not agent_arrays.get("v"):
+        return None
+    off = np.array([a.offset for a in system.agents], float)
+    return theory.state_norm(arrays["x"], agent_arrays["v"], system.target, off)
+
+
+def _paper_eta(infos: list[dict]) -> float | None:
+    """η of (30): max η_i (simple), max c_i · max ω_i (advanced, (37)); None for mixed/none."""
+    kinds = {i["type"] for i in infos}
+    if kinds == {"simple"}:
+        return max(i["eta"] for i in infos)
+    if kinds == {"advanced"}:
+        return max(i["c"] for i in infos) * max(i["omega"] for i in infos)
+    return None
+
+
+def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dict, *,
+                  min_distance: float, status: str) -> dict:
+    """The ``theory`` block of the summary (keys in docs/guarantees.md)."""
+    N, R, r, kap = system.N, system.R, system.r, system.kappa
+    b, k = system.gains.b, system.gains.k
+    lam_min, lam_max = theory.gram_spectrum(system.graph.connection_gram())
+    covers = [observer_cover(a, inf, b) for a, inf in zip(system.agents, infos, strict=True)]
+    T = len(arrays["t"])
+    v0 = float(arrays["V_col"][0]) if T else float(system.lyapunov(system.initial_state()))
+    W = sum(c.energy for c in covers)
+    v_bar = v0 + W
+    d_v = theory.distance_floor(v_bar, R, r, kap)
+    user = sc.cfg.formation.r_bar
+    r_bar = float(user) if user is not None else d_v
+    source = ("user: formation.r_bar" if user is not None else
+              "lyapunov: the distance at which one pair's V_ij alone reaches V_col(0) + W")
+    g = theory.gradient_bound_at(R, r, r_bar, kap)
+    c3 = theory.c3_choice(b, k, lam_min)
+    eta = _paper_eta(infos)
+    ms = sample_mass(system.agents, agent_arrays.get("q") if T else None)
+    mb = mass_bounds(ms)
+    conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
+                        min_distance=min_distance, r_bar=r_bar)
+    out = {
+        "lambda_min_StS": lam_min, "lambda_max_StS": lam_max, "S_norm": math.sqrt(lam_max), "c3": c3,
+        "V_col_initial": v0, "transient_energy": W, "V_col_bound": v_bar,
+        "r_bar_lyapunov": d_v, "r_bar": r_bar, "r_bar_source": source,
+        "g": g, "avoidance_term_bound": N**1.5 * g,
+        "observer_error_bounds": [c.e_bound for c in covers],
+        "observer_total_bound": None if eta is None else math.sqrt(N) * eta,
+        "nu": None if eta is None else theory.nu_paper(N, g, eta, c3),
+    }
+    out.update(_ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar))
+    xi = _joint_state(system, arrays, agent_arrays) if T else None
+    out["measured"] = {
+        "min_distance": min_distance,
+        "V_col_max": float(np.nanmax(arrays["V_col"])) if T else math.nan,
+        "xi_norm_initial": None if xi is None else float(xi[0]),
+        "xi_norm_final": None if xi is None else float(xi[-1]),
+    }
+    out["conditions"] = [c.as_dict() for c in conds]
+    return out
+
+
+def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance, r_bar) -> list[Condition]:
+    """Every named condition, in the order of the module docstring."""
+    conds = _loop_conditions(sc, system, ms, status)
+    covered = all(c.covered for c in covers)
+    conds.insert(1, Condition("observer_error_covered", covered, _cover_reason(system.agents, covers, W)))
+    conds.insert(2, _boundary_layer(system, v_arrays))
+    above = min_distance >= r_bar
+    which = "user" if sc.cfg.formation.r_bar is not None else "d_V"
+    conds.append(Condition("above_r_bar", above, f"min distance {min_distance:.4g} {'>=' if above else '<'} "
+                           f"r_bar = {r_bar:.4g} ({which}): g holds only if so", (ULTIMATE,)))
+    conds.append(Condition("joint_space", system.joint_space, "x_i = q_i" if system.joint_space else
+                           "task space: J^T grad = 0 can hold away from the formation", (ULTIMATE,)))
+    conds.append(Condition("mass_bounds_exact", bool(mb and mb.exact), mb.source if mb else
+                           "some sampled M(q) is not positive definite", (ULTIMATE,)))
+    return conds
+
+
+def _ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar) -> dict:
+    N, b, k = system.N, system.gains.b, system.gains.k
+    e_bounds = [c.e_bound for c in covers]
+    out: dict = {"mass_bounds": None if mb is None else {
+        "sigma_min": mb.sigma_min, "sigma_max": mb.sigma_max, "k_C": mb.k_C, "exact": mb.exact, "source": mb.source}}
+    z_max = theory.formation_radius(v_bar, k, lam_min)
+    out["formation_radius"] = z_max
+    if mb is None or any(e is None for e in e_bounds) or not system.joint_space:
+        why = ("task space: the ultimate bounds of Theorems 1-2 do not carry over" if not system.joint_space else
+               "no bound on some observer error" if mb is not None else "some sampled M(q) is not positive definite")
+        out.update(state_bound=None, eps=None, c1=None, c2=None, nu_decrease=None, ultimate_bound=None,
+                   ultimate_bound_guaranteed=False, ultimate_bound_reason=why)
+        return out
+    rho = max(float(a.robust_gain) for a in system.agents)
+    f1, f2 = theory.forcing(N, g, rho, max(e_bounds))
+    ub = theory.ultimate_bound(b, k, lam_min, lam_max, mb, c3, f1, f2, z_max)
+    failed = [c.name for c in conds if not c.holds and ULTIMATE in c.needed_for]
+    out.update(
+        state_bound=theory.state_bound(v_bar, k, lam_min, mb.sigma_min), eps=ub.eps, c1=ub.c1, c2=ub.c2,
+        nu_decrease=ub.radius, ultimate_bound=ub.bound, ultimate_bound_guaranteed=not failed,
+        ultimate_bound_reason=("every condition holds" if not failed else "fails: " + ", ".join(failed)),
+    )
+    return out
+
+
+def avoidance_holds(theory_block: dict) -> bool:
+    """``guarantees_hold``: every condition the collision-avoidance guarantee needs holds."""
+    return all(c["holds"] for c in theory_block["conditions"] if AVOID in c["needed_for"])
+
+
+def table_lines(summary: dict) -> list[str]:
+    """Lines of the ``fleet run`` result table about the guarantees (from a summary dict)."""
+    th = summary.get("theory") or {}
+    conds = th.get("conditions") or []
+    if not conds:
+        return []
+
+    def failing(what: str) -> list[str]:
+        return [c["name"] for c in conds if what in c["needed_for"] and not c["holds"]]
+
+    bad_avoid = failing(AVOID)
+    lines = ["guarantees    collision avoidance: " + ("holds (every condition below)" if not bad_avoid else
+                                                       "NOT guaranteed (fails: " + ", ".join(bad_avoid) + ")")]
+    ub = th.get("ultimate_bound")
+    if ub is None:
+        lines.append(f"              ultimate bound: none ({th.get('ultimate_bound_reason')})")
+    else:
+        ok = th.get("ultimate_bound_guaranteed")
+        state = "guaranteed" if ok else "NOT guaranteed, " + th["ultimate_bound_reason"]
+        lines.append(f"              ultimate bound ||xi|| <= {ub:.4g} ({state}); for all t: {th['state_bound']:.4g}")
+    src = str(th.get("r_bar_source", "")).split(":")[0]
+    nu = th.get("nu")
+    lines.append(f"              r_bar {th['r_bar']:.4g} ({src}), g {th['g']:.4g}"
+                 + ("" if nu is None else f", nu of (30) {nu:.4g}"))
+    for c in conds:
+        if not c["holds"]:
+            only = "" if AVOID in c["needed_for"] else " (ultimate bound)"
+            lines.append(f"  NO          {c['name']}{only}: {c['reason']}")
+    if (th.get("transient_energy") or 0) > 0:
+        cover = next((c for c in conds if c["name"] == "observer_error_covered" and c["holds"]), None)
+        if cover:
+            lines.append(f"  note        {cover['name']}: {cover['reason']}")
+    ok = [c["name"] for c in conds if c["holds"]]
+    for k in range(0, len(ok), 4):
+        lines.append("  ok          " + ", ".join(ok[k : k + 4]))
+    return lines

@@ -1,0 +1,138 @@
+"""A run's recorded arrays and summary, and how they are saved and read back.
+
+Layout of a run directory::
+
+    DIR/summary.json        the summary dict (see SPEC section 4)
+    DIR/trajectory.npz      the arrays below
+    DIR/figures/*.png       plots (fleet.plots)
+    DIR/replay.html         optional Meshcat replay (fleet.viewer)
+
+Arrays in ``trajectory.npz`` (T samples, N agents, P avoidance points, m = 2 or 3):
+
+- ``t`` (T,) [s]
+- ``q``, ``v``, ``d``, ``d_lumped``, ``d_hat``, ``tau``: (T, N, n) when every agent has
+  the same size n; otherwise one array per agent named ``q__<k>`` (T, n_k) and so on.
+  ``d`` is the external disturbance; ``d_lumped`` what the observers estimate: d plus the
+  model error (:mod:`fleet.plant.plant`), equal to ``d`` when the plant is the nominal model.
+- ``x`` (T, N, m): tracked points (joint space: x = q).
+- ``points`` (T, P, m) and ``point_owner`` (P,): every avoidance point and its agent.
+- ``e_norm`` (T, N): observer error norms ||d_lumped_i - d_hat_i||.
+- ``V_col`` (T,): the collision Lyapunov function (18).
+- ``formation_error`` (T,), ``min_distance`` (T,): per-sample diagnostics.
+- ``target`` (m,), ``offsets`` (N, m), ``edges`` (E, 2).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RunDirectoryError
+from .atomic import atomic_write, atomic_write_text
+
+PER_AGENT = ("q", "v", "d", "d_lumped", "d_hat", "tau")
+
+
+@dataclass
+class RunData:
+    """Everything recorded by one run. ``arrays[name]`` for stacked arrays,
+    ``agent_arrays[name][k]`` for per-agent ones (always available)."""
+
+    summary: dict
+    arrays: dict[str, np.ndarray]
+    agent_arrays: dict[str, list[np.ndarray]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for key in PER_AGENT:
+            if key in self.agent_arrays or key not in self.arrays:
+                continue
+            a = self.arrays[key]
+            self.agent_arrays[key] = [a[:, k] for k in range(a.shape[1])]
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.arrays["t"]
+
+    @property
+    def names(self) -> list[str]:
+        return [a["name"] for a in self.summary["agents"]]
+
+    # ------------------------------------------------------------------ saving
+    def save(self, out_dir: str | Path) -> None:
+        """Write ``summary.json`` and ``trajectory.npz`` into ``out_dir`` (created).
+
+        Raises:
+            OutputWriteError: a file could not be written (disk full, ...); no
+                partial file is left under its name.
+        """
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        payload = {k: v for k, v in self.arrays.items() if k not in PER_AGENT}
+        for key in PER_AGENT:
+            parts = self.agent_arrays.get(key)
+            if not parts:
+                continue
+            if len({p.shape[1:] for p in parts}) == 1:
+                payload[key] = np.stack(parts, axis=1)
+            else:
+                for k, p in enumerate(parts):
+                    payload[f"{key}__{k}"] = p
+        # Atomic writes (fleet.io.atomic): a full disk leaves no truncated file under either name,
+        # and summary.json, which marks a directory as a run, is written last.
+        atomic_write(out / "trajectory.npz", lambda f: np.savez_compressed(f, **payload))  # type: ignore[arg-type]
+        atomic_write_text(out / "summary.json", json.dumps(_jsonable(self.summary), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, run_dir: str | Path) -> RunData:
+        """Read a run directory written by :meth:`save`.
+
+        Raises:
+            RunDirectoryError: the directory does not exist or holds no run.
+        """
+        d = Path(run_dir)
+        if not d.is_dir():
+            raise RunDirectoryError(f"run directory '{d}' does not exist")
+        sfile, tfile = d / "summary.json", d / "trajectory.npz"
+        if not sfile.is_file() or not tfile.is_file():
+            raise RunDirectoryError(
+                f"'{d}' holds no run (needs summary.json and trajectory.npz, "
+                "as written by 'fleet run SCENARIO --out DIR')"
+            )
+        try:
+            summary = json.loads(sfile.read_text())
+            with np.load(tfile, allow_pickle=False) as z:
+                raw = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            raise RunDirectoryError(f"'{d}' holds a damaged run: {exc}") from exc
+        arrays: dict[str, np.ndarray] = {}
+        agent: dict[str, dict[int, np.ndarray]] = {}
+        for k, v in raw.items():
+            if "__" in k and k.split("__")[0] in PER_AGENT:
+                base, idx = k.split("__")
+                agent.setdefault(base, {})[int(idx)] = v
+            else:
+                arrays[k] = v
+        agent_arrays = {b: [parts[i] for i in sorted(parts)] for b, parts in agent.items()}
+        return cls(summary, arrays, agent_arrays)
+
+
+def _jsonable(obj):
+    """Convert numpy scalars/arrays and non-finite floats into JSON-safe values."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    return obj

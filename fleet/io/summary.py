@@ -1,0 +1,117 @@
+"""The run summary (``summary.json``).
+
+The ``theory`` block (the paper's bounds, corrected, and the named conditions they
+rest on) comes from :func:`fleet.io.guarantees.theory_report`; docs/guarantees.md
+explains every key. ``guarantees_hold`` is True when every condition the
+collision-avoidance guarantee needs holds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..loop.system import FleetSystem
+from .guarantees import avoidance_holds, theory_report
+
+
+def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
+    """The summary dict of a run (keys of SPEC section 4 and more)."""
+    t = arrays["t"]
+    e = arrays["e_norm"]
+    T = len(t)
+    half = t >= (t[-1] / 2 if T else 0.0)
+    sampled_min = float(np.min(arrays["min_distance"])) if T and system.N > 1 else math.inf
+    min_dist = min(sampled_min, run["min_close"])
+    infos = extra["observers"]
+    agents = []
+    for i, a in enumerate(system.agents):
+        agents.append(
+            {
+                "name": a.name,
+                "robot": a.robot.name,
+                "urdf": str(a.robot.source.urdf),
+                "nq": a.nq,
+                "nv": a.nv,
+                "frame": a.frame if not system.joint_space else None,
+                "points": list(a.extra_frames),
+                "base": {"position": a.robot.base.position.tolist(), "rotation": a.robot.base.rotation.tolist()},
+                "locked_joints": list(a.robot.locked_joints),
+                "effort_limit": a.robot.effort_limit.tolist(),
+                "joint_names": list(a.robot.joint_names),
+                "observer": infos[i],
+            }
+        )
+    wall = run["wall_time"]
+    sim_time = run["sim_time"]
+    x = arrays["x"]
+    spread = float(np.max(np.linalg.norm(x[-1] - x[-1][0], axis=1))) if T else math.nan
+    theory = theory_report(sc, system, infos, arrays, agent_arrays, min_distance=min_dist, status=run["status"])
+    summary = {
+        "scenario": sc.name,
+        "source": sc.source,
+        "status": run["status"],
+        "error": run["error"],
+        # a diverged run cannot be certified collision-free, whatever its last finite samples say
+        "collision_free": bool(min_dist > system.r) and run["status"] != "diverged",
+        "min_distance": min_dist,
+        "avoidance_radius": system.r,
+        "sensing_radius": system.R,
+        "observer_error_final": e[-1].tolist() if T else [],
+        "observer_error_late_max": np.max(e[half], axis=0).tolist() if T else [],
+        "observer_error_bound": [a.error_bound for a in system.agents],
+        "observer_error_within_bound": [
+            (None if a.error_bound is None else bool(np.max(e[half, i]) <= a.error_bound))
+            for i, a in enumerate(system.agents)
+        ]
+        if T
+        else [],
+        "formation_error_initial": float(arrays["formation_error"][0]) if T else math.nan,
+        "formation_error_final": float(arrays["formation_error"][-1]) if T else math.nan,
+        "final_spread": spread,
+        "V_col_initial": float(arrays["V_col"][0]) if T else math.nan,
+        "V_col_final": float(arrays["V_col"][-1]) if T else math.nan,
+        "integrator": run["integrator"],
+        "dt": run["dt"],
+        "steps": run["steps"],
+        "evaluations": run["evaluations"],
+        "sim_time_s": sim_time,
+        "wall_time_s": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else math.inf,
+        "samples": T,
+        "control_rate": sc.cfg.simulation.control_rate,
+        "formation_space": sc.cfg.formation.space,
+        "avoid": sc.cfg.formation.avoid,
+        "edges": [list(e_) for e_ in system.edges],
+        "target": system.target.tolist(),
+        "length_unit": sc.cfg.length_unit,
+        "gains": {"b": system.gains.b, "k": system.gains.k, "boundary_layer": system.gains.boundary_layer},
+        "torque_limits": system.gains.torque_limits,
+        "saturated_evaluations": system.saturated.tolist(),
+        "guarantees_hold": avoidance_holds(theory),
+        "joint_limit_violations": _joint_limit_violations(system, agent_arrays),
+        "theory": theory,
+        "agents": agents,
+    }
+    if system.gains.torque_limits and int(system.saturated.sum()) > 0:
+        summary["warning"] = (
+            "torques saturated at the URDF effort limits: the collision-avoidance and "
+            "boundedness guarantees of the paper do not hold for this run"
+        )
+    return summary
+
+
+def _joint_limit_violations(system: FleetSystem, agent_arrays: dict) -> list[int]:
+    """Per agent: number of recorded samples with a joint outside its URDF position limits."""
+    out = []
+    for i, a in enumerate(system.agents):
+        q = agent_arrays["q"][i]
+        if a.nq != a.nv or len(q) == 0:
+            out.append(0)
+            continue
+        lo, hi = a.robot.lower_position_limit, a.robot.upper_position_limit
+        finite = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+        bad = ((q < lo - 1e-9) | (q > hi + 1e-9)) & finite
+        out.append(int(np.any(bad, axis=1).sum()))
+    return out

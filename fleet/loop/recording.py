@@ -1,0 +1,91 @@
+"""What a run records: preallocated samples of the closed loop, and the finished (or stopped) run."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..io.results import RunData
+from .system import FleetSystem
+
+
+@dataclass
+class SimulationResult(RunData):
+    """A finished (or stopped) run: arrays, summary, and why it stopped."""
+
+    status: str = "completed"  # "completed" | "diverged" | "interrupted"
+    error: str | None = None
+    cpu_time_s: float = math.nan  # CPU time of the simulating thread: not inflated by other threads or processes
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "completed"
+
+
+class Recorder:
+    """Preallocated storage for the recorded samples."""
+
+    def __init__(self, system: FleetSystem, n: int):
+        self.system, self.n, self.k = system, n, 0
+        P, m, N = len(system.point_owner), system.m, system.N
+        self.t = np.full(n, np.nan)
+        self.y = np.full((n, system.nq_total + 2 * system.nv_total), np.nan)
+        self.points = np.full((n, P, m), np.nan)
+        self.tau = np.full((n, system.nv_total), np.nan)
+        self.d = np.full((n, system.nv_total), np.nan)
+        self.d_hat = np.full((n, system.nv_total), np.nan)
+        self.d_lumped = np.full((n, system.nv_total), np.nan)
+        self.e_norm = np.full((n, N), np.nan)
+
+    def add(self, t: float, y: np.ndarray, info: dict) -> None:
+        if self.k >= self.n:
+            return
+        k = self.k
+        self.t[k] = t
+        self.y[k] = y
+        self.points[k] = info["points"]
+        flat = info.get("_flat")  # the evaluator's (τ, d, d̂, d_lumped) already concatenated
+        if flat is None:
+            flat = [np.concatenate(info[key]) for key in ("tau", "d", "d_hat")]
+            flat.append(np.concatenate(info["d_lumped"]) if "d_lumped" in info else flat[1])
+        self.tau[k], self.d[k], self.d_hat[k], self.d_lumped[k] = flat
+        e = info.get("e_norm")
+        if e is None:
+            lumped = info.get("d_lumped", info["d"])
+            e = [float(np.linalg.norm(a - b)) for a, b in zip(lumped, info["d_hat"], strict=True)]
+        self.e_norm[k] = e
+        self.k += 1
+
+    def arrays(self) -> tuple[dict, dict]:
+        s, k = self.system, self.k
+        nq, nv = s.nq_total, s.nv_total
+        q, v = self.y[:k, :nq], self.y[:k, nq : nq + nv]
+        agent = {
+            "q": [q[:, sl] for sl in s.q_slices],
+            "v": [v[:, sl] for sl in s.v_slices],
+            "tau": [self.tau[:k, sl] for sl in s.v_slices],
+            "d": [self.d[:k, sl] for sl in s.v_slices],
+            "d_hat": [self.d_hat[:k, sl] for sl in s.v_slices],
+            "d_lumped": [self.d_lumped[:k, sl] for sl in s.v_slices],
+        }
+        pts = self.points[:k]
+        x = pts[:, s.point_index[:-1]]
+        V = np.array([s.lyapunov(self.y[j]) for j in range(k)])
+        form = np.array([s.formation_error(pts[j]) for j in range(k)])
+        dmin = np.array([s.min_distance(pts[j]) for j in range(k)]) if s.N > 1 else np.full(k, np.inf)
+        arrays = {
+            "t": self.t[:k],
+            "x": x,
+            "points": pts,
+            "point_owner": s.point_owner.copy(),
+            "e_norm": self.e_norm[:k],
+            "V_col": V,
+            "formation_error": form,
+            "min_distance": dmin,
+            "target": s.target.copy(),
+            "offsets": s.offsets.copy(),
+            "edges": np.array(s.edges, dtype=int).reshape(-1, 2),
+        }
+        return arrays, agent

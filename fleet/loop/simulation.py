@@ -1,0 +1,180 @@
+"""Closed-loop simulation of a fleet: integrate, record, detect divergence, summarise.
+
+``simulate(scenario)`` runs the continuous-time closed loop (plant and
+observers integrated together) or, with ``simulation.control_rate > 0``, the
+sampled loop in which :class:`~fleet.controller.controller.FleetController` computes the
+torques at every tick and holds them (zero-order hold) while the plant is
+integrated. Ctrl-C and divergence stop the run and keep what was recorded.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ..errors import SimulationError
+from ..io.build import build_system
+from ..io.scenario import Scenario, load_scenario
+from ..io.summary import make_summary
+from .integrators import EVALS_PER_STEP, STEPPERS
+from .recording import Recorder, SimulationResult
+from .system import FleetSystem
+
+
+@np.errstate(over="ignore", invalid="ignore")  # a diverging run is reported once, not by warnings
+def simulate(
+    scenario: Scenario | str,
+    *,
+    progress: Callable[[float], None] | None = None,
+    on_sample: Callable[[float, list, np.ndarray], None] | None = None,
+) -> SimulationResult:
+    """Run a scenario.
+
+    Args:
+        scenario: a :class:`Scenario` or a path to a scenario file.
+        progress: called with the simulated time [s] now and then.
+        on_sample: called at every recorded sample with (t, q list, points (P, m)),
+            e.g. to update a live viewer.
+
+    Returns:
+        The result; ``result.status`` says whether it completed, diverged or
+        was interrupted (Ctrl-C), the arrays hold everything recorded until then.
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    system, extra = build_system(sc)
+    sim = sc.cfg.simulation
+    if sim.integrator == "scipy":
+        from .scipy_reference import simulate_scipy
+
+        return simulate_scipy(sc, system, extra, progress=progress, on_sample=on_sample)
+    dt = sim.dt
+    steps = int(round(sim.duration / dt))
+    every = max(1, int(round(sim.record_dt / dt)))
+    rec = Recorder(system, steps // every + 1)
+    step = STEPPERS[sim.integrator]
+    sampled = sim.control_rate > 0
+    ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sampled else 0
+    y = system.initial_state()
+    system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
+    zeros = np.zeros(3 * system.nv_total)  # k1 @ zeros is 0 when k1 is finite, NaN otherwise
+    min_close = math.inf
+    status, error = "completed", None
+    evaluations = 0
+    wall0, cpu0 = time.perf_counter(), time.thread_time()
+    done = 0
+    plant = None
+    if sampled:
+        from ..controller.controller import FleetController
+        from .sampled import SampledPlant
+
+        ctrl = FleetController(system)
+        qs, vs, _ = system.split(y)
+        ctrl.reset(qs, vs)
+        plant = SampledPlant(system, ctrl)
+    target = plant or system  # what the integrator steps
+    rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
+    if plant is None:
+        rates = system.prepare()  # the evaluator behind system.rates, without the wrapper's call
+    limit = sim.divergence_limit
+    try:
+        for n in range(steps + 1):
+            t = n * dt
+            record = n % every == 0
+            if plant is not None and n % ctrl_every == 0:
+                plant.tick(t, y)
+            k1, dmin, *info = rates(t, y, record)
+            evaluations += 1
+            if dmin < min_close:
+                min_close = dmin
+            if not math.isfinite(k1 @ zeros):  # NaN or inf anywhere in k1 (and only then)
+                raise _diverged(system, t, y, k1)
+            if record:
+                if np.max(np.abs(y)) > limit:  # a blow-up that is still finite
+                    raise _blew_up(system, t, y, limit)
+                rec.add(t, y, info[0])
+                if on_sample is not None:
+                    on_sample(t, system.split(y)[0], info[0]["points"])
+                if progress is not None:
+                    progress(t)
+            if n == steps:
+                break
+            y = step(target, t, y, dt, k1)
+            evaluations += more_evals
+            done = n + 1
+    except SimulationError as exc:
+        status, error = "diverged", str(exc)
+        if min_close <= 1.01 * system.r:
+            error += (
+                f"; two avoidance points had come within {min_close:.4g} (r = {system.r:g}): near r the "
+                "avoidance barrier is stiff, and a fixed step can jump into it — use a smaller simulation.dt"
+            )
+    except KeyboardInterrupt:
+        status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
+    wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
+    if plant is not None:  # the torques were the sampled controller's: its clipped evaluations count
+        system.law.saturated += ctrl.law.saturated
+    arrays, agent = rec.arrays()
+    summary = make_summary(
+        sc,
+        system,
+        extra,
+        arrays,
+        agent,
+        integrator=sim.integrator,
+        dt=dt,
+        steps=done,
+        evaluations=evaluations,
+        sim_time=done * dt,
+        wall_time=wall,
+        min_close=min_close,
+        status=status,
+        error=error,
+    )
+    return SimulationResult(summary, arrays, agent, status=status, error=error, cpu_time_s=cpu)
+
+
+def _blew_up(system: FleetSystem, t: float, y: np.ndarray, limit: float) -> SimulationError:
+    """Name the first agent whose |q|, |q̇| or |δ| exceeds ``simulation.divergence_limit`` (and its
+    observer when only δ, the observer state, does)."""
+    nq, nv = system.nq_total, system.nv_total
+    for i, a in enumerate(system.agents):
+        mech = (y[system.q_slices[i]], y[nq:][system.v_slices[i]])
+        delta = y[nq + nv :][system.v_slices[i]]
+        if any(np.max(np.abs(p)) > limit for p in mech):
+            what = f"agent '{a.name}' has a state entry above"
+        elif np.max(np.abs(delta)) > limit:
+            what = f"the {a.observer.kind} observer of agent '{a.name}' diverged: its state δ is above"
+        else:
+            continue
+        return SimulationError(
+            f"the run diverged at t = {t:.6g} s: {what} simulation.divergence_limit = {limit:g} "
+            "(try a smaller simulation.dt or smaller gains; a stiff observer needs a smaller gain or armature)",
+            time=t,
+            agent=a.name,
+        )
+    return SimulationError(f"the run diverged at t = {t:.6g} s (above simulation.divergence_limit = {limit:g})",
+                           time=t)
+
+
+def _diverged(system: FleetSystem, t: float, y: np.ndarray, dy: np.ndarray) -> SimulationError:
+    """Name the first agent whose state or rate is not finite, and its observer when δ is what blew up."""
+    nq, nv = system.nq_total, system.nv_total
+    for i, a in enumerate(system.agents):
+        sl = system.v_slices[i]
+        mech = [y[system.q_slices[i]], y[nq:][sl], dy[nv:][sl]]
+        obs = [y[nq + nv :][sl], dy[2 * nv :][sl]]
+        mech_ok, obs_ok = all(np.all(np.isfinite(p)) for p in mech), all(np.all(np.isfinite(p)) for p in obs)
+        if mech_ok and obs_ok:
+            continue
+        if mech_ok or np.max(np.abs(obs[0])) > 1e3 * max(1.0, float(np.max(np.abs(mech[1])))):
+            what = (f"the {a.observer.kind} observer of agent '{a.name}' diverged (its state δ is not finite "
+                    "or far larger than the motion): its gain is too stiff for simulation.dt — lower "
+                    "observer.s / observer.L or dt, or add armature")
+        else:
+            what = (f"agent '{a.name}' has a non-finite state or torque (try a smaller simulation.dt, smaller "
+                    "gains, or enable control.boundary_layer)")
+        return SimulationError(f"the run diverged at t = {t:.6g} s: {what}", time=t, agent=a.name)
+    return SimulationError(f"the run diverged at t = {t:.6g} s", time=t)

@@ -1,0 +1,148 @@
+r"""The plant: the robots as they really are, at their bases, with the disturbances acting on them.
+
+.. math::  M^{\mathrm{p}}_i(q_i)\ddot q_i + C^{\mathrm{p}}_i(q_i,\dot q_i)\dot q_i + g^{\mathrm{p}}_i(q_i)
+           = \tau_i + d_i(t) - f_i(\dot q_i),
+           \qquad f_i(\dot q) = F_{v,i}\,\dot q + F_{c,i}\tanh(\dot q / v_s)
+
+The plant's robot (:class:`~fleet.robot.robot.Robot` with M^p, C^p, g^p) is the
+controller's nominal one unless the scenario gives it a model error
+(:mod:`fleet.robot.model_error`: another URDF, a payload, scaled link masses,
+another armature); f is joint friction, viscous (F_v [N m s/rad]) and Coulomb
+(F_c [N m], smoothed over v_s [rad/s] so the ODE stays Lipschitz). The
+controller never reads any of this: it sees q, q̇ and its own torques.
+
+The *lumped disturbance* that the controller's observers estimate is what its
+nominal model leaves unexplained,
+
+.. math::  d^{\mathrm{lumped}}_i = M_i(q_i)\ddot q_i + C_i(q_i, \dot q_i)\dot q_i + g_i(q_i) - \tau_i,
+
+which equals d_i when the plant is the nominal model (:meth:`Plant.lumped`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..robot.robot import Robot
+from . import aba
+from .disturbance_bank import DisturbanceBank
+from .disturbances import Disturbance
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Joint friction of one robot: ``f(q̇) = viscous q̇ + coulomb tanh(q̇ / smoothing)``.
+
+    Attributes:
+        viscous: F_v per joint [N m s/rad or N s/m], shape (nv,), >= 0.
+        coulomb: F_c per joint [N m or N], shape (nv,), >= 0.
+        smoothing: v_s [rad/s], > 0: the Coulomb term reaches 76 % of F_c at |q̇| = v_s.
+    """
+
+    viscous: np.ndarray
+    coulomb: np.ndarray
+    smoothing: float = 1e-2
+
+    @property
+    def active(self) -> bool:
+        return bool(np.any(self.viscous != 0.0) or np.any(self.coulomb != 0.0))
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        """f(q̇), shape of v."""
+        return self.viscous * v + self.coulomb * np.tanh(v / self.smoothing)
+
+
+class Plant:
+    """The fleet's true dynamics on agent-stacked rows (N, n), padded like :class:`~fleet.controller.law.FleetLaw`.
+
+    Args:
+        robots: each agent's *plant* robot (at its base).
+        disturbances: each agent's d_i(t).
+        friction: each agent's :class:`Friction` or None.
+        qs, V: the caller's buffers of the true state: per-agent q views and q̇ rows (N, n).
+        Q: q as rows (N, n) when every robot has nq = nv and the same n (for batched ABA), else None.
+
+    Buffers: ``TAU`` (N, n) the applied torques (written by the caller), ``D`` (N, n) d(t),
+    ``ACC`` (N, n) q̈ after :meth:`acceleration`.
+    """
+
+    def __init__(self, robots: Sequence[Robot], disturbances: Sequence[Disturbance], friction: Sequence, qs, V,
+                 Q=None):
+        self.robots = tuple(robots)
+        N, n = V.shape
+        self.N, self.n = N, n
+        self.nv = [rb.nv for rb in self.robots]
+        self.qs, self.V, self.Q = qs, V, Q
+        self.vs = [V[i, :k] for i, k in enumerate(self.nv)]
+        self.TAU, self.D, self.TD, self.ACC = (np.zeros((N, n)) for _ in range(4))
+        self.friction = tuple(friction)
+        self._friction = [(i, f) for i, f in enumerate(self.friction) if f is not None and f.active]
+        self.bank = DisturbanceBank(list(disturbances))
+        self._flat_index = np.concatenate([i * n + np.arange(k) for i, k in enumerate(self.nv)])
+        self._padded = len(self._flat_index) != N * n
+        self._dbuf = np.zeros(N * n)
+        self._d_time = np.nan
+        self._aba = self._aba_jobs()
+
+    def _aba_jobs(self) -> list:
+        """Callables writing ACC_i = aba_i(q_i, q̇_i, TD_i); runs of agents sharing one model are batched."""
+        out, N, a0 = [], self.N, 0
+        rbs = self.robots
+        for i in range(1, N + 1):
+            if i < N and self.Q is not None and rbs[i]._shares_dynamics(rbs[a0]):
+                continue
+            model = rbs[a0]._dynamics_model()
+            if i - a0 >= 2 and aba.AbaBatch.works(model, i - a0):
+                sl = slice(a0, i)
+                out.append(aba.AbaBatch(model, self.Q[sl], self.V[sl], self.TD[sl], self.ACC[sl]))
+            else:
+                for j in range(a0, i):
+                    k = self.nv[j]
+                    out.append(aba.aba_job(rbs[j], self.qs[j], self.vs[j], self.TD[j, :k], self.ACC[j, :k]))
+            a0 = i
+        return out
+
+    def disturbance(self, t: float) -> np.ndarray:
+        """d(t) of every agent into ``D`` (N, n) (evaluated once per distinct t)."""
+        if t != self._d_time:
+            if self._padded:
+                self._dbuf[self._flat_index] = self.bank(t)
+                self.D = self._dbuf.reshape(self.N, self.n).copy()
+            else:
+                self.D = self.bank(t).reshape(self.N, self.n)  # a new array of the bank's
+            self._d_time = t
+        return self.D
+
+    def acceleration(self, t: float) -> np.ndarray:
+        """q̈ = M⁻¹(τ + d − f(q̇) − C q̇ − g) of the plant into ``ACC``, with τ from ``TAU``."""
+        np.add(self.TAU, self.disturbance(t), out=self.TD)
+        for i, f in self._friction:
+            k = self.nv[i]
+            self.TD[i, :k] -= f(self.vs[i])
+        for job in self._aba:
+            job()
+        return self.ACC
+
+    @property
+    def has_model_error(self) -> bool:
+        """Whether the plant differs from the nominal model somewhere (set by :func:`with_nominal`)."""
+        return getattr(self, "_differs", False)
+
+    def with_nominal(self, nominal: Sequence[Robot], differs: Sequence[bool]) -> Plant:
+        """Remember the controller's nominal robots, for :meth:`lumped`."""
+        self.nominal = tuple(nominal)
+        self._differs = any(differs) or bool(self._friction)
+        return self
+
+    def lumped(self, qs, vs, taus, accs) -> list[np.ndarray]:
+        """Per agent the lumped disturbance M q̈ + C q̇ + g − τ of the *nominal* model (module docstring)."""
+        out = []
+        for i, rb in enumerate(self.nominal):
+            Ma = pin.crba(rb._model, rb._data, qs[i]) @ accs[i]  # used at once: crba returns data.M
+            h = np.array(pin.nonLinearEffects(rb._model, rb._data, qs[i], vs[i]))
+            out.append(Ma + h - taus[i])
+        return out
