@@ -46,13 +46,15 @@ class FleetLaw:
         gains: :class:`~fleet.mathematics.formation.ControlGains`.
         formation: :class:`~fleet.loop.system.FormationSpec`.
         allowed: (N, N) bool mask of the pairs that avoid each other, or None for all.
+        bodies: body avoidance (:class:`fleet.bodies.BodyAvoidance`) or None: its generalised
+            forces Σ κ ∂V(d_body)/∂q_i enter (14) like the point terms (the ``EXT`` rows).
 
     Buffers (inputs written by the caller before :meth:`measure`): ``qflat`` (Σ nq,),
     ``V`` and ``DL`` (N, n): q, q̇ and δ. Outputs: ``DH`` (d̂), ``TAU`` (τ), ``DR`` (δ̇), (N, n).
     """
 
     def __init__(self, agents: Sequence, laplacian: np.ndarray, gains, formation, allowed=None, owner=None,
-                 point_index=None):
+                 point_index=None, bodies=None):
         self.agents = tuple(agents)
         N = self.N = len(self.agents)
         nvs = np.array([a.nv for a in self.agents])
@@ -93,6 +95,8 @@ class FleetLaw:
         self.Pb = np.zeros((P, 3))
         self.J6 = np.zeros((P, 6, n))
         self.saturated = np.zeros(N, dtype=np.int64)
+        self.bodies = bodies
+        self.body_info = None  # the last evaluation's fleet.bodies.BodyInfo
         self._gains(gains, formation, laplacian)
         self._observers()
         self._jobs()
@@ -128,7 +132,7 @@ class FleetLaw:
         self.gravity = gains.gravity_compensation and not all(a.robot._gravity_free() for a in self.agents)
         rho = np.array([float(a.robust_gain) for a in self.agents])
         self.flags = np.array([bool(np.any(rho != 0.0)), self.gravity, gains.torque_limits, not self.joint_space,
-                               False, False], dtype=np.int64)  # kernels.ROBUST .. kernels.RATE
+                               self.bodies is not None, False], dtype=np.int64)  # kernels.ROBUST .. kernels.RATE
         self.coef = np.zeros((3, N))  # s_i, ι_i, ρ_i
         self.coef[2] = rho
 
@@ -191,9 +195,14 @@ class FleetLaw:
         np.copyto(self.state, y)
 
     def measure(self) -> None:
-        """The nominal Pinocchio quantities at the loaded (q, q̇): M, ∂(M q̇)/∂q, C q̇ + g, g, points."""
+        """The nominal Pinocchio quantities at the loaded (q, q̇): M, ∂(M q̇)/∂q, C q̇ + g, g, points
+        (and the body-avoidance forces, when enabled)."""
         for job in self._measure_jobs:
             job()
+        if self.bodies is not None:
+            forces, self.body_info = self.bodies.generalized_forces(self.qs)
+            for i, f in enumerate(forces):
+                self.EXT[i, : len(f)] = f
 
     def measure_points(self) -> np.ndarray:
         """Only the avoidance points (P, m) at the loaded q (for a plant's distance bookkeeping)."""

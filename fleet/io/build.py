@@ -283,11 +283,11 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     )
     _check_stiffness(sc, agents, gains)
     spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain)
-    system = FleetSystem(agents, graph, gains, spec)
+    bodies = build_body_avoidance(sc, agents)  # None unless [bodies] is enabled
+    system = FleetSystem(agents, graph, gains, spec, bodies=bodies)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)
-    # issue 12: the body avoidance is built and checked here; the control law does not use it yet
-    return system, {"observers": infos, "bodies": build_body_avoidance(sc, system.agents)}
+    return system, {"observers": infos, "bodies": bodies}
 
 
 #: Largest h·λ of a decaying mode -λ that each fixed-step integrator damps, with a 10 % margin: RK4's

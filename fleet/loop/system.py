@@ -78,8 +78,10 @@ class FleetSystem:
         graph: CommunicationGraph,
         gains: ControlGains,
         formation: FormationSpec,
+        bodies=None,
     ):
         self.agents = tuple(agents)
+        self.bodies = bodies  # fleet.bodies.BodyAvoidance or None
         self.graph = graph
         self.gains = gains
         self.formation = formation
@@ -123,7 +125,7 @@ class FleetSystem:
     def make_law(self) -> FleetLaw:
         """A new controller evaluation of this fleet (its own buffers)."""
         return FleetLaw(self.agents, self.laplacian, self.gains, self.formation, allowed=self.allowed,
-                        owner=self.point_owner, point_index=self.point_index)
+                        owner=self.point_owner, point_index=self.point_index, bodies=self.bodies)
 
     @property
     def law(self) -> FleetLaw:
@@ -323,7 +325,7 @@ class FleetSystem:
         return e
 
     def lyapunov(self, y: np.ndarray) -> float:
-        r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + κ Σ_{pairs} V_ij."""
+        r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + κ Σ_{pairs} V_ij (+ the body pairs' κ_b V)."""
         qs, _, _ = self.split(y)
         kin = self.kinetic_energy(y)
         points, _ = self.kinematics(qs)
@@ -332,7 +334,8 @@ class FleetSystem:
         pot = avoidance.avoidance_potential(
             points, self.R, self.r, owner=self.point_owner, allowed=self.allowed
         )
-        return kin + form + self.kappa * float(pot)
+        body = self.bodies.potential(qs) if self.bodies is not None else 0.0  # Σ κ_b V(d_body)
+        return kin + form + self.kappa * float(pot) + body
 
     def formation_error(self, points: np.ndarray) -> float:
         """||S X̃ − goal||: 0 when the master sits at x* and every edge keeps its offsets."""
