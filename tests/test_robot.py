@@ -367,7 +367,7 @@ def _outputs(r: Robot, q, v, w):
         r._nle(q, v),
         *r._mass_terms(q, v),
         r._points(q, [fid]),
-        *r._point_jacobian(q, fid),
+        *r.point_jacobian(q, fid),
     ]
 
 

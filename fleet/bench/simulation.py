@@ -267,7 +267,7 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
     for i, a in enumerate(system.agents):
         for k, (j, c) in enumerate(groups):
             b = system.agents[j]
-            if (a.robot._shares_dynamics(b.robot) and a.observer.kind == b.observer.kind
+            if (a.robot.shares_dynamics(b.robot) and a.observer.kind == b.observer.kind
                     and system.fids[i][:1] == system.fids[j][:1]):
                 groups[k] = (j, c + 1)
                 break

@@ -29,7 +29,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import pinocchio as pin
 import scipy.sparse
 
 from ..mathematics.avoidance import PairSearch
@@ -129,7 +128,7 @@ class FleetLaw:
             lim = np.array(a.robot.effort_limit, dtype=float)
             lim[(lim <= 0) | ~np.isfinite(lim)] = np.inf
             self.lim[i, : a.nv] = lim
-        self.gravity = gains.gravity_compensation and not all(a.robot._gravity_free() for a in self.agents)
+        self.gravity = gains.gravity_compensation and not all(a.robot.gravity_free for a in self.agents)
         rho = np.array([float(a.robust_gain) for a in self.agents])
         self.flags = np.array([bool(np.any(rho != 0.0)), self.gravity, gains.torque_limits, not self.joint_space,
                                self.bodies is not None, False], dtype=np.int64)  # kernels.ROBUST .. kernels.RATE
@@ -249,75 +248,41 @@ class FleetLaw:
 
 
 def _agent_job(law: FleetLaw, i: int, a):
-    """The closure of agent i's nominal Pinocchio calls, or None if it needs none.
+    """The closure of agent i's nominal Pinocchio calls (:meth:`fleet.robot.Robot.terms_job`), or None.
 
-    Outputs are copied out of Pinocchio's Data (its documented attributes and
-    return values) with ``np.copyto``: nothing here aliases a Data buffer.
+    Which terms: M and ∂(M q̇)/∂q (advanced observer; M once for constant-M robots), M alone (simple
+    observer), C q̇ + g (the simple observer's; the advanced observer's comes from K and g in the kernel,
+    C q̇ = K q̇ − ½ Kᵀ q̇, and C = 0 for constant M), g (gravity compensation, and the advanced
+    observer), the avoidance points (task space).
     """
     rb, k = a.robot, a.nv
-    q, v = law.qs[i], law.vs[i]
     advanced = law.kind[i] == kernels.ADVANCED
     observed = law.kind[i] != kernels.NONE
-    constant = rb._constant_mass()
-    gfree = rb._gravity_free()
+    constant, gfree = rb.constant_mass, rb.gravity_free
     M_out, K_out = law.M[i, :k, :k], law.K[i, :k, :k]
     if observed and constant:
         M_out[...] = rb.mass_matrix(a.q0)  # constant M: once; then ∂(M q̇)/∂q = 0 and C = 0
     need_K = advanced and not constant
     need_M = observed and not constant and not advanced
-    # C q̇ + g: the advanced observer's comes from K and g in the kernel (C q̇ = K q̇ − ½ Kᵀ q̇; C = 0 for
-    # constant M), the simple observer's from one nonLinearEffects call
     law.nlek[i] = advanced and not gfree or need_K
     need_nle = observed and not advanced and not (constant and gfree)
     need_g = (law.gravity or advanced) and not gfree
     frames = () if law.joint_space else tuple(
-        zip(a.frame_ids, range(law.point_index[i], law.point_index[i + 1]), strict=True))
+        (f, law.Pb[p], law.J6[p, :, :k])
+        for f, p in zip(a.frame_ids, range(law.point_index[i], law.point_index[i + 1]), strict=True))
     if not (need_K or need_M or need_nle or need_g or frames):
         return None
-    model, data = rb._model, rb._data
-    model0w, data0w = rb._world_zero_gravity()  # zero gravity, base placement built in: world frames
-    # (cos, sin) joints (nq ≠ nv): mass terms from the base-frame model (see Robot.mass_matrix_jacobian)
-    dyn, dyn_data = (model0w, data0w) if a.nq == a.nv else (rb._model0, rb._data0)
-    kin_from_rnea = need_K and a.nq == a.nv
-    zero = np.zeros(k)
-    nle_out, g_out = law.NLE[i, :k], law.G[i, :k]
-    pts = [(f, law.Pb[p], law.J6[p, :, :k]) for f, p in frames]
-    rnead, crba, nle, grav = pin.computeRNEADerivatives, pin.crba, pin.nonLinearEffects, pin.computeGeneralizedGravity
-    joint_J, get_J, place, lwa = pin.computeJointJacobians, pin.getFrameJacobian, pin.updateFramePlacement, \
-        pin.LOCAL_WORLD_ALIGNED
-    copyto = np.copyto
-
-    def job():
-        if need_K:
-            dq, _, M = rnead(dyn, dyn_data, q, zero, v)  # aliases of dyn_data: copied at once
-            copyto(K_out, dq)
-            copyto(M_out, M)
-        elif need_M:
-            copyto(M_out, crba(model, data, q))
-        if pts:
-            if not kin_from_rnea:
-                joint_J(model0w, data0w, q)
-            for f, p_out, J_out in pts:
-                copyto(J_out, get_J(model0w, data0w, f, lwa))
-                copyto(p_out, place(model0w, data0w, f).translation)
-        if need_nle:
-            copyto(nle_out, nle(model, data, q, v))
-        if need_g:
-            copyto(g_out, grav(model, data, q))
-
-    return job
+    return rb.terms_job(
+        law.qs[i], law.vs[i],
+        mass=(M_out, K_out) if need_K else None,
+        M=M_out if need_M else None,
+        nle=law.NLE[i, :k] if need_nle else None,
+        gravity=law.G[i, :k] if need_g else None,
+        frames=frames,
+    )
 
 
 def _points_job(law: FleetLaw, i: int, a):
     """A closure writing the world positions of agent i's avoidance points into ``law.Pb``."""
-    model, data = a.robot._world_zero_gravity()
-    q = law.qs[i]
-    fk, place, copyto = pin.forwardKinematics, pin.updateFramePlacement, np.copyto
     pts = [(f, law.Pb[p]) for f, p in zip(a.frame_ids, range(law.point_index[i], law.point_index[i + 1]), strict=True)]
-
-    def job():
-        fk(model, data, q)
-        for f, p_out in pts:
-            copyto(p_out, place(model, data, f).translation)
-
-    return job
+    return a.robot.points_job(law.qs[i], pts)

@@ -84,7 +84,7 @@ class RunData:
         # Atomic writes (fleet.io.atomic): a full disk leaves no truncated file under either name,
         # and summary.json, which marks a directory as a run, is written last.
         atomic_write(out / "trajectory.npz", lambda f: np.savez_compressed(f, **payload))  # type: ignore[arg-type]
-        atomic_write_text(out / "summary.json", json.dumps(_jsonable(self.summary), indent=2) + "\n")
+        atomic_write_text(out / "summary.json", json.dumps(jsonable(self.summary), indent=2) + "\n")
 
     @classmethod
     def load(cls, run_dir: str | Path) -> RunData:
@@ -120,14 +120,14 @@ class RunData:
         return cls(summary, arrays, agent_arrays)
 
 
-def _jsonable(obj):
+def jsonable(obj):
     """Convert numpy scalars/arrays and non-finite floats into JSON-safe values."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return jsonable(obj.tolist())
     if isinstance(obj, (np.bool_,)):
         return bool(obj)
     if isinstance(obj, (np.integer,)):

@@ -43,7 +43,7 @@ class SampledPlant:
 
     def rates(self, t: float, y: np.ndarray, record: bool = False):
         s, law, plant = self.system, self.system.law, self.plant
-        s._load(y, delta=False)
+        s.load(y, delta=False)
         pts = law.points if s.joint_space else law.measure_points()
         d2 = law.pairs.find(pts)[1]
         d2min = float(d2.min()) if d2.size else math.inf
@@ -53,7 +53,7 @@ class SampledPlant:
         nq, nv = s.nq_total, s.nv_total
         dy = self._dy
         dy[:nv] = y[nq : nq + nv]
-        dy[nv : 2 * nv] = s._flatten(acc)
+        dy[nv : 2 * nv] = s.flatten(acc)
         if not record:
             return dy.copy(), dmin
-        return dy.copy(), dmin, s._record(y, pts, self.held, plant.D, self.controller.law.DH, acc)
+        return dy.copy(), dmin, s.record(y, pts, self.held, plant.D, self.controller.law.DH, acc)

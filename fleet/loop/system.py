@@ -175,7 +175,7 @@ class FleetSystem:
         y = np.concatenate([q, v, np.zeros(self.nv_total)])
         law = self.law
         _ = self.plant
-        self._load(y)
+        self.load(y)
         law.measure()
         law.torques(count=False)
         p = law.p()
@@ -207,7 +207,7 @@ class FleetSystem:
             out[qs] = integrate(model, y[qs], h * dy[vs])
         return out
 
-    def _load(self, y: np.ndarray, delta: bool = True) -> None:
+    def load(self, y: np.ndarray, delta: bool = True) -> None:
         """Measured (q, q̇) and the observer states δ of y into the law's (and plant's) buffers."""
         law = self.law
         nq_t, nv_t = self.nq_total, self.nv_total
@@ -221,7 +221,7 @@ class FleetSystem:
         ext[:-1] = y
         law.load(y[:nq_t], ext.take(self._rows_v), ext.take(self._rows_d) if delta else None)
 
-    def _flatten(self, rows: np.ndarray) -> np.ndarray:
+    def flatten(self, rows: np.ndarray) -> np.ndarray:
         """The (Σ nv,) flat vector of (N, n) rows (a copy)."""
         return rows.reshape(-1)[self._flat] if not self.law.uniform else rows.reshape(-1).copy()
 
@@ -248,7 +248,7 @@ class FleetSystem:
         nq_t, nv_t = self.nq_total, self.nv_total
         dy = np.zeros(3 * nv_t)
         dy_v, dy_a, dy_d = dy[:nv_t], dy[nv_t : 2 * nv_t], dy[2 * nv_t :]
-        load, measure, torques = self._load, law.measure, law.torques
+        load, measure, torques = self.load, law.measure, law.torques
         accel, TAU, PTAU = plant.acceleration, law.TAU, plant.TAU
         copyto = np.copyto
         uniform, flat = law.uniform, self._flat
@@ -270,17 +270,17 @@ class FleetSystem:
                 DR.reshape(-1).take(flat, out=dy_d)
             if not record:
                 return dy.copy(), dmin
-            return dy.copy(), dmin, self._record(y, law.points, TAU, plant.D, law.DH, ACC)
+            return dy.copy(), dmin, self.record(y, law.points, TAU, plant.D, law.DH, ACC)
 
         return rates
 
-    def _record(self, y, points, TAU, D, DH, ACC) -> dict:
+    def record(self, y, points, TAU, D, DH, ACC) -> dict:
         """The record dict of an evaluation (see :meth:`rates`); ``_flat``: Σnv vectors of τ, d, d̂."""
-        tau_f, d_f, dh_f = self._flatten(TAU), self._flatten(D), self._flatten(DH)
+        tau_f, d_f, dh_f = self.flatten(TAU), self.flatten(D), self.flatten(DH)
         ends = [sl.stop for sl in self.v_slices][:-1]
         if self.plant.has_model_error:
             qs, vs, _ = self.split(y)
-            taus, accs = np.split(tau_f, ends), np.split(self._flatten(ACC), ends)
+            taus, accs = np.split(tau_f, ends), np.split(self.flatten(ACC), ends)
             lumped_f = np.concatenate(self.plant.lumped(qs, vs, taus, accs))
         else:
             lumped_f = d_f
@@ -305,7 +305,7 @@ class FleetSystem:
         pts, jacs = [], []
         for i, a in enumerate(self.agents):
             for f in self.fids[i]:
-                p, J = a.robot._point_jacobian(qs[i], f)
+                p, J = a.robot.point_jacobian(qs[i], f)
                 pts.append(p)
                 jacs.append(J)
         return np.array(pts), jacs
@@ -320,8 +320,7 @@ class FleetSystem:
         qs, vs, _ = self.split(y)
         e = 0.0
         for a, q, v in zip(self.agents, qs, vs, strict=True):
-            rb = a.plant_robot
-            e += 0.5 * float(v @ (pin.crba(rb._model, rb._data, q) @ v))
+            e += 0.5 * float(v @ (a.plant_robot.mass_matrix(q) @ v))
         return e
 
     def lyapunov(self, y: np.ndarray) -> float:

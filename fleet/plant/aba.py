@@ -1,12 +1,8 @@
-r"""The plant's forward dynamics, as closures over persistent buffers.
+r"""Batched forward dynamics of robots that share one model: :class:`AbaBatch`.
 
-Each builder returns a callable that reads its robot's q, q̇ and τ from arrays
-the caller owns, at call time, and writes a copy of Pinocchio's result into an
-output array the caller owns: nothing returned aliases Pinocchio's Data. They
-skip every check of the public :class:`fleet.robot.robot.Robot` methods, whose
-results they equal (``tests/test_fastpath.py``), and are what
-:class:`fleet.plant.plant.Plant` calls in every evaluation. (The controller's calls
-are in :mod:`fleet.controller.law`.)
+One agent's forward dynamics is :meth:`fleet.robot.Robot.forward_dynamics_job`;
+runs of agents with the same model get one ``pin.abaInParallel`` call instead
+(:class:`fleet.plant.Plant` decides which).
 """
 
 from __future__ import annotations
@@ -15,18 +11,6 @@ import os
 
 import numpy as np
 import pinocchio as pin
-
-
-def aba_job(robot, q, v, tau, a_out, *, zero_gravity: bool = False):
-    """A callable writing aba(q, v, tau) into a_out (nv,) (of the zero-gravity model if asked)."""
-    model, data = (robot._model0, robot._data0) if zero_gravity else (robot._model, robot._data)
-    aba = pin.aba
-
-    def job():
-        a_out[...] = aba(model, data, q, v, tau)
-
-    return job
-
 
 #: OpenMP threads of ``AbaBatch``. Two threads halve its cost for 1024 point
 #: masses on an idle 2-core machine (0.38 -> 0.20 µs per robot, pin 4.1.0) but

@@ -25,7 +25,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from ..robot.robot import Robot
 from . import aba
@@ -93,16 +92,16 @@ class Plant:
         out, N, a0 = [], self.N, 0
         rbs = self.robots
         for i in range(1, N + 1):
-            if i < N and self.Q is not None and rbs[i]._shares_dynamics(rbs[a0]):
+            if i < N and self.Q is not None and rbs[i].shares_dynamics(rbs[a0]):
                 continue
-            model = rbs[a0]._dynamics_model()
+            model = rbs[a0].dynamics_model()
             if i - a0 >= 2 and aba.AbaBatch.works(model, i - a0):
                 sl = slice(a0, i)
                 out.append(aba.AbaBatch(model, self.Q[sl], self.V[sl], self.TD[sl], self.ACC[sl]))
             else:
                 for j in range(a0, i):
                     k = self.nv[j]
-                    out.append(aba.aba_job(rbs[j], self.qs[j], self.vs[j], self.TD[j, :k], self.ACC[j, :k]))
+                    out.append(rbs[j].forward_dynamics_job(self.qs[j], self.vs[j], self.TD[j, :k], self.ACC[j, :k]))
             a0 = i
         return out
 
@@ -142,7 +141,5 @@ class Plant:
         """Per agent the lumped disturbance M q̈ + C q̇ + g − τ of the *nominal* model (module docstring)."""
         out = []
         for i, rb in enumerate(self.nominal):
-            Ma = pin.crba(rb._model, rb._data, qs[i]) @ accs[i]  # used at once: crba returns data.M
-            h = np.array(pin.nonLinearEffects(rb._model, rb._data, qs[i], vs[i]))
-            out.append(Ma + h - taus[i])
+            out.append(rb.mass_matrix(qs[i]) @ accs[i] + rb.nonlinear_effects(qs[i], vs[i]) - taus[i])
         return out

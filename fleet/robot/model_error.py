@@ -29,8 +29,7 @@ import pinocchio as pin
 
 from ..errors import RobotError
 from ..plant.plant import Friction
-from .robot import Robot
-from .robot import _armature_vector as armature_vector
+from .robot import Robot, armature_vector
 
 
 def _vector(value, n: int, what: str) -> np.ndarray:

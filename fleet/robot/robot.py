@@ -30,6 +30,7 @@ import pinocchio as pin
 from ..arrays import readonly
 from ..errors import RobotError
 from . import catalog
+from .fast_paths import FastPaths
 from .inertia_check import check_mass_matrix, check_urdf_inertials, inertial_warning
 from .placement import IDENTITY, Placement
 from .urdf_file import check_dof, read_urdf
@@ -125,7 +126,7 @@ def _warn_once(message: str) -> None:
         sys.stderr.write(f"fleet: warning: {message}; loaded anyway\n")
 
 
-def _armature_vector(armature, model: pin.Model, name: str) -> np.ndarray:
+def armature_vector(armature, model: pin.Model, name: str) -> np.ndarray:
     """Validate ``armature`` (one number or nv numbers, finite, >= 0) as shape (nv,)."""
     joints = ", ".join(_movable_joint_names(model))
     try:
@@ -147,7 +148,7 @@ def _armature_vector(armature, model: pin.Model, name: str) -> np.ndarray:
     return a
 
 
-class Robot:
+class Robot(FastPaths):
     """One fixed-base robot: a Pinocchio model, its base placement and helpers.
 
     Build it with :meth:`load`. Shapes: ``q`` (nq,), ``v``/``w``/``tau`` (nv,).
@@ -220,7 +221,7 @@ class Robot:
                 + (f" once {', '.join(locked)} are locked" if locked else "")
             )
         if armature is not None:
-            model.armature = _armature_vector(armature, model, src.name)
+            model.armature = armature_vector(armature, model, src.name)
         check_mass_matrix(model, src.name, str(src.urdf))
         return cls(model, src, IDENTITY if base is None else base, locked)
 
@@ -469,7 +470,8 @@ class Robot:
     # ------------------------------------------ unchecked fast paths (simulator)
     # No validation: q (nq,), v/tau (nv,) float64 arrays. Every method returns
     # fresh arrays or writes copies into arrays the caller owns; Pinocchio's data
-    # buffers never leave this class.
+    # buffers never leave this class. The closures of the hot loops are in
+    # fleet.robot.fast_paths (a mixin of this class).
     def _aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return pin.aba(self._model, self._data, q, v, tau)  # a new array, not data.ddq
 
@@ -491,12 +493,6 @@ class Robot:
         for k, f in enumerate(fids):
             out[k] = pin.updateFramePlacement(self._model, self._data, f).translation
         return out @ self._R.T + self._p
-
-    def _point_jacobian(self, q: np.ndarray, fid: int):
-        """(world position (3,), world-aligned linear Jacobian (3, nv)) of one frame."""
-        J = pin.computeFrameJacobian(self._model, self._data, q, fid, pin.LOCAL_WORLD_ALIGNED)
-        p = pin.updateFramePlacement(self._model, self._data, fid).translation
-        return self._R @ p + self._p, self._R @ J[:3]
 
     def _constant_mass(self) -> bool:
         r"""True when M(q) is constant by the structure of the model (every joint prismatic).

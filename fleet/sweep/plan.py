@@ -176,12 +176,12 @@ class SweepSpec:
         params = tuple(parse_vary(v, src) for v in vary)
         seed_tuple = parse_seeds(seeds) if isinstance(seeds, str) else tuple(int(s) for s in seeds)
         spec = cls(src, digest, raw, tuple(overrides), params, seed_tuple, bool(randomize))
-        spec._check_keys()
+        spec.check_keys()
         for combo in spec.combinations():
             spec.scenario_for(combo, spec.seeds[0])
         return spec
 
-    def _check_keys(self) -> None:
+    def check_keys(self) -> None:
         keys = [p.key for p in self.params]
         sets = {_key_of(o) for o in self.base_overrides}
         if "simulation.seed" in sets:

@@ -36,7 +36,7 @@ from pathlib import Path
 from ..errors import RunDirectoryError
 from ..io.atomic import atomic_write, atomic_write_text, check_output_dir, write_failure
 from ..io.dirlock import visible_entries
-from ..io.results import _jsonable
+from ..io.results import jsonable
 
 MANIFEST, LOG, CSV, PARQUET, RUNS, FIGURE = (
     "sweep.json",
@@ -169,9 +169,9 @@ class SweepDir:
         if summary is not None:
             atomic_write_text(
                 self.path / RUNS / f"{row['run_key']}.json",
-                json.dumps(_jsonable(summary), indent=1, default=str),
+                json.dumps(jsonable(summary), indent=1, default=str),
             )
-        line = (json.dumps(_jsonable(row), default=str) + "\n").encode("utf-8")
+        line = (json.dumps(jsonable(row), default=str) + "\n").encode("utf-8")
         try:
             fd = os.open(self.log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
             try:

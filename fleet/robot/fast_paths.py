@@ -1,0 +1,135 @@
+r"""The robot's unchecked fast paths: closures over the caller's buffers, for the plant and the controller.
+
+:class:`FastPaths` is a mixin of :class:`fleet.robot.Robot`. Each ``*_job`` method
+returns a callable that reads q, q̇ (and τ) from arrays the *caller* owns, at call
+time, makes the Pinocchio calls on the robot's own models and ``Data``, and copies
+the results (``np.copyto`` from Pinocchio's documented ``Data`` attributes and
+return values) into output arrays the caller owns. Nothing returned aliases a
+``Data`` buffer, and no argument is validated: q (nq,), v and τ (nv,), float64,
+C-contiguous. ``tests/test_fastpath.py`` checks every job against the public,
+checked methods of :class:`~fleet.robot.Robot`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+
+class FastPaths:
+    """Closure builders and structural facts used by the simulator's and controller's hot loops."""
+
+    _model: pin.Model
+    _data: pin.Data
+    _model0: pin.Model
+    _data0: pin.Data
+
+    # --------------------------------------------------------- structure
+    @property
+    def constant_mass(self) -> bool:
+        """M(q) is constant by the structure of the model (every joint prismatic): then C = 0."""
+        return self._constant_mass()  # type: ignore[attr-defined]
+
+    @property
+    def gravity_free(self) -> bool:
+        """g(q) ≡ 0 by the structure of the model (prismatic joints orthogonal to gravity)."""
+        return self._gravity_free()  # type: ignore[attr-defined]
+
+    def shares_dynamics(self, other) -> bool:
+        """The same Pinocchio model (joints, inertias, armature, gravity in the base frame): one batched call."""
+        return self._shares_dynamics(other)  # type: ignore[attr-defined]
+
+    def dynamics_model(self) -> pin.Model:
+        """The model for batched calls (``pin.ModelPool`` copies it). Do not mutate."""
+        return self._model
+
+    # -------------------------------------------------------------- jobs
+    def forward_dynamics_job(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, out: np.ndarray) -> Callable:
+        """A callable writing q̈ = aba(q, q̇, τ) into ``out`` (nv,)."""
+        model, data, aba, copyto = self._model, self._data, pin.aba, np.copyto
+
+        def job() -> None:
+            copyto(out, aba(model, data, q, v, tau))
+
+        return job
+
+    def points_job(self, q: np.ndarray, frames: Sequence[tuple[int, np.ndarray]]) -> Callable:
+        """A callable writing the world position of each frame id into its (3,) output."""
+        model, data = self._world_zero_gravity()  # type: ignore[attr-defined]
+        fk, place, copyto = pin.forwardKinematics, pin.updateFramePlacement, np.copyto
+        frames = list(frames)
+
+        def job() -> None:
+            fk(model, data, q)
+            for f, p_out in frames:
+                copyto(p_out, place(model, data, f).translation)
+
+        return job
+
+    def terms_job(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        *,
+        mass: tuple[np.ndarray, np.ndarray] | None = None,
+        M: np.ndarray | None = None,
+        nle: np.ndarray | None = None,
+        gravity: np.ndarray | None = None,
+        frames: Sequence[tuple[int, np.ndarray, np.ndarray]] = (),
+    ) -> Callable:
+        r"""A callable for the model terms a controller needs at the measured (q, q̇).
+
+        Args:
+            mass: ``(M_out, K_out)`` (nv, nv): M(q) and :math:`\partial(M(q)\dot q)/\partial q`, from one
+                ``computeRNEADerivatives`` of the zero-gravity model at zero velocity and
+                acceleration q̇ (there rnea(q, 0, q̇) = M(q) q̇).
+            M: M_out (nv, nv) from ``crba`` (when ``mass`` is not asked).
+            nle: nle_out (nv,) for C(q, q̇) q̇ + g(q).
+            gravity: g_out (nv,) for g(q).
+            frames: ``(frame id, p_out (3,), J_out (6, nv))``: the world position and the world-aligned
+                Jacobian (linear rows first) of each frame, base placement included. After ``mass`` the
+                kinematics its RNEA pass left are reused (both on the model with the base built in).
+        """
+        model, data = self._model, self._data
+        model0w, data0w = self._world_zero_gravity()  # type: ignore[attr-defined]
+        # (cos, sin) joints (nq ≠ nv): mass terms from the base-frame model (see Robot.mass_matrix_jacobian)
+        nq_eq_nv = model.nq == model.nv
+        dyn, dyn_data = (model0w, data0w) if nq_eq_nv else (self._model0, self._data0)
+        kin_from_rnea = mass is not None and nq_eq_nv
+        zero = np.zeros(model.nv)
+        rnead, crba, nle_call, grav = pin.computeRNEADerivatives, pin.crba, pin.nonLinearEffects, \
+            pin.computeGeneralizedGravity
+        joint_J, get_J, place, lwa = pin.computeJointJacobians, pin.getFrameJacobian, pin.updateFramePlacement, \
+            pin.LOCAL_WORLD_ALIGNED
+        copyto = np.copyto
+        M_out, K_out = mass if mass is not None else (None, None)
+        frames = list(frames)
+
+        def job() -> None:
+            if M_out is not None:
+                dq, _, Mq = rnead(dyn, dyn_data, q, zero, v)  # aliases of dyn_data: copied at once
+                copyto(K_out, dq)
+                copyto(M_out, Mq)
+            elif M is not None:
+                copyto(M, crba(model, data, q))
+            if frames:
+                if not kin_from_rnea:
+                    joint_J(model0w, data0w, q)
+                for f, p_out, J_out in frames:
+                    copyto(J_out, get_J(model0w, data0w, f, lwa))
+                    copyto(p_out, place(model0w, data0w, f).translation)
+            if nle is not None:
+                copyto(nle, nle_call(model, data, q, v))
+            if gravity is not None:
+                copyto(gravity, grav(model, data, q))
+
+        return job
+
+    def point_jacobian(self, q: np.ndarray, fid: int) -> tuple[np.ndarray, np.ndarray]:
+        """(world position (3,), world-aligned linear Jacobian (3, nv)) of frame id ``fid`` (unchecked q)."""
+        J = pin.computeFrameJacobian(self._model, self._data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        p = pin.updateFramePlacement(self._model, self._data, fid).translation
+        R, t = self._R, self._p  # type: ignore[attr-defined]
+        return R @ p + t, R @ J[:3]
