@@ -21,12 +21,10 @@ The large fleets are generated here (:func:`ur5_circle`, :func:`point_mass_grid`
 from __future__ import annotations
 
 import functools
-import json
 import math
 import os
 import platform
 import subprocess
-import sys
 import time
 import tomllib
 from dataclasses import dataclass
@@ -403,43 +401,3 @@ def format_row(r: dict) -> str:
     return (f"{r['name']:<22} {r['agents']:>5} {r['sim_time_s']:>6.2f} {r['steps']:>6} {r['wall_time_s']:>8.3f} "
             f"{r['wall_per_sim_s']:>8.3f} {r['real_time_factor']:>7.2f} {r['us_per_agent_step']:>13.2f} "
             f"{r['floor_s']:>8.3f} {r['overhead_ratio']:>6.2f} {r['cpu_overhead_ratio']:>9.2f}")
-
-
-def bench_command(args) -> int:
-    """``fleet bench [--quick] [--case NAME ...] [--json FILE]``: run, print a table, write JSON."""
-    from .ticks import TICK_CASES, check_tick_targets, format_tick_row, run_tick_case
-
-    names = list(args.case)
-    ticks = [n for n in names if n in TICK_CASES] if names else list(TICK_CASES)
-    sim_names = [n for n in names if n not in TICK_CASES]
-    runs = select(load_cases(), sim_names) if sim_names or not names else []
-    out = Path(args.json)
-    if out.is_dir():
-        raise FleetError(f"--json '{out}' is a directory; give a file name")
-    print(HEADER)
-    rows = []
-    for case, integrator in runs:
-        row = run_case(case, integrator, args.quick)
-        rows.append(row)
-        print(format_row(row), flush=True)
-    targets = check_targets(rows, args.quick)
-    tick_rows = []
-    if ticks:
-        print("controller ticks (FleetController, one call; floor: aba + computeRNEADerivatives + frame "
-              "Jacobian per agent)")
-    for name in ticks:
-        tick_rows.append(run_tick_case(name, repository, args.quick))
-        print(format_tick_row(tick_rows[-1]), flush=True)
-    if not args.quick:
-        targets += check_tick_targets(tick_rows)
-    for t in targets:
-        print(f"{'met' if t['met'] else 'NOT MET':>7}  {t['target']} (measured {t['value']:.3g})")
-    report = {"machine": machine(), "quick": bool(args.quick), "cases": rows, "controller_ticks": tick_rows,
-              "targets": targets,
-              "command": " ".join(["fleet", *sys.argv[1:]])}
-    existed = out.exists()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {out}" + (" (replacing the previous file)" if existed else ""))
-    failed = [r for r in rows if r["status"] != "completed"]
-    return 1 if failed else 0

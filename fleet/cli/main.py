@@ -146,7 +146,7 @@ def _dispatch(args) -> int:
         print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)")
         return 0
     if cmd == "bench":
-        from ..bench.simulation import bench_command
+        from ..bench.command import bench_command
 
         return bench_command(args)
     if cmd == "sweep":

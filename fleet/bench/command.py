@@ -1,0 +1,50 @@
+"""``fleet bench``: the simulation cases (:mod:`~fleet.bench.simulation`) and the controller ticks
+(:mod:`~fleet.bench.ticks`), printed as a table and written as JSON."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..errors import FleetError
+from .simulation import HEADER, check_targets, format_row, load_cases, machine, repository, run_case, select
+from .ticks import TICK_CASES, check_tick_targets, format_tick_row, run_tick_case
+
+
+def bench_command(args) -> int:
+    """``fleet bench [--quick] [--case NAME ...] [--json FILE]``: run, print a table, write JSON."""
+    names = list(args.case)
+    ticks = [n for n in names if n in TICK_CASES] if names else list(TICK_CASES)
+    sim_names = [n for n in names if n not in TICK_CASES]
+    runs = select(load_cases(), sim_names) if sim_names or not names else []
+    out = Path(args.json)
+    if out.is_dir():
+        raise FleetError(f"--json '{out}' is a directory; give a file name")
+    print(HEADER)
+    rows = []
+    for case, integrator in runs:
+        row = run_case(case, integrator, args.quick)
+        rows.append(row)
+        print(format_row(row), flush=True)
+    targets = check_targets(rows, args.quick)
+    tick_rows = []
+    if ticks:
+        print("controller ticks (FleetController, one call; floor: aba + computeRNEADerivatives + frame "
+              "Jacobian per agent)")
+    for name in ticks:
+        tick_rows.append(run_tick_case(name, repository, args.quick))
+        print(format_tick_row(tick_rows[-1]), flush=True)
+    if not args.quick:
+        targets += check_tick_targets(tick_rows)
+    for t in targets:
+        print(f"{'met' if t['met'] else 'NOT MET':>7}  {t['target']} (measured {t['value']:.3g})")
+    report = {"machine": machine(), "quick": bool(args.quick), "cases": rows, "controller_ticks": tick_rows,
+              "targets": targets,
+              "command": " ".join(["fleet", *sys.argv[1:]])}
+    existed = out.exists()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {out}" + (" (replacing the previous file)" if existed else ""))
+    failed = [r for r in rows if r["status"] != "completed"]
+    return 1 if failed else 0

@@ -1,0 +1,121 @@
+"""The package's architecture: subpackages by concept, no import cycles, no reaching into privates."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+from helpers import REPO
+
+PACKAGE = REPO / "fleet"
+SUBPACKAGES = ("mathematics", "robot", "plant", "controller", "loop", "io", "cli", "bench", "bodies", "plots",
+               "sweep", "viewer")
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for p in PACKAGE.rglob("*.py"):
+        parts = list(p.relative_to(REPO).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = p
+    return out
+
+
+MODULES = _modules()
+
+
+def _resolve(module: str, is_pkg: bool, node: ast.ImportFrom) -> list[str]:
+    """The fleet modules an ImportFrom names (the module itself, and imported submodules)."""
+    if node.level:
+        base = module.split(".") if is_pkg else module.split(".")[:-1]
+        base = base[: len(base) - (node.level - 1)]
+        target = ".".join([*base, node.module] if node.module else base)
+    else:
+        target = node.module or ""
+    if not target.startswith("fleet"):
+        return []
+    out = [target] if target in MODULES else []
+    out += [f"{target}.{a.name}" for a in node.names if f"{target}.{a.name}" in MODULES]
+    return out
+
+
+def _graph() -> dict[str, set[str]]:
+    """module -> fleet modules it imports (at module level or inside functions)."""
+    graph: dict[str, set[str]] = {}
+    for mod, path in MODULES.items():
+        deps: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                deps.update(_resolve(mod, path.name == "__init__.py", node))
+            elif isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names if a.name in MODULES)
+        graph[mod] = {d for d in deps if d != mod}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_every_module_lives_in_a_concept_subpackage():
+    top = sorted(p.stem for p in PACKAGE.glob("*.py"))
+    assert top == ["__init__", "__main__", "arrays", "errors"], top
+    for name in SUBPACKAGES:
+        init = PACKAGE / name / "__init__.py"
+        assert init.is_file() and ast.get_docstring(ast.parse(init.read_text())), name
+
+
+def test_no_import_cycles_between_modules():
+    graph = _graph()
+    # a package's __init__ re-exports its own modules: those edges are not dependencies of the modules
+    for mod, deps in graph.items():
+        if MODULES[mod].name == "__init__.py":
+            graph[mod] = {d for d in deps if not d.startswith(mod + ".")}
+    assert graph["fleet.cli.run"] and "fleet.cli.main" not in graph["fleet.cli.run"]
+    assert _cycles(graph) == []
+
+
+@pytest.mark.parametrize("sub", ["mathematics", "robot", "plant", "controller", "loop", "io", "cli", "sweep"])
+def test_no_module_reads_another_objects_private_attributes(sub):
+    """``x._name`` only on ``self``/``cls``, and no ``from m import _name`` (a class's own other
+    instances, e.g. ``other._model`` inside Robot, are its own business)."""
+    bad = []
+    for path in (PACKAGE / sub).rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+                if not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls", "other")):
+                    bad.append(f"{path.relative_to(REPO)}:{node.lineno}: {ast.unparse(node)}")
+            if isinstance(node, ast.ImportFrom):
+                bad += [f"{path.relative_to(REPO)}:{node.lineno}: import {a.name}" for a in node.names
+                        if a.name.startswith("_") and not a.name.startswith("__")]
+    assert bad == [], bad
