@@ -42,11 +42,15 @@ def _resolve(module: str, is_pkg: bool, node: ast.ImportFrom) -> list[str]:
 
 
 def _graph() -> dict[str, set[str]]:
-    """module -> fleet modules it imports (at module level or inside functions)."""
+    """module -> fleet modules it imports at run time (at module level or inside functions)."""
     graph: dict[str, set[str]] = {}
     for mod, path in MODULES.items():
         deps: set[str] = set()
-        for node in ast.walk(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):  # imports for type checkers only are not run: drop them
+            if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+                node.body = []
+        for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
                 deps.update(_resolve(mod, path.name == "__init__.py", node))
             elif isinstance(node, ast.Import):
