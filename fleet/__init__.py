@@ -6,14 +6,50 @@ Main entry points::
     fleet.load_scenario("demos/ur5_fleet.toml")
     fleet.simulate(scenario)                   # -> SimulationResult (arrays + summary)
     fleet.FleetController.from_scenario(path)  # the controller alone
+
+The names are imported on first use (module ``__getattr__``, PEP 562): ``import
+fleet`` and the command line's ``fleet check`` / ``fleet robots`` do not pay for
+Numba, matplotlib, Dask or Meshcat.
 """
 
-from .controller import FleetController
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
 from .errors import FleetError, RobotError, ScenarioError, SimulationError
-from .placement import Placement
-from .robot import Robot
-from .scenario import Scenario, load_scenario
-from .simulation import SimulationResult, simulate
+
+_LAZY = {
+    "FleetController": "controller",
+    "Placement": "placement",
+    "Robot": "robot",
+    "Scenario": "scenario",
+    "load_scenario": "scenario",
+    "SimulationResult": "simulation",
+    "simulate": "simulation",
+}
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from .controller import FleetController
+    from .placement import Placement
+    from .robot import Robot
+    from .scenario import Scenario, load_scenario
+    from .simulation import SimulationResult, simulate
+
+
+def __getattr__(name: str):
+    """Import ``fleet.<module>`` the first time one of its public names is used."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'fleet' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "FleetController",

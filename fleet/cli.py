@@ -99,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
+    import warnings
+
+    warnings.showwarning = _show_warning
     try:
         args = build_parser().parse_args(argv)
         return _dispatch(args)
@@ -110,6 +113,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except BrokenPipeError:
         return 1
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as one line ``fleet: warning: ...`` on stderr (no file/line of the code)."""
+    print(f"fleet: warning: {message}", file=sys.stderr if file is None else file)
 
 
 def _dispatch(args) -> int:

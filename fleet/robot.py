@@ -525,13 +525,17 @@ class Robot:
 
     # ------------------------------------------------------------------ visuals
     def visual_model(self) -> pin.GeometryModel:
-        """The URDF's visual geometry (meshes resolved via its package dirs), loaded once."""
+        """The URDF's visual geometry, loaded once; unusable meshes are spheres (:mod:`fleet.meshes`)."""
         if self._visual is None:
+            from .meshes import drawable_urdf, warn_meshes
+
             full = pin.buildModelFromUrdf(str(self.source.urdf))
+            text, problems = drawable_urdf(self.source.urdf)  # checked, absolute mesh paths
+            warn_meshes(self.name, problems)
             with warnings.catch_warnings():  # pin warns about its own package-dir overload
                 warnings.simplefilter("ignore", UserWarning)
-                vis = pin.buildGeomFromUrdf(
-                    full, str(self.source.urdf), pin.GeometryType.VISUAL, list(self.source.package_dirs)
+                vis = pin.buildGeomFromUrdfString(
+                    full, text, pin.GeometryType.VISUAL, None, list(self.source.package_dirs)
                 )
             if self.locked_joints:
                 ids = [full.getJointId(n) for n in self.locked_joints]

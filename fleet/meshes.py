@@ -1,0 +1,200 @@
+"""Where a URDF's visual meshes are, and which of them may be drawn or shared.
+
+A URDF names meshes as ``package://PKG/rest``, ``file:///abs/path``, an absolute
+path or a path relative to the URDF file. ``package://`` is resolved against,
+in order:
+
+1. the URDF's own ancestors (``.../PKG/urdf/robot.urdf`` finds ``PKG`` beside
+   it or above it: each ancestor directory D is tried as ``D/PKG``, and an
+   ancestor named ``PKG`` itself);
+2. the installed example-robot-data share folder (``share/example-robot-data/robots``);
+3. every entry of ``ROS_PACKAGE_PATH`` (``:``-separated).
+
+A replay is made to be shared, so only files under the robot's *package
+directories* are loaded: the URDF's directory, the nearest ancestor holding a
+``package.xml`` (the URDF's own package), and the roots ``D/PKG`` of the
+packages its ``package://`` URIs resolved to. A mesh outside them (an absolute
+``file://`` path, ``../../`` out of the package, a symbolic link leading out)
+is not read; like a missing or unreadable one, it is replaced by a small
+sphere in the drawing, with a warning. Dynamics never need meshes.
+"""
+
+from __future__ import annotations
+
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import unquote, urlparse
+
+#: Radius [m] of the sphere drawn in place of a mesh that cannot be used.
+FALLBACK_RADIUS = 0.03
+
+
+@dataclass(frozen=True)
+class MeshRef:
+    """One ``<visual>`` mesh of a URDF.
+
+    Attributes:
+        link: the link the visual belongs to.
+        uri: the ``filename`` attribute as written.
+        path: the resolved file, or None when not found.
+        problem: why it cannot be used (None when it can).
+    """
+
+    link: str
+    uri: str
+    path: Path | None
+    problem: str | None
+
+
+def erd_share_dirs() -> list[Path]:
+    """example-robot-data's ``robots`` folder(s) of the installed package, if any."""
+    out = []
+    try:
+        from example_robot_data.utils import getModelPath
+
+        p = Path(getModelPath("ur_description/urdf/ur5_robot.urdf"))
+        out.append(p.resolve())
+    except Exception:  # noqa: BLE001 - not installed or moved: just no such folder
+        pass
+    return out
+
+
+def ros_package_path() -> list[Path]:
+    """Entries of ``ROS_PACKAGE_PATH`` that are directories."""
+    raw = os.environ.get("ROS_PACKAGE_PATH", "")
+    return [Path(p) for p in raw.split(os.pathsep) if p and Path(p).is_dir()]
+
+
+def search_dirs(urdf: Path) -> list[Path]:
+    """Directories a ``package://PKG`` is looked for in (``D/PKG``), in order."""
+    urdf = Path(urdf).resolve()
+    dirs = list(urdf.parents)
+    for extra in erd_share_dirs() + ros_package_path():
+        if extra not in dirs:
+            dirs.append(extra)
+    return dirs
+
+
+def package_dirs(urdf: Path) -> tuple[str, ...]:
+    """Package directories to give Pinocchio for ``urdf`` (see :func:`search_dirs`)."""
+    return tuple(str(d) for d in search_dirs(urdf))
+
+
+def own_package_root(urdf: Path) -> Path:
+    """The URDF's own package: nearest ancestor with a ``package.xml``, else its folder."""
+    urdf = Path(urdf).resolve()
+    for d in urdf.parents:
+        if (d / "package.xml").is_file():
+            return d
+    return urdf.parent
+
+
+def _resolve_package(pkg: str, rest: str, dirs: list[Path]) -> tuple[Path, Path] | None:
+    """(file, package root) of ``package://pkg/rest``, or None."""
+    for d in dirs:
+        for root in ((d / pkg), d if d.name == pkg else None):
+            if root is not None and (root / rest).exists():
+                return root / rest, root
+    return None
+
+
+def mesh_refs(urdf: Path, dirs: list[Path] | None = None) -> list[MeshRef]:
+    """Every visual mesh of ``urdf``, resolved and checked (see module docstring)."""
+    urdf = Path(urdf).resolve()
+    dirs = search_dirs(urdf) if dirs is None else dirs
+    root = ET.parse(urdf).getroot()
+    raw: list[tuple[str, str, Path | None, Path | None]] = []
+    for link in root.iter("link"):
+        for visual in link.findall("visual"):
+            mesh = visual.find("geometry/mesh")
+            if mesh is None or not mesh.get("filename"):
+                continue
+            uri = mesh.get("filename", "")
+            raw.append((link.get("name", "?"), uri, *_locate(uri, urdf, dirs)))
+    allowed = {urdf.parent, own_package_root(urdf)} | {r.resolve() for _, _, _, r in raw if r is not None}
+    out = []
+    for link, uri, path, _ in raw:
+        out.append(MeshRef(link, uri, path, _problem(uri, path, allowed, dirs)))
+    return out
+
+
+def _locate(uri: str, urdf: Path, dirs: list[Path]) -> tuple[Path | None, Path | None]:
+    """(file, package root for package:// URIs) of one mesh filename."""
+    if uri.startswith("package://"):
+        pkg, _, rest = uri[len("package://"):].partition("/")
+        hit = _resolve_package(pkg, rest, dirs)
+        return (hit[0], hit[1]) if hit else (None, None)
+    if uri.startswith("file://"):
+        return Path(unquote(urlparse(uri).path)), None
+    p = Path(uri)
+    return (p if p.is_absolute() else urdf.parent / p), None
+
+
+def _problem(uri: str, path: Path | None, allowed: set[Path], dirs: list[Path]) -> str | None:
+    if path is None:
+        pkg = uri[len("package://"):].partition("/")[0]
+        where = ", ".join(str(d) for d in dirs[:3]) + (f" and {len(dirs) - 3} more" if len(dirs) > 3 else "")
+        return f"package '{pkg}' holding it was not found (looked in the URDF's ancestors, {where}; " \
+               "set ROS_PACKAGE_PATH to the folder holding it)"
+    real = path.resolve()
+    if not any(real == a or a in real.parents for a in allowed):
+        return f"'{real}' is outside the robot's package directories and is not read"
+    if not real.is_file():
+        return f"'{real}' does not exist" if not real.exists() else f"'{real}' is not a regular file"
+    if not os.access(real, os.R_OK):
+        return f"'{real}' is not readable"
+    return None
+
+
+def mesh_problems(urdf: Path) -> list[str]:
+    """One line per mesh that cannot be drawn: ``link 'l': mesh 'uri': why``."""
+    try:
+        refs = mesh_refs(urdf)
+    except (OSError, ET.ParseError):
+        return []  # the URDF itself is checked (and refused) by the robot loader
+    return [f"link '{m.link}': mesh '{m.uri}': {m.problem}" for m in refs if m.problem]
+
+
+def drawable_urdf(urdf: Path) -> tuple[str, list[str]]:
+    """The URDF text with every mesh replaced by its resolved absolute path, and
+    every unusable mesh by a sphere of :data:`FALLBACK_RADIUS`; plus the problems.
+
+    Pinocchio then reads only the files checked here.
+    """
+    urdf = Path(urdf).resolve()
+    refs = iter(mesh_refs(urdf))
+    tree = ET.parse(urdf)
+    problems = []
+    for link in tree.getroot().iter("link"):
+        for visual in link.findall("visual"):
+            geom = visual.find("geometry")
+            mesh = None if geom is None else geom.find("mesh")
+            if mesh is None or not mesh.get("filename"):
+                continue
+            ref = next(refs)
+            if ref.problem is None and ref.path is not None:
+                mesh.set("filename", str(ref.path.resolve()))
+                continue
+            problems.append(f"link '{ref.link}': mesh '{ref.uri}': {ref.problem}")
+            assert geom is not None
+            geom.remove(mesh)
+            ET.SubElement(geom, "sphere", radius=str(FALLBACK_RADIUS))
+    return ET.tostring(tree.getroot(), encoding="unicode"), problems
+
+
+class MeshWarning(UserWarning):
+    """A visual mesh that is drawn as a simple shape instead."""
+
+
+def warn_meshes(robot: str, problems: list[str]) -> None:
+    """One warning naming every mesh of ``robot`` drawn as a sphere instead."""
+    if problems:
+        import warnings
+
+        warnings.warn(
+            f"robot '{robot}': {len(problems)} mesh(es) drawn as spheres instead: " + "; ".join(problems),
+            MeshWarning,
+            stacklevel=3,
+        )
