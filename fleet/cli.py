@@ -51,7 +51,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override a scenario value, e.g. control.b=20 or 'agents[0].q0=[1, 2]'")
     run.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
     run.add_argument("--replay", action="store_true", help="also write DIR/replay.html (Meshcat)")
+    run.add_argument("--replay-max-mb", type=_positive_float, default=None, metavar="MB",
+                     help="size cap of replay.html in MB (default 20); frames are subsampled to fit")
     run.add_argument("--view", action="store_true", help="live Meshcat viewer on 127.0.0.1 while running")
+    run.add_argument("--view-rate", type=_positive_float, default=None, metavar="HZ",
+                     help="frames per second sent to the live viewer (default 20)")
     run.add_argument("--no-plots", action="store_true", help="skip DIR/figures")
     run.add_argument("--svg", action="store_true", help="also write SVG figures")
     run.add_argument("--quiet", action="store_true", help="no progress bar or result table")
@@ -70,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("run_dir")
     rep.add_argument("--out", help="html file (default RUN_DIR/replay.html)")
     rep.add_argument("--force", action="store_true", help="overwrite an existing replay")
+    rep.add_argument("--max-mb", type=_positive_float, default=20.0, metavar="MB",
+                     help="size cap of the file in MB (default 20); frames are subsampled to fit")
 
     bench = sub.add_parser("bench", help="measure speed against the bare Pinocchio cost")
     bench.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
@@ -115,6 +121,16 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"need a number > 0, got {text!r}")
+    return value
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """Warnings as one line ``fleet: warning: ...`` on stderr (no file/line of the code)."""
     print(f"fleet: warning: {message}", file=sys.stderr if file is None else file)
@@ -142,8 +158,12 @@ def _dispatch(args) -> int:
 
         out = Path(args.out) if args.out else Path(args.run_dir) / "replay.html"
         if out.exists() and not args.force:
-            raise RunDirectoryError(f"'{out}' exists; pass --force to overwrite it")
-        info = replay_from_run(args.run_dir, out)
+            made = " (written by 'fleet run --replay')" if not args.out else ""
+            raise RunDirectoryError(
+                f"'{out}' exists{made}; open it in a browser as it is, pass --force to write it again, "
+                "or --out FILE to write another one"
+            )
+        info = replay_from_run(args.run_dir, out, max_bytes=int(args.max_mb * 1e6))
         print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)")
         return 0
     if cmd == "bench":

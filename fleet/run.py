@@ -40,46 +40,83 @@ def run_command(args) -> int:
     on_sample = None
     scene = None
     if args.view:
-        scene, on_sample = _live_view(sc)
-    try:
-        result = simulate(sc, progress=progress, on_sample=on_sample)
-    finally:
-        if bar is not None:
-            bar.close()
-    result.save(out)
-    figures = []
-    if not args.no_plots and len(result.t) > 1:
-        from .plots import plot_run
-
-        figures = plot_run(out, formats=("png", "svg") if args.svg else ("png",))
-    if args.replay and len(result.t) > 1:
-        from .viewer import replay_from_run
-
-        info = replay_from_run(out, out / "replay.html")
-        result.summary["replay_frames"] = info["frames"]
-        result.summary["replay_bytes"] = info["bytes"]
+        scene, on_sample = _live_view(sc, getattr(args, "view_rate", None))
+    try:  # the live viewer is stopped however the run ends (normal end, Ctrl-C, an exception)
+        try:
+            result = simulate(sc, progress=progress, on_sample=on_sample)
+        finally:
+            if bar is not None:
+                bar.close()
+            if on_sample is not None:
+                on_sample.close()  # draws the last state
         result.save(out)
-    if not args.quiet:
-        print_table(result.summary, out, figures)
-    if scene is not None:
-        _keep_viewer(scene)
+        figures, notes = _outputs(args, result, out)
+        if not args.quiet:
+            print_table(result.summary, out, figures)
+            for line in notes:
+                print(line)
+        if scene is not None:
+            _keep_viewer(scene)
+    finally:
+        if scene is not None:
+            scene.close()
     if not result.ok:
         print(f"fleet: error: {result.error}; partial results saved in {out}", file=sys.stderr)
         return 1
     return 0
 
 
-def _live_view(sc):
+def _outputs(args, result, out: Path) -> tuple[list, list[str]]:
+    """Figures and replay asked for; and one line for each one asked for but not written.
+
+    A run that diverged or was interrupted still gets them, drawn from its
+    finite samples (the replay stops at the last finite one); with fewer
+    than two samples there is nothing to draw, and the lines say so.
+    """
+    figures: list = []
+    notes: list[str] = []
+    partial = not result.ok
+    few = len(result.t) < 2
+    if not args.no_plots:
+        if few:
+            notes.append(f"figures       not written: the run recorded {len(result.t)} sample(s), fewer than 2")
+        else:
+            from .plots import plot_run
+
+            figures = plot_run(out, formats=("png", "svg") if args.svg else ("png",))
+    if args.replay:
+        if few:
+            notes.append(f"replay        not written: the run recorded {len(result.t)} sample(s), fewer than 2")
+        else:
+            from .viewer import replay_from_run
+
+            cap = getattr(args, "replay_max_mb", None)
+            info = replay_from_run(out, out / "replay.html", **({} if cap is None else {"max_bytes": int(cap * 1e6)}))
+            result.summary["replay_frames"] = info["frames"]
+            result.summary["replay_bytes"] = info["bytes"]
+            result.save(out)
+    if partial and not few and (figures or args.replay):
+        t_end = float(result.t[-1])
+        notes.append(f"partial       the figures{' and the replay' if args.replay else ''} show the "
+                     f"{result.summary['status']} run up to its last recorded sample, t = {t_end:.4g} s")
+    return figures, notes
+
+
+def _live_view(sc, rate: float | None = None):
+    """A live scene and the :class:`~fleet.viewer.feed.LiveFeed` to give ``simulate`` as ``on_sample``."""
     from .viewer import serve
+    from .viewer.feed import DEFAULT_RATE, LiveFeed
 
     system, _ = build_system(sc)
     scene = serve(system)
-    print(f"fleet: live viewer at {scene.url}", file=sys.stderr, flush=True)
-
-    def on_sample(t, qs, points):
-        scene.show(qs, points, t)
-
-    return scene, on_sample
+    try:
+        feed = LiveFeed(scene, DEFAULT_RATE if rate is None else rate)
+    except BaseException:
+        scene.close()
+        raise
+    print(f"fleet: live viewer at {scene.url} (loopback only, {feed.period ** -1:g} frames/s)",
+          file=sys.stderr, flush=True)
+    return scene, feed
 
 
 def _keep_viewer(scene) -> None:
@@ -100,6 +137,9 @@ def _keep_viewer(scene) -> None:
 def print_table(s: dict, out: Path, figures) -> None:
     """The short result table at the end of a run."""
     ok = "yes" if s["collision_free"] else "NO"
+    partial = s["status"] != "completed"
+    if s["status"] == "diverged":
+        ok = "NO (a diverged run is not certified)"
     lines = [
         f"run           {s['scenario']}  ({s['status']})",
         f"collision-free {ok}: min distance {s['min_distance']:.4g} vs r = {s['avoidance_radius']:g}",
@@ -109,6 +149,8 @@ def print_table(s: dict, out: Path, figures) -> None:
     for a, late, bound in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], strict=False):
         b = "-" if bound is None else f"{bound:.4g}"
         mark = "" if bound is None else ("  ok" if late <= bound else "  EXCEEDS")
+        if partial and bound is not None:  # the bound is about the whole run, not a partial one
+            mark = f"  (not judged: run {s['status']})"
         lines.append(f"              {a['name']:<12} {late:>14.4g}   {b}{mark}")
     lines.append(
         f"time          {s['sim_time_s']:.4g} s simulated in {s['wall_time_s']:.3g} s wall "

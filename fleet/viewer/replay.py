@@ -161,9 +161,12 @@ def _fit(build, cap: int, static_bytes: int, max_bytes: int) -> tuple[int, bytes
         if size <= budget:
             return n, anim
         n = min(n - 1, int(n * budget / size * 0.97))
+    need_mb = math.ceil((static_bytes + s1) / 1e6 * 1.05 + 0.5)
     raise FleetError(
         f"a replay needs at least {static_bytes + s1:,} bytes (meshcat + meshes: "
-        f"{static_bytes:,}); raise max_bytes above {max_bytes:,} or replay fewer robots"
+        f"{static_bytes:,}), over the cap of {max_bytes:,}; raise the cap to {need_mb} MB or more "
+        f"('fleet replay RUN --max-mb {need_mb}', 'fleet run ... --replay --replay-max-mb {need_mb}', "
+        f"or max_bytes={need_mb * 1_000_000} in Python), or replay fewer robots"
     )
 
 

@@ -3,13 +3,16 @@
 Meshcat's own launcher leaves the server's output pipes unread (a long session
 can fill them and stall the server) and prints the URL itself. This one sends
 the server's output to a temporary file, reads the two address lines from it,
-binds to 127.0.0.1 (meshcat's default host) and stops the
-server when :meth:`MeshcatServer.stop` is called, when the object is garbage
-collected, or at interpreter exit.
+binds both its sockets to 127.0.0.1 (:mod:`fleet.viewer.loopback`; meshcat's own
+module serves the web page on every interface) and stops the server when
+:meth:`MeshcatServer.stop` is called, when the object is garbage collected, or at
+interpreter exit; the server also exits by itself within
+0.2 s once the process that started it is gone (SIGTERM, SIGKILL, a crash).
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tempfile
@@ -46,7 +49,8 @@ class MeshcatServer:
     """
 
     def __init__(self, timeout: float = START_TIMEOUT):
-        cmd = [sys.executable, "-u", "-m", "meshcat.servers.zmqserver"]
+        # meshcat's own server module listens on every interface: see fleet/viewer/loopback.py
+        cmd = [sys.executable, "-u", "-m", "fleet.viewer.loopback", "--parent", str(os.getpid())]
         # stdout goes to an unlinked temporary file: nothing can fill up and stall the server
         self._log = tempfile.TemporaryFile()
         self._proc = subprocess.Popen(
