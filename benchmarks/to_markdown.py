@@ -1,6 +1,6 @@
 """Print the table of a ``fleet bench --json FILE`` report as Markdown (for docs/benchmarks.md).
 
-    .venv/bin/python benchmarks/to_markdown.py bench.json
+    .venv/bin/python benchmarks/to_markdown.py runs/bench.json
 """
 
 from __future__ import annotations
@@ -30,4 +30,4 @@ def main(path: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "bench.json")
+    main(sys.argv[1] if len(sys.argv) > 1 else "runs/bench.json")

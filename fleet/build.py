@@ -53,7 +53,8 @@ def _robot(sc: Scenario, i: int, a) -> Robot:
     try:
         return Robot.load(a.robot, base=base, locked_joints=a.locked_joints, armature=a.armature)
     except RobotError as exc:
-        bad = "armature" if "armature" in str(exc) else "robot"
+        text = str(exc)
+        bad = "armature" if "armature" in text else "locked_joints" if "lock" in text else "robot"
         raise sc.error(f"{key}.{bad}", str(exc)) from None
 
 

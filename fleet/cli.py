@@ -21,10 +21,73 @@ examples:
   fleet run demos/two_link_fleet.toml --out runs/live --view
   fleet check demos/mixed_fleet.toml
   fleet plot runs/advanced
-  fleet replay runs/ur5
+  fleet replay runs/ur5 --out runs/ur5/replay_small.html --max-mb 5
   fleet robots
   fleet bench --quick
-  fleet sweep demos/paper_simple_do.toml --vary control.b=5,10,20 --seeds 0:10 --out sweeps/b
+  fleet sweep demos/paper_simple_do.toml --vary control.b=5,10,20 --seeds 0:10 --out runs/sweeps/b
+
+'fleet COMMAND --help' tells more about each command.
+"""
+
+RUN_HELP = """\
+Simulate SCENARIO and save the run in --out DIR: summary.json, trajectory.npz,
+figures/*.png (unless --no-plots) and replay.html (with --replay). A run that
+diverges or is interrupted (Ctrl-C) is saved too, and exits with 1.
+
+examples:
+  fleet run demos/paper_advanced_do.toml --out runs/advanced
+  fleet run demos/ur5_fleet.toml --out runs/ur5 --replay
+  fleet run demos/paper_simple_do.toml --out runs/b20 --set control.b=20 --set observer.s=40
+  fleet run demos/two_link_fleet.toml --out runs/live --view
+  fleet run demos/paper_simple_do.toml --out runs/b20 --force     # replace that run
+"""
+
+CHECK_HELP = """\
+Validate SCENARIO (with its --set overrides) as 'fleet run' would, without
+running it: every key, the robots and frames, shapes, the graph, the initial
+distances. Prints one 'ok' line (agents, space, edges, observer, duration) and
+exits 0; an invalid scenario gets one error line naming the file, the key, the
+value and what would be valid, and exit code 2. A visual mesh that cannot be
+found or read is reported as a warning (the viewer then draws a sphere).
+
+examples:
+  fleet check demos/mixed_fleet.toml
+  fleet check demos/paper_simple_do.toml --set control.b=20
+"""
+
+SWEEP_HELP = """\
+Run SCENARIO for every combination of the --vary values and every seed, on a
+local Dask cluster (or --scheduler), into --out DIR: results.jsonl (one row per
+run), a table and figures. Rerunning into the same DIR resumes. See docs/sweeps.md.
+
+examples:
+  fleet sweep demos/paper_simple_do.toml --vary control.b=5,10,20 --seeds 0:20 --out runs/sweeps/b
+  fleet sweep demos/two_link_fleet.toml --vary observer.s=10,20 --vary control.k=5,10 --out runs/sweeps/sk
+"""
+
+
+def _bench_help() -> str:
+    """Help of 'fleet bench', listing the cases of benchmarks/cases.toml (read as text, cheaply)."""
+    import tomllib
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "cases.toml"
+    try:
+        names = [c["name"] for c in tomllib.loads(path.read_text(encoding="utf-8")).get("case", [])]
+    except (OSError, ValueError, KeyError, TypeError):
+        names = []
+    listed = ", ".join(names) if names else "(benchmarks/cases.toml not found: run from a checkout)"
+    return f"""\
+Time every case of benchmarks/cases.toml with each integrator (rk4 'NAME/rk4',
+semi-implicit Euler 'NAME/sie') against the floor, the bare cost of the
+Pinocchio calls it needs; print a table, check the targets of README.md, and
+write the JSON report to --json FILE (default runs/bench.json; the directory is
+created). Exit 1 if a case fails.
+
+cases: {listed}
+
+examples:
+  fleet bench --quick                       # smoke test, a few seconds
+  fleet bench --case ur5_4 --case pm_64/sie --json runs/bench_ur5.json
 """
 
 
@@ -43,8 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    run = sub.add_parser("run", help="simulate a scenario and save its results", epilog=EXAMPLES,
-                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    raw = argparse.RawDescriptionHelpFormatter
+    run = sub.add_parser("run", help="simulate a scenario and save its results", description=RUN_HELP,
+                         formatter_class=raw)
     run.add_argument("scenario", help="scenario .toml file")
     run.add_argument("--out", required=True, help="output directory (must not hold a run unless --force)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -60,29 +124,42 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--svg", action="store_true", help="also write SVG figures")
     run.add_argument("--quiet", action="store_true", help="no progress bar or result table")
 
-    chk = sub.add_parser("check", help="validate a scenario without running it")
-    chk.add_argument("scenario")
-    chk.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    chk = sub.add_parser("check", help="validate a scenario without running it", description=CHECK_HELP,
+                         formatter_class=raw)
+    chk.add_argument("scenario", help="scenario .toml file")
+    chk.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario value, as for 'fleet run'")
 
-    sub.add_parser("robots", help="list loadable robots")
+    sub.add_parser("robots", help="list loadable robots", formatter_class=raw,
+                   description="Every robot name a scenario's 'robot' key accepts: the URDFs of robots/ and the "
+                   "fixed-base arms of example-robot-data, with nq, nv, the number of frames and the frame "
+                   "tracked by default (task space, no 'frame' key). Any .urdf path works too.")
 
-    plot = sub.add_parser("plot", help="redraw the figures of a saved run")
-    plot.add_argument("run_dir")
-    plot.add_argument("--svg", action="store_true")
+    plot = sub.add_parser("plot", help="redraw the figures of a saved run",
+                          description="Redraw RUN_DIR/figures/*.png from RUN_DIR/summary.json and trajectory.npz.")
+    plot.add_argument("run_dir", help="a directory written by 'fleet run'")
+    plot.add_argument("--svg", action="store_true", help="also write SVG figures")
 
-    rep = sub.add_parser("replay", help="write RUN_DIR/replay.html from a saved run")
-    rep.add_argument("run_dir")
+    rep = sub.add_parser("replay", help="write RUN_DIR/replay.html from a saved run", formatter_class=raw,
+                         description="Write a self-contained Meshcat animation of a saved run (opens offline; "
+                         "frames are subsampled to stay under --max-mb).\n\nexamples:\n"
+                         "  fleet replay runs/ur5 --force\n  fleet replay runs/ur5 --out runs/ur5/small.html --max-mb 5")
+    rep.add_argument("run_dir", help="a directory written by 'fleet run'")
     rep.add_argument("--out", help="html file (default RUN_DIR/replay.html)")
     rep.add_argument("--force", action="store_true", help="overwrite an existing replay")
     rep.add_argument("--max-mb", type=_positive_float, default=20.0, metavar="MB",
                      help="size cap of the file in MB (default 20); frames are subsampled to fit")
 
-    bench = sub.add_parser("bench", help="measure speed against the bare Pinocchio cost")
+    bench = sub.add_parser("bench", help="measure speed against the bare Pinocchio cost", description=_bench_help(),
+                           formatter_class=raw)
     bench.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
-    bench.add_argument("--case", action="append", default=[], help="run only these cases")
-    bench.add_argument("--json", default="bench.json", help="where to write the JSON results")
+    bench.add_argument("--case", action="append", default=[], metavar="NAME[/rk4|/sie]",
+                       help="run only this case (repeatable); the cases are listed above")
+    bench.add_argument("--json", default="runs/bench.json", metavar="FILE",
+                       help="where to write the JSON report (default runs/bench.json)")
 
-    sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask (docs/sweeps.md)")
+    sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask (docs/sweeps.md)",
+                        description=SWEEP_HELP, formatter_class=raw)
     sw.add_argument("scenario", help="scenario .toml file")
     sw.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
                     help="values of one key (TOML syntax); several --vary make a cartesian product")
@@ -182,9 +259,11 @@ def _robots() -> int:
 
     rows = list_robots()
     w = max(len(r["name"]) for r in rows)
-    print(f"{'name':<{w}}  {'nq':>3} {'nv':>3} {'frames':>6}  source")
+    f = max(len("default frame"), *(len(r.get("default_frame", "")) for r in rows))
+    print(f"{'name':<{w}}  {'nq':>3} {'nv':>3} {'frames':>6}  {'default frame':<{f}}  source")
     for r in rows:
-        print(f"{r['name']:<{w}}  {r['nq']:>3} {r['nv']:>3} {r['frames']:>6}  {r['origin']}")
+        print(f"{r['name']:<{w}}  {r['nq']:>3} {r['nv']:>3} {r['frames']:>6}  {r.get('default_frame', '?'):<{f}}  "
+              f"{r['origin']}")
     return 0
 
 
@@ -194,6 +273,7 @@ def _check(args) -> int:
 
     sc = load_scenario(args.scenario, args.overrides)
     system, _ = build_system(sc)
+    _report_meshes(args.scenario, system)
     kinds = sorted({a.observer.kind for a in system.agents})
     print(
         f"{args.scenario}: ok: {system.N} agents ({', '.join(sorted({a.robot.name for a in system.agents}))}), "
@@ -201,6 +281,20 @@ def _check(args) -> int:
         f"{sc.cfg.simulation.duration:g} s at dt = {sc.cfg.simulation.dt:g} s ({sc.cfg.simulation.integrator})"
     )
     return 0
+
+
+def _report_meshes(scenario: str, system) -> None:
+    """One warning line per visual mesh that the viewer and replays will draw as a sphere."""
+    from .meshes import mesh_problems
+
+    seen: dict[str, list[str]] = {}
+    for k, a in enumerate(system.agents):
+        urdf = str(a.robot.source.urdf)
+        if urdf not in seen:
+            seen[urdf] = mesh_problems(urdf)
+            for p in seen[urdf]:
+                print(f"fleet: warning: {scenario}: agents[{k}].robot: {urdf}: {p}; "
+                      "--replay and --view draw a sphere instead", file=sys.stderr)
 
 
 def prepare_out_dir(out: Path, force: bool) -> None:

@@ -12,7 +12,8 @@ in order:
 
 A replay is made to be shared, so only files under the robot's *package
 directories* are loaded: the URDF's directory, the nearest ancestor holding a
-``package.xml`` (the URDF's own package), and the roots ``D/PKG`` of the
+``package.xml`` (the URDF's own package; without one, ``PKG`` for a URDF in
+``PKG/urdf/``), and the roots ``D/PKG`` of the
 packages its ``package://`` URIs resolved to. A mesh outside them (an absolute
 ``file://`` path, ``../../`` out of the package, a symbolic link leading out)
 is not read; like a missing or unreadable one, it is replaced by a small
@@ -83,11 +84,14 @@ def package_dirs(urdf: Path) -> tuple[str, ...]:
 
 
 def own_package_root(urdf: Path) -> Path:
-    """The URDF's own package: nearest ancestor with a ``package.xml``, else its folder."""
+    """The URDF's own package: nearest ancestor with a ``package.xml``; else ``PKG`` for
+    ``PKG/urdf/robot.urdf``; else the URDF's folder."""
     urdf = Path(urdf).resolve()
     for d in urdf.parents:
         if (d / "package.xml").is_file():
             return d
+    if urdf.parent.name == "urdf":  # ROS layout PKG/urdf/robot.urdf without a package.xml
+        return urdf.parent.parent
     return urdf.parent
 
 

@@ -1,4 +1,4 @@
-"""``fleet robots``: every loadable robot with nq, nv and its number of frames."""
+"""``fleet robots``: every loadable robot with nq, nv, its number of frames and its default frame."""
 
 from __future__ import annotations
 
@@ -23,8 +23,18 @@ def _quiet_stderr():
         os.close(fd)
 
 
+def default_frame(frame_names) -> str:
+    """The frame tracked when a scenario names none (as :attr:`fleet.robot.Robot.default_frame`)."""
+    from .robot import END_EFFECTOR_CANDIDATES
+
+    for cand in END_EFFECTOR_CANDIDATES:
+        if cand in frame_names:
+            return cand
+    return frame_names[-1]
+
+
 def list_robots() -> list[dict]:
-    """Rows {name, nq, nv, frames, origin} for robots/ and fixed-base example-robot-data arms."""
+    """Rows {name, nq, nv, frames, origin, default_frame} for robots/ and fixed-base example-robot-data arms."""
     rows = []
     names = catalog.project_robot_names() + [
         n for n in catalog.example_robot_names() if n not in catalog.project_robot_names()
@@ -36,5 +46,6 @@ def list_robots() -> list[dict]:
                 model = pin.buildModelFromUrdf(str(src.urdf))
         except (RuntimeError, ValueError, OSError):
             continue  # a broken file in a dependency: not loadable, not listed
-        rows.append({"name": name, "nq": model.nq, "nv": model.nv, "frames": model.nframes, "origin": src.origin})
+        rows.append({"name": name, "nq": model.nq, "nv": model.nv, "frames": model.nframes, "origin": src.origin,
+                     "default_frame": default_frame([f.name for f in model.frames])})
     return rows

@@ -33,14 +33,15 @@ class Scenario:
     cfg: ScenarioCfg
     source: str
     raw: dict
+    overrides: tuple[str, ...] = ()  # the --set KEY=VALUE strings applied to the file
 
     @property
     def name(self) -> str:
         return self.cfg.name or Path(self.source).stem
 
     def error(self, key: str, message: str) -> ScenarioError:
-        """A ScenarioError about ``key`` of this scenario."""
-        return ScenarioError(message, source=self.source, key=key)
+        """A ScenarioError about ``key`` of this scenario (blaming the ``--set`` that set it, if one did)."""
+        return ScenarioError(message, source=blame(self.source, key, self.overrides), key=key)
 
 
 def read_toml(path: str | Path) -> dict:
@@ -87,8 +88,30 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
     """
     raw = read_toml(path)
     for item in overrides:
-        apply_override(raw, item, str(path))
-    return validate(raw, str(path))
+        apply_override(raw, item, f"{path}: --set '{item}'")
+    try:
+        sc = validate(raw, str(path))
+    except ScenarioError as exc:
+        if overrides and exc.source == str(path):
+            raise ScenarioError(exc.detail, source=blame(str(path), exc.key, overrides), key=exc.key) from None
+        raise
+    return sc if not overrides else Scenario(sc.cfg, sc.source, sc.raw, tuple(overrides))
+
+
+def blame(source: str, key: str | None, overrides: Sequence[str]) -> str:
+    """``source``, or ``"source: --set 'K=V'"`` when the last ``--set`` of ``key`` (or of a
+    table holding it, or of a key inside it) put the bad value there."""
+    if not key:
+        return source
+    for item in reversed(overrides):
+        k = item.split("=", 1)[0].strip()
+        try:
+            k = _fmt_loc(_split_key(k, source))
+        except ScenarioError:
+            continue
+        if key == k or key.startswith((k + ".", k + "[")) or k.startswith((key + ".", key + "[")):
+            return f"{source}: --set '{item}'"
+    return source
 
 
 def validate(raw: dict, source: str) -> Scenario:
@@ -253,7 +276,7 @@ def _to_scenario_error(exc: ValidationError, source: str) -> ScenarioError:
     same = [x for x in errs if _key_loc(list(x["loc"])) == key_loc]
     errs = [x for x in errs if _key_loc(list(x["loc"])) != key_loc]
     etype = e["type"]
-    more = f" (and {len(errs)} more problem{'s' if len(errs) > 1 else ''})" if errs else ""
+    more = _more(errs)
     if len(same) > 1 and etype != "extra_forbidden":  # a union: every alternative failed
         kinds = [str(x["loc"][len(key_loc) + _tags(x["loc"])]) for x in same if len(x["loc"]) > len(key_loc)]
         shown = repr(e.get("input"))[:80]
@@ -276,12 +299,41 @@ def _to_scenario_error(exc: ValidationError, source: str) -> ScenarioError:
     shown = repr(value)
     if len(shown) > 80:
         shown = shown[:77] + "..."
-    msg = e["msg"]
+    msg, hint = e["msg"], ""
     if etype == "union_tag_invalid":
         msg = "disturbance 'type' must be one of 'constant', 'pulses', 'sine'"
+        tag = value.get("type") if isinstance(value, dict) else None
+        shown, hint = repr(tag), _did_you_mean(tag, sorted(_TAGS))
     elif etype == "union_tag_not_found":
         msg = "each disturbance needs a 'type' key: 'constant', 'pulses' or 'sine'"
     elif etype == "literal_error":
         expected = e.get("ctx", {}).get("expected")
         msg = f"must be one of {expected}"
-    return ScenarioError(f"{msg}; got {shown}{more}", source=source, key=_fmt_loc(key_loc))
+        hint = _did_you_mean(value, re.findall(r"'([^']*)'", str(expected)))
+    return ScenarioError(f"{msg}; got {shown}{hint}{more}", source=source, key=_fmt_loc(key_loc))
+
+
+MAX_LISTED = 5  # further problems listed in one error line
+
+
+def _did_you_mean(value, valid: Sequence[str]) -> str:
+    """``"; did you mean 'x'?"`` for a string close to one valid value, else ``""``."""
+    if not isinstance(value, str):
+        return ""
+    hint = difflib.get_close_matches(value, list(valid), n=1, cutoff=0.6)
+    return f"; did you mean '{hint[0]}'?" if hint else ""
+
+
+def _more(errs: list) -> str:
+    """The other problems of a validation, listed (at most MAX_LISTED, then a count)."""
+    if not errs:
+        return ""
+    shown = []
+    for x in errs[:MAX_LISTED]:
+        loc = _fmt_loc(_key_loc(list(x["loc"])))
+        got = "" if x["type"] in ("missing", "extra_forbidden") else f" (got {repr(x.get('input'))[:40]})"
+        what = "unknown key" if x["type"] == "extra_forbidden" else x["msg"]
+        shown.append(f"{loc}: {what}{got}")
+    rest = len(errs) - len(shown)
+    tail = f"; and {rest} more (fix these and run 'fleet check' again)" if rest > 0 else ""
+    return f" (also {len(errs)} more problem{'s' if len(errs) > 1 else ''}: {'; '.join(shown)}{tail})"

@@ -20,4 +20,5 @@ def test_coursework_notebook_runs(tmp_path):
     assert "skew-symmetric: True" in text
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     assert len(images) >= 3
-    assert (tmp_path / "lab_runs" / "fast" / "figures" / "observer_errors.png").is_file()
+    assert (tmp_path / "runs" / "lab" / "fast" / "figures" / "observer_errors.png").is_file()
+    assert not (tmp_path / "lab_runs").exists()

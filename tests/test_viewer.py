@@ -201,7 +201,7 @@ def test_long_run_is_subsampled_under_max_bytes(tmp_path):
 def test_replay_too_small_for_meshes_says_how_to_fix(tmp_path):
     robots = ur5_fleet()
     t, qs, tools = ur5_motion(robots, T=5)
-    with pytest.raises(FleetError, match="raise max_bytes"):
+    with pytest.raises(FleetError, match=r"raise the cap to \d+ MB or more .*--max-mb"):
         write_replay(
             tmp_path / "x.html",
             robots,

@@ -33,7 +33,9 @@ class _Context:
         self.N = len(self.names)
         self.colors = _agent_colors(self.N)
         self.lu = str(self.s.get("length_unit", "m"))
-        self.force_u = "N, N·m" if self.lu == "m" else "units"
+        # the paper's scenarios have unitless lengths: say what the unit is made of, not "[units]"
+        self.force_u = "N or N·m" if self.lu == "m" else f"mass·{self.lu}/s²"
+        self.energy_u = "J" if self.lu == "m" else f"energy, mass·{self.lu}²/s²"
         self.r = _float_or_none(self.s.get("avoidance_radius"))
         self.R = _float_or_none(self.s.get("sensing_radius"))
         self.stride = max(1, int(np.ceil(self.t.size / MAX_SAMPLES)))

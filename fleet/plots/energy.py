@@ -24,6 +24,12 @@ def _formation_error(ctx: _Context) -> Figure:
         top.plot(t[::s], fe[::s], color="C0", lw=1.5, label="formation error")
         top.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
     top.set_ylabel(f"formation error [{ctx.lu}]")
+    offsets = ctx.array("offsets")
+    if offsets is not None and ctx.N > 1 and offsets.size and np.all(offsets == 0.0):
+        top.text(0.98, 0.95, "every formation offset is 0: the agents cannot all reach x* without\n"
+                 "coming within r of each other, so this error cannot reach 0",
+                 transform=top.transAxes, ha="right", va="top", fontsize="small",
+                 bbox={"boxstyle": "round", "facecolor": "lightyellow", "alpha": 0.9})
     top.set_ylim(bottom=0.0)
     _grid(top)
     extra = []
@@ -67,7 +73,8 @@ def _lyapunov(ctx: _Context) -> Figure:
     if not pos.size:
         ax.text(0.5, 0.5, "V_col = 0 throughout: no pair ever within R", ha="center",
                 transform=ax.transAxes)
-    ax.set(xlabel="time t [s]", ylabel="V_col [–] (dimensionless)")
+    # V_col of (18) adds to ½ q̇ᵀMq̇ in the Lyapunov function, so it is an energy
+    ax.set(xlabel="time t [s]", ylabel=f"V_col [{ctx.energy_u}]")
     _grid(ax, minor=ax.get_yscale() != "linear")
     ax.legend(fontsize="small", loc="best")
     return fig

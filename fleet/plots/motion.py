@@ -34,10 +34,11 @@ def _trajectories(ctx: _Context, snapshots: int) -> Figure:
         if m == 3:
             ax.set_title(f"{_axis_name(ctx, a, m, short=True)}–"
                          f"{_axis_name(ctx, b, m, short=True)} view", fontsize="medium")
-    times = ", ".join(f"{ctx.t[i]:.3g}" for i in idx)
+    times = ", ".join(f"{ctx.t[i]:.3g}" for i in idx[:-1])
     extra = [Line2D([], [], ls="none", marker="o", mfc="none", mec="grey", ms=11,
-                    label=f"radius r = {ctx.r:g} {ctx.lu}" if ctx.r else "radius r"),
-             Line2D([], [], ls="none", label=f"   at t = {times} s"),
+                    label=f"radius r = {ctx.r:g} {ctx.lu}, at the end" if ctx.r else "radius r"),
+             Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)),
+                    label="r dashed at t = " + (f"{times} s" if times else "-")),
              Line2D([], [], ls="none", marker="o", color="grey", ms=5, label="start"),
              Line2D([], [], ls="none", marker="s", color="grey", ms=5, label="end")]
     if ctx.array("target") is not None:
@@ -81,11 +82,14 @@ def _draw_paths(ax: Axes, ctx: _Context, x: np.ndarray, a: int, b: int, idx: lis
         ax.plot(x[idx[-1], k, a], x[idx[-1], k, b], "s", color=st["color"], ms=5, zorder=4)
     if ctx.r:
         for j, i in enumerate(idx):
-            alpha = 0.25 + 0.65 * (j + 1) / len(idx)
+            final = j == len(idx) - 1
+            alpha = 0.9 if final else 0.35 + 0.4 * (j + 1) / len(idx)
             owners = [k for k in range(ctx.N) if np.isfinite(x[i, k, [a, b]]).all()]
+            # earlier circles dashed and drawn above the final ones, so none hides under them
             ax.add_collection(PatchCollection(
                 [Circle((x[i, k, a], x[i, k, b]), ctx.r) for k in owners],
-                facecolor="none", alpha=alpha, zorder=1,
+                facecolor="none", alpha=alpha, zorder=1 if final else 1.5,
+                linestyle="-" if final else (0, (3, 2)),
                 edgecolor=[ctx.colors[k] for k in owners],
                 linewidth=[1.6 if k == 0 else 0.9 for k in owners]))
             for k in owners:

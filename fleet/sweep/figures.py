@@ -148,11 +148,12 @@ def _outcomes(ax, x, groups, outcome) -> None:
         ax.bar(x, frac, bottom=bottom, color=color, width=0.7, label=label)
         bottom += frac
     free = np.asarray(outcome) == "collision-free"
+    done = np.isin(outcome, ["collision-free", "collision"])  # completed runs, as in the printed table
     for xi, g in zip(x, groups, strict=True):
-        ax.text(
-            xi, 1.02, f"{int(free[g].sum())}/{len(g)} free", ha="center", va="bottom", fontsize=8
-        )
-    ax.set_ylim(0, 1.15)
+        others = len(g) - int(done[g].sum())
+        text = f"{int(free[g].sum())}/{int(done[g].sum())} free" + (f"\n+{others} not completed" if others else "")
+        ax.text(xi, 1.02, text, ha="center", va="bottom", fontsize=8)
+    ax.set_ylim(0, 1.22)
     ax.set_yticks([0, 0.25, 0.5, 0.75, 1.0])
     ax.set_ylabel("fraction of runs")
     ax.set_title("collision-free rate")

@@ -23,6 +23,7 @@ from ..errors import FleetError, RobotError, RunDirectoryError
 from ..placement import Placement
 from ..results import RunData
 from ..robot import Robot
+from . import geometry as geo
 from .scene import FleetScene, Track, is_planar
 from .static import command_bytes, html_page, page_overhead, recording_visualizer
 
@@ -118,7 +119,8 @@ def write_replay(
     scene.frame_camera(*scene.view_spheres([q[sample] for q in qs], pts[sample]))
     x = scene.tracked(pts)
     static = list(rec.commands)
-    static_bytes = page_overhead() + sum(command_bytes(len(c)) for c in static)
+    legend = [(name, geo.agent_color(k), " (master)" if k == 0 else "") for k, name in enumerate(scene.names)]
+    static_bytes = page_overhead(legend=legend) + sum(command_bytes(len(c)) for c in static)
 
     def build(n_frames: int) -> bytes:
         idx = _indices(t, n_frames)
@@ -129,7 +131,7 @@ def write_replay(
 
     cap = min(len(t), math.ceil(duration / speed * fps) + 1)
     n, anim = _fit(build, cap, static_bytes, max_bytes)
-    html = html_page(static + [anim], title=f"fleet replay: {', '.join(scene.names)}")
+    html = html_page(static + [anim], title=f"fleet replay: {', '.join(scene.names)}", legend=legend)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(html, encoding="utf-8")
     return {

@@ -36,10 +36,13 @@ _PAGE = """<!DOCTYPE html>
 <style>
 body {{ margin: 0; }}
 #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#fleet-legend {{ position: fixed; left: 8px; top: 8px; padding: 6px 10px; background: rgba(255,255,255,0.85);
+  font: 13px sans-serif; border-radius: 4px; pointer-events: none; }}
+#fleet-legend span {{ display: inline-block; width: 12px; height: 12px; margin-right: 6px; vertical-align: -1px; }}
 </style>
 </head>
 <body>
-<div id="meshcat-pane"></div>
+<div id="meshcat-pane"></div>{legend}
 <script>{bundle}</script>
 <script>
 var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
@@ -81,15 +84,29 @@ def command_js(packed: bytes) -> str:
     return f'fleetCommand("{base64.b64encode(packed).decode("ascii")}");\n'
 
 
-def html_page(commands: list[bytes], title: str = "fleet replay") -> str:
-    """A self-contained page that replays ``commands`` (packed msgpack) in order."""
+def legend_html(entries) -> str:
+    """A fixed box naming each agent next to its colour; ``entries``: (name, 0xRRGGBB, note)."""
+    if not entries:
+        return ""
+    rows = "".join(
+        f'<div><span style="background:#{color:06x}"></span>{html.escape(name)}'
+        f"{html.escape(note)}</div>"
+        for name, color, note in entries
+    )
+    return f'\n<div id="fleet-legend">{rows}</div>'
+
+
+def html_page(commands: list[bytes], title: str = "fleet replay", legend=()) -> str:
+    """A self-contained page that replays ``commands`` (packed msgpack) in order, with an
+    optional legend (see :func:`legend_html`)."""
     body = "".join(command_js(c) for c in commands)
-    return _PAGE.format(title=html.escape(title), bundle=_bundle(), decoder=_DECODER, commands=body)
+    return _PAGE.format(title=html.escape(title), bundle=_bundle(), decoder=_DECODER, commands=body,
+                        legend=legend_html(legend))
 
 
-def page_overhead(title: str = "fleet replay") -> int:
+def page_overhead(title: str = "fleet replay", legend=()) -> int:
     """Size in bytes of :func:`html_page` with no command."""
-    return len(html_page([], title).encode("utf-8"))
+    return len(html_page([], title, legend).encode("utf-8"))
 
 
 def command_bytes(packed_size: int) -> int:
