@@ -143,7 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("replay", help="write RUN_DIR/replay.html from a saved run", formatter_class=raw,
                          description="Write a self-contained Meshcat animation of a saved run (opens offline; "
                          "frames are subsampled to stay under --max-mb).\n\nexamples:\n"
-                         "  fleet replay runs/ur5 --force\n  fleet replay runs/ur5 --out runs/ur5/small.html --max-mb 5")
+                         "  fleet replay runs/ur5 --force\n"
+                         "  fleet replay runs/ur5 --out runs/ur5/small.html --max-mb 5")
     rep.add_argument("run_dir", help="a directory written by 'fleet run'")
     rep.add_argument("--out", help="html file (default RUN_DIR/replay.html)")
     rep.add_argument("--force", action="store_true", help="overwrite an existing replay")
