@@ -63,6 +63,7 @@ def test_server_binds_loopback_and_stop_frees_its_ports():
     assert not (ports & still)
 
 
+@pytest.mark.slow
 def test_server_exits_when_its_parent_is_killed(tmp_path):
     """SIGKILL of the process that started the server (no cleanup can run there)."""
     code = (
