@@ -292,7 +292,8 @@ def _report_meshes(scenario: str, system) -> None:
     for k, a in enumerate(system.agents):
         urdf = str(a.robot.source.urdf)
         if urdf not in seen:
-            seen[urdf] = mesh_problems(urdf)
+            # a user's URDF (by path) has its meshes test-loaded; installed robots' are trusted
+            seen[urdf] = mesh_problems(urdf, check_loading=a.robot.source.origin == "file")
             for p in seen[urdf]:
                 print(f"fleet: warning: {scenario}: agents[{k}].robot: {urdf}: {p}; "
                       "--replay and --view draw a sphere instead", file=sys.stderr)

@@ -152,18 +152,40 @@ def _problem(uri: str, path: Path | None, allowed: set[Path], dirs: list[Path]) 
     return None
 
 
-def mesh_problems(urdf: Path) -> list[str]:
-    """One line per mesh that cannot be drawn: ``link 'l': mesh 'uri': why``."""
+def mesh_problems(urdf: Path, check_loading: bool = False) -> list[str]:
+    """One line per mesh that cannot be drawn: ``link 'l': mesh 'uri': why``; with
+    ``check_loading`` every usable file is also test-loaded (slower: it parses the meshes)."""
     try:
         refs = mesh_refs(urdf)
     except (OSError, ET.ParseError):
         return []  # the URDF itself is checked (and refused) by the robot loader
-    return [f"link '{m.link}': mesh '{m.uri}': {m.problem}" for m in refs if m.problem]
+    out = []
+    for m in refs:
+        problem = m.problem
+        if problem is None and check_loading and m.path is not None:
+            problem = unloadable(m.path.resolve())
+        if problem:
+            out.append(f"link '{m.link}': mesh '{m.uri}': {problem}")
+    return out
 
 
-def drawable_urdf(urdf: Path) -> tuple[str, list[str]]:
+def unloadable(path: Path) -> str | None:
+    """Why the mesh loader (coal, assimp) cannot read ``path``, or None when it can."""
+    import coal
+    import numpy as np
+
+    try:
+        coal.MeshLoader().load(str(path), np.ones(3))
+    except Exception as exc:  # noqa: BLE001 - assimp reports every failure as ValueError/RuntimeError
+        lines = [ln for ln in str(exc).splitlines() if ln.strip() and "Hint" not in ln]
+        return f"'{path}' cannot be loaded as a mesh ({lines[-1].strip() if lines else type(exc).__name__})"
+    return None
+
+
+def drawable_urdf(urdf: Path, check_loading: bool = False) -> tuple[str, list[str]]:
     """The URDF text with every mesh replaced by its resolved absolute path, and
     every unusable mesh by a sphere of :data:`FALLBACK_RADIUS`; plus the problems.
+    With ``check_loading`` each mesh is also test-loaded (a corrupt file is unusable).
 
     Pinocchio then reads only the files checked here.
     """
@@ -178,10 +200,13 @@ def drawable_urdf(urdf: Path) -> tuple[str, list[str]]:
             if mesh is None or not mesh.get("filename"):
                 continue
             ref = next(refs)
-            if ref.problem is None and ref.path is not None:
+            problem = ref.problem
+            if problem is None and ref.path is not None and check_loading:
+                problem = unloadable(ref.path.resolve())
+            if problem is None and ref.path is not None:
                 mesh.set("filename", str(ref.path.resolve()))
                 continue
-            problems.append(f"link '{ref.link}': mesh '{ref.uri}': {ref.problem}")
+            problems.append(f"link '{ref.link}': mesh '{ref.uri}': {problem}")
             assert geom is not None
             geom.remove(mesh)
             ET.SubElement(geom, "sphere", radius=str(FALLBACK_RADIUS))

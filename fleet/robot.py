@@ -530,13 +530,24 @@ class Robot:
             from .meshes import drawable_urdf, warn_meshes
 
             full = pin.buildModelFromUrdf(str(self.source.urdf))
-            text, problems = drawable_urdf(self.source.urdf)  # checked, absolute mesh paths
+            try:
+                text, problems = drawable_urdf(self.source.urdf)  # checked, absolute mesh paths
+            except (OSError, ET.ParseError) as exc:
+                raise RobotError(f"the visuals of '{self.source.urdf}' cannot be read: {exc}") from None
+
+            def build(urdf_text: str) -> pin.GeometryModel:
+                with warnings.catch_warnings():  # pin warns about its own package-dir overload
+                    warnings.simplefilter("ignore", UserWarning)
+                    return pin.buildGeomFromUrdfString(
+                        full, urdf_text, pin.GeometryType.VISUAL, None, list(self.source.package_dirs)
+                    )
+
+            try:
+                vis = build(text)
+            except (ValueError, RuntimeError):  # a mesh file that exists but is not a mesh
+                text, problems = drawable_urdf(self.source.urdf, check_loading=True)
+                vis = build(text)
             warn_meshes(self.name, problems)
-            with warnings.catch_warnings():  # pin warns about its own package-dir overload
-                warnings.simplefilter("ignore", UserWarning)
-                vis = pin.buildGeomFromUrdfString(
-                    full, text, pin.GeometryType.VISUAL, None, list(self.source.package_dirs)
-                )
             if self.locked_joints:
                 ids = [full.getJointId(n) for n in self.locked_joints]
                 _, vis = pin.buildReducedModel(full, vis, ids, pin.neutral(full))

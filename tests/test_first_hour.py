@@ -367,3 +367,32 @@ def test_live_feed_sends_at_most_its_rate_and_feeds_every_sample_to_the_traces()
     assert scene.samples == [0.01 * k for k in range(500)]  # in order, none lost
     assert scene.forced[-1] == pytest.approx(4.99)  # the last state is drawn
     assert len(scene.forced) <= elapsed * rate + 2  # never more frames than the rate allows
+
+
+def test_a_corrupt_mesh_is_reported_by_check_and_drawn_as_a_sphere(tmp_path, capsys):
+    import coal
+
+    from fleet import Robot
+    from fleet.meshes import MeshWarning
+
+    urdf = _mesh_package(tmp_path)
+    (tmp_path / "pkg" / "meshes" / "ok.stl").write_text("not a mesh at all\n")
+    with pytest.warns(MeshWarning, match="4 mesh.*cannot be loaded as a mesh"):
+        visuals = Robot.load(str(urdf)).visual_model()
+    assert all(type(g.geometry) is not coal.BVHModelOBBRSS for g in visuals.geometryObjects)
+    scenario = tmp_path / "arm.toml"
+    scenario.write_text(f"""
+[formation]
+sensing_radius = 0.3
+avoidance_radius = 0.1
+[control]
+b = 2.0
+k = 5.0
+[[agents]]
+name = "a"
+robot = "{urdf}"
+q0 = [0.0, 0.5]
+""")
+    assert main(["check", str(scenario)]) == 0
+    err = capsys.readouterr().err
+    assert "ok.stl': " in err and "cannot be loaded as a mesh" in err
