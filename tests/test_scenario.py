@@ -94,7 +94,8 @@ def test_bad_overrides_raise_scenario_errors(items, key, fragments):
     with pytest.raises(ScenarioError) as info:
         load_scenario(PAPER_SIMPLE, items)
     err = info.value
-    assert err.source == str(PAPER_SIMPLE) and err.key == key
+    # blamed on the --set argument, in the file it overrides (issue 15)
+    assert err.source == f"{PAPER_SIMPLE}: --set '{items[0]}'" and err.key == key
     for frag in fragments:
         assert frag in str(err)
 
