@@ -50,13 +50,14 @@ class MeshRef:
 
 
 def erd_share_dirs() -> list[Path]:
-    """example-robot-data's ``robots`` folder(s) of the installed package, if any."""
+    """example-robot-data's ``robots`` folder and the ``share`` folder above it (for
+    ``package://example-robot-data/robots/...``), if the package is installed."""
     out = []
     try:
         from example_robot_data.utils import getModelPath
 
-        p = Path(getModelPath("ur_description/urdf/ur5_robot.urdf"))
-        out.append(p.resolve())
+        p = Path(getModelPath("ur_description/urdf/ur5_robot.urdf")).resolve()
+        out += [p, p.parent.parent]  # .../share/example-robot-data/robots and .../share
     except Exception:  # noqa: BLE001 - not installed or moved: just no such folder
         pass
     return out

@@ -396,3 +396,21 @@ q0 = [0.0, 0.5]
     assert main(["check", str(scenario)]) == 0
     err = capsys.readouterr().err
     assert "ok.stl': " in err and "cannot be loaded as a mesh" in err
+
+
+def test_packages_are_found_in_example_robot_data_and_ros_package_path(tmp_path, monkeypatch):
+    from fleet.meshes import mesh_problems, mesh_refs
+
+    copy = tmp_path / "elsewhere" / "ur5.urdf"  # far from example-robot-data's folders
+    copy.parent.mkdir()
+    copy.write_text(_ur5_urdf().read_text())
+    assert mesh_problems(copy) == [] and len(mesh_refs(copy)) >= 6
+
+    urdf = _mesh_package(tmp_path)
+    ros = tmp_path / "ros_ws" / "src"
+    (ros / "nopkg" / "meshes").mkdir(parents=True)
+    (ros / "nopkg" / "meshes" / "x.stl").write_text(MESH)
+    assert any("nopkg" in p for p in mesh_problems(urdf))
+    monkeypatch.setenv("ROS_PACKAGE_PATH", f"/does/not/exist:{ros}")
+    found = {m.uri: m for m in mesh_refs(urdf)}["package://nopkg/meshes/x.stl"]
+    assert found.problem is None and found.path == ros / "nopkg" / "meshes" / "x.stl"
