@@ -105,7 +105,7 @@ def _resolve_package(pkg: str, rest: str, dirs: list[Path]) -> tuple[Path, Path]
     return None
 
 
-def mesh_refs(urdf: Path, dirs: list[Path] | None = None) -> list[MeshRef]:
+def mesh_refs(urdf: str | Path, dirs: list[Path] | None = None) -> list[MeshRef]:
     """Every visual mesh of ``urdf``, resolved and checked (see module docstring)."""
     urdf = Path(urdf).resolve()
     dirs = search_dirs(urdf) if dirs is None else dirs
@@ -120,8 +120,8 @@ def mesh_refs(urdf: Path, dirs: list[Path] | None = None) -> list[MeshRef]:
             raw.append((link.get("name", "?"), uri, *_locate(uri, urdf, dirs)))
     allowed = {urdf.parent, own_package_root(urdf)} | {r.resolve() for _, _, _, r in raw if r is not None}
     out = []
-    for link, uri, path, _ in raw:
-        out.append(MeshRef(link, uri, path, _problem(uri, path, allowed, dirs)))
+    for link_name, uri, path, _ in raw:
+        out.append(MeshRef(link_name, uri, path, _problem(uri, path, allowed, dirs)))
     return out
 
 
@@ -153,7 +153,7 @@ def _problem(uri: str, path: Path | None, allowed: set[Path], dirs: list[Path]) 
     return None
 
 
-def mesh_problems(urdf: Path, check_loading: bool = False) -> list[str]:
+def mesh_problems(urdf: str | Path, check_loading: bool = False) -> list[str]:
     """One line per mesh that cannot be drawn: ``link 'l': mesh 'uri': why``; with
     ``check_loading`` every usable file is also test-loaded (slower: it parses the meshes)."""
     try:
@@ -183,7 +183,7 @@ def unloadable(path: Path) -> str | None:
     return None
 
 
-def drawable_urdf(urdf: Path, check_loading: bool = False) -> tuple[str, list[str]]:
+def drawable_urdf(urdf: str | Path, check_loading: bool = False) -> tuple[str, list[str]]:
     """The URDF text with every mesh replaced by its resolved absolute path, and
     every unusable mesh by a sphere of :data:`FALLBACK_RADIUS`; plus the problems.
     With ``check_loading`` each mesh is also test-loaded (a corrupt file is unusable).

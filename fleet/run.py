@@ -91,7 +91,7 @@ def _outputs(args, result, out: Path) -> tuple[list, list[str]]:
             from .viewer import replay_from_run
 
             cap = getattr(args, "replay_max_mb", None)
-            info = replay_from_run(out, out / "replay.html", **({} if cap is None else {"max_bytes": int(cap * 1e6)}))
+            info = replay_from_run(out, out / "replay.html", max_bytes=20_000_000 if cap is None else int(cap * 1e6))
             result.summary["replay_frames"] = info["frames"]
             result.summary["replay_bytes"] = info["bytes"]
             result.save(out)

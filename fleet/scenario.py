@@ -299,18 +299,18 @@ def _to_scenario_error(exc: ValidationError, source: str) -> ScenarioError:
     shown = repr(value)
     if len(shown) > 80:
         shown = shown[:77] + "..."
-    msg, hint = e["msg"], ""
+    msg, suggest = e["msg"], ""
     if etype == "union_tag_invalid":
         msg = "disturbance 'type' must be one of 'constant', 'pulses', 'sine'"
         tag = value.get("type") if isinstance(value, dict) else None
-        shown, hint = repr(tag), _did_you_mean(tag, sorted(_TAGS))
+        shown, suggest = repr(tag), _did_you_mean(tag, sorted(_TAGS))
     elif etype == "union_tag_not_found":
         msg = "each disturbance needs a 'type' key: 'constant', 'pulses' or 'sine'"
     elif etype == "literal_error":
         expected = e.get("ctx", {}).get("expected")
         msg = f"must be one of {expected}"
-        hint = _did_you_mean(value, re.findall(r"'([^']*)'", str(expected)))
-    return ScenarioError(f"{msg}; got {shown}{hint}{more}", source=source, key=_fmt_loc(key_loc))
+        suggest = _did_you_mean(value, re.findall(r"'([^']*)'", str(expected)))
+    return ScenarioError(f"{msg}; got {shown}{suggest}{more}", source=source, key=_fmt_loc(key_loc))
 
 
 MAX_LISTED = 5  # further problems listed in one error line

@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         def make_app(self):
             app = super().make_app()
             listen = app.listen
-            app.listen = lambda port, **kw: listen(port, address=HOST, **kw)  # type: ignore[method-assign]
+            app.listen = lambda port, **kw: listen(port, address=HOST, **kw)
             return app
 
     bridge = LoopbackBridge(host=HOST)
