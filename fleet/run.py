@@ -47,8 +47,8 @@ def run_command(args) -> int:
         finally:
             if bar is not None:
                 bar.close()
-            if on_sample is not None:
-                on_sample.close()  # draws the last state
+            if scene is not None:
+                scene.finish()  # draws the last state
         result.save(out)
         figures, notes = _outputs(args, result, out)
         if not args.quiet:
@@ -103,20 +103,16 @@ def _outputs(args, result, out: Path) -> tuple[list, list[str]]:
 
 
 def _live_view(sc, rate: float | None = None):
-    """A live scene and the :class:`~fleet.viewer.feed.LiveFeed` to give ``simulate`` as ``on_sample``."""
-    from .viewer import serve
-    from .viewer.feed import DEFAULT_RATE, LiveFeed
+    """The live viewer (:class:`~fleet.viewer.drawer.LiveViewer`: a loopback server and a
+    drawing process), which is also the ``on_sample`` to give ``simulate``."""
+    from .viewer.drawer import LiveViewer
+    from .viewer.feed import DEFAULT_RATE
 
     system, _ = build_system(sc)
-    scene = serve(system)
-    try:
-        feed = LiveFeed(scene, DEFAULT_RATE if rate is None else rate)
-    except BaseException:
-        scene.close()
-        raise
-    print(f"fleet: live viewer at {scene.url} (loopback only, {feed.period ** -1:g} frames/s)",
+    viewer = LiveViewer(system, DEFAULT_RATE if rate is None else rate)
+    print(f"fleet: live viewer at {viewer.url} (loopback only, {viewer.period ** -1:g} frames/s)",
           file=sys.stderr, flush=True)
-    return scene, feed
+    return viewer, viewer
 
 
 def _keep_viewer(scene) -> None:

@@ -344,13 +344,13 @@ def test_import_and_check_do_not_load_plots_dask_or_the_viewer():
 class _Recorder:
     """A stand-in scene: counts what a LiveFeed gives it."""
 
+    trace, trace_window = 8, 2.0  # ghosts every 0.25 s of run time
+
     def __init__(self):
         self.samples, self.forced = [], []
 
     def show(self, qs, points=None, t=None, *, force=False):
-        self.samples.append(t)
-        if force:
-            self.forced.append(t)
+        (self.forced if force else self.samples).append(t)
 
 
 def test_live_feed_sends_at_most_its_rate_and_feeds_every_sample_to_the_traces():
@@ -364,8 +364,12 @@ def test_live_feed_sends_at_most_its_rate_and_feeds_every_sample_to_the_traces()
         feed(0.01 * k, [np.zeros(2)], np.zeros((1, 2)))
     feed.close()
     elapsed = time.monotonic() - start
-    assert scene.samples == [0.01 * k for k in range(500)]  # in order, none lost
+    fed = np.array(scene.samples + scene.forced)
     assert scene.forced[-1] == pytest.approx(4.99)  # the last state is drawn
+    assert np.all(np.diff(np.sort(fed)) > 0)  # each sample at most once
+    # the traces get a sample every half ghost spacing (0.125 s of run time), no more
+    assert np.all(np.diff(scene.samples) >= 0.125 - 1e-9)
+    assert len(fed) >= 4.99 / 0.125 / 2
     assert len(scene.forced) <= elapsed * rate + 2  # never more frames than the rate allows
 
 

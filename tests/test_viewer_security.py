@@ -25,16 +25,21 @@ def _listening(pid: int) -> list:
     return [c.laddr for c in psutil.Process(pid).net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
 
 
-def _viewer_servers() -> list[psutil.Process]:
-    """This test process's descendants that run fleet's Meshcat server."""
+def _viewer_servers(module: str = "fleet.viewer.loopback") -> list[psutil.Process]:
+    """This test process's descendants that run fleet's Meshcat server (or ``module``)."""
     out = []
     for p in psutil.Process().children(recursive=True):
         try:
-            if "fleet.viewer.loopback" in " ".join(p.cmdline()):
+            if module in " ".join(p.cmdline()):
                 out.append(p)
         except psutil.NoSuchProcess:
             pass
     return out
+
+
+def _viewer_processes() -> list[psutil.Process]:
+    """The servers and the drawing processes of live viewers."""
+    return _viewer_servers() + _viewer_servers("fleet.viewer.drawer")
 
 
 def _assert_loopback_only(pid: int) -> None:
@@ -100,9 +105,11 @@ def test_fleet_run_view_leaves_no_server_after_a_signal(tmp_path, sig):
         servers = _viewer_servers()
         assert len(servers) == 1
         _assert_loopback_only(servers[0].pid)
+        drawers = _viewer_servers("fleet.viewer.drawer")
+        assert len(drawers) == 1 and not _listening(drawers[0].pid)  # a client only
         run.send_signal(sig)
         run.wait(EXIT_WAIT)
-        assert _gone(servers)
+        assert _gone(servers + drawers)
         assert run.returncode != 0
     finally:
         run.kill()
@@ -116,12 +123,53 @@ def test_an_exception_during_a_viewed_run_stops_the_server(tmp_path, monkeypatch
     started = []
 
     def boom(*args, **kwargs):
-        started.extend(_viewer_servers())
+        started.extend(_viewer_processes())
         raise RuntimeError("boom inside the simulator")
 
     monkeypatch.setattr(fleet.simulation, "simulate", boom)
     with pytest.raises(RuntimeError, match="boom"):
         main(["run", str(REPO / "demos" / "two_link_fleet.toml"), "--out", str(tmp_path / "r"), "--view", "--quiet"])
-    assert len(started) == 1
+    assert len(started) == 2  # the server and the drawing process
     assert _gone(started)
-    assert not _viewer_servers()
+    assert not _viewer_processes()
+
+
+def test_live_viewer_draws_the_last_sample_from_its_own_process():
+    """The drawing process builds the scene and the server holds the last state sent."""
+    import base64
+    import re
+
+    import numpy as np
+    import umsgpack
+
+    from fleet.build import build_system
+    from fleet.scenario import load_scenario
+    from fleet.viewer.drawer import LiveViewer
+    from fleet.viewer.server import connect
+
+    system, _ = build_system(load_scenario(REPO / "demos" / "paper_simple_do.toml"))
+    viewer = LiveViewer(system, rate=50.0)
+    try:
+        final = np.array([[10.0 * k + 1.0, -7.5] for k in range(system.N)])
+        for n in range(101):
+            pts = final * n / 100
+            viewer(0.01 * n, [p.copy() for p in pts], pts)
+        viewer.finish()
+        assert viewer._proc.returncode == 0
+        page = connect(viewer.server.zmq_url).window.get_scene()
+    finally:
+        proc = psutil.Process(viewer.server.pid)
+        viewer.close()
+    assert _gone([proc])
+    sent = {}
+    for chunk in re.findall(r"base64,([A-Za-z0-9+/=]+)", page):
+        try:
+            cmd = umsgpack.unpackb(base64.b64decode(chunk))
+        except umsgpack.UnpackException:  # some objects' extension data; not transforms
+            continue
+        if isinstance(cmd, dict) and cmd.get("type") == "set_transform":
+            sent[cmd["path"]] = np.frombuffer(cmd["matrix"], dtype=np.float32) if isinstance(
+                cmd["matrix"], bytes) else np.asarray(cmd["matrix"], dtype=float)
+    for k, agent in enumerate(system.agents):
+        T = sent[f"/meshcat/fleet/{agent.name}/points/0"].reshape(4, 4, order="F")
+        np.testing.assert_allclose(T[:2, 3], final[k], atol=1e-4)

@@ -9,9 +9,15 @@ loop, that made ``demos/two_link_fleet.toml`` about 6 times slower.
 sample (t, q list, points) to a queue (a copy, O(size of the state)); a
 daemon thread wakes at a fixed wall-clock ``rate`` (default 20 Hz, below the
 browser's 60 Hz, so no frame is sent that the browser could not show), gives
-every queued sample to the scene's traces and draws the newest one. ZeroMQ
+the queued samples the fading traces need (one per half ghost spacing of run
+time) to the scene and draws the newest one. ZeroMQ
 waits release the GIL, so the run goes on meanwhile. A viewer that fails (the
 server gone) stops the feed with one warning; the run is not affected.
+
+Given a :class:`~fleet.viewer.scene.FleetScene` directly, the drawing (~5-12 ms
+of Python per frame) still shares the GIL with the run (measured +25-30 % on
+``demos/two_link_fleet.toml``); ``fleet run --view`` therefore gives it a scene
+that forwards each frame to a drawing process (:mod:`fleet.viewer.drawer`).
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ class LiveFeed:
         self._stop = threading.Event()
         self._lock = threading.Lock()  # held while the thread draws
         self.frames_sent = 0
+        self._fed = -float("inf")  # run time of the last sample given to the traces
         self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._loop, name="fleet-live-viewer", daemon=True)
         self._thread.start()
@@ -66,7 +73,7 @@ class LiveFeed:
             while self._pending:
                 items.append(self._pending.popleft())
             try:
-                for t, qs, pts in items[:-1]:
+                for t, qs, pts in self._thinned(items[:-1]):
                     self.scene.show(qs, pts, t)  # feeds the traces; draws only if due
                 t, qs, pts = items[-1]
                 self.scene.show(qs, pts, t, force=True)
@@ -74,6 +81,20 @@ class LiveFeed:
             except Exception as exc:  # noqa: BLE001 - the viewer must never end the run
                 self.error = exc
                 warnings.warn(f"the live viewer stopped: {exc}", RuntimeWarning, stacklevel=1)
+
+    def _thinned(self, items: list) -> list:
+        """The samples the traces need: one per half spacing of the ghosts in run time
+        (``trace_window / (2 trace)``), so a run far faster than real time costs no more."""
+        trace = int(getattr(self.scene, "trace", 0))
+        if trace <= 0:
+            return []
+        step = float(self.scene.trace_window) / (2 * trace)
+        out = []
+        for item in items:
+            if item[0] >= self._fed + step:
+                out.append(item)
+                self._fed = item[0]
+        return out
 
     def close(self) -> None:
         """Stop the thread and draw the newest queued sample (idempotent)."""

@@ -20,17 +20,25 @@ def scene_for_system(system, vis: meshcat.Visualizer | None = None, **options) -
     points (P, m) with ``system.point_owner``. Otherwise (joint-space arms) the
     tracked frames are drawn, without radii and target: x is not a place.
     """
+    robots, names, kwargs = scene_arguments(system)
+    kwargs.update(vis=vis, **options)
+    return FleetScene(robots, names, **kwargs)
+
+
+def scene_arguments(system) -> tuple[list[Robot], list[str], dict]:
+    """(robots, names, keyword arguments) of :class:`FleetScene` for a ``FleetSystem``
+    (see :func:`scene_for_system`); the keyword arguments are plain numbers and lists."""
     agents = system.agents
     robots = [a.robot for a in agents]
     names = [a.name for a in agents]
     world = (not system.joint_space) or system.m in (2, 3)
-    kwargs = dict(R=system.R, r=system.r, edges=[tuple(e) for e in system.edges], vis=vis)
+    kwargs: dict = dict(R=float(system.R), r=float(system.r), edges=[(int(i), int(j)) for i, j in system.edges])
     if world:
-        kwargs.update(target=system.target, owners=list(system.point_owner), planar=system.m == 2)
+        kwargs.update(target=system.target.tolist(), owners=[int(o) for o in system.point_owner],
+                      planar=system.m == 2)
     else:
         kwargs.update(frames=[a.frame for a in agents], show_radii=False)
-    kwargs.update(options)
-    return FleetScene(robots, names, **kwargs)
+    return robots, names, kwargs
 
 
 def serve(

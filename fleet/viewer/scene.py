@@ -30,6 +30,7 @@ import meshcat
 import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
+from meshcat.commands import SetTransform
 
 from ..errors import FleetError
 from ..robot import Robot
@@ -38,6 +39,7 @@ from . import geometry as geo
 from .server import MeshcatServer, disconnect
 
 TARGET_COLOR = 0xD62728
+SAME_POSE = 1e-4  # live view: a node whose transform moved less than this times r is not resent
 EDGE_COLOR = 0x444444
 
 
@@ -134,6 +136,7 @@ class FleetScene:
         self._history: deque = deque()
         self._last_draw = -math.inf
         self._framed_live = False
+        self._sent: dict[str, np.ndarray] = {}  # last transform sent per node (live view)
         self.view_center = np.zeros(3)
         self._server, self._owns_vis = None, vis is None
         self.vis: Any = vis  # a meshcat.Visualizer once built
@@ -355,7 +358,8 @@ class FleetScene:
         """Draw one instant: robots at ``qs``, markers at ``points``, traces behind.
 
         Redraws at most ``max_rate`` times per second of wall time (calls in
-        between only feed the traces) unless ``force``.
+        between only feed the traces) unless ``force``; nodes whose transform
+        changed by less than ``SAME_POSE · r`` since last sent are not resent.
 
         Args:
             qs: per agent configuration, shape (nq_i,).
@@ -378,13 +382,24 @@ class FleetScene:
         if not self._framed_live:  # the first instant decides the view; the user may orbit
             self.frame_camera(*self.view_spheres(q1, p))
             self._framed_live = True
+        batch = []
         for tr in self.tracks(q1, p, self._ghosts(now)[None]):
             T = geo.matrix(
                 tr.position[0],
                 None if tr.quaternion is None else tr.quaternion[0],
                 None if tr.scale is None else tr.scale[0],
             )
-            self.vis[tr.path].set_transform(T)
+            sent = self._sent.get(tr.path)
+            if sent is not None and np.allclose(sent, T, rtol=0.0, atol=SAME_POSE * self.r):
+                continue  # unchanged: each command is a round trip to the server
+            self._sent[tr.path] = T
+            batch.append(SetTransform(T, self.vis[tr.path].path))
+        send_many = getattr(self.vis.window, "send_many", None)
+        if send_many is not None:
+            send_many(batch)  # pipelined: one wait for all replies (fleet.viewer.server)
+        else:
+            for command in batch:
+                self.vis.window.send(command)
 
     def _ghosts(self, now: float) -> np.ndarray:
         """Tracked points ``g * trace_window / trace`` ago, shape (trace, N, 3)."""

@@ -20,6 +20,7 @@ import time
 import weakref
 
 import meshcat
+import umsgpack
 import zmq
 from meshcat.visualizer import ViewerWindow
 
@@ -123,6 +124,8 @@ class _TimedWindow(ViewerWindow):
 
     def __init__(self, zmq_url: str, timeout: float):  # not ViewerWindow's: it prints
         self.server_proc, self.zmq_socket = None, None
+        self._dealer: zmq.Socket | None = None  # for send_many
+        self._in_flight = 0
         self.zmq_url, self.timeout = zmq_url, float(timeout)
         self.connect_zmq()
         self.web_url = self.request_web_url()
@@ -152,12 +155,58 @@ class _TimedWindow(ViewerWindow):
     def send(self, command) -> None:
         self._ask(lambda: ViewerWindow.send(self, command))
 
+    def send_many(self, commands) -> None:
+        """Send commands pipelined, without waiting for their replies.
+
+        meshcat's REQ socket waits for one reply per command (a round trip
+        each, and in a threaded caller a hand-over of the GIL each). A DEALER
+        socket on the same server may have many requests in flight; the
+        server's REP socket answers them in order. The replies of one batch
+        are collected when the next batch is sent (by then they have arrived:
+        no waiting, no GIL hand-over), so at most one batch is ever in flight.
+        A server that does not answer within the timeout of :meth:`send`
+        raises :class:`~fleet.errors.FleetError`.
+        """
+        if self._dealer is None:
+            dealer = self.context.socket(zmq.DEALER)
+            dealer.setsockopt(zmq.LINGER, 0)
+            dealer.connect(self.zmq_url)
+            self._dealer, self._in_flight = dealer, 0
+        self.drain()
+        sock = self._dealer
+        assert sock is not None  # drain() drops it only after a timeout, which raised
+        for command in commands:
+            data = command.lower()
+            sock.send_multipart([b"", data["type"].encode("utf-8"), data["path"].encode("utf-8"),
+                                 umsgpack.packb(data)])
+            self._in_flight += 1
+
+    def drain(self, block: bool = True) -> None:
+        """Collect the replies of the batch in flight (wait for them if ``block``)."""
+        sock = self._dealer
+        if sock is None:
+            return
+        while self._in_flight:
+            try:
+                sock.recv_multipart(zmq.NOBLOCK)
+                self._in_flight -= 1
+                continue
+            except zmq.Again:
+                pass
+            if not block:
+                return
+            if not sock.poll(int(self.timeout * 1000)):
+                sock.close(linger=0)
+                self._dealer = None  # late replies may still come: never reuse the socket
+                raise FleetError(f"the Meshcat server at {self.zmq_url} did not answer within {self.timeout:g} s")
+
     def get_scene(self) -> str:
         return self._ask(super().get_scene)
 
 
 def disconnect(vis: meshcat.Visualizer) -> None:
     """Close a client's zmq socket (meshcat has no close of its own)."""
-    sock = getattr(vis.window, "zmq_socket", None)
-    if sock is not None and not sock.closed:
-        sock.close(linger=0)
+    for name in ("zmq_socket", "_dealer"):
+        sock = getattr(vis.window, name, None)
+        if sock is not None and not sock.closed:
+            sock.close(linger=0)
