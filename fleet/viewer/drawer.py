@@ -82,6 +82,7 @@ class LiveViewer:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "fleet.viewer.drawer"],
                 stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                start_new_session=True,  # Ctrl-C is the run's to handle; the drawer ends at EOF
             )
             assert self._proc.stdin is not None
             pickle.dump((spec, self.server.zmq_url), self._proc.stdin)
