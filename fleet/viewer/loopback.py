@@ -41,6 +41,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parent", type=int, required=True, help="exit when this process is gone")
     args = parser.parse_args(argv)
+    for path in (None, "/proc/self/autogroup"):  # best effort, like fleet.viewer.drawer.lower_priority
+        try:
+            if path is None:
+                os.nice(10)
+            else:
+                with open(path, "w") as f:
+                    f.write("10")
+        except OSError:
+            pass
 
     class LoopbackBridge(ZMQWebSocketBridge):
         def make_app(self):
