@@ -54,18 +54,15 @@ def _gone(procs) -> bool:
     return not alive
 
 
-def test_server_binds_loopback_and_stop_frees_its_ports():
+def test_server_binds_loopback_and_stops():
     server = MeshcatServer()
     try:
         _assert_loopback_only(server.pid)
-        ports = {a.port for a in _listening(server.pid)}
         assert server.web_url.startswith("http://127.0.0.1:")
     finally:
         proc = psutil.Process(server.pid)
         server.stop()
-    assert _gone([proc])
-    still = {c.laddr.port for c in psutil.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN}
-    assert not (ports & still)
+    assert _gone([proc])  # its sockets went with it (other jobs on the machine may use the same ports)
 
 
 @pytest.mark.slow

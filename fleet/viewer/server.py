@@ -141,6 +141,7 @@ class _TimedWindow(ViewerWindow):
         sock.setsockopt(zmq.LINGER, 0)
 
     def _ask(self, call):
+        self.drain()  # the server has then handled every pipelined command before this one
         try:
             return call()
         except zmq.Again:
