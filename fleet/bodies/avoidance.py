@@ -201,8 +201,9 @@ class BodyAvoidance:
             pb.append(res.getNearestPoint2())
             if not dk > 0.0:  # touching or overlapping: witnesses coincide, take coal's normal (a -> b)
                 contact[k] = -np.array(res.normal)
-        d, pa, pb = np.array(d), np.array(pa), np.array(pb)
-        diff = pa - pb
+        d_arr, pa_arr, pb_arr = np.array(d), np.array(pa), np.array(pb)
+        d, pa, pb = d_arr, pa_arr, pb_arr  # type: ignore[assignment]
+        diff = pa_arr - pb_arr
         norm = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         n = diff / np.where(norm > 0.0, norm, 1.0)[:, None]
         for k, nk in contact.items():

@@ -89,7 +89,8 @@ class Plant:
 
     def _aba_jobs(self) -> list:
         """Callables writing ACC_i = aba_i(q_i, q̇_i, TD_i); runs of agents sharing one model are batched."""
-        out, N, a0 = [], self.N, 0
+        out: list = []
+        N, a0 = self.N, 0
         rbs = self.robots
         for i in range(1, N + 1):
             if i < N and self.Q is not None and rbs[i].shares_dynamics(rbs[a0]):

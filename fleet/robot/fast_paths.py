@@ -108,7 +108,7 @@ class FastPaths:
         frames = list(frames)
 
         def job() -> None:
-            if M_out is not None:
+            if M_out is not None and K_out is not None:
                 dq, _, Mq = rnead(dyn, dyn_data, q, zero, v)  # aliases of dyn_data: copied at once
                 copyto(K_out, dq)
                 copyto(M_out, Mq)

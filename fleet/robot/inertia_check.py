@@ -86,8 +86,9 @@ def check_urdf_inertials(root: ET.Element, path: str) -> list[tuple[str, str]]:
             continue
         where = f"URDF file '{path}': link '{link.get('name')}'"
         origin = inertial.find("origin")
-        for key in ("xyz", "rpy") if origin is not None else ():
-            _vector3(origin.get(key, "0 0 0"), f"<inertial><origin {key}>", where)
+        if origin is not None:
+            for key in ("xyz", "rpy"):
+                _vector3(origin.get(key, "0 0 0"), f"<inertial><origin {key}>", where)
         mass_el = inertial.find("mass")
         mass = 0.0
         if mass_el is not None:

@@ -21,6 +21,7 @@ import os
 import sys
 import tempfile
 import warnings
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -569,14 +570,29 @@ class Robot(FastPaths):
 
     # ------------------------------------------------------------------ visuals
     def visual_model(self) -> pin.GeometryModel:
-        """The URDF's visual geometry (meshes resolved via its package dirs), loaded once."""
+        """The URDF's visual geometry, loaded once; unusable meshes are spheres (:mod:`fleet.robot.meshes`)."""
         if self._visual is None:
+            from .meshes import drawable_urdf, warn_meshes
+
             full = pin.buildModelFromUrdf(str(self.source.urdf))
-            with warnings.catch_warnings():  # pin warns about its own package-dir overload
-                warnings.simplefilter("ignore", UserWarning)
-                vis = pin.buildGeomFromUrdf(
-                    full, str(self.source.urdf), pin.GeometryType.VISUAL, list(self.source.package_dirs)
-                )
+            try:
+                text, problems = drawable_urdf(self.source.urdf)  # checked, absolute mesh paths
+            except (OSError, ET.ParseError) as exc:
+                raise RobotError(f"the visuals of '{self.source.urdf}' cannot be read: {exc}") from None
+
+            def build(urdf_text: str) -> pin.GeometryModel:
+                with warnings.catch_warnings():  # pin warns about its own package-dir overload
+                    warnings.simplefilter("ignore", UserWarning)
+                    return pin.buildGeomFromUrdfString(
+                        full, urdf_text, pin.GeometryType.VISUAL, None, list(self.source.package_dirs)
+                    )
+
+            try:
+                vis = build(text)
+            except (ValueError, RuntimeError):  # a mesh file that exists but is not a mesh
+                text, problems = drawable_urdf(self.source.urdf, check_loading=True)
+                vis = build(text)
+            warn_meshes(self.name, problems)
             if self.locked_joints:
                 ids = [full.getJointId(n) for n in self.locked_joints]
                 _, vis = pin.buildReducedModel(full, vis, ids, pin.neutral(full))

@@ -24,6 +24,7 @@ from ..io.atomic import atomic_write_text, check_output_dir
 from ..io.results import RunData
 from ..robot import Robot
 from ..robot.placement import Placement
+from . import geometry as geo
 from .scene import FleetScene, Track, is_planar
 from .static import command_bytes, html_page, page_overhead, recording_visualizer
 
@@ -119,7 +120,8 @@ def write_replay(
     scene.frame_camera(*scene.view_spheres([q[sample] for q in qs], pts[sample]))
     x = scene.tracked(pts)
     static = list(rec.commands)
-    static_bytes = page_overhead() + sum(command_bytes(len(c)) for c in static)
+    legend = [(name, geo.agent_color(k), " (master)" if k == 0 else "") for k, name in enumerate(scene.names)]
+    static_bytes = page_overhead(legend=legend) + sum(command_bytes(len(c)) for c in static)
 
     def build(n_frames: int) -> bytes:
         idx = _indices(t, n_frames)
@@ -130,7 +132,7 @@ def write_replay(
 
     cap = min(len(t), math.ceil(duration / speed * fps) + 1)
     n, anim = _fit(build, cap, static_bytes, max_bytes)
-    html = html_page(static + [anim], title=f"fleet replay: {', '.join(scene.names)}")
+    html = html_page(static + [anim], title=f"fleet replay: {', '.join(scene.names)}", legend=legend)
     check_output_dir(out.parent, "replay directory")
     atomic_write_text(out, html)  # no half-written page under the name (fleet.io.atomic)
     return {
@@ -162,9 +164,12 @@ def _fit(build, cap: int, static_bytes: int, max_bytes: int) -> tuple[int, bytes
         if size <= budget:
             return n, anim
         n = min(n - 1, int(n * budget / size * 0.97))
+    need_mb = math.ceil((static_bytes + s1) / 1e6 * 1.05 + 0.5)
     raise FleetError(
         f"a replay needs at least {static_bytes + s1:,} bytes (meshcat + meshes: "
-        f"{static_bytes:,}); raise max_bytes above {max_bytes:,} or replay fewer robots"
+        f"{static_bytes:,}), over the cap of {max_bytes:,}; raise the cap to {need_mb} MB or more "
+        f"('fleet replay RUN --max-mb {need_mb}', 'fleet run ... --replay --replay-max-mb {need_mb}', "
+        f"or max_bytes={need_mb * 1_000_000} in Python), or replay fewer robots"
     )
 
 
