@@ -26,8 +26,9 @@ def _ur5_urdf() -> Path:
     return resolve("ur5").urdf.parent / "ur5_robot.urdf"
 
 
-def _stiff(tmp_path: Path, record_dt: float = 0.01) -> Path:
-    """Two three-link arms, simple observer s = 20 at dt = 1 ms: dt·s·λmax(M⁻¹) past RK4's limit."""
+def _stiff(tmp_path: Path, record_dt: float = 0.002) -> Path:
+    """Two three-link arms whose formation spring k = 1e4 oscillates at dt·√(k/λ_min(M)) ≈ 1.5 rad per step, with the avoidance and gravity terms past RK4's
+    limit (2.8): the run diverges. (A stiff observer or damping is refused before the run instead.)"""
     p = tmp_path / "stiff.toml"
     p.write_text(f"""
 name = "stiff"
@@ -40,11 +41,11 @@ space = "joint"
 sensing_radius = 2.0
 avoidance_radius = 0.5
 [control]
-b = 5.0
-k = 10.0
+b = 1.0
+k = 1.0e4
 [observer]
 type = "simple"
-s = 20.0
+s = 5.0
 [[agents]]
 name = "a"
 robot = "three_link_arm"
@@ -163,7 +164,10 @@ def test_a_diverged_run_says_what_it_wrote_and_draws_the_partial_run(tmp_path, c
     assert "not certified" in table and "not judged: run diverged" in table
     assert not re.search(r"\s ok$", table, re.M)  # no "ok" next to a diverged run
     assert "partial" in table and "replay" in table
-    assert (out / "replay.html").is_file() and len(list((out / "figures").glob("*.png"))) == 6
+    from fleet.plots import FIGURES
+
+    assert (out / "replay.html").is_file()
+    assert sorted(p.stem for p in (out / "figures").glob("*.png")) == sorted(FIGURES)
 
 
 def test_a_run_diverged_before_two_samples_says_nothing_could_be_drawn(tmp_path, capsys):

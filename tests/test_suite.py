@@ -17,7 +17,8 @@ STARTS_A_CLUSTER = ("_cluster(", "local_cluster(", "dask_client(", '"--workers"'
 
 
 def test_no_test_depends_on_where_the_virtual_environment_lives():
-    assert not {n for n, s in SOURCES.items() if re.search(r"\.venv\b", s)}
+    # a path built to a venv's interpreter or script (a README line that says to activate one is fine)
+    assert not {n for n, s in SOURCES.items() if re.search(r"[\"']\.venv[\"']|\.venv/bin/(fleet|python)", s)}
     assert Path(FLEET_CMD[0]).is_file()  # this interpreter's console script, or the interpreter
 
 

@@ -70,16 +70,21 @@ def _bench_help() -> str:
     """Help of 'fleet bench', listing the cases of benchmarks/cases.toml (read as text, cheaply)."""
     import tomllib
 
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "cases.toml"
-    try:
-        names = [c["name"] for c in tomllib.loads(path.read_text(encoding="utf-8")).get("case", [])]
-    except (OSError, ValueError, KeyError, TypeError):
-        names = []
-    listed = ", ".join(names) if names else "(benchmarks/cases.toml not found: run from a checkout)"
+    package = Path(__file__).resolve().parent.parent  # fleet/
+    names: list[str] = []
+    for path in (package.parent / "benchmarks" / "cases.toml", package / "bench_data" / "cases.toml"):
+        try:
+            names = [c["name"] for c in tomllib.loads(path.read_text(encoding="utf-8")).get("case", [])]
+            break
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    names += ["tick_ur5_fleet", "tick_ur5_16", "tick_ur5_64"]  # controller ticks (fleet.bench.ticks)
+    listed = ", ".join(names)
     return f"""\
 Time every case of benchmarks/cases.toml with each integrator (rk4 'NAME/rk4',
 semi-implicit Euler 'NAME/sie') against the floor, the bare cost of the
-Pinocchio calls it needs; print a table, check the targets of README.md, and
+Pinocchio calls it needs, and one FleetController tick (tick_* cases) against
+the same floor; print a table, check the targets of README.md, and
 write the JSON report to --json FILE (default runs/bench.json; the directory is
 created). Exit 1 if a case fails.
 
