@@ -187,3 +187,33 @@ def test_sampled_loop_converges_to_the_continuous_loop_at_first_order(path):
     assert diffs[0] > 1e-9
     for d1, d2 in zip(diffs, diffs[1:], strict=False):
         assert 1.6 < d1 / d2 < 2.4, diffs  # first order in the tick
+
+
+# ------------------------------------------------------------ API for real arms
+def test_controller_doc_example_runs_as_written(monkeypatch):
+    import re
+
+    from helpers import REPO
+
+    monkeypatch.chdir(REPO)
+    text = (REPO / "docs" / "controller.md").read_text()
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    env: dict = {}
+    exec(compile(code, "docs/controller.md", "exec"), env)  # noqa: S102 - the documentation's own example
+    assert len(env["tau_list"]) == 3 and all(t.shape == (6,) for t in env["tau_list"])
+    assert all(np.all(np.isfinite(d)) for d in env["d_hat"])
+
+
+def test_joint_names_locked_values_and_continuous_joint_angles(rng):
+    from fleet.robot import Robot
+
+    panda = Robot.load("panda", locked_joints=["panda_finger_joint1", "panda_finger_joint2"])
+    assert panda.locked_joint_values == {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
+    assert len(panda.joint_names) == panda.nv == 7
+    kinova = Robot.load("kinova")
+    assert kinova.nq > kinova.nv  # continuous joints as (cos, sin)
+    angles = rng.uniform(-np.pi, np.pi, kinova.nv)
+    q = kinova.q_from_angles(angles)
+    np.testing.assert_allclose(kinova.angles_from_q(q), angles, atol=1e-12)
+    # the same configuration as Pinocchio's integrate from the neutral one along the angles
+    np.testing.assert_allclose(q, kinova.integrate(kinova.neutral(), angles), atol=1e-12)

@@ -27,8 +27,8 @@ def _ur5_urdf() -> Path:
 
 
 def _stiff(tmp_path: Path, record_dt: float = 0.002) -> Path:
-    """Two three-link arms whose formation spring k = 1e4 oscillates at dt·√(k/λ_min(M)) ≈ 1.5 rad per step, with the avoidance and gravity terms past RK4's
-    limit (2.8): the run diverges. (A stiff observer or damping is refused before the run instead.)"""
+    """Two three-link arms with a formation spring k = 1e4 too stiff for dt = 1 ms: the run diverges after a
+    few samples. (A stiff observer or damping would be refused before the run instead.)"""
     p = tmp_path / "stiff.toml"
     p.write_text(f"""
 name = "stiff"

@@ -129,3 +129,10 @@ def test_bad_model_error_is_refused_with_the_key(tmp_path, plant, key, words):
     assert out.returncode == 2, out.stderr
     assert key in out.stderr and words in out.stderr, out.stderr
     assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_model_error_is_reported_as_a_failed_guarantee_condition():
+    res = simulate(scenario(_arms({"type": "simple", "s": 10.0}, PAYLOAD, duration=0.2)))
+    cond = {c["name"]: c for c in res.summary["theory"]["conditions"]}["plant_is_nominal"]
+    assert cond["holds"] is False and "a1" in cond["reason"] and "cover d only" in cond["reason"]
+    assert res.summary["guarantees_hold"] is False

@@ -277,7 +277,8 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
     conds = _loop_conditions(sc, system, ms, status)
     covered = all(c.covered for c in covers)
     conds.insert(1, Condition("observer_error_covered", covered, _cover_reason(system.agents, covers, W)))
-    conds.insert(2, _boundary_layer(system, v_arrays))
+    conds.insert(2, _plant_is_nominal(system))
+    conds.insert(3, _boundary_layer(system, v_arrays))
     above = min_distance >= r_bar
     which = "user" if sc.cfg.formation.r_bar is not None else "d_V"
     conds.append(Condition("above_r_bar", above, f"min distance {min_distance:.4g} {'>=' if above else '<'} "
@@ -287,6 +288,15 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
     conds.append(Condition("mass_bounds_exact", bool(mb and mb.exact), mb.source if mb else
                            "some sampled M(q) is not positive definite", (ULTIMATE,)))
     return conds
+
+
+def _plant_is_nominal(system) -> Condition:
+    """The observers' bounds (η, c·ω) come from the disturbance model: model error ([agents.plant]) is not in it."""
+    off = [a.name for a in system.agents if a.plant is not None or a.friction is not None]
+    if not off:
+        return Condition("plant_is_nominal", True, "the plant is the controller's model: d is all the observers see")
+    return Condition("plant_is_nominal", False, f"model error on {', '.join(off)}: the observers estimate d plus it, "
+                     "and the bounds eta / c*omega cover d only")
 
 
 def _ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar) -> dict:
