@@ -6,6 +6,13 @@
 - :mod:`~fleet.controller.kernels`: its compiled loops; :mod:`~fleet.controller.gains`: the gains of (14).
 """
 
-from .controller import FleetController
-
 __all__ = ["FleetController"]
+
+
+def __getattr__(name: str):
+    """``FleetController`` on first use: importing ``fleet.controller.gains`` does not compile kernels."""
+    if name == "FleetController":
+        from .controller import FleetController
+
+        return FleetController
+    raise AttributeError(f"module 'fleet.controller' has no attribute {name!r}")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..bodies.config import build_body_avoidance
 from ..controller.gains import ControlGains
 from ..errors import FleetError, RobotError, ScenarioError
 from ..loop.agents import Agent
@@ -284,7 +283,11 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     )
     _check_stiffness(sc, agents, gains)
     spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain)
-    bodies = build_body_avoidance(sc, agents)  # None unless [bodies] is enabled
+    bodies = None
+    if sc.cfg.bodies is not None and sc.cfg.bodies.enabled:  # coal and the bodies: only when asked for
+        from ..bodies.config import build_body_avoidance
+
+        bodies = build_body_avoidance(sc, agents)
     system = FleetSystem(agents, graph, gains, spec, bodies=bodies)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)

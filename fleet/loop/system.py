@@ -29,14 +29,19 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..controller import kernels
 from ..controller.gains import ControlGains
-from ..controller.law import FleetLaw
 from ..mathematics import avoidance
 from ..mathematics.formation import formation_energy, formation_error
 from ..mathematics.graph import CommunicationGraph
 from ..plant.plant import Plant
 from .agents import Agent
+
+
+def _kernels():
+    """fleet.controller.kernels (Numba), imported on first use."""
+    from ..controller import kernels
+
+    return kernels
 
 
 @dataclass(frozen=True)
@@ -117,18 +122,20 @@ class FleetSystem:
         self.point_index = np.cumsum([0] + [int(np.sum(self.point_owner == i)) for i in range(self.N)])
         self.b = gains.b
         self.eps = gains.boundary_layer
-        self._law: FleetLaw | None = None
+        self._law = None  # fleet.controller.law.FleetLaw, built on first use
         self._plant: Plant | None = None
         self._rates = None
 
     # ------------------------------------------------------------ components
-    def make_law(self) -> FleetLaw:
-        """A new controller evaluation of this fleet (its own buffers)."""
+    def make_law(self):
+        """A new controller evaluation of this fleet (its own buffers): a :class:`~fleet.controller.law.FleetLaw`."""
+        from ..controller.law import FleetLaw  # Numba kernels: imported when a fleet is evaluated, not built
+
         return FleetLaw(self.agents, self.laplacian, self.gains, self.formation, allowed=self.allowed,
                         owner=self.point_owner, point_index=self.point_index, bodies=self.bodies)
 
     @property
-    def law(self) -> FleetLaw:
+    def law(self):
         """The controller evaluation of the continuous loop, built on first use."""
         if self._law is None:
             self._law = self.make_law()
@@ -197,7 +204,7 @@ class FleetSystem:
     def advance(self, y: np.ndarray, dy: np.ndarray, h: float) -> np.ndarray:
         """``y ⊕ h dy``: configurations through Pinocchio's integrate where nq ≠ nv."""
         if self.euclidean:  # dy * h + y, in one compiled call
-            return kernels.axpy(y, dy, h)
+            return _kernels().axpy(y, dy, h)
         out = np.empty_like(y)
         out[self.nq_total :] = y[self.nq_total :] + h * dy[self.nv_total :]
         eq = self._eu_q
@@ -253,7 +260,7 @@ class FleetSystem:
         copyto = np.copyto
         uniform, flat = law.uniform, self._flat
         ACC, DR = plant.ACC, law.DR
-        kernels.warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
+        _kernels().warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
 
         def rates(t: float, y: np.ndarray, record: bool = False):
             load(y)

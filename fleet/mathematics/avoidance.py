@@ -24,7 +24,6 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..errors import ScenarioError
 
@@ -129,8 +128,10 @@ def gradient_bound(R: float, r: float, r_bar: float) -> float:
     return 4.0 * R * (R * R - r * r) * (R * R - rb * rb) / (rb * rb - r * r) ** 3
 
 
-def _tree(pts: np.ndarray) -> cKDTree:
+def _tree(pts: np.ndarray):
     # an unbalanced, non-compact tree builds faster; measured faster overall here
+    from scipy.spatial import cKDTree  # imported on first use (start-up of `fleet check`)
+
     return cKDTree(pts, balanced_tree=False, compact_nodes=False)
 
 

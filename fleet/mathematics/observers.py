@@ -34,8 +34,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.integrate
-import scipy.linalg
 
 from ..arrays import readonly
 from ..errors import FleetError
@@ -53,6 +51,9 @@ def decay_integral(L: np.ndarray) -> float:
         raise FleetError(f"observer matrix L must have eigenvalues with positive real part, got {eig}")
     if np.allclose(L, L.T, atol=1e-12):
         return 1.0 / float(np.min(np.linalg.eigvalsh(L)))
+    import scipy.integrate  # imported here: ~1 s, only for non-symmetric L
+    import scipy.linalg
+
     slow = float(np.min(eig.real))
 
     def norm_at(t: float) -> float:
