@@ -31,6 +31,7 @@ import numpy as np
 
 from ..mathematics.avoidance import pair_gradient_coefficient, pair_value
 from ..robot import Robot
+from .capsule_path import CapsulePath, compiled_shapes
 from .checks import GeometryPlacements
 from .kinematics import BodyKinematics
 from .pairs import PairOverride, PairTable
@@ -155,6 +156,8 @@ class BodyAvoidance:
         self._centre = np.concatenate([k.centre for k in self.kinematics])
         self._rotation_views = [v for k in self.kinematics for v in k.rotation_views] + [np.eye(3)]
         self._translation_views = [v for k in self.kinematics for v in k.translation_views] + [np.zeros(3)]
+        # capsule and sphere stand-ins: the compiled path (fleet.bodies.capsule_path); convex hulls: coal
+        self.compiled: CapsulePath | None = CapsulePath(self) if compiled_shapes(self.shapes) else None
 
     @property
     def N(self) -> int:
@@ -229,9 +232,18 @@ class BodyAvoidance:
     def generalized_forces(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
         """Per agent :math:`\\sum \\kappa\\,\\partial V_{ab}/\\partial q_i` (nv_i,) and a :class:`BodyInfo`.
 
+        Capsule and sphere stand-ins take the compiled path (:mod:`fleet.bodies.capsule_path`),
+        convex hulls :meth:`generalized_forces_coal`; both give the same result (to rounding).
+
         Args:
             qs: per-agent configurations, shapes (nq_i,).
         """
+        if self.compiled is not None:
+            return self.compiled.generalized_forces(qs)
+        return self.generalized_forces_coal(qs)
+
+    def generalized_forces_coal(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
+        """:meth:`generalized_forces` through coal for every shape (the oracle of the compiled path)."""
         R, t, centres = self._frames(qs)
         A, B = self.pairs.candidates(centres)
         forces = [np.zeros(k.nv) for k in self.kinematics]
