@@ -53,7 +53,7 @@ class CapsulePath:
         self.slot = np.ascontiguousarray(ba._slot, dtype=np.int64)
         self.cen = np.ascontiguousarray(ba._centre.reshape(B, 3))
         self.rho = np.ascontiguousarray(ba.radii, dtype=float)
-        self.support = np.ascontiguousarray(ba._support.reshape(B, -1) != 0.0)
+        self.support = np.ascontiguousarray(ba._support != 0.0)  # (B, nv)
         off = np.asarray(ba._v_offsets, dtype=np.int64)
         owner = ba.pairs.owner
         self.cols = np.ascontiguousarray(np.stack([off[owner], off[owner + 1]], axis=1).reshape(B, 2), dtype=np.int64)
