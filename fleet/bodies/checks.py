@@ -43,6 +43,63 @@ class GeometryPlacements:
         return np.array([(self._base * M).homogeneous for M in self._gdata.oMg]).reshape(-1, 4, 4)
 
 
+def _per_agent(avoidance: BodyAvoidance, qs) -> list[np.ndarray]:
+    return [np.asarray(qs)[:, i] for i in range(avoidance.N)] if isinstance(qs, np.ndarray) else list(qs)
+
+
+def body_distance_series(avoidance: BodyAvoidance, qs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per recorded sample, the closest enabled body pair by :meth:`BodyAvoidance.distances`.
+
+    Args:
+        avoidance: the fleet's body avoidance.
+        qs: per agent its configurations, shape (T, nq_i) each (or one array (T, N, nq)).
+
+    Returns:
+        (d (T,) [m] the smallest pair distance, margin (T,) [m] the smallest d_ab − r_ab,
+        pair (T, 2) global body indices of the closest pair). Samples with non-finite q, and
+        fleets without an enabled pair, give NaN / +inf and pair (-1, -1).
+    """
+    per_agent = _per_agent(avoidance, qs)
+    T = len(per_agent[0]) if per_agent else 0
+    d, margin, pair = np.full(T, np.inf), np.full(T, np.inf), np.full((T, 2), -1, dtype=np.intp)
+    r = avoidance.pairs.r
+    for k in range(T):
+        qk = [q[k] for q in per_agent]
+        if not all(np.all(np.isfinite(q)) for q in qk):
+            d[k] = margin[k] = np.nan
+            continue
+        res = avoidance.distances(qk)
+        if len(res.distance) == 0:
+            continue
+        m = int(np.argmin(res.distance))
+        d[k], pair[k] = res.distance[m], (res.first[m], res.second[m])
+        margin[k] = float(np.min(res.distance - r[res.first, res.second]))
+    return d, margin, pair
+
+
+def body_summary(avoidance: BodyAvoidance, t: np.ndarray, qs) -> tuple[dict, np.ndarray, bool]:
+    """``summary.json``'s ``min_body_distance`` entry, the per-sample minimum (T,), and whether no
+    enabled pair came within its r_body at any finite sample.
+
+    The entry: ``value`` [m], ``agents`` and ``bodies`` of the closest pair (names), ``time`` [s],
+    ``avoidance_radius`` and ``sensing_radius`` (r_body, R_body of that pair [m]), ``samples`` checked.
+    """
+    t = np.asarray(t, dtype=float)
+    d, margin, pair = body_distance_series(avoidance, qs)
+    finite = np.isfinite(d)
+    entry: dict = {"value": math.inf, "agents": None, "bodies": None, "time": math.nan,
+                   "avoidance_radius": None, "sensing_radius": None, "samples": int(finite.sum())}
+    if finite.any():
+        k = int(np.nanargmin(np.where(finite, d, np.inf)))
+        a, b = (int(x) for x in pair[k])
+        (ia, na), (ib, nb) = avoidance.pairs.name(a), avoidance.pairs.name(b)
+        entry.update(value=float(d[k]), agents=[avoidance.names[ia], avoidance.names[ib]], bodies=[na, nb],
+                     time=float(t[k]), avoidance_radius=float(avoidance.pairs.r[a, b]),
+                     sensing_radius=float(avoidance.pairs.R[a, b]))
+    clear = bool(np.all(margin[np.isfinite(margin)] > 0.0)) if len(margin) else True
+    return entry, d, clear
+
+
 def min_body_distance(
     avoidance: BodyAvoidance, t: np.ndarray, qs: Sequence[np.ndarray]
 ) -> tuple[float, Pair | None, float]:
@@ -59,7 +116,7 @@ def min_body_distance(
         ``(inf, None, nan)`` when there is no enabled pair.
     """
     t = np.asarray(t, dtype=float)
-    per_agent = [np.asarray(qs)[:, i] for i in range(avoidance.N)] if isinstance(qs, np.ndarray) else list(qs)
+    per_agent = _per_agent(avoidance, qs)
     best: tuple[float, Pair | None, float] = (math.inf, None, math.nan)
     for k in range(len(t)):
         d, pair = avoidance.closest([q[k] for q in per_agent])

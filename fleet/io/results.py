@@ -19,6 +19,8 @@ Arrays in ``trajectory.npz`` (T samples, N agents, P avoidance points, m = 2 or 
 - ``e_norm`` (T, N): observer error norms ||d_lumped_i - d_hat_i||.
 - ``V_col`` (T,): the collision Lyapunov function (18).
 - ``formation_error`` (T,), ``min_distance`` (T,): per-sample diagnostics.
+- ``min_body_distance`` (T,) [m], only with body avoidance: the closest enabled body pair of
+  different robots at each sample (all pairs, :func:`fleet.bodies.checks.body_summary`).
 - ``target`` (m,), ``offsets`` (N, m), ``edges`` (E, 2).
 """
 

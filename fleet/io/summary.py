@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from ..bodies.checks import body_summary
 from ..loop.system import FleetSystem
 from .guarantees import avoidance_holds, theory_report
 
@@ -48,14 +49,19 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
     x = arrays["x"]
     spread = float(np.max(np.linalg.norm(x[-1] - x[-1][0], axis=1))) if T else math.nan
     theory = theory_report(sc, system, infos, arrays, agent_arrays, min_distance=min_dist, status=run["status"])
+    bodies = extra.get("bodies")  # body avoidance (fleet.bodies): checked at every sample by all-pairs distances
+    body_entry, bodies_clear = None, True
+    if bodies is not None:
+        body_entry, arrays["min_body_distance"], bodies_clear = body_summary(bodies, t, agent_arrays["q"])
     summary = {
         "scenario": sc.name,
         "source": sc.source,
         "status": run["status"],
         "error": run["error"],
         # a diverged run cannot be certified collision-free, whatever its last finite samples say
-        "collision_free": bool(min_dist > system.r) and run["status"] != "diverged",
+        "collision_free": bool(min_dist > system.r) and bodies_clear and run["status"] != "diverged",
         "min_distance": min_dist,
+        "min_body_distance": body_entry,  # None without [bodies]; see fleet.bodies.checks.body_summary
         "avoidance_radius": system.r,
         "sensing_radius": system.R,
         "observer_error_final": e[-1].tolist() if T else [],

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.axes import Axes
@@ -166,6 +168,7 @@ def _distances(ctx: _Context) -> Figure:
     if points is not None and owner is not None and points.ndim == 3 and points.shape[1] > ctx.N:
         handles += ax.plot(t, _cross_agent_min(points, np.asarray(owner)), color="C1", lw=1.5,
                            ls="-.", label="closest avoidance points")
+    handles += _body_distance(ax, ctx)
     if ctx.r:
         handles.append(ax.axhline(ctx.r, color="red", lw=1.8, label="r (avoidance radius)"))
     if ctx.R:
@@ -182,6 +185,22 @@ def _distances(ctx: _Context) -> Figure:
     ax.legend(handles=handles, fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
               ncol=2 if len(handles) > 18 else 1)
     return fig
+
+
+def _body_distance(ax: Axes, ctx: _Context) -> list:
+    """With body avoidance: the closest body pair of different robots per sample, and r_body."""
+    d = ctx.run.arrays.get("min_body_distance")
+    entry = ctx.run.summary.get("min_body_distance") or {}
+    if d is None or len(d) != len(ctx.t):
+        return []
+    out = ax.plot(ctx.t, d, color="k", lw=1.5, ls=":", label="closest bodies (stand-ins)")
+    if entry.get("avoidance_radius"):
+        out.append(ax.axhline(entry["avoidance_radius"], color="k", lw=1.2, ls="--", label="r_body (body avoidance radius)"))
+    if entry.get("agents") and math.isfinite(entry.get("value", math.inf)):
+        (a, b), (ba, bb) = entry["agents"], entry["bodies"]
+        out += ax.plot(entry["time"], entry["value"], "v", color="k", ms=7, zorder=5, clip_on=False,
+                       label=f"min {entry['value']:.3g} {ctx.lu} ({a}:{ba}–{b}:{bb})")
+    return out
 
 
 def _mark_minimum(ax: Axes, ctx: _Context, x: np.ndarray, envelope: np.ndarray, handles: list):
