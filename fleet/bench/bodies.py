@@ -11,16 +11,25 @@ Cases (body radii R_body = 0.1 m, r_body = 0.02 m, capsules and convex hulls):
   0.44 m apart on a circle; the k-d tree broad phase).
 
 Each is timed in a tight loop (best of several repeats, wall and CPU time) against
-the sum over agents of one ``pin.aba`` at the same configurations.
+the sum over agents of one ``pin.aba`` at the same configurations, for the path the
+stand-ins take (compiled for capsules, coal for convex hulls) and, for capsules, the
+coal oracle too (``coal_us``).
 
-Run: ``python -m fleet.bench.bodies [--quick]``. To make it a ``fleet bench`` case, call
-:func:`bench_bodies` from ``fleet.bench.simulation.bench_command`` and append its rows.
+:func:`bench_demo_bodies` is the issue's budget, case ``ur5_fleet_bodies`` of ``fleet bench``:
+``demos/ur5_fleet.toml`` with its ``[bodies]`` table on and off, one evaluation of the
+closed loop (``FleetSystem.rates``) timed in a tight loop at the initial state and at the
+state of closest body approach of a run, and the wall time per evaluation of a run
+(0.5 s simulated; ``--quick``: 0.05 s); ``ratio`` = on / off (budget: 3).
+
+Run: ``python -m fleet.bench.bodies [--quick]``; ``fleet bench`` runs both (rows under
+``"bodies"`` and ``"ur5_fleet_bodies"`` of its JSON).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 import numpy as np
@@ -92,19 +101,114 @@ def bench_bodies(quick: bool = False, shapes=("capsule", "convex")) -> list[dict
             ba = BodyAvoidance(robots, names, sensing_radius=R_BODY, avoidance_radius=R_MIN, shape=shape)
             _, info = ba.generalized_forces(qs)
             wall, cpu = _tight(lambda ba=ba, qs=qs: ba.generalized_forces(qs), n)
+            coal_wall = math.nan
+            if ba.compiled is not None:
+                coal_wall, _ = _tight(lambda ba=ba, qs=qs: ba.generalized_forces_coal(qs), max(n // 10, 5))
             rows.append({
-                "case": case, "shape": shape, "agents": len(robots), "bodies": len(ba.radii),
+                "case": case, "shape": shape, "path": "compiled" if ba.compiled is not None else "coal",
+                "agents": len(robots), "bodies": len(ba.radii),
                 "candidates": info.candidates, "active": info.active, "min_distance": info.min_distance,
-                "forces_us": 1e6 * wall, "forces_cpu_us": 1e6 * cpu, "aba_us": 1e6 * aba_wall,
-                "aba_cpu_us": 1e6 * aba_cpu, "ratio": cpu / aba_cpu,
+                "forces_us": 1e6 * wall, "forces_cpu_us": 1e6 * cpu, "coal_us": 1e6 * coal_wall,
+                "aba_us": 1e6 * aba_wall, "aba_cpu_us": 1e6 * aba_cpu, "ratio": cpu / aba_cpu,
             })
     return rows
 
 
 def format_row(r: dict) -> str:
+    coal_us = f"  (coal {r['coal_us']:.0f} us)" if math.isfinite(r.get("coal_us", math.nan)) else ""
     return (f"{r['case']:<18} {r['shape']:<8} N={r['agents']:<3} bodies={r['bodies']:<4} "
             f"cand={r['candidates']:<4} active={r['active']:<3} dmin={r['min_distance']:<8.4g} "
-            f"forces {r['forces_cpu_us']:8.1f} us  sum aba {r['aba_cpu_us']:6.1f} us  ratio {r['ratio']:5.1f}")
+            f"forces {r['forces_cpu_us']:8.1f} us{coal_us}  sum aba {r['aba_cpu_us']:6.1f} us  "
+            f"ratio {r['ratio']:5.1f}")
+
+
+#: The issue's budget: the demo with body avoidance at most this many times its cost without.
+BODIES_RATIO_TARGET = 3.0
+
+
+def bench_demo_bodies(quick: bool = False, demo: str = "ur5_fleet") -> dict:
+    """``demos/<demo>.toml`` with body avoidance on and off: µs per closed-loop evaluation and the ratio.
+
+    Returns:
+        a row with, for ``on`` and ``off``: ``eval_initial_us`` (tight loop at y0),
+        ``eval_close_us`` (at the recorded state of closest body approach of the run with
+        bodies on), ``run_us_per_evaluation`` (a run's wall time / its evaluations), and
+        ``ratio_*`` (on / off) of each; ``min_body_distance`` of the run, ``active`` body
+        pairs at the close state.
+    """
+    from ..io.build import build_system
+    from ..loop.simulation import simulate
+
+    path = repository() / "demos" / f"{demo}.toml"
+    duration = 0.05 if quick else 1.0  # the bodies come closest at t ≈ 0.6 s
+    n = 200 if quick else 2000
+    common = [f"simulation.duration={duration!r}"]
+    scs = {"on": load_scenario(path, common), "off": load_scenario(path, [*common, "bodies.enabled=false"])}
+    if scs["on"].cfg.bodies is None:
+        raise ValueError(f"{path} has no [bodies] table")
+    run_on = simulate(scs["on"])
+    entry = run_on.summary["min_body_distance"]
+    k = int(np.nanargmin(run_on.arrays["min_body_distance"]))
+    row: dict = {"case": f"{demo}_bodies", "demo": str(path.name), "sim_time_s": duration,
+                 "min_body_distance": entry["value"], "closest": [entry["agents"], entry["bodies"]],
+                 "closest_time_s": entry["time"]}
+    for key, sc in scs.items():
+        system, _ = build_system(sc)
+        y0 = system.initial_state()
+        qs = [run_on.agent_arrays["q"][i][k] for i in range(system.N)]
+        vs = [run_on.agent_arrays["v"][i][k] for i in range(system.N)]
+        y_close = np.concatenate([*qs, *vs, np.zeros(system.nv_total)])
+        rates = system.prepare()
+        _, cpu0 = _tight(lambda rates=rates, y=y0: rates(0.0, y), n)
+        _, cpu1 = _tight(lambda rates=rates, y=y_close: rates(0.0, y), n)
+        if key == "on":
+            row["active_close"] = system.law.body_info.active if system.law.body_info else 0
+        run = run_on if key == "on" else simulate(sc)
+        if key == "on":  # a second run: the first paid for start-up (compilation cache, imports)
+            run = min(run, simulate(sc), key=lambda r: r.summary["wall_time_s"])
+        s = run.summary
+        row[key] = {"eval_initial_us": 1e6 * cpu0, "eval_close_us": 1e6 * cpu1,
+                    "run_us_per_evaluation": 1e6 * s["wall_time_s"] / max(s["evaluations"], 1)}
+    for m in ("eval_initial_us", "eval_close_us", "run_us_per_evaluation"):
+        row[f"ratio_{m.removesuffix('_us')}"] = row["on"][m] / row["off"][m]
+    row["met"] = row["ratio_run_us_per_evaluation"] <= BODIES_RATIO_TARGET
+    return row
+
+
+def format_demo_row(r: dict) -> str:
+    on, off = r["on"], r["off"]
+    return (f"{r['case']}: per evaluation, bodies on / off: at y0 {on['eval_initial_us']:.1f} / "
+            f"{off['eval_initial_us']:.1f} us (x{r['ratio_eval_initial']:.2f}), at closest approach "
+            f"({r['active_close']} active pairs) {on['eval_close_us']:.1f} / {off['eval_close_us']:.1f} us "
+            f"(x{r['ratio_eval_close']:.2f}), in a {r['sim_time_s']:g} s run {on['run_us_per_evaluation']:.1f} / "
+            f"{off['run_us_per_evaluation']:.1f} us (x{r['ratio_run_us_per_evaluation']:.2f}; budget "
+            f"x{BODIES_RATIO_TARGET:g}: {'met' if r['met'] else 'NOT MET'}); min body distance "
+            f"{r['min_body_distance']:.4g} m")
+
+
+#: ``fleet bench --case`` names of this module: the generalized_forces cases, the demo on / off.
+BODY_CASES = ("bodies", "ur5_fleet_bodies")
+
+
+def run_body_cases(names, quick: bool, targets: list) -> dict:
+    """Run the named :data:`BODY_CASES` for ``fleet bench``, print them, append the budget to ``targets``.
+
+    Returns:
+        the JSON entries: ``"bodies"`` (rows of :func:`bench_bodies`), ``"ur5_fleet_bodies"``
+        (the row of :func:`bench_demo_bodies`), for the cases run.
+    """
+    out: dict = {}
+    if "bodies" in names:
+        print("body avoidance: one generalized_forces call (R_body = 0.1 m, r_body = 0.02 m)")
+        out["bodies"] = bench_bodies(quick)
+        for r in out["bodies"]:
+            print(format_row(r), flush=True)
+    if "ur5_fleet_bodies" in names:
+        row = out["ur5_fleet_bodies"] = bench_demo_bodies(quick)
+        print(format_demo_row(row), flush=True)
+        targets.append({"target": f"ur5_fleet with body avoidance <= {BODIES_RATIO_TARGET:g}x its cost without",
+                        "value": row["ratio_run_us_per_evaluation"], "met": row["met"]})
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,9 +219,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = bench_bodies(args.quick)
     for r in rows:
         print(format_row(r))
+    demo = bench_demo_bodies(args.quick)
+    print(format_demo_row(demo))
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(rows, f, indent=2)
+            json.dump({"bodies": rows, "ur5_fleet_bodies": demo}, f, indent=2)
     return 0
 
 

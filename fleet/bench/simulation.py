@@ -407,11 +407,13 @@ def format_row(r: dict) -> str:
 
 def bench_command(args) -> int:
     """``fleet bench [--quick] [--case NAME ...] [--json FILE]``: run, print a table, write JSON."""
+    from .bodies import BODY_CASES, run_body_cases
     from .ticks import TICK_CASES, check_tick_targets, format_tick_row, run_tick_case
 
     names = list(args.case)
     ticks = [n for n in names if n in TICK_CASES] if names else list(TICK_CASES)
-    sim_names = [n for n in names if n not in TICK_CASES]
+    body_cases = [n for n in names if n in BODY_CASES] if names else list(BODY_CASES)
+    sim_names = [n for n in names if n not in TICK_CASES and n not in BODY_CASES]
     runs = select(load_cases(), sim_names) if sim_names or not names else []
     out = Path(args.json)
     if out.is_dir():
@@ -432,10 +434,11 @@ def bench_command(args) -> int:
         print(format_tick_row(tick_rows[-1]), flush=True)
     if not args.quick:
         targets += check_tick_targets(tick_rows)
+    body_rows = run_body_cases(body_cases, args.quick, targets)  # body avoidance (fleet.bench.bodies)
     for t in targets:
         print(f"{'met' if t['met'] else 'NOT MET':>7}  {t['target']} (measured {t['value']:.3g})")
     report = {"machine": machine(), "quick": bool(args.quick), "cases": rows, "controller_ticks": tick_rows,
-              "targets": targets,
+              **body_rows, "targets": targets,
               "command": " ".join(["fleet", *sys.argv[1:]])}
     existed = out.exists()
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -195,7 +195,8 @@ def _body_distance(ax: Axes, ctx: _Context) -> list:
         return []
     out = ax.plot(ctx.t, d, color="k", lw=1.5, ls=":", label="closest bodies (stand-ins)")
     if entry.get("avoidance_radius"):
-        out.append(ax.axhline(entry["avoidance_radius"], color="k", lw=1.2, ls="--", label="r_body (body avoidance radius)"))
+        out.append(ax.axhline(entry["avoidance_radius"], color="k", lw=1.2, ls="--",
+                              label="r_body (body avoidance radius)"))
     if entry.get("agents") and math.isfinite(entry.get("value", math.inf)):
         (a, b), (ba, bb) = entry["agents"], entry["bodies"]
         out += ax.plot(entry["time"], entry["value"], "v", color="k", ms=7, zorder=5, clip_on=False,
