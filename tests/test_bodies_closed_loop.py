@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from helpers import DEMOS
 
-from fleet.bodies.checks import body_distance_series
+from fleet.bodies.checks import body_distance_series, body_summary
 from fleet.io.build import build_system
 from fleet.io.scenario import load_scenario, validate
 from fleet.loop.simulation import simulate
@@ -91,6 +91,12 @@ def test_mixed_fleet_overlap_of_issue_12(short_runs):
     assert {(ia, na), (ib, nb)} == {(0, "forearm_link_0"), (1, "panda_hand_0")}
     assert off.summary["collision_free"] is True  # the point avoidance alone is satisfied (the issue's complaint)
     _check_bodies_apart(sc_on, on)
+    # the report of that trajectory, had body avoidance been on: not collision-free, the pair named
+    entry, series, clear = body_summary(extra["bodies"], off.t, off.agent_arrays["q"])
+    assert clear is False
+    assert entry["value"] == pytest.approx(float(d_off[k]), abs=1e-12) and entry["time"] == pytest.approx(off.t[k])
+    assert entry["agents"] == ["ur5", "panda"] and entry["bodies"] == ["forearm_link_0", "panda_hand_0"]
+    np.testing.assert_array_equal(series, d_off)
 
 
 # ------------------------------------------------------------- random cells

@@ -64,7 +64,6 @@ class CapsulePath:
         self.I, self.J = P.I.astype(np.int64), P.J.astype(np.int64)
         self.R, self.r, self.g = (np.ascontiguousarray(M[P.I, P.J], dtype=float) for M in (P.R, P.r, P.gain))
         self.thr = self.R + self.rho[self.I] + self.rho[self.J]
-        self.moving = [k for k in ba.kinematics if len(k.joints)]
         for k in ba.kinematics:  # data.J is a view into Pinocchio's buffer: make sure it is sized
             pin.computeJointJacobians(k.model, k.data, pin.neutral(k.model))
         self._J_views = [k.data.J for k in ba.kinematics]
