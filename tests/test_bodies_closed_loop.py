@@ -92,11 +92,14 @@ def test_mixed_fleet_overlap_of_issue_12(short_runs):
     assert off.summary["collision_free"] is True  # the point avoidance alone is satisfied (the issue's complaint)
     _check_bodies_apart(sc_on, on)
     # the report of that trajectory, had body avoidance been on: not collision-free, the pair named
-    entry, series, clear = body_summary(extra["bodies"], off.t, off.agent_arrays["q"])
+    entry, arrays, clear = body_summary(extra["bodies"], off.t, off.agent_arrays["q"])
+    series, witnesses = arrays["min_body_distance"], arrays["closest_bodies"]
     assert clear is False
     assert entry["value"] == pytest.approx(float(d_off[k]), abs=1e-12) and entry["time"] == pytest.approx(off.t[k])
     assert entry["agents"] == ["ur5", "panda"] and entry["bodies"] == ["forearm_link_0", "panda_hand_0"]
     np.testing.assert_array_equal(series, d_off)
+    # witness points: for overlapping bodies coal's deepest points, |p_a - p_b| = the depth
+    np.testing.assert_allclose(np.linalg.norm(witnesses[:, 0] - witnesses[:, 1], axis=1), np.abs(d_off), atol=1e-6)
 
 
 # ------------------------------------------------------------- random cells
@@ -191,3 +194,36 @@ def test_lyapunov_with_body_potential_never_increases():
     qs = res.agent_arrays["q"]
     body = np.array([extra["bodies"].potential([q[k] for q in qs]) for k in range(len(res.t))])
     assert body.max() > 0.0  # the body potential took part
+
+
+# ---------------------------------------------------------------- replay
+def test_replay_highlights_the_closest_body_pair(tmp_path):
+    """write_replay(closest_bodies=...) draws one rod from witness to witness, key frame by key frame."""
+    import base64
+    import re
+
+    import umsgpack
+
+    from fleet.robot.robot import Robot
+    from fleet.viewer import write_replay
+
+    T = 31
+    t = np.linspace(0.0, 1.0, T)
+    x = np.stack([np.stack([t * 10.0, np.zeros(T)], 1), np.stack([40.0 - t * 10.0, np.zeros(T)], 1)], axis=1)
+    qs = [x[:, 0].copy(), x[:, 1].copy()]
+    w = np.zeros((T, 2, 3))
+    w[:, 0, 0], w[:, 1, 0], w[:, :, 2] = 5.0 + t * 10.0, 30.0 - t * 10.0, 1.0
+    w[3] = np.nan  # a sample without a pair: the rod parks, nothing breaks
+    out = tmp_path / "replay.html"
+    write_replay(out, [Robot.load("planar_point_mass") for _ in range(2)], ["p0", "p1"], t, qs, x, R=15.0,
+                 r=10.0, edges=[(0, 1)], closest_bodies=w)
+    found = re.findall(r'fleetCommand\("([A-Za-z0-9+/=]+)"\)', out.read_text())
+    cmds = [umsgpack.unpackb(base64.b64decode(c)) for c in found]
+    assert "/meshcat/bodies/closest" in {c["path"] for c in cmds if c["type"] == "set_object"}
+    anim = next(c for c in cmds if c["type"] == "set_animation")
+    clip = next(a for a in anim["animations"] if a["path"] == "/meshcat/bodies/closest")["clip"]
+    keys = {tr["name"]: tr["keys"] for tr in clip["tracks"]}
+    assert len(keys[".position"]) == T
+    for k in (0, 10, 30):
+        np.testing.assert_allclose(keys[".position"][k]["value"], w[k].mean(axis=0), atol=1e-4)
+        assert keys[".scale"][k]["value"][1] == pytest.approx(abs(w[k, 1, 0] - w[k, 0, 0]), abs=1e-4)

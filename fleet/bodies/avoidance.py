@@ -295,6 +295,21 @@ class BodyAvoidance:
             d[k] = coal.distance(self.shapes[a], tf[a], self.shapes[b], tf[b], req, res)
         return BodyDistances(A.copy(), B.copy(), d)
 
+    def pair_witness(self, qs: Sequence[np.ndarray], a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """World witness points (3,), (3,) on bodies a and b (global indices), by the path of :meth:`distances`.
+
+        For overlapping bodies, coal's points of deepest penetration.
+        """
+        if self._geometry is None:
+            self._geometry = [GeometryPlacements(k) for k in self.kinematics]
+        (ia, ka), (ib, kb) = self.pairs.local(a), self.pairs.local(b)
+        Ha, Hb = self._geometry[ia](qs[ia])[ka], self._geometry[ib](qs[ib])[kb]
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        req.enable_signed_distance = True
+        coal.distance(self.shapes[a], coal.Transform3s(Ha[:3, :3], Ha[:3, 3]), self.shapes[b],
+                      coal.Transform3s(Hb[:3, :3], Hb[:3, 3]), req, res)
+        return np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
+
     def closest(self, qs: Sequence[np.ndarray]) -> tuple[float, Pair | None]:
         """(smallest distance of :meth:`distances` [m], its pair), ``(inf, None)`` without pairs."""
         res = self.distances(qs)

@@ -77,9 +77,23 @@ def body_distance_series(avoidance: BodyAvoidance, qs) -> tuple[np.ndarray, np.n
     return d, margin, pair
 
 
-def body_summary(avoidance: BodyAvoidance, t: np.ndarray, qs) -> tuple[dict, np.ndarray, bool]:
-    """``summary.json``'s ``min_body_distance`` entry, the per-sample minimum (T,), and whether no
-    enabled pair came within its r_body at any finite sample.
+def closest_witnesses(avoidance: BodyAvoidance, qs, pair: np.ndarray) -> np.ndarray:
+    """Witness points (T, 2, 3) [m] of the closest pair of each sample (``pair`` (T, 2) of
+    :func:`body_distance_series`); NaN where there is none. For the replay's highlight."""
+    per_agent = _per_agent(avoidance, qs)
+    out = np.full((len(pair), 2, 3), np.nan)
+    for k, (a, b) in enumerate(np.asarray(pair).tolist()):
+        if a >= 0:
+            out[k] = avoidance.pair_witness([q[k] for q in per_agent], a, b)
+    return out
+
+
+def body_summary(avoidance: BodyAvoidance, t: np.ndarray, qs) -> tuple[dict, dict, bool]:
+    """``summary.json``'s ``min_body_distance`` entry, the recorded arrays, and whether no enabled
+    pair came within its r_body at any finite sample.
+
+    The arrays: ``min_body_distance`` (T,) [m], the per-sample minimum, and ``closest_bodies``
+    (T, 2, 3) [m], the witness points of that sample's closest pair (:func:`closest_witnesses`).
 
     The entry: ``value`` [m], ``agents`` and ``bodies`` of the closest pair (names), ``time`` [s],
     ``avoidance_radius`` and ``sensing_radius`` (r_body, R_body of that pair [m]), ``samples`` checked.
@@ -97,7 +111,8 @@ def body_summary(avoidance: BodyAvoidance, t: np.ndarray, qs) -> tuple[dict, np.
                      time=float(t[k]), avoidance_radius=float(avoidance.pairs.r[a, b]),
                      sensing_radius=float(avoidance.pairs.R[a, b]))
     clear = bool(np.all(margin[np.isfinite(margin)] > 0.0)) if len(margin) else True
-    return entry, d, clear
+    arrays = {"min_body_distance": d, "closest_bodies": closest_witnesses(avoidance, qs, pair)}
+    return entry, arrays, clear
 
 
 def min_body_distance(

@@ -20,7 +20,8 @@ Arrays in ``trajectory.npz`` (T samples, N agents, P avoidance points, m = 2 or 
 - ``V_col`` (T,): the collision Lyapunov function (18).
 - ``formation_error`` (T,), ``min_distance`` (T,): per-sample diagnostics.
 - ``min_body_distance`` (T,) [m], only with body avoidance: the closest enabled body pair of
-  different robots at each sample (all pairs, :func:`fleet.bodies.checks.body_summary`).
+  different robots at each sample (all pairs, :func:`fleet.bodies.checks.body_summary`), and
+  ``closest_bodies`` (T, 2, 3) [m], that pair's witness points (the replay highlights them).
 - ``target`` (m,), ``offsets`` (N, m), ``edges`` (E, 2).
 """
 

@@ -52,7 +52,8 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
     bodies = extra.get("bodies")  # body avoidance (fleet.bodies): checked at every sample by all-pairs distances
     body_entry, bodies_clear = None, True
     if bodies is not None:
-        body_entry, arrays["min_body_distance"], bodies_clear = body_summary(bodies, t, agent_arrays["q"])
+        body_entry, body_arrays, bodies_clear = body_summary(bodies, t, agent_arrays["q"])
+        arrays.update(body_arrays)  # min_body_distance (T,), closest_bodies (T, 2, 3): trajectory.npz
     summary = {
         "scenario": sc.name,
         "source": sc.source,

@@ -16,6 +16,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+import meshcat.geometry as mg
 import numpy as np
 import umsgpack
 
@@ -24,7 +25,8 @@ from ..io.atomic import atomic_write_text, check_output_dir
 from ..io.results import RunData
 from ..robot import Robot
 from ..robot.placement import Placement
-from .scene import FleetScene, Track, is_planar
+from .geometry import segment_poses, solid
+from .scene import TARGET_COLOR, FleetScene, Track, is_planar
 from .static import command_bytes, html_page, page_overhead, recording_visualizer
 
 MIN_FRAMES = 2
@@ -54,6 +56,7 @@ def write_replay(
     show_radii: bool = True,
     repetitions: int = 1_000_000,
     overwrite: bool = False,
+    closest_bodies=None,
 ) -> dict:
     """Write a looping, self-contained ``replay.html`` of a fleet trajectory.
 
@@ -74,6 +77,8 @@ def write_replay(
         planar: discs instead of spheres; default: every point at one height.
         show_radii: draw the r and R markers.
         repetitions: loops before the animation stops.
+        closest_bodies: with body avoidance, the witness points of the closest body pair per
+            sample, shape (T, 2, 3) [m] (``trajectory.npz``): drawn as a red rod between them.
 
     Returns:
         ``{"frames": F, "bytes": B, "duration_s": run length [s],
@@ -118,6 +123,7 @@ def write_replay(
     sample = _indices(t, CAMERA_SAMPLES)
     scene.frame_camera(*scene.view_spheres([q[sample] for q in qs], pts[sample]))
     x = scene.tracked(pts)
+    highlight = _closest_pair(vis, closest_bodies, len(t), scene.r)
     static = list(rec.commands)
     static_bytes = page_overhead() + sum(command_bytes(len(c)) for c in static)
 
@@ -125,6 +131,8 @@ def write_replay(
         idx = _indices(t, n_frames)
         ghosts = _ghosts(t, x, t[idx], window, trace)
         tracks = scene.tracks([q[idx] for q in qs], pts[idx], ghosts)
+        if highlight is not None:
+            tracks.append(Track(CLOSEST_PATH, *segment_poses(highlight[idx, 0], highlight[idx, 1])))
         keys = (t[idx] - t[0]) / speed * fps  # [frames of the clip]
         return _animation_command(vis, tracks, keys, fps, repetitions)
 
@@ -140,6 +148,24 @@ def write_replay(
         "playback_s": duration / speed,
         "path": str(out),
     }
+
+
+CLOSEST_PATH = "bodies/closest"  # the closest body pair's witness points, joined by a red rod
+CLOSEST_COLOR = TARGET_COLOR
+
+
+def _closest_pair(vis, closest, T: int, r: float):
+    """Static node for the closest body pair, and its witness points (T, 2, 3) with gaps filled (or None)."""
+    if closest is None:
+        return None
+    w = np.asarray(closest, dtype=float)
+    ok = np.isfinite(w).all(axis=(1, 2)) if w.shape == (T, 2, 3) else np.zeros(0, bool)
+    if not ok.any():
+        return None
+    w = w.copy()
+    w[~ok] = w[ok][0]  # samples without a pair: park the rod on the first one
+    vis[CLOSEST_PATH].set_object(mg.Cylinder(1.0, 0.03 * r), solid(CLOSEST_COLOR))
+    return w
 
 
 def _fit(build, cap: int, static_bytes: int, max_bytes: int) -> tuple[int, bytes]:
@@ -288,6 +314,9 @@ def replay_from_run(
     if n == 0:
         raise RunDirectoryError(f"'{run_dir}' holds no finite sample to replay")
     options.setdefault("show_radii", world)
+    closest = run.arrays.get("closest_bodies")  # body avoidance: highlight the closest pair
+    if closest is not None and len(closest) >= n:
+        options.setdefault("closest_bodies", closest[:n])
     return write_replay(
         Path(out) if out is not None else Path(run_dir) / "replay.html",
         robots,
