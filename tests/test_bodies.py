@@ -275,9 +275,20 @@ def test_min_body_distance_over_a_trajectory():
 
 
 # ------------------------------------------------------------- scenarios
+def _without_bodies(text: str) -> str:
+    """A demo's text without its ``[bodies]`` table (from its header to the next table header)."""
+    out, skip = [], False
+    for line in text.splitlines(keepends=True):
+        if line.startswith("["):
+            skip = line.split("#")[0].strip() == "[bodies]"
+        if not skip:
+            out.append(line)
+    return "".join(out)
+
+
 def _scenario(tmp_path, bodies: str, demo: str = "ur5_fleet.toml"):
     path = tmp_path / demo
-    path.write_text((DEMOS / demo).read_text() + "\n[bodies]\n" + bodies)
+    path.write_text(_without_bodies((DEMOS / demo).read_text()) + "\n[bodies]\n" + bodies)
     return str(path)
 
 
@@ -330,7 +341,8 @@ def test_demo_initial_configurations_are_apart():
 
     for demo in ("ur5_fleet.toml", "two_link_fleet.toml"):
         raw = tomllib.loads((DEMOS / demo).read_text())
-        assert "bodies" not in raw
+        assert "bodies" in raw  # the demos have body avoidance on (issue 12); checked here with other radii
+        assert "bodies" not in tomllib.loads(_without_bodies((DEMOS / demo).read_text()))
         sc = load_scenario(DEMOS / demo, ["bodies.sensing_radius=0.1", "bodies.avoidance_radius=0.02"])
         system, extra = build_system(sc)
         d, pair = extra["bodies"].closest([a.q0 for a in system.agents])
