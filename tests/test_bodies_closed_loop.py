@@ -65,7 +65,7 @@ def test_arm_demo_bodies_never_within_r_body(name, short_runs):
     sc, res = short_runs(name)
     assert res.ok, res.summary["error"]
     d = _check_bodies_apart(sc, res)
-    assert d.min() < sc.cfg.bodies.sensing_radius + 0.05  # the bodies did come close: the test is not idle
+    assert d.min() < sc.cfg.bodies.sensing_radius  # bodies came within R_body: the avoidance acted, not idle
 
 
 @pytest.mark.slow
