@@ -109,7 +109,7 @@ def test_no_import_cycles_between_modules():
     assert _cycles(graph) == []
 
 
-@pytest.mark.parametrize("sub", ["mathematics", "robot", "plant", "controller", "loop", "io", "cli", "sweep"])
+@pytest.mark.parametrize("sub", ["mathematics", "robot", "plant", "controller", "loop", "io", "cli", "sweep", "bench"])
 def test_no_module_reads_another_objects_private_attributes(sub):
     """``x._name`` only on ``self``/``cls``, and no ``from m import _name`` (a class's own other
     instances, e.g. ``other._model`` inside Robot, are its own business)."""

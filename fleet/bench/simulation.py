@@ -237,7 +237,7 @@ def select(cases: list[BenchCase], names: list[str]) -> list[tuple[BenchCase, st
 
 
 # ------------------------------------------------------------------- floor
-def _tight(call, n: int, repeats: int = 9) -> tuple[float, float]:
+def tight_loop(call, n: int, repeats: int = 9) -> tuple[float, float]:
     """(wall, CPU) seconds per call of ``call()``: best of ``repeats`` loops of n calls."""
     wall, cpu = math.inf, math.inf
     for _ in range(repeats):
@@ -290,7 +290,7 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
             fid, lwa = system.fids[j][0], pin.LOCAL_WORLD_ALIGNED
             timed.append(("computeFrameJacobian", partial(pin.computeFrameJacobian, model, data, q, fid, lwa)))
         for name, call in timed:
-            w_call, c_call = _tight(call, n)
+            w_call, c_call = tight_loop(call, n)
             wall, cpu = wall + count * w_call, cpu + count * c_call
             calls[f"{a.robot.name}:{name}"] = 1e6 * w_call
     return {"wall": wall, "cpu": cpu, "calls": calls}

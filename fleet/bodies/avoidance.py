@@ -31,34 +31,12 @@ import numpy as np
 
 from ..mathematics.avoidance import pair_gradient_coefficient, pair_value
 from ..robot import Robot
+from .capsule_path import CapsulePath, compiled_shapes
 from .checks import GeometryPlacements
+from .info import BodyInfo, Pair
 from .kinematics import BodyKinematics
 from .pairs import PairOverride, PairTable
 from .robot_bodies import LINK_RADIUS, BodySet, excluded, robot_bodies
-
-Pair = tuple[int, str, int, str]  # (agent i, body name, agent j, body name)
-
-
-@dataclass(frozen=True)
-class BodyInfo:
-    """What one evaluation of the body avoidance saw.
-
-    Attributes:
-        min_distance: smallest body distance [m] among the pairs the broad phase
-            passed on; ``inf`` when none (then every enabled pair is at least its
-            R_body apart).
-        closest: that pair as (agent i, body name, agent j, body name), or ``None``.
-        potential: :math:`\\sum \\kappa_{ab} V_{ab}` over the pairs (the body term of
-            the Lyapunov function); ``inf`` if a pair is within its r_body.
-        candidates: number of pairs passed to coal (the cost grows with it).
-        active: number of pairs within their R_body (non-zero force).
-    """
-
-    min_distance: float
-    closest: Pair | None
-    potential: float
-    candidates: int
-    active: int
 
 
 @dataclass(frozen=True)
@@ -155,6 +133,8 @@ class BodyAvoidance:
         self._centre = np.concatenate([k.centre for k in self.kinematics])
         self._rotation_views = [v for k in self.kinematics for v in k.rotation_views] + [np.eye(3)]
         self._translation_views = [v for k in self.kinematics for v in k.translation_views] + [np.zeros(3)]
+        # capsule and sphere stand-ins: the compiled path (fleet.bodies.capsule_path); convex hulls: coal
+        self.compiled: CapsulePath | None = CapsulePath(self) if compiled_shapes(self.shapes) else None
 
     @property
     def N(self) -> int:
@@ -230,9 +210,18 @@ class BodyAvoidance:
     def generalized_forces(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
         """Per agent :math:`\\sum \\kappa\\,\\partial V_{ab}/\\partial q_i` (nv_i,) and a :class:`BodyInfo`.
 
+        Capsule and sphere stand-ins take the compiled path (:mod:`fleet.bodies.capsule_path`),
+        convex hulls :meth:`generalized_forces_coal`; both give the same result (to rounding).
+
         Args:
             qs: per-agent configurations, shapes (nq_i,).
         """
+        if self.compiled is not None:
+            return self.compiled.generalized_forces(qs)
+        return self.generalized_forces_coal(qs)
+
+    def generalized_forces_coal(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
+        """:meth:`generalized_forces` through coal for every shape (the oracle of the compiled path)."""
         R, t, centres = self._frames(qs)
         A, B = self.pairs.candidates(centres)
         forces = [np.zeros(k.nv) for k in self.kinematics]
@@ -283,6 +272,21 @@ class BodyAvoidance:
             res.clear()
             d[k] = coal.distance(self.shapes[a], tf[a], self.shapes[b], tf[b], req, res)
         return BodyDistances(A.copy(), B.copy(), d)
+
+    def pair_witness(self, qs: Sequence[np.ndarray], a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """World witness points (3,), (3,) on bodies a and b (global indices), by the path of :meth:`distances`.
+
+        For overlapping bodies, coal's points of deepest penetration.
+        """
+        if self._geometry is None:
+            self._geometry = [GeometryPlacements(k) for k in self.kinematics]
+        (ia, ka), (ib, kb) = self.pairs.local(a), self.pairs.local(b)
+        Ha, Hb = self._geometry[ia](qs[ia])[ka], self._geometry[ib](qs[ib])[kb]
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        req.enable_signed_distance = True
+        coal.distance(self.shapes[a], coal.Transform3s(Ha[:3, :3], Ha[:3, 3]), self.shapes[b],
+                      coal.Transform3s(Hb[:3, :3], Hb[:3, 3]), req, res)
+        return np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
 
     def closest(self, qs: Sequence[np.ndarray]) -> tuple[float, Pair | None]:
         """(smallest distance of :meth:`distances` [m], its pair), ``(inf, None)`` without pairs."""

@@ -36,7 +36,7 @@ def _vec(sc: Scenario, key: str, value, n: int, what: str) -> np.ndarray:
     return arr
 
 
-def _placement(sc: Scenario, key: str, base) -> Placement:
+def base_placement(sc: Scenario, key: str, base) -> Placement:
     if base is None:
         return Placement()
     try:
@@ -51,7 +51,7 @@ def _placement(sc: Scenario, key: str, base) -> Placement:
 
 def _robot(sc: Scenario, i: int, a) -> Robot:
     key = f"agents[{i}]"
-    base = _placement(sc, f"{key}.base", a.base)
+    base = base_placement(sc, f"{key}.base", a.base)
     try:
         return Robot.load(a.robot, base=base, locked_joints=a.locked_joints, armature=a.armature)
     except RobotError as exc:
