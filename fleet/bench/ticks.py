@@ -11,9 +11,11 @@ simulator's cases (:func:`fleet.bench.simulation.floor_per_evaluation`: per agen
 loops in the same process): ratio = tick / floor.
 
 Cases: ``tick_ur5_fleet`` (``demos/ur5_fleet.toml``: 3 UR5s, two avoidance
-points each), ``tick_ur5_16`` and ``tick_ur5_64`` (the ``ur5_circle`` fleets of
-the simulator's cases). Targets: the demo's ratio ≤ 2.5; 64 UR5s within 1 ms
-(an aim).
+points each, its body avoidance off: the floor has no body term),
+``tick_ur5_fleet_bodies`` (the same with the demo's ``[bodies]`` table on: no
+target, its cost is body avoidance's own budget), ``tick_ur5_16`` and
+``tick_ur5_64`` (the ``ur5_circle`` fleets of the simulator's cases). Targets:
+the demo's ratio ≤ 2.5; 64 UR5s within 1 ms (an aim).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-TICK_CASES = ("tick_ur5_fleet", "tick_ur5_16", "tick_ur5_64")
+TICK_CASES = ("tick_ur5_fleet", "tick_ur5_fleet_bodies", "tick_ur5_16", "tick_ur5_64")
 TICK_RATIO_TARGET = 2.5  # tick / floor for demos/ur5_fleet.toml
 TICK_64_AIM_S = 1e-3  # [s] one tick of 64 UR5s
 REPEATS = 5
@@ -34,8 +36,9 @@ def _scenario(name: str, repository: Callable):
     from ..io.scenario import load_scenario, validate
     from .simulation import ur5_circle
 
-    if name == "tick_ur5_fleet":
-        return load_scenario(repository() / "demos" / "ur5_fleet.toml")
+    if name.startswith("tick_ur5_fleet"):  # the demo; its [bodies] table off unless the case says bodies
+        on = "true" if name.endswith("_bodies") else "false"
+        return load_scenario(repository() / "demos" / "ur5_fleet.toml", [f"bodies.enabled={on}"])
     n = int(name.rsplit("_", 1)[1])
     return validate(ur5_circle(n, duration=1.0, dt=1e-3, record_dt=0.01, integrator="rk4"), source=name)
 

@@ -36,12 +36,16 @@ from ..mathematics.graph import CommunicationGraph
 from ..plant.plant import Plant
 from .agents import Agent
 
+_KERNELS: list = []
+
 
 def _kernels():
-    """fleet.controller.kernels (Numba), imported on first use."""
-    from ..controller import kernels
+    """fleet.controller.kernels (Numba), imported on first use (then a list lookup: advance() is hot)."""
+    if not _KERNELS:
+        from ..controller import kernels
 
-    return kernels
+        _KERNELS.append(kernels)
+    return _KERNELS[0]
 
 
 @dataclass(frozen=True)
@@ -149,6 +153,7 @@ class FleetSystem:
             self._plant = Plant(
                 [a.plant_robot for a in self.agents], [a.disturbance for a in self.agents],
                 [a.friction for a in self.agents], law.qs, law.V, law.Q if law.uniform else None,
+                tau=law.TAU,  # the plant applies exactly the torque the controller commands
             ).with_nominal([a.robot for a in self.agents], [a.plant_robot is not a.robot for a in self.agents])
             self._build_layout()
         return self._plant
@@ -253,11 +258,10 @@ class FleetSystem:
         """:meth:`rates` as one closure over the buffers."""
         law, plant = self.law, self.plant
         nq_t, nv_t = self.nq_total, self.nv_total
-        dy = np.zeros(3 * nv_t)
-        dy_v, dy_a, dy_d = dy[:nv_t], dy[nv_t : 2 * nv_t], dy[2 * nv_t :]
+        dy_buf = np.zeros(3 * nv_t)
         load, measure, torques = self.load, law.measure, law.torques
-        accel, TAU, PTAU = plant.acceleration, law.TAU, plant.TAU
-        copyto = np.copyto
+        accel, TAU = plant.acceleration, law.TAU
+        copyto, concatenate = np.copyto, np.concatenate
         uniform, flat = law.uniform, self._flat
         ACC, DR = plant.ACC, law.DR
         _kernels().warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
@@ -265,19 +269,18 @@ class FleetSystem:
         def rates(t: float, y: np.ndarray, record: bool = False):
             load(y)
             measure()
-            dmin = torques(True, True)  # τ and δ̇: the controller
-            copyto(PTAU, TAU)
+            dmin = torques(True, True)  # τ and δ̇: the controller (τ lands in the plant's TAU)
             accel(t)  # q̈: the plant
-            copyto(dy_v, y[nq_t : nq_t + nv_t])
             if uniform:
-                copyto(dy_a, ACC.reshape(-1))
-                copyto(dy_d, DR.reshape(-1))
+                dy = concatenate((y[nq_t : nq_t + nv_t], ACC.reshape(-1), DR.reshape(-1)))
             else:
-                ACC.reshape(-1).take(flat, out=dy_a)
-                DR.reshape(-1).take(flat, out=dy_d)
+                dy = dy_buf.copy()
+                copyto(dy[:nv_t], y[nq_t : nq_t + nv_t])
+                ACC.reshape(-1).take(flat, out=dy[nv_t : 2 * nv_t])
+                DR.reshape(-1).take(flat, out=dy[2 * nv_t :])
             if not record:
-                return dy.copy(), dmin
-            return dy.copy(), dmin, self.record(y, law.points, TAU, plant.D, law.DH, ACC)
+                return dy, dmin
+            return dy, dmin, self.record(y, law.points, TAU, plant.D, law.DH, ACC)
 
         return rates
 

@@ -64,25 +64,36 @@ class Plant:
         friction: each agent's :class:`Friction` or None.
         qs, V: the caller's buffers of the true state: per-agent q views and q̇ rows (N, n).
         Q: q as rows (N, n) when every robot has nq = nv and the same n (for batched ABA), else None.
+        tau: the (N, n) buffer of applied torques to read (default: the plant's own ``TAU``).
 
     Buffers: ``TAU`` (N, n) the applied torques (written by the caller), ``D`` (N, n) d(t),
     ``ACC`` (N, n) q̈ after :meth:`acceleration`.
     """
 
     def __init__(self, robots: Sequence[Robot], disturbances: Sequence[Disturbance], friction: Sequence, qs, V,
-                 Q=None):
+                 Q=None, tau=None):
         self.robots = tuple(robots)
         N, n = V.shape
         self.N, self.n = N, n
         self.nv = [rb.nv for rb in self.robots]
         self.qs, self.V, self.Q = qs, V, Q
         self.vs = [V[i, :k] for i, k in enumerate(self.nv)]
-        self.TAU, self.D, self.TD, self.ACC = (np.zeros((N, n)) for _ in range(4))
+        self.D, self.TD, self.ACC = (np.zeros((N, n)) for _ in range(3))
+        self.TAU = np.zeros((N, n)) if tau is None else tau  # the applied torques (the caller may share its own)
         self.friction = tuple(friction)
         self._friction = [(i, f) for i, f in enumerate(self.friction) if f is not None and f.active]
         self.bank = DisturbanceBank(list(disturbances))
         self._flat_index = np.concatenate([i * n + np.arange(k) for i, k in enumerate(self.nv)])
         self._padded = len(self._flat_index) != N * n
+        # every entry a sine, rows not padded: d(t) in one compiled call into a buffer of the plant's own
+        sn = None if self._padded else self.bank.sines()
+        self._sines = None
+        if sn is not None:
+            from .sines import sines
+
+            self._sines = (sines, *(np.ascontiguousarray(a, dtype=float) for a in sn))
+            self.D = np.zeros((N, n))
+            sines(*self._sines[1:], 0.0, self.D.reshape(-1))  # compile (or load from the cache) now
         self._dbuf = np.zeros(N * n)
         self._d_time = np.nan
         self._aba = self._aba_jobs()
@@ -109,7 +120,10 @@ class Plant:
     def disturbance(self, t: float) -> np.ndarray:
         """d(t) of every agent into ``D`` (N, n) (evaluated once per distinct t)."""
         if t != self._d_time:
-            if self._padded:
+            if self._sines is not None:
+                f, freq, phase, amp = self._sines
+                f(freq, phase, amp, t, self.D.reshape(-1))
+            elif self._padded:
                 self._dbuf[self._flat_index] = self.bank(t)
                 self.D = self._dbuf.reshape(self.N, self.n).copy()
             else:
