@@ -344,13 +344,30 @@ def test_disturbance_bank_sines_are_the_bank_values():
     assert DisturbanceBank([sines[0], dist.Constant([1.0, 2.0])]).sines() is None
 
 
-def test_cost_per_agent_is_one_aba_for_point_mass_fleets():
-    """Homogeneous point masses: one batched plant ABA call, no per-agent Pinocchio call in the controller."""
+def test_point_mass_fleets_make_no_per_agent_pinocchio_call():
+    """Homogeneous point masses: the plant's forward dynamics is one matrix product for the whole fleet
+    (constant M, C = 0, constant g), the controller makes no Pinocchio call per agent."""
+    from fleet.plant.plant import _ConstantMassBatch
+
     for sc in (scenario(_big_grid()), SCENARIOS["paper_simple"]):
         system, _ = build_system(sc)
         law, plant = system.law, system.plant
         assert law.uniform and law._measure_jobs == []
-        assert len(plant._aba) == 1 and isinstance(plant._aba[0], AbaBatch)
+        assert len(plant._aba) == 1 and isinstance(plant._aba[0], _ConstantMassBatch)
+
+
+@pytest.mark.parametrize("base", [None, TILTED])
+def test_constant_mass_batch_is_pinocchios_aba(rng, base):
+    """q̈ = (τ − g) M⁻ᵀ for all-prismatic robots equals aba, also on a tilted base (g ≠ 0, constant)."""
+    from fleet.plant.plant import _ConstantMassBatch
+
+    r = Robot.load("point_mass_3d", base=base, armature=0.3)
+    n = 5
+    Q, V, T = rng.normal(size=(n, r.nv)), rng.normal(size=(n, r.nv)), rng.normal(size=(n, r.nv))
+    A = np.zeros((n, r.nv))
+    _ConstantMassBatch(r, T, A)()
+    for i in range(n):
+        np.testing.assert_allclose(A[i], r.forward_dynamics(Q[i], V[i], T[i]), rtol=1e-12, atol=1e-12)
 
 
 def test_initial_state_and_advance_unchanged_by_the_fast_paths(rng):

@@ -55,6 +55,32 @@ class Friction:
         return self.viscous * v + self.coulomb * np.tanh(v / self.smoothing)
 
 
+class _ConstantMassBatch:
+    r"""Forward dynamics of agents sharing a robot whose joints are all prismatic: one matrix product.
+
+    No joint rotates, so M is constant, C = 0 and g is constant (every body only translates; the
+    potential energy is linear in q; :attr:`fleet.robot.Robot.constant_mass`): then
+    :math:`\ddot q = M^{-1}(\tau + d - f - g)` for every agent of the run at once,
+    ``ACC = (TD − g) M⁻ᵀ``, with M⁻¹ and g computed once. ``tests/test_fastpath.py`` checks
+    it against Pinocchio's ``aba`` (through the oracle of the closed loop).
+    """
+
+    def __init__(self, robot: Robot, TD: np.ndarray, ACC: np.ndarray):
+        q0 = robot.neutral()
+        self._minv_t = np.ascontiguousarray(np.linalg.inv(robot.mass_matrix(q0)).T)
+        self._g = robot.gravity(q0)
+        self._gfree = not np.any(self._g)
+        self._TD, self._ACC = TD, ACC
+        self._work = np.zeros_like(TD)
+
+    def __call__(self) -> None:
+        if self._gfree:
+            np.matmul(self._TD, self._minv_t, out=self._ACC)
+        else:
+            np.subtract(self._TD, self._g, out=self._work)
+            np.matmul(self._work, self._minv_t, out=self._ACC)
+
+
 class Plant:
     """The fleet's true dynamics on agent-stacked rows (N, n), padded like :class:`~fleet.controller.law.FleetLaw`.
 
@@ -107,7 +133,9 @@ class Plant:
             if i < N and self.Q is not None and rbs[i].shares_dynamics(rbs[a0]):
                 continue
             model = rbs[a0].dynamics_model()
-            if i - a0 >= 2 and aba.AbaBatch.works(model, i - a0):
+            if i - a0 >= 2 and rbs[a0].constant_mass and self.Q is not None:
+                out.append(_ConstantMassBatch(rbs[a0], self.TD[a0:i], self.ACC[a0:i]))
+            elif i - a0 >= 2 and aba.AbaBatch.works(model, i - a0):
                 sl = slice(a0, i)
                 out.append(aba.AbaBatch(model, self.Q[sl], self.V[sl], self.TD[sl], self.ACC[sl]))
             else:
