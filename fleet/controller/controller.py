@@ -108,21 +108,28 @@ class FleetController:
             law.tick_finish()
         law.torques()
         self._t, self._sent = t, True
-        return [law.TAU[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]
+        return self._rows(law.TAU)
 
     @property
     def d_hat(self) -> list[np.ndarray]:
         """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last measurement."""
         if not self._ready:
             raise FleetError("call controller.reset(q, v) first")
-        return [self.law.DH[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]
+        return self._rows(self.law.DH)
 
     @property
     def torque(self) -> list[np.ndarray]:
         """The torques of the last tick (copies)."""
-        return [self.law.TAU[i, : a.nv].copy() for i, a in enumerate(self.system.agents)]
+        return self._rows(self.law.TAU)
 
     # --------------------------------------------------------------- internals
+    def _rows(self, A: np.ndarray) -> list[np.ndarray]:
+        """Per agent its (nv_i,) row of A, in one fresh copy of A (the caller owns the arrays)."""
+        B = A.copy()
+        if self.law.uniform:
+            return list(B)
+        return [B[i, : a.nv] for i, a in enumerate(self.system.agents)]
+
     def _load(self, q, v) -> None:
         """Measured q, q̇ into the law's buffers, checking the shapes (any sequence of array-likes)."""
         agents, law = self.system.agents, self.law
