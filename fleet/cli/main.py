@@ -78,7 +78,7 @@ def _bench_help() -> str:
             break
         except (OSError, ValueError, KeyError, TypeError):
             continue
-    names += ["tick_ur5_fleet", "tick_ur5_fleet_bodies", "tick_ur5_16", "tick_ur5_64"]  # controller ticks (fleet.bench.ticks)
+    names += ["tick_ur5_fleet", "tick_ur5_fleet_bodies", "tick_ur5_16", "tick_ur5_64"]  # fleet.bench.ticks
     listed = ", ".join(names)
     return f"""\
 Time every case of benchmarks/cases.toml with each integrator (rk4 'NAME/rk4',
