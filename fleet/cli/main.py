@@ -78,7 +78,9 @@ def _bench_help() -> str:
             break
         except (OSError, ValueError, KeyError, TypeError):
             continue
-    names += ["tick_ur5_fleet", "tick_ur5_fleet_bodies", "tick_ur5_16", "tick_ur5_64"]  # fleet.bench.ticks
+    from ..bench.ticks import TICK_CASES  # (numpy only)
+
+    names += [*TICK_CASES, "bodies", "ur5_fleet_bodies"]  # and fleet.bench.bodies.BODY_CASES
     listed = ", ".join(names)
     return f"""\
 Time every case of benchmarks/cases.toml with each integrator (rk4 'NAME/rk4',
