@@ -117,3 +117,13 @@ def test_ur5_overhead_ratio_regression_guard():
         if ratios[-1] <= UR5_RATIO_GUARD:
             break
     assert min(ratios) <= UR5_RATIO_GUARD, f"UR5 overhead ratio {ratios} above {UR5_RATIO_GUARD}"
+
+
+def test_bench_help_lists_every_case():
+    from fleet.bench.bodies import BODY_CASES
+    from fleet.bench.ticks import TICK_CASES
+    from fleet.cli.main import _bench_help
+
+    text = _bench_help()
+    for name in [c.name for c in bench.load_cases()] + list(TICK_CASES) + list(BODY_CASES):
+        assert name in text, name
