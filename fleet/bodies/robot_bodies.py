@@ -25,6 +25,7 @@ from __future__ import annotations
 import functools
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import coal
 import numpy as np
@@ -82,10 +83,15 @@ class BodySet:
 
 def _models(urdf: str, package_dirs: tuple[str, ...], locked: tuple[str, ...]):
     """(model, collision, visual) of a URDF, reduced like the robot's model (locked joints)."""
+    from ..robot.meshes import package_dirs as search_package_dirs
+
     full = pin.buildModelFromUrdf(urdf)
+    # package://PKG meshes of a URDF given by path: also PKG beside and above the file, in
+    # example-robot-data's share folder and ROS_PACKAGE_PATH (as the viewer does)
+    dirs = list(dict.fromkeys([*package_dirs, *search_package_dirs(Path(urdf))]))
     with warnings.catch_warnings():  # pin warns about its own package-dir overload
         warnings.simplefilter("ignore", UserWarning)
-        geoms = [pin.buildGeomFromUrdf(full, urdf, kind, list(package_dirs))
+        geoms = [pin.buildGeomFromUrdf(full, urdf, kind, dirs)
                  for kind in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL)]
     if not locked:
         return full, *geoms
