@@ -3,7 +3,7 @@ r"""The closed loop agent by agent, as the paper writes it: the oracle of the fa
 :func:`rates` evaluates ẏ = [q̇, q̈, δ̇] of a :class:`fleet.loop.system.FleetSystem`
 with the readable per-agent functions of :mod:`fleet.mathematics.formation` (formation
 gradient, robust term), :mod:`fleet.mathematics.avoidance` (pair gradients) and
-:mod:`fleet.mathematics.observers` (p and δ̇), the controller on each agent's nominal
+the observers' p and δ̇ (here: :func:`observer_p`, :func:`advanced_delta_rate`), the controller on each agent's nominal
 ``robot`` and the plant on its ``plant_robot``:
 
 .. math::
@@ -57,6 +57,25 @@ def robust_term(v: np.ndarray, rho: float, eps: float) -> np.ndarray:
     return (rho / max(n, eps)) * v
 
 
+def observer_p(obs, q, v, Mv=None):
+    """p(q, q̇) of an observer: s q̇ (simple), L M q̇ + r(q) (advanced), 0 (none); ``Mv`` = M(q) q̇."""
+    if isinstance(obs, SimpleObserver):
+        return obs.s * v
+    if isinstance(obs, AdvancedObserver):
+        out = obs.L @ Mv
+        return out + q if obs.uses_identity_r else out
+    return np.zeros_like(v)
+
+
+def advanced_delta_rate(obs, q, v, delta, tau, nle, Mv, dMv_dq):
+    """δ̇ = −Lδ − (L ∂(Mq̇)/∂q + ∂r/∂q) q̇ + L(C q̇ + g − p − τ) of the advanced observer, shape (nv,)."""
+    p = observer_p(obs, q, v, Mv)
+    drift = obs.L @ (dMv_dq @ v)
+    if obs.uses_identity_r:
+        drift = drift + v
+    return -obs.L @ delta - drift + obs.L @ (nle - p - tau)
+
+
 def kinematics(system, qs):
     """Avoidance points (P, m) and their world-aligned linear Jacobians (None in joint space)."""
     return system.kinematics(qs)
@@ -84,7 +103,7 @@ def estimates(system, qs, vs, deltas):
     for i, a in enumerate(system.agents):
         obs = a.observer
         Mv = a.robot.mass_matrix(qs[i]) @ vs[i] if isinstance(obs, AdvancedObserver) else None
-        out.append(deltas[i] + obs.p(qs[i], vs[i], Mv))
+        out.append(deltas[i] + observer_p(obs, qs[i], vs[i], Mv))
     return out
 
 
@@ -120,12 +139,12 @@ def delta_rate(a, q, v, delta, tau):
     obs, rb = a.observer, a.robot
     if isinstance(obs, SimpleObserver):
         M = rb.mass_matrix(q)
-        p = obs.p(q, v)
+        p = observer_p(obs, q, v)
         return -obs.s * np.linalg.solve(M, delta + p) + obs.s * np.linalg.solve(M, rb.nonlinear_effects(q, v) - tau)
     if isinstance(obs, AdvancedObserver):
         M = rb.mass_matrix(q)
         K = rb.mass_matrix_jacobian(q, v)
-        return obs.delta_rate(q, v, delta, tau, rb.nonlinear_effects(q, v), M @ v, K)
+        return advanced_delta_rate(obs, q, v, delta, tau, rb.nonlinear_effects(q, v), M @ v, K)
     return np.zeros(a.nv)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import oracle
 import pytest
 import scipy.linalg
 from helpers import PAPER_ADVANCED, PAPER_SIMPLE, point_mass_fleet, scenario, stacked
@@ -88,10 +89,10 @@ def _held_terms(a, q, v, tau, delta):
     M, nle = rb.mass_matrix(q), rb.nonlinear_effects(q, v)
     if obs.kind == "simple":
         A = obs.s * np.linalg.inv(M)
-        return A, A @ (nle - tau - obs.p(q, v))
+        return A, A @ (nle - tau - oracle.observer_p(obs, q, v))
     K = rb.mass_matrix_jacobian(q, v)
     L = np.array(obs.L)
-    return L, obs.delta_rate(q, v, np.zeros(a.nv), tau, nle, M @ v, K)
+    return L, oracle.advanced_delta_rate(obs, q, v, np.zeros(a.nv), tau, nle, M @ v, K)
 
 
 @pytest.mark.parametrize("observer", [SIMPLE, ADVANCED])

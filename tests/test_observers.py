@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import oracle
 import pytest
 import scipy.integrate
 import scipy.linalg
@@ -152,8 +153,8 @@ def test_simple_observer_rejects_bad_gain(s):
 
 def test_simple_observer_p_is_gain_times_velocity(rng):
     v = rng.normal(size=3)
-    np.testing.assert_array_equal(SimpleObserver(4.0).p(rng.normal(size=3), v), 4.0 * v)
-    np.testing.assert_array_equal(NoObserver().p(None, v, None), np.zeros(3))
+    np.testing.assert_array_equal(oracle.observer_p(SimpleObserver(4.0), rng.normal(size=3), v), 4.0 * v)
+    np.testing.assert_array_equal(oracle.observer_p(NoObserver(), None, v, None), np.zeros(3))
 
 
 def test_advanced_observer_validates_and_freezes_L():
@@ -186,8 +187,8 @@ def test_advanced_observer_formulas(rng, r_design):
     Mv = M @ v
     r_q, dr = (q, np.eye(n)) if r_design == "identity" else (np.zeros(n), np.zeros((n, n)))
     p = L @ Mv + r_q
-    np.testing.assert_allclose(obs.p(q, v, Mv), p, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(oracle.observer_p(obs, q, v, Mv), p, rtol=1e-13, atol=1e-13)
     expected = -L @ delta - (L @ K + dr) @ v + L @ (nle - p - tau)
     np.testing.assert_allclose(
-        obs.delta_rate(q, v, delta, tau, nle, Mv, K), expected, rtol=1e-12, atol=1e-12
+        oracle.advanced_delta_rate(obs, q, v, delta, tau, nle, Mv, K), expected, rtol=1e-12, atol=1e-12
     )

@@ -14,8 +14,9 @@ disturbance. One evaluation is
    and the world positions and world-aligned Jacobians of the avoidance points
    (task space, from the kinematics the RNEA-derivatives call already ran);
 2. :meth:`FleetLaw.torques`: d̂ = δ + p and τ of (14) (:func:`fleet.controller.kernels.control`);
-3. :meth:`FleetLaw.delta_rate` (continuous time) or :meth:`FleetLaw.delta_step`
-   (one control tick, stable at any gain and rate) for the observers.
+3. the observers: δ̇ in the same compiled call (``torques(rate=True)``, continuous time)
+   or one control tick (:meth:`FleetLaw.tick_prepare` / :meth:`FleetLaw.tick_finish`,
+   stable at any gain and rate).
 
 Rows of robots with fewer joints than the largest (n) are zero-padded and stay 0.
 Structure is used where it is proven: M is computed once for robots whose M is
@@ -213,17 +214,12 @@ class FleetLaw:
         """d̂ and τ of (14) into ``DH``, ``TAU``; returns the closest distance of a pair within R (inf if none).
 
         Clipped torques are counted in ``saturated`` unless ``count`` is False. With ``rate``
-        the observers' δ̇ (:meth:`delta_rate`) is computed in the same compiled call.
+        the observers' δ̇ (:func:`fleet.controller.kernels.observer_rate`) is computed into ``DR`` in the same
+        compiled call.
         """
         pi, pj = self.pairs.pairs(self.points)
         self.flags[kernels.RATE] = rate
         return self._control(pi, pj, self.saturated if count else np.zeros_like(self.saturated))
-
-    def delta_rate(self) -> np.ndarray:
-        """δ̇ of every observer into ``DR`` (after :meth:`torques`)."""
-        kernels.observer_rate(self.V, self.MK, self.NLE, self.DH, self.TAU, self.kind, self.nv, self.coef, self.L,
-                              self.DR)
-        return self.DR
 
     def tick_prepare(self, h: float) -> None:
         """First half of the observers' update over a control tick of h [s] (:func:`~.kernels.observer_prepare`):

@@ -154,7 +154,8 @@ class FleetSystem:
                 [a.plant_robot for a in self.agents], [a.disturbance for a in self.agents],
                 [a.friction for a in self.agents], law.qs, law.V, law.Q if law.uniform else None,
                 tau=law.TAU,  # the plant applies exactly the torque the controller commands
-            ).with_nominal([a.robot for a in self.agents], [a.plant_robot is not a.robot for a in self.agents])
+                nominal=[a.robot for a in self.agents],
+            )
             self._build_layout()
         return self._plant
 
@@ -236,9 +237,6 @@ class FleetSystem:
     def flatten(self, rows: np.ndarray) -> np.ndarray:
         """The (Σ nv,) flat vector of (N, n) rows (a copy)."""
         return rows.reshape(-1)[self._flat] if not self.law.uniform else rows.reshape(-1).copy()
-
-    def _agent_rows(self, rows: np.ndarray) -> list[np.ndarray]:
-        return [rows[i, : a.nv].copy() for i, a in enumerate(self.agents)]
 
     # -------------------------------------------------------- continuous loop
     def rates(self, t: float, y: np.ndarray, record: bool = False):

@@ -5,9 +5,10 @@ Both observers estimate the input disturbance ``d`` of one agent,
 .. math::  M(q)\ddot q + C(q,\dot q)\dot q + g(q) = \tau + d,
 
 as :math:`\hat d = \delta + p(q, \dot q)` with an internal state ``δ`` of
-shape (nv,) whose rate is given below. The simulator (or
-:class:`fleet.controller.controller.FleetController`) owns ``δ``; the observer objects
-here are parameters plus formulas.
+shape (nv,) whose rate is given below. The controller (:class:`fleet.controller.law.FleetLaw`)
+owns ``δ`` and evaluates p and δ̇ in its compiled kernels (:mod:`fleet.controller.kernels`;
+their readable form is ``tests/oracle.py``); the observer objects here are the
+parameters, validated, and the bounds the theory derives from them (η, c, c·ω).
 
 Simple observer (assumes ḋ = 0), gain ``s > 0``:
 
@@ -71,9 +72,6 @@ class NoObserver:
     kind: str = field(default="none", init=False)
     needs_mass_terms: bool = field(default=False, init=False)
 
-    def p(self, q, v, Mv) -> np.ndarray:
-        return np.zeros_like(v)
-
 
 @dataclass(frozen=True)
 class SimpleObserver:
@@ -90,10 +88,6 @@ class SimpleObserver:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.s) and self.s > 0):
             raise FleetError(f"simple observer gain s must be a positive number, got {self.s!r}")
-
-    def p(self, q: np.ndarray, v: np.ndarray, Mv=None) -> np.ndarray:
-        """``p(q, q̇) = s q̇``, shape (nv,)."""
-        return self.s * v
 
     def error_rate_scale(self, sigma_max: float) -> float:
         """Guaranteed exponential decay rate ``s / σ̄`` [1/s] of ``||e||`` (σ̄ bounds ||M||)."""
@@ -153,21 +147,6 @@ class AdvancedObserver:
     @property
     def uses_identity_r(self) -> bool:
         return self.r_design == "identity"
-
-    def p(self, q: np.ndarray, v: np.ndarray, Mv: np.ndarray) -> np.ndarray:
-        """``p = L M(q) q̇ + r(q)``, shape (nv,). ``Mv`` is M(q) q̇."""
-        out = self.L @ Mv
-        if self.uses_identity_r:
-            out = out + q
-        return out
-
-    def delta_rate(self, q, v, delta, tau, nle, Mv, dMv_dq) -> np.ndarray:
-        """δ̇ of the advanced observer, shape (nv,); ``dMv_dq = ∂(M q̇)/∂q``."""
-        p = self.p(q, v, Mv)
-        drift = self.L @ (dMv_dq @ v)
-        if self.uses_identity_r:
-            drift = drift + v
-        return -self.L @ delta - drift + self.L @ (nle - p - tau)
 
     def ultimate_bound(self, omega: float) -> float:
         """``c ω``: the ultimate bound on ||e|| when ||ḋ|| ≤ ω."""

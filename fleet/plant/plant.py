@@ -91,14 +91,16 @@ class Plant:
         qs, V: the caller's buffers of the true state: per-agent q views and q̇ rows (N, n).
         Q: q as rows (N, n) when every robot has nq = nv and the same n (for batched ABA), else None.
         tau: the (N, n) buffer of applied torques to read (default: the plant's own ``TAU``).
+        nominal: the controller's robots, for :meth:`lumped` (default: ``robots``, no model error).
 
     Buffers: ``TAU`` (N, n) the applied torques (written by the caller), ``D`` (N, n) d(t),
     ``ACC`` (N, n) q̈ after :meth:`acceleration`.
     """
 
     def __init__(self, robots: Sequence[Robot], disturbances: Sequence[Disturbance], friction: Sequence, qs, V,
-                 Q=None, tau=None):
+                 Q=None, tau=None, nominal: Sequence[Robot] | None = None):
         self.robots = tuple(robots)
+        self.nominal = self.robots if nominal is None else tuple(nominal)
         N, n = V.shape
         self.N, self.n = N, n
         self.nv = [rb.nv for rb in self.robots]
@@ -113,13 +115,15 @@ class Plant:
         self._padded = len(self._flat_index) != N * n
         # every entry a sine, rows not padded: d(t) in one compiled call into a buffer of the plant's own
         sn = None if self._padded else self.bank.sines()
-        self._sines = None
+        self._sines: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         if sn is not None:
             from .sines import sines
 
-            self._sines = (sines, *(np.ascontiguousarray(a, dtype=float) for a in sn))
+            self._sine_kernel = sines
+            freq, phase, amp = (np.ascontiguousarray(a, dtype=float) for a in sn)
+            self._sines = (freq, phase, amp)
             self.D = np.zeros((N, n))
-            sines(*self._sines[1:], 0.0, self.D.reshape(-1))  # compile (or load from the cache) now
+            sines(freq, phase, amp, 0.0, self.D.reshape(-1))  # compile (or load from the cache) now
         self._dbuf = np.zeros(N * n)
         self._d_time = np.nan
         self._aba = self._aba_jobs()
@@ -149,8 +153,8 @@ class Plant:
         """d(t) of every agent into ``D`` (N, n) (evaluated once per distinct t)."""
         if t != self._d_time:
             if self._sines is not None:
-                f, freq, phase, amp = self._sines
-                f(freq, phase, amp, t, self.D.reshape(-1))
+                freq, phase, amp = self._sines
+                self._sine_kernel(freq, phase, amp, t, self.D.reshape(-1))
             elif self._padded:
                 self._dbuf[self._flat_index] = self.bank(t)
                 self.D = self._dbuf.reshape(self.N, self.n).copy()
@@ -171,14 +175,8 @@ class Plant:
 
     @property
     def has_model_error(self) -> bool:
-        """Whether the plant differs from the nominal model somewhere (set by :func:`with_nominal`)."""
-        return getattr(self, "_differs", False)
-
-    def with_nominal(self, nominal: Sequence[Robot], differs: Sequence[bool]) -> Plant:
-        """Remember the controller's nominal robots, for :meth:`lumped`."""
-        self.nominal = tuple(nominal)
-        self._differs = any(differs) or bool(self._friction)
-        return self
+        """Whether the plant differs from the nominal model somewhere (another robot, or friction)."""
+        return any(p is not n for p, n in zip(self.robots, self.nominal, strict=True)) or bool(self._friction)
 
     def lumped(self, qs, vs, taus, accs) -> list[np.ndarray]:
         """Per agent the lumped disturbance M q̈ + C q̇ + g − τ of the *nominal* model (module docstring)."""
