@@ -68,7 +68,7 @@ def test_paper_c3_nu_and_g_from_the_definitions(paper):
     lam = np.linalg.eigvalsh(S.T @ S)
     assert th["lambda_min_StS"] == pytest.approx(lam[0]) and th["lambda_min_StS"] == pytest.approx(0.1206, abs=1e-4)
     assert th["lambda_max_StS"] == pytest.approx(lam[-1]) and th["lambda_max_StS"] == pytest.approx(3.532, abs=1e-3)
-    c3 = 0.5 * min(b, min(b, k) * lam[0])
+    c3 = 0.5 * min(b, k * lam[0])
     assert th["c3"] == pytest.approx(c3)
     rb = th["r_bar"]
     g = 4 * R * (R**2 - r**2) * (R**2 - rb**2) / (rb**2 - r**2) ** 3  # (22), corrected

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mathematics import theory
+from .certified import certified_block
 
 AVOID, ULTIMATE = "collision_avoidance", "ultimate_bound"
 BOTH = (AVOID, ULTIMATE)
@@ -260,7 +261,15 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
         "observer_total_bound": None if eta is None else math.sqrt(N) * eta,
         "nu": None if eta is None else theory.nu_paper(N, g, eta, c3),
     }
+    if not system.joint_space:  # joint torques and Cartesian forces do not add: meaningless in task space
+        out.update(g=None, avoidance_term_bound=None, observer_total_bound=None, nu=None,
+                   task_space_note="g, the avoidance-term bound, nu and the observer total bound add "
+                   "Cartesian forces [N] to joint torques [N m]: not reported in task space")
+    out["body_floor"] = _body_floor(sc, v_bar)
     out.update(_ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar))
+    guaranteed = all(c.holds for c in conds if AVOID in c.needed_for)
+    out["certified"] = certified_block(sc, system, infos, covers, arrays, v_bar=v_bar, lam_min=lam_min,
+                                       d_floor=d_v, guaranteed=guaranteed)
     xi = _joint_state(system, arrays, agent_arrays) if T else None
     out["measured"] = {
         "min_distance": min_distance,
@@ -288,6 +297,14 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
     conds.append(Condition("mass_bounds_exact", bool(mb and mb.exact), mb.source if mb else
                            "some sampled M(q) is not positive definite", (ULTIMATE,)))
     return conds
+
+
+def _body_floor(sc, v_bar: float) -> float | None:
+    """d_V of the bodies' barrier [m]: no two bodies come closer while V_col ≤ V̄ (None without bodies)."""
+    bc = sc.cfg.bodies
+    if bc is None or not bc.enabled:
+        return None
+    return theory.distance_floor(v_bar, bc.sensing_radius, bc.avoidance_radius, bc.gain)
 
 
 def _plant_is_nominal(system) -> Condition:

@@ -101,13 +101,13 @@ def gradient_bound_at(R: float, r: float, r_bar: float, kappa: float = 1.0) -> f
 
 
 def c3_choice(b: float, k: float, lam_min: float) -> float:
-    r"""c₃ = ½ min(b, min(b, k) λ_min(SᵀS)).
+    r"""c₃ = ½ min(b, k λ_min(SᵀS)).
 
-    The paper asks min{b, k} > c₃/‖S‖² and b > c₃; bounding the formation term
-    −εk ZᵀSᵀSZ/(1+‖Z‖) from below needs λ_min(SᵀS) instead of ‖S‖². The factor ½
-    makes both inequalities strict (c₃ ≤ b/2 and c₃ ≤ kλ_min/2).
+    (27) needs b > c₃ (damping) and kλ_min > c₃ (the formation term −εk ZᵀSᵀSZ/(1+‖Z‖),
+    bounded from below with λ_min(SᵀS), not the paper's ‖S‖²); the paper's min(b, k)λ_min
+    is not needed. The factor ½ makes both strict.
     """
-    return 0.5 * min(b, min(b, k) * lam_min)
+    return 0.5 * min(b, k * lam_min)
 
 
 def nu_paper(N: int, g: float, eta: float, c3: float) -> float:
@@ -235,8 +235,12 @@ def formation_radius(v_bound: float, k: float, lam_min: float) -> float:
 
 
 def state_bound(v_bound: float, k: float, lam_min: float, sigma_min: float) -> float:
-    """‖ξ(t)‖ ≤ √(Z_max² + 2V̄/σ_min) for ALL t (from V_col ≤ V̄, ½σ_min‖Ẋ‖² ≤ V_col)."""
-    return math.sqrt(formation_radius(v_bound, k, lam_min) ** 2 + 2.0 * v_bound / sigma_min)
+    r"""‖ξ(t)‖ ≤ √(2V̄ / min(σ_min, kλ_min)) for ALL t, from the single inequality
+
+    .. math:: \tfrac12\min(\sigma_{min}, k\lambda_{min})\|\xi\|^2 \le
+              \tfrac12\sigma_{min}\|\dot X\|^2 + \tfrac12 k\lambda_{min}\|Z\|^2 \le V_{col} \le \bar V.
+    """
+    return math.sqrt(2.0 * v_bound / min(sigma_min, k * lam_min))
 
 
 def state_norm(x: np.ndarray, v: list[np.ndarray], target: np.ndarray, offsets: np.ndarray) -> np.ndarray:
