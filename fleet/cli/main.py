@@ -298,6 +298,10 @@ def _check(args) -> int:
     if extra.get("bodies") is not None:  # body avoidance: what stands in for each robot's bodies
         for line in dict.fromkeys(s.description for s in extra["bodies"].sets):
             print(f"  bodies: {line}")
+    from ..io.guarantees import sampled_lines, sampled_theory
+
+    for line in sampled_lines({"sampled": sampled_theory(sc, system, extra["observers"])}):
+        print("  " + line.strip())
     return 0
 
 

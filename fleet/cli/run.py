@@ -154,7 +154,9 @@ def print_table(s: dict, out: Path, figures) -> None:
     lines.append("observer      agent        late max ||e||   bound")
     for a, late, bound in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], strict=False):
         b = "-" if bound is None else f"{bound:.4g}"
-        mark = "" if bound is None else ("  ok" if late <= bound else "  EXCEEDS")
+        tol = s.get("observer_error_bound_tolerance", 0.0)
+        mark = "" if bound is None else ("  ok" if late <= bound else f"  ok (within tolerance {tol:g})"
+                                         if late <= bound + tol else f"  EXCEEDS (tolerance {tol:g})")
         if partial and bound is not None:  # the bound is about the whole run, not a partial one
             mark = f"  (not judged: run {s['status']})"
         lines.append(f"              {a['name']:<12} {late:>14.4g}   {b}{mark}")

@@ -29,6 +29,7 @@ import numpy as np
 from ..errors import FleetError
 from ..mathematics import theory
 from .certified import certified_block
+from .sampled import sampled_block
 
 AVOID, ULTIMATE = "collision_avoidance", "ultimate_bound"
 BOTH = (AVOID, ULTIMATE)
@@ -268,6 +269,7 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     out["body_floor"] = _body_floor(sc, v_bar)
     out.update(_ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar))
     guaranteed = all(c.holds for c in conds if AVOID in c.needed_for)
+    out["sampled"] = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
     out["certified"] = certified_block(sc, system, infos, covers, arrays, v_bar=v_bar, lam_min=lam_min,
                                        d_floor=d_v, guaranteed=guaranteed)
     xi = _joint_state(system, arrays, agent_arrays) if T else None
@@ -297,6 +299,16 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
     conds.append(Condition("mass_bounds_exact", bool(mb and mb.exact), mb.source if mb else
                            "some sampled M(q) is not positive definite", (ULTIMATE,)))
     return conds
+
+
+def sampled_theory(sc, system, infos: list[dict]) -> dict:
+    """``theory.sampled`` before a run (``fleet check``): V̄ from V_col(0) and the observers' W."""
+    b = system.gains.b
+    covers = [observer_cover(a, inf, b) for a, inf in zip(system.agents, infos, strict=True)]
+    v_bar = float(system.lyapunov(system.initial_state())) + sum(c.energy for c in covers)
+    lam_min, lam_max = theory.gram_spectrum(system.graph.connection_gram())
+    mb = mass_bounds(sample_mass(system.agents, None))
+    return sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
 
 
 def _body_floor(sc, v_bar: float) -> float | None:
@@ -341,6 +353,20 @@ def _ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar) -> dict
     return out
 
 
+def sampled_lines(th: dict) -> list[str]:
+    """The sampled-controller line: the guaranteed period against the scenario's."""
+    sp = th.get("sampled")
+    if not sp:
+        return []
+    h = sp.get("max_period_s")
+    if h is None:
+        return [f"              sampled control: no guaranteed period ({sp.get('condition')})"]
+    rate = sp["control_rate"]
+    mine = "continuous control" if rate == 0 else f"control_rate {rate:g} Hz (period {1 / rate:.3g} s)"
+    verdict = "meets it" if sp.get("meets") else "does NOT meet it"
+    return [f"              sampled control: avoidance guaranteed for periods <= {h:.3g} s; {mine} {verdict}"]
+
+
 def avoidance_holds(theory_block: dict) -> bool:
     """``guarantees_hold``: every condition the collision-avoidance guarantee needs holds."""
     return all(c["holds"] for c in theory_block["conditions"] if AVOID in c["needed_for"])
@@ -366,10 +392,21 @@ def table_lines(summary: dict) -> list[str]:
         ok = th.get("ultimate_bound_guaranteed")
         state = "guaranteed" if ok else "NOT guaranteed, " + th["ultimate_bound_reason"]
         lines.append(f"              ultimate bound ||xi|| <= {ub:.4g} ({state}); for all t: {th['state_bound']:.4g}")
+    cert = th.get("certified") or {}
+    if cert.get("master_error") is not None:
+        ms = cert["measured"]
+        lines.append(f"              certified late: ||x1 - x*|| <= {cert['master_error']:.4g} (measured "
+                     f"{ms['master_error_late_max']:.4g}), formation error <= {cert['formation_error']:.4g} "
+                     f"(measured {ms['formation_error_late_max']:.4g})"
+                     + ("" if cert.get("guaranteed") else " NOT guaranteed"))
+    elif cert:
+        lines.append(f"              certified late bounds: none ({cert.get('reason')})")
+    lines.extend(sampled_lines(th))
     src = str(th.get("r_bar_source", "")).split(":")[0]
     nu = th.get("nu")
-    lines.append(f"              r_bar {th['r_bar']:.4g} ({src}), g {th['g']:.4g}"
-                 + ("" if nu is None else f", nu of (30) {nu:.4g}"))
+    lines.append(f"              r_bar {th['r_bar']:.4g} ({src})" + ("" if th.get("g") is None else f", g {th['g']:.4g}")
+                 + ("" if nu is None else f", nu of (30) {nu:.4g}")
+                 + ("" if th.get("body_floor") is None else f", body floor {th['body_floor']:.4g}"))
     for c in conds:
         if not c["holds"]:
             only = "" if AVOID in c["needed_for"] else " (ultimate bound)"

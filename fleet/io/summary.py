@@ -16,6 +16,10 @@ from ..bodies.checks import body_summary
 from ..loop.system import FleetSystem
 from .guarantees import avoidance_holds, theory_report
 
+#: absolute tolerance [N, N m] when comparing a measured observer error with its bound: the
+#: integrator's round-off (an error of 5e-12 against a bound of 0 with omega = 0 is "within")
+BOUND_TOLERANCE = 1e-9
+
 
 def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
     """The summary dict of a run (keys of SPEC section 4 and more)."""
@@ -68,8 +72,9 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
         "observer_error_final": e[-1].tolist() if T else [],
         "observer_error_late_max": np.max(e[half], axis=0).tolist() if T else [],
         "observer_error_bound": [a.error_bound for a in system.agents],
+        "observer_error_bound_tolerance": BOUND_TOLERANCE,
         "observer_error_within_bound": [
-            (None if a.error_bound is None else bool(np.max(e[half, i]) <= a.error_bound))
+            (None if a.error_bound is None else bool(np.max(e[half, i]) <= a.error_bound + BOUND_TOLERANCE))
             for i, a in enumerate(system.agents)
         ]
         if T

@@ -78,7 +78,8 @@ class SimpleObserver:
     """Simple disturbance observer with gain ``s`` [1/s · kg m²]; ``L = s M(q)^{-1}``.
 
     Attributes:
-        s: observer gain, > 0. Lemma 1 needs ``2 s I - Ṁ ≻ 0`` along the motion.
+        s: observer gain, > 0. Lemma 1 (‖e‖ decays) needs only M ≻ 0: d/dt ‖e‖² = −2s eᵀM⁻¹e ≤ −2(s/σ̄)‖e‖²
+            (the paper's 2sI − Ṁ ≻ 0 belongs to a Lyapunov function eᵀMe the argument does not use).
     """
 
     s: float

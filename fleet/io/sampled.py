@@ -1,0 +1,52 @@
+r"""``theory.sampled``: the largest control period for which the zero-order-hold controller still
+avoids collisions over the run (:mod:`fleet.mathematics.sampled_guarantee`), and whether the
+scenario's ``simulation.control_rate`` meets it.
+
+Joint space only (the task-space Hessian needs the arm's second kinematic derivatives, not
+bounded here). Latency is not in the condition: this branch has no measurement chain
+(``delay_ticks`` / ``torque_delay_ticks``), so the period is the only sampling parameter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mathematics import theory
+from ..mathematics.sampled_guarantee import SampledData, max_period
+
+
+def _rate_of_change(agent, info: dict) -> float:
+    """ω_i: sup‖ḋ_i‖ for smooth d, J/T (largest jump over the shortest time between jumps) for pulses."""
+    d = agent.disturbance
+    if d.is_continuous:
+        return float(d.sup_rate())
+    T = d.min_jump_interval()
+    return float(d.sup_rate()) + (d.max_jump() / T if T > 0 and np.isfinite(T) else np.inf)
+
+
+def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, lam_max: float, mb) -> dict:
+    """The ``theory.sampled`` dict: max_period_s, its condition and the scenario's period against it."""
+    rate = float(sc.cfg.simulation.control_rate)
+    out: dict = {"max_period_s": None, "control_rate": rate, "control_period_s": 1.0 / rate if rate > 0 else 0.0,
+                 "meets": None, "latency_included": False}
+    if not system.joint_space:
+        out["condition"] = "none: task space (the bound needs the arms' kinematic curvature)"
+        return out
+    if mb is None or any(c.e_bound is None for c in covers):
+        out["condition"] = "none: no mass bounds or no bound on some observer error"
+        return out
+    omega = np.array([_rate_of_change(a, i) for a, i in zip(system.agents, infos, strict=True)])
+    data = SampledData(
+        v_bar=v_bar, duration=float(sc.cfg.simulation.duration), N=system.N, b=system.gains.b, k=system.gains.k,
+        kappa=system.kappa, R=system.R, r=system.r, lam_max=lam_max, sigma_min=mb.sigma_min, k_C=mb.k_C,
+        e_bar=np.array([float(c.e_bound) for c in covers]), rho=np.array([float(a.robust_gain) for a in system.agents]),
+        omega=omega, d_sup=np.array([float(a.disturbance.sup_norm()) for a in system.agents]),
+        z_max=theory.formation_radius(2.0 * v_bar, system.gains.k, lam_min),
+    )
+    g = max_period(data)
+    out.update(max_period_s=g.max_period_s, level=g.level, floor=g.floor, power_at_zero=g.power_at_zero,
+               condition=g.reason + "; assumes the controller's estimate at the ticks keeps the continuous-time "
+               "observer bound (the discrete update is not analysed); no latency (no measurement chain here)")
+    if g.max_period_s is not None:
+        out["meets"] = bool(rate > 0 and 1.0 / rate <= g.max_period_s) or rate == 0
+    return out

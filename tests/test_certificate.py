@@ -1,0 +1,170 @@
+"""The ultimate certificate (fleet/mathematics/certificate.py, limit_set.py, intervals.py,
+fleet/io/certified.py): interval enclosures, the identities it rests on, and soundness
+against simulated fleets (a deliberately smaller certificate is caught by the same check).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from helpers import point_mass_fleet, scenario
+
+import fleet
+from fleet.mathematics import certificate as cert
+from fleet.mathematics.avoidance import pair_gradient_coefficient
+from fleet.mathematics.intervals import Interval
+from fleet.mathematics.limit_set import LimitSetProblem, _evaluate, _layout, _seeds, limit_set_bound
+
+
+def test_interval_operations_enclose_their_values_at_random_points():
+    rng = np.random.default_rng(0)
+    a_lo, b_lo = rng.normal(0, 3, 500), rng.normal(0, 3, 500)
+    A = Interval(a_lo, a_lo + rng.uniform(0, 2, 500))
+    B = Interval(b_lo, b_lo + rng.uniform(0, 2, 500))
+    P = Interval(np.abs(a_lo) + 0.1, np.abs(a_lo) + 1.0)
+    for _ in range(20):
+        x = A.lo + rng.uniform(0, 1, 500) * (A.hi - A.lo)
+        y = B.lo + rng.uniform(0, 1, 500) * (B.hi - B.lo)
+        p = P.lo + rng.uniform(0, 1, 500) * (P.hi - P.lo)
+        assert np.all((A + B).contains(x + y)) and np.all((A - B).contains(x - y))
+        assert np.all((A * B).contains(x * y)) and np.all(A.square().contains(x * x))
+        assert np.all(P.reciprocal().contains(1.0 / p)) and np.all(P.sqrt().contains(np.sqrt(p)))
+        assert np.all((A * 2.5 - 1.0).contains(x * 2.5 - 1.0))
+    assert np.all(Interval(np.array([-1.0]), np.array([2.0])).square().lo == 0.0)
+
+
+def test_the_gradients_sum_to_the_master_term_the_pair_terms_cancel():
+    """Σ_i ∇_iΦ = k(x_1 − x*) for a path graph with all-pairs avoidance (joint space)."""
+    rng = np.random.default_rng(1)
+    N, k, R, r = 5, 3.0, 2.0, 1.0
+    X, target = rng.uniform(-2, 2, (N, 2)), rng.normal(size=2)
+    edges = [(i, i + 1) for i in range(N - 1)]
+    G = np.zeros_like(X)
+    G[0] += k * (X[0] - target)
+    for i, j in edges:
+        G[i] += k * (X[i] - X[j])
+        G[j] -= k * (X[i] - X[j])
+    for i in range(N):
+        for j in range(i + 1, N):
+            d = X[i] - X[j]
+            D = float(d @ d)
+            if r * r < D < R * R:
+                c = float(pair_gradient_coefficient(np.array(D), R, r))
+                G[i] += c * d
+                G[j] -= c * d
+    assert np.allclose(G.sum(axis=0), k * (X[0] - target), atol=1e-9)
+
+
+def test_averaged_error_bound_is_above_the_window_average_of_the_error_bound():
+    J, T, s, sig = 2.0, 0.7, 4.0, 1.5
+    lam = s / sig
+    E = J / (1 - math.exp(-lam * T))  # the bound just after each jump, ultimately
+    t = np.linspace(0, 200 * T, 2_000_001)
+    e = E * np.exp(-lam * (t % T))
+    bound = cert.averaged_error_bound(J, T, s, sig)
+    assert bound == pytest.approx(E / (lam * T), rel=1e-12)  # (1/T) · ∫_0^∞ E e^{-λt} dt
+    assert np.mean(e) <= bound and np.mean(e) == pytest.approx(J / (lam * T), rel=1e-4)
+    assert cert.averaged_error_bound(0.0, T, s, sig) == 0.0
+
+
+def test_pair_floor_and_virial_bound_from_their_definitions():
+    R, r = 15.0, 10.0
+    for T in (10.0, 300.0, 3000.0):
+        d = cert.pair_floor(T, R, r, 1.0)
+        assert cert._c_abs(d, R, r) * d >= T * (1 - 1e-6)  # below d_A a pair pushes more than T
+        assert cert._c_abs(d * 1.001, R, r) * d * 1.001 < T
+    dA = 10.3
+    ds = np.linspace(dA, R, 20001)[:-1]
+    assert 6 * np.max(np.array([cert._c_abs(x, R, r) for x in ds]) * ds**2) <= cert.virial_bound(dA, R, r, 1.0, 6)
+
+
+def _paper_like_problem(B):
+    k, vb = 10.0, 1.75e5
+    edges = ((0, 1), (1, 2), (2, 3))
+    pairs = tuple((i, j) for i in range(4) for j in range(i + 1, 4))
+    F, dA = cert.formation_closed_form(vb, k, 1.0, 15.0, 10.0, B, 0.1206, 3, 6, True)
+    box = np.sqrt(cert.hop_counts(4, edges)) * F
+    return LimitSetProblem(k, 1.0, 15.0, 10.0, edges, pairs, np.zeros((4, 2)), B, float(B.sum()) / k, vb, dA, box), F
+
+
+def test_limit_set_bound_is_above_every_equilibrium_and_below_the_closed_form():
+    """The local minima of Φ are in 𝒜: the certified supremum is above each, and a smaller
+    'certificate' (the largest of them × 0.9) is excluded by the same comparison."""
+    p, F = _paper_like_problem(np.full(4, 10 / 7))
+    free = _layout(p)
+    pts = _seeds(p, free, 12)
+    ok, form2, _ = _evaluate(p, free, pts, pts)
+    assert ok.any()
+    attained = math.sqrt(form2[ok].max())
+    res = limit_set_bound(p, max_boxes=3000)
+    assert attained <= res.formation and res.formation_attained <= res.formation
+    assert not attained <= 0.9 * attained  # the check that catches a wrong (smaller) bound
+    assert F < math.sqrt(2 * 1.75e5 / 10.0)  # the closed form improves on ½k‖SZ‖² ≤ V̄
+
+
+# ------------------------------------------------------------------ soundness over random fleets
+def _late_violations(res, master: float, formation: float) -> list[str]:
+    """Where the last 5 % of the run (the certificate is a limit) leaves the certified set {‖x_1 − x*‖ ≤ master, ‖SZ‖ ≤ formation}."""
+    t = res.arrays["t"]
+    late = t >= 0.95 * t[-1]
+    x1 = np.linalg.norm(res.arrays["x"][late, 0] - res.arrays["target"], axis=1)
+    fe = res.arrays["formation_error"][late]
+    out = []
+    if x1.max() > master:
+        out.append(f"master {x1.max():.4g} > {master:.4g}")
+    if fe.max() > formation:
+        out.append(f"formation {fe.max():.4g} > {formation:.4g}")
+    return out
+
+
+def _random_fleet(seed: int, space: str = "joint"):
+    rng = np.random.default_rng(100 + seed)
+    N = int(rng.integers(2, 4))
+    r = float(rng.uniform(0.5, 1.5))
+    R = r * float(rng.uniform(1.3, 2.0))
+    pos = []
+    while len(pos) < N:
+        p = rng.uniform(-3 * R, 3 * R, 2)
+        if all(np.linalg.norm(p - q) > 1.2 * r for q in pos):
+            pos.append(p)
+    if rng.integers(2):
+        obs = {"type": "advanced", "L": float(rng.uniform(5, 10)), "r": "identity"}
+        dist = [{"type": "sine", "amplitude": rng.uniform(0, 1, 2).tolist(), "frequency": rng.uniform(0.5, 2, 2).tolist()}]
+    else:
+        obs = {"type": "simple", "s": float(rng.uniform(10, 30))}
+        dist = [{"type": "pulses", "low": -0.5, "high": 0.5, "period": 0.7}]
+    raw = point_mass_fleet(pos, graph="path", R=R, r=r, b=float(rng.uniform(4, 8)), k=float(rng.uniform(2, 6)),
+                           observer=obs, disturbance=dist, duration=20.0, dt=2e-3, record_dt=0.02, seed=seed)
+    if space == "task":
+        raw["formation"]["space"] = "task"
+        raw["formation"]["target"] = [0.0, 0.0, 0.0]
+    return scenario(raw)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(4))
+def test_random_joint_space_fleets_end_inside_their_certificate_and_the_all_time_bound(seed):
+    res = fleet.simulate(_random_fleet(seed))
+    th = res.summary["theory"]
+    c = th["certified"]
+    assert c["guaranteed"], c["reason"]
+    assert _late_violations(res, c["master_error"], c["formation_error"]) == []
+    x, v = res.arrays["x"], np.stack(res.agent_arrays["v"], axis=1)
+    goal = res.arrays["target"] + res.arrays["offsets"] - res.arrays["offsets"][0]
+    xi = np.sqrt(np.sum((x - goal) ** 2, axis=(1, 2)) + np.sum(v**2, axis=(1, 2)))
+    assert xi.max() <= th["state_bound"]
+    # a deliberately wrong certificate (half the measured late maxima) is caught by the same check
+    ms = c["measured"]
+    assert len(_late_violations(res, 0.5 * ms["master_error_late_max"], 0.5 * ms["formation_error_late_max"])) == 2
+
+
+@pytest.mark.slow
+def test_a_task_space_fleet_has_no_certificate_and_keeps_its_floor():
+    res = fleet.simulate(_random_fleet(0, "task"))
+    th = res.summary["theory"]
+    assert th["certified"]["master_error"] is None and "task space" in th["certified"]["reason"]
+    assert th["nu"] is None and th["g"] is None and "Cartesian" in th["task_space_note"]
+    assert res.summary["min_distance"] >= th["r_bar"]
+    assert np.max(res.arrays["V_col"]) <= th["V_col_bound"] * (1 + 1e-9)
