@@ -59,10 +59,18 @@ def _state_panel(ctx: _Context, ax: Axes, th: dict) -> None:
     ok = "guaranteed" if th.get("ultimate_bound_guaranteed") else "NOT guaranteed"
     _hline(ax, th.get("ultimate_bound"), "red", "-", f"ultimate bound ({ok})")
     _hline(ax, th.get("state_bound"), "darkorange", "-.", r"bound for all t, from $V_{col}$")
+    cert = th.get("certified") or {}
+    _hline(ax, cert.get("formation_error"), "C2", ":", r"certified late bound on $\|SZ\|$")
+    x = ctx.array("x")
+    if cert.get("master_error") is not None and x is not None:
+        x1 = np.linalg.norm(x[:, 0] - ctx.array("target"), axis=1)
+        ax.plot(t[::s], x1[::s], color="C4", lw=1.0, label=r"master error $\|x_1 - x^*\|$")
+        _hline(ax, cert["master_error"], "C4", ":", r"certified late bound on $\|x_1 - x^*\|$")
     ax.set_yscale("log")
     top = np.nanmax(xi) if np.any(np.isfinite(xi)) else np.nan
     if np.isfinite(top) and top > 0:  # ξ(0) = 0 (start at the goal) would stretch the log axis
-        ax.set_ylim(bottom=1e-2 * top)
+        low = (cert.get("measured") or {}).get("master_error_late_max") or 1e-3 * top
+        ax.set_ylim(bottom=min(1e-3 * top, 0.3 * low))
     ax.set_ylabel(f"[{ctx.lu}, {ctx.lu}/s]")
     _grid(ax, minor=True)
     ax.legend(fontsize="small", loc="best")
