@@ -168,3 +168,21 @@ def test_a_task_space_fleet_has_no_certificate_and_keeps_its_floor():
     assert th["nu"] is None and th["g"] is None and "Cartesian" in th["task_space_note"]
     assert res.summary["min_distance"] >= th["r_bar"]
     assert np.max(res.arrays["V_col"]) <= th["V_col_bound"] * (1 + 1e-9)
+
+
+def test_limit_set_bound_matches_a_fine_grid_for_two_agents():
+    """N = 2 (one free coordinate after the rotation): 𝒜 is {s : |k s + κ c(s²) s| ≤ B_2,
+    the same ≤ B_1 + kμ, Φ ≤ V̄, s ≥ d_floor}; its supremum of s² + μ² on a fine grid is below the
+    certified bound and within the tolerance of it."""
+    k, R, r, B = 2.0, 3.0, 1.0, np.array([0.3, 0.4])
+    mu = float(B.sum()) / k
+    p = LimitSetProblem(k, 1.0, R, r, ((0, 1),), ((0, 1),), np.zeros((2, 2)), B, mu, 50.0, 1.0 + 1e-6,
+                        np.array([0.0, 8.0]))
+    s = np.linspace(1.0 + 1e-6, 8.0, 2_000_001)
+    c = np.where(s < R, 4 * (R * R - r * r) * (s * s - R * R) / (s * s - r * r) ** 3, 0.0)
+    g = k * s + c * s
+    V = np.where(s < R, ((R * R - s * s) / (s * s - r * r)) ** 2, 0.0)
+    feasible = (np.abs(g) <= B[1]) & (np.abs(g) <= B[0] + k * mu) & (0.5 * k * s * s + V <= 50.0)
+    true_sup = math.sqrt(np.max(s[feasible]) ** 2 + mu * mu)
+    res = limit_set_bound(p, tol=1e-3, max_boxes=20_000)
+    assert res.complete and true_sup <= res.formation <= true_sup * 1.002

@@ -47,23 +47,25 @@ def _why_not(system, has_bodies: bool) -> str | None:
     return None
 
 
-def measured_late(system, arrays) -> tuple[float, float]:
-    """(max ‖x_1 − x*‖, max ‖SZ‖) over the second half of the run."""
+def measured_late(system, arrays, xi) -> tuple[float, float, float | None]:
+    """(max ‖x_1 − x*‖, max ‖SZ‖, max ‖ξ‖ or None) over the second half of the run."""
     t = arrays["t"]
     if not len(t):
-        return math.nan, math.nan
+        return math.nan, math.nan, None
     late = t >= t[-1] / 2
     master = np.linalg.norm(np.asarray(arrays["x"])[late, 0] - system.target, axis=1)
-    return float(master.max()), float(np.max(arrays["formation_error"][late]))
+    return (float(master.max()), float(np.max(arrays["formation_error"][late])),
+            None if xi is None else float(np.max(xi[late])))
 
 
 def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min: float, d_floor: float,
-                    guaranteed: bool, bnb_max_boxes: int = BNB_MAX_BOXES) -> dict:
-    """The ``theory.certified`` dict (docs/guarantees.md, "The certificate")."""
-    m_master, m_form = measured_late(system, arrays)
+                    guaranteed: bool, xi=None, bnb_max_boxes: int = BNB_MAX_BOXES) -> dict:
+    """The ``theory.certified`` dict (docs/guarantees.md, "The certificate"); ``xi`` is ‖ξ(t)‖ (T,)."""
+    m_master, m_form, m_xi = measured_late(system, arrays, xi)
     out: dict = {"master_error": None, "formation_error": None, "state_error": None, "from_time": None,
                  "from_time_reason": "limit statement: Barbalat gives X' -> 0 without a rate",
-                 "measured": {"master_error_late_max": m_master, "formation_error_late_max": m_form}}
+                 "measured": {"master_error_late_max": m_master, "formation_error_late_max": m_form,
+                              "xi_norm_late_max": m_xi}}
     has_bodies = sc.cfg.bodies is not None and sc.cfg.bodies.enabled
     why = _why_not(system, has_bodies)
     budgets = [error_budget(a, i, c) for a, i, c in zip(system.agents, infos, covers, strict=True)]
@@ -84,16 +86,17 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
     box = np.sqrt(cert.hop_counts(N, system.edges)) * F + np.linalg.norm(offs, axis=1)
     prob = LimitSetProblem(k, system.kappa, system.R, system.r, tuple(map(tuple, system.edges)), pairs,
                            offs, B, mu, v_bar, max(d_a, d_floor), box)
-    bb = limit_set_bound(prob, tol=BNB_TOL, max_boxes=bnb_max_boxes, state=False)
+    bb = limit_set_bound(prob, tol=BNB_TOL, max_boxes=bnb_max_boxes, state=True)
     form = min(F, bb.formation)
     out.update(
         guaranteed=bool(guaranteed),
         reason="every condition of the collision-avoidance guarantee holds" if guaranteed else
         "a condition of the collision-avoidance guarantee fails (see conditions)",
-        master_error=mu, formation_error=form, state_error=form / math.sqrt(lam_min),
+        master_error=mu, formation_error=form, state_error=min(bb.state, form / math.sqrt(lam_min)),
         error_budgets=[float(b) for b in B], error_budget_terms=[b[1] for b in budgets],
         master_closed_form=mu, formation_closed_form=F, pair_floor=d_a,
         branch_and_bound={"formation": bb.formation, "attained_in_set": bb.formation_attained,
+                          "state": bb.state, "state_attained_in_set": bb.state_attained,
                           "complete": bb.complete, "live_boxes": bb.boxes, "rounds": bb.rounds,
                           "max_boxes": bnb_max_boxes, "tol": BNB_TOL},
     )

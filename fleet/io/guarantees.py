@@ -270,9 +270,9 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     out.update(_ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar))
     guaranteed = all(c.holds for c in conds if AVOID in c.needed_for)
     out["sampled"] = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
-    out["certified"] = certified_block(sc, system, infos, covers, arrays, v_bar=v_bar, lam_min=lam_min,
-                                       d_floor=d_v, guaranteed=guaranteed)
     xi = _joint_state(system, arrays, agent_arrays) if T else None
+    out["certified"] = certified_block(sc, system, infos, covers, arrays, v_bar=v_bar, lam_min=lam_min,
+                                       d_floor=d_v, guaranteed=guaranteed, xi=xi)
     out["measured"] = {
         "min_distance": min_distance,
         "V_col_max": float(np.nanmax(arrays["V_col"])) if T else math.nan,

@@ -301,13 +301,12 @@ def limit_set_bound(p: LimitSetProblem, *, tol: float = 0.02, max_boxes: int = 6
         retired = ~live
         if np.any(retired):
             done_f, done_s = max(done_f, float(uf[retired].max())), max(done_s, float(us[retired].max()))
-        lo, hi = lo[live], hi[live]
+        lo, hi, mid = lo[live], hi[live], mid[live]
         if not lo.shape[0]:
             break
-        w = hi - lo
-        j = np.argmax(w, axis=1)
+        j = np.argmax(hi - lo, axis=1)
         rows = np.arange(lo.shape[0])
-        split = mid[rows, j]
+        split = mid[rows, j]  # children [lo, split] and [split, hi] cover the parent
         lo2, hi2 = lo.copy(), hi.copy()
         hi[rows, j] = split
         lo2[rows, j] = split
