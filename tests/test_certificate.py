@@ -106,7 +106,8 @@ def test_limit_set_bound_is_above_every_equilibrium_and_below_the_closed_form():
 
 # ------------------------------------------------------------------ soundness over random fleets
 def _late_violations(res, master: float, formation: float) -> list[str]:
-    """Where the last 5 % of the run (the certificate is a limit) leaves the certified set {‖x_1 − x*‖ ≤ master, ‖SZ‖ ≤ formation}."""
+    """Where the last 5 % of the run (the certificate is a limit) leaves the certified set
+    {‖x_1 − x*‖ ≤ master, ‖SZ‖ ≤ formation}."""
     t = res.arrays["t"]
     late = t >= 0.95 * t[-1]
     x1 = np.linalg.norm(res.arrays["x"][late, 0] - res.arrays["target"], axis=1)
@@ -131,7 +132,8 @@ def _random_fleet(seed: int, space: str = "joint"):
             pos.append(p)
     if rng.integers(2):
         obs = {"type": "advanced", "L": float(rng.uniform(5, 10)), "r": "identity"}
-        dist = [{"type": "sine", "amplitude": rng.uniform(0, 1, 2).tolist(), "frequency": rng.uniform(0.5, 2, 2).tolist()}]
+        dist = [{"type": "sine", "amplitude": rng.uniform(0, 1, 2).tolist(),
+                 "frequency": rng.uniform(0.5, 2, 2).tolist()}]
     else:
         obs = {"type": "simple", "s": float(rng.uniform(10, 30))}
         dist = [{"type": "pulses", "low": -0.5, "high": 0.5, "period": 0.7}]
@@ -186,3 +188,15 @@ def test_limit_set_bound_matches_a_fine_grid_for_two_agents():
     true_sup = math.sqrt(np.max(s[feasible]) ** 2 + mu * mu)
     res = limit_set_bound(p, tol=1e-3, max_boxes=20_000)
     assert res.complete and true_sup <= res.formation <= true_sup * 1.002
+
+
+@pytest.mark.parametrize("name", ["two_link_arm", "ur5", "panda", "planar_point_mass"])
+def test_certified_sigma_max_bounds_the_mass_matrix_at_random_configurations(name):
+    from fleet.mathematics.model_bounds import certified_sigma_max
+
+    rb = fleet.Robot.load(name)
+    sigma, how = certified_sigma_max(rb)
+    rng = np.random.default_rng(3)
+    Ms = np.array([rb.mass_matrix(rb.random_configuration(rng)) for _ in range(200)])
+    assert np.max(np.linalg.eigvalsh(Ms)[:, -1]) <= sigma
+    assert np.max(np.trace(Ms, axis1=1, axis2=2)) <= sigma * (1 + 1e-12) or how.startswith("exact")

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mathematics import theory
+from ..mathematics.model_bounds import certified_sigma_max
 from .certified import certified_block
 from .sampled import sampled_block
 
@@ -68,16 +69,20 @@ def observer_cover(agent, info: dict, b: float) -> ObserverCover:
     e0 = float(np.linalg.norm(np.asarray(d(0.0)) - np.asarray(agent.d_hat0)))
     name = agent.name
     if obs.kind == "simple":
+        sigma, how = certified_sigma_max(agent.robot)
+        if sigma is None:
+            sigma, how = float(info["sigma_max"]), "sampled sigma (not certified)"
         if d.sup_rate() > 0:
             return ObserverCover(False, None, 0.0, f"{name}: the simple observer assumes piecewise-constant d, "
                                  f"but sup||d'|| = {d.sup_rate():.4g}")
         try:
-            eta = obs.eta(e0, d.max_jump(), d.min_jump_interval(), info["sigma_max"])
+            eta = obs.eta(e0, d.max_jump(), d.min_jump_interval(), sigma)
         except FleetError as exc:
             return ObserverCover(False, None, 0.0, f"{name}: {exc}")
         ok = rho >= eta * (1 - 1e-12)
         rel = "<=" if ok else ">"
-        return ObserverCover(ok, eta, 0.0, f"{name}: ||e|| <= eta = {eta:.4g} {rel} rho = {rho:.4g}")
+        return ObserverCover(ok, eta, 0.0, f"{name}: ||e|| <= eta = {eta:.4g} {rel} rho = {rho:.4g} "
+                             f"(sigma_max {sigma:.4g}, {how.split(':')[0]})")
     if obs.kind == "advanced":
         L = np.asarray(obs.L)
         if not np.allclose(L, L.T, atol=1e-12):
@@ -148,18 +153,30 @@ def sample_mass(agents, recorded_q: list[np.ndarray] | None) -> MassSample:
     return MassSample(lo, hi, kc, grav, constant and kc == 0.0, count)
 
 
-def mass_bounds(ms: MassSample) -> theory.MassBounds | None:
-    """Bounds for :func:`theory.ultimate_bound` (None if some sampled M is not positive definite)."""
+def mass_bounds(ms: MassSample, sigma_certified: float | None = None) -> theory.MassBounds | None:
+    """Bounds for :func:`theory.ultimate_bound` (None if some sampled M is not positive definite).
+
+    ``sigma_certified``: a σ̄ that holds for every q (:mod:`fleet.mathematics.model_bounds`), used
+    in place of the sampled σ_max when given; σ_min and k_C stay sampled for arms.
+    """
     if not ms.sigma_min > 0:
         return None
     if ms.constant:
         return theory.MassBounds(ms.sigma_min, ms.sigma_max, 0.0, True,
                                  f"exact: M(q) constant and C = 0 at all {ms.count} sampled configurations")
+    top = ms.sigma_max * MASS_MARGIN if sigma_certified is None else max(sigma_certified, ms.sigma_max)
     return theory.MassBounds(
-        ms.sigma_min / MASS_MARGIN, ms.sigma_max * MASS_MARGIN, ms.k_C * MASS_MARGIN, False,
+        ms.sigma_min / MASS_MARGIN, top, ms.k_C * MASS_MARGIN, False,
+        ("sigma_max certified for every q; sigma_min, k_C " if sigma_certified is not None else "") +
         f"sampled: {ms.count} configurations (recorded, q0, {RANDOM_CONFIGURATIONS} random per agent), "
         f"{MASS_MARGIN:g}x margin: an estimate, not a proof",
     )
+
+
+def fleet_sigma_certified(agents) -> float | None:
+    """max_i of the certified σ̄_i (None if some agent's is not certified)."""
+    vals = [certified_sigma_max(a.robot)[0] for a in agents]
+    return None if any(v is None for v in vals) else max(vals)
 
 
 def _boundary_layer(system, v_arrays) -> Condition:
@@ -250,7 +267,8 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     c3 = theory.c3_choice(b, k, lam_min)
     eta = _paper_eta(infos)
     ms = sample_mass(system.agents, agent_arrays.get("q") if T else None)
-    mb = mass_bounds(ms)
+    sig_cert = fleet_sigma_certified(system.agents)
+    mb = mass_bounds(ms, sig_cert)
     conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
                         min_distance=min_distance, r_bar=r_bar)
     out = {
@@ -267,7 +285,7 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
                    task_space_note="g, the avoidance-term bound, nu and the observer total bound add "
                    "Cartesian forces [N] to joint torques [N m]: not reported in task space")
     out["body_floor"] = _body_floor(sc, v_bar)
-    out.update(_ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar))
+    out.update(_ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar))
     guaranteed = all(c.holds for c in conds if AVOID in c.needed_for)
     out["sampled"] = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
     xi = _joint_state(system, arrays, agent_arrays) if T else None
@@ -307,7 +325,7 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
     covers = [observer_cover(a, inf, b) for a, inf in zip(system.agents, infos, strict=True)]
     v_bar = float(system.lyapunov(system.initial_state())) + sum(c.energy for c in covers)
     lam_min, lam_max = theory.gram_spectrum(system.graph.connection_gram())
-    mb = mass_bounds(sample_mass(system.agents, None))
+    mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents))
     return sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
 
 
@@ -328,11 +346,13 @@ def _plant_is_nominal(system) -> Condition:
                      "and the bounds eta / c*omega cover d only")
 
 
-def _ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar) -> dict:
+def _ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar) -> dict:
     N, b, k = system.N, system.gains.b, system.gains.k
     e_bounds = [c.e_bound for c in covers]
     out: dict = {"mass_bounds": None if mb is None else {
-        "sigma_min": mb.sigma_min, "sigma_max": mb.sigma_max, "k_C": mb.k_C, "exact": mb.exact, "source": mb.source}}
+        "sigma_min": mb.sigma_min, "sigma_max": mb.sigma_max, "k_C": mb.k_C, "exact": mb.exact, "source": mb.source,
+        "sigma_max_certified": fleet_sigma_certified(system.agents), "sigma_max_sampled": ms.sigma_max,
+        "sigma_min_sampled": ms.sigma_min, "k_C_sampled": ms.k_C}}
     z_max = theory.formation_radius(v_bar, k, lam_min)
     out["formation_radius"] = z_max
     if mb is None or any(e is None for e in e_bounds) or not system.joint_space:
@@ -404,7 +424,8 @@ def table_lines(summary: dict) -> list[str]:
     lines.extend(sampled_lines(th))
     src = str(th.get("r_bar_source", "")).split(":")[0]
     nu = th.get("nu")
-    lines.append(f"              r_bar {th['r_bar']:.4g} ({src})" + ("" if th.get("g") is None else f", g {th['g']:.4g}")
+    g = "" if th.get("g") is None else f", g {th['g']:.4g}"
+    lines.append(f"              r_bar {th['r_bar']:.4g} ({src}){g}"
                  + ("" if nu is None else f", nu of (30) {nu:.4g}")
                  + ("" if th.get("body_floor") is None else f", body floor {th['body_floor']:.4g}"))
     for c in conds:

@@ -1,0 +1,82 @@
+r"""A bound on ‖M(q)‖ that holds for every configuration, from the model's constants.
+
+For a chain of rigid bodies, M(q) = Σ_l (m_l J_{v,l}ᵀJ_{v,l} + J_{ω,l}ᵀ I_l J_{ω,l}) + diag(armature),
+J_{v,l} the Jacobian of body l's centre of mass, J_{ω,l} of its angular velocity, I_l its
+inertia about the centre of mass (world-aligned). M ⪰ 0, so ‖M‖ ≤ tr M, and
+
+.. math:: \operatorname{tr} M = \sum_l \Big(m_l\|J_{v,l}\|_F^2 + \sum_{j \preceq l} a_j^T I_l a_j\Big)
+          + \sum_j \mathrm{armature}_j
+          \le \sum_l \Big(m_l \sum_{j \preceq l} \ell_{jl}^2 + n^{rev}_l\,\lambda_{max}(I_l)\Big)
+          + \sum_j \mathrm{armature}_j,
+
+over the joints j on the path to body l: a revolute joint's column of J_{v,l} is a_j × (c_l − p_j),
+of norm ≤ ℓ_jl ≥ ‖c_l − p_j‖, and its column of J_{ω,l} the unit axis a_j; a prismatic joint's
+columns are a_j (norm 1) and 0. ℓ_jl is the sum of the fixed offsets (joint placements) from
+joint j to body l plus the centre-of-mass lever of l, plus the largest travel of every prismatic
+joint between them (triangle inequality: true for every q). Joints with nv > 1 (free flyer,
+spherical) are not covered (None).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+
+def _joint_kind(jm) -> str | None:
+    name = jm.shortname()
+    if jm.nv != 1:
+        return None
+    if "RevoluteUnbounded" in name or name.startswith("JointModelR"):
+        return "revolute"
+    if name.startswith("JointModelP"):
+        return "prismatic"
+    return None
+
+
+def mass_trace_bound(model: pin.Model) -> float | None:
+    """Upper bound on tr M(q) ≥ ‖M(q)‖ for every q [kg m² or kg] (None for unsupported joints)."""
+    kinds = [None] + [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
+    if any(k is None for k in kinds[1:]):
+        return None
+    travel = np.zeros(model.njoints)
+    for i in range(1, model.njoints):
+        if kinds[i] == "prismatic":
+            lo, hi = model.lowerPositionLimit[model.idx_qs[i]], model.upperPositionLimit[model.idx_qs[i]]
+            travel[i] = max(abs(lo), abs(hi))
+            if not np.isfinite(travel[i]):
+                travel[i] = np.inf
+    total = float(np.sum(model.armature)) if hasattr(model, "armature") else 0.0
+    for body in range(1, model.njoints):
+        inertia = model.inertias[body]
+        m = float(inertia.mass)
+        lam = float(np.linalg.eigvalsh(np.asarray(inertia.inertia))[-1])
+        chain = []
+        j = body
+        while j > 0:
+            chain.append(j)
+            j = model.parents[j]
+        # ℓ_jl for each joint j on the chain: offsets from j down to body, plus the lever
+        length, lengths = float(np.linalg.norm(inertia.lever)), {}
+        for j in chain:  # from the body up to the root
+            lengths[j] = length
+            length += float(np.linalg.norm(model.jointPlacements[j].translation)) + travel[j]
+        n_rev = sum(1 for j in chain if kinds[j] == "revolute")
+        for j in chain:
+            total += m * (lengths[j] ** 2 if kinds[j] == "revolute" else 1.0)
+        total += n_rev * lam
+    return total if np.isfinite(total) else None
+
+
+def certified_sigma_max(robot) -> tuple[float | None, str]:
+    """(σ̄ ≥ ‖M(q)‖ for every q, how): exact λ_max(M) for all-prismatic chains (M constant),
+    else :func:`mass_trace_bound`; None for unsupported joints."""
+    model = robot.model
+    kinds = [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
+    if kinds and all(k == "prismatic" for k in kinds):
+        M = robot.mass_matrix(pin.neutral(model))
+        return float(np.linalg.eigvalsh(M)[-1]), "exact: prismatic joints only, M constant"
+    bound = mass_trace_bound(model)
+    if bound is None:
+        return None, "not certified: a joint with nv > 1"
+    return bound, "certified: tr M bounded from link masses, inertias and joint-to-CoM distances"
