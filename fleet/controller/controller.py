@@ -36,6 +36,14 @@ from ..loop.system import FleetSystem
 class FleetController:
     """Discrete-time fleet controller with its own disturbance observers.
 
+    What is (not) guaranteed: the collision-avoidance and boundedness proofs
+    (docs/guarantees.md) are for the continuous-time law. This controller holds τ over each
+    control period (zero-order hold), and a hold on the stiff avoidance barrier can inject
+    energy: **for the periods real arms use, avoidance is NOT guaranteed**, only measured.
+    ``theory.sampled.max_period_s`` (``fleet check``) is the period below which a bound on
+    that energy proves avoidance over the run; for the shipped demos it is ~1e-13 s or none
+    (task space), i.e. no useful guarantee. Measurement delays are not covered at all.
+
     Args:
         system: the fleet (its agents' ``robot`` are the controller's nominal models).
 
