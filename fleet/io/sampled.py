@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..mathematics import theory
-from ..mathematics.sampled_guarantee import SampledData, max_period
+from ..mathematics.sampled_guarantee import SampledData, max_period, power
 
 
 def _rate_of_change(agent, info: dict) -> float:
@@ -44,6 +44,8 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
         z_max=theory.formation_radius(2.0 * v_bar, system.gains.k, lam_min),
     )
     g = max_period(data)
+    if rate > 0:  # P(h) at the scenario's period: V_col(t) <= V_bar + t P(h) while V_col <= level
+        out["power_at_control_period"] = power(data, 1.0 / rate, g.level)
     out.update(max_period_s=g.max_period_s, level=g.level, floor=g.floor, power_at_zero=g.power_at_zero,
                condition=g.reason + "; assumes the controller's estimate at the ticks keeps the continuous-time "
                "observer bound (the discrete update is not analysed); no latency (no measurement chain here)")
