@@ -74,7 +74,7 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
     if why is not None:
         out.update(guaranteed=False, reason=why)
         return out
-    B = np.array([b[0] for b in budgets])
+    B = np.array([b[0] for b in budgets if b is not None])
     k, N = system.gains.k, system.N
     mu = cert.master_bound(B, k)
     offs = system.offsets - system.offsets[0]
@@ -93,7 +93,7 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
         reason="every condition of the collision-avoidance guarantee holds" if guaranteed else
         "a condition of the collision-avoidance guarantee fails (see conditions)",
         master_error=mu, formation_error=form, state_error=min(bb.state, form / math.sqrt(lam_min)),
-        error_budgets=[float(b) for b in B], error_budget_terms=[b[1] for b in budgets],
+        error_budgets=[float(b) for b in B], error_budget_terms=[b[1] for b in budgets if b is not None],
         master_closed_form=mu, formation_closed_form=F, pair_floor=d_a,
         branch_and_bound={"formation": bb.formation, "attained_in_set": bb.formation_attained,
                           "state": bb.state, "state_attained_in_set": bb.state_attained,

@@ -176,7 +176,8 @@ def mass_bounds(ms: MassSample, sigma_certified: float | None = None) -> theory.
 def fleet_sigma_certified(agents) -> float | None:
     """max_i of the certified σ̄_i (None if some agent's is not certified)."""
     vals = [certified_sigma_max(a.robot)[0] for a in agents]
-    return None if any(v is None for v in vals) else max(vals)
+    known = [v for v in vals if v is not None]
+    return max(known) if len(known) == len(vals) else None
 
 
 def _boundary_layer(system, v_arrays) -> Condition:

@@ -118,7 +118,7 @@ def _positions(p: LimitSetProblem, free, lo, hi) -> list[list[Interval]]:
     return P
 
 
-def _coefficient(D: Interval, R2: float, r2: float, kappa: float, floor2: float) -> tuple[Interval, Interval]:
+def _coefficient(D: Interval, R2: float, r2: float, kappa: float, floor2) -> tuple[Interval, Interval]:
     """Enclosures of κ c(d²) (gradient coefficient, increasing) and κ V (decreasing) over D, D ≥ floor²."""
     dlo = np.minimum(np.maximum(D.lo, floor2), R2)
     dhi = np.minimum(np.maximum(D.hi, floor2), R2)
@@ -166,17 +166,19 @@ def _evaluate(p: LimitSetProblem, free, lo, hi, table=None):
     P = _positions(p, free, lo, hi)
     K = lo.shape[0]
     ok = np.ones(K, bool)
-    R2, r2, floor2 = p.R * p.R, p.r * p.r, p.d_floor * p.d_floor
+    R2, r2 = p.R * p.R, p.r * p.r
     terms = []  # (a, b, vector): the term enters ∇_aΦ with +, ∇_bΦ with −
     energy = Interval.point(np.zeros(K))
+    lengths = np.zeros(K)  # Σ_e upper enclosure of ‖z_a − z_b‖
     for a, b in p.edges:
         w = [P[a][c] - P[b][c] - float(p.offsets[a, c] - p.offsets[b, c]) for c in range(p.m)]
-        energy = energy + norm_squared(w)
+        e2 = norm_squared(w)
+        energy = energy + e2
+        lengths = lengths + e2.sqrt().hi
         terms.append((a, b, [wc * p.k for wc in w]))
     phi = energy * (0.5 * p.k)
+    floor2 = np.full(K, p.d_floor * p.d_floor)
     if table is not None and p.edges:  # cut bound: every pair's push <= sum B + k mu + k sum_e |z_a - z_b|
-        lengths = sum(norm_squared([P[a][c] - P[b][c] - float(p.offsets[a, c] - p.offsets[b, c])
-                                    for c in range(p.m)]).sqrt().hi for a, b in p.edges)
         T = float(np.sum(p.B)) + p.k * p.mu + p.k * lengths * (1.0 + 1e-12)
         floor = np.maximum(_box_floor(p, table, T), p.d_floor)
         floor2 = floor * floor
