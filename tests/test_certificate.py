@@ -200,3 +200,16 @@ def test_certified_sigma_max_bounds_the_mass_matrix_at_random_configurations(nam
     Ms = np.array([rb.mass_matrix(rb.random_configuration(rng)) for _ in range(200)])
     assert np.max(np.linalg.eigvalsh(Ms)[:, -1]) <= sigma
     assert np.max(np.trace(Ms, axis1=1, axis2=2)) <= sigma * (1 + 1e-12) or how.startswith("exact")
+
+
+@pytest.mark.parametrize("name", ["two_link_arm", "ur5", "planar_point_mass"])
+def test_certified_coriolis_bound_is_above_the_sampled_one(name):
+    from fleet.mathematics.model_bounds import coriolis_bound
+
+    rb = fleet.Robot.load(name)
+    kc = coriolis_bound(rb.model)
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        q = rb.random_configuration(rng)
+        v = rng.normal(size=rb.nv)
+        assert np.linalg.norm(rb.coriolis_matrix(q, v), 2) <= kc * np.linalg.norm(v) + 1e-12

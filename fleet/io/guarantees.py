@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mathematics import theory
-from ..mathematics.model_bounds import certified_sigma_max
+from ..mathematics.model_bounds import certified_sigma_max, coriolis_bound
 from .certified import certified_block
 from .sampled import sampled_block
 
@@ -153,11 +153,13 @@ def sample_mass(agents, recorded_q: list[np.ndarray] | None) -> MassSample:
     return MassSample(lo, hi, kc, grav, constant and kc == 0.0, count)
 
 
-def mass_bounds(ms: MassSample, sigma_certified: float | None = None) -> theory.MassBounds | None:
+def mass_bounds(ms: MassSample, sigma_certified: float | None = None,
+                kc_certified: float | None = None) -> theory.MassBounds | None:
     """Bounds for :func:`theory.ultimate_bound` (None if some sampled M is not positive definite).
 
-    ``sigma_certified``: a σ̄ that holds for every q (:mod:`fleet.mathematics.model_bounds`), used
-    in place of the sampled σ_max when given; σ_min and k_C stay sampled for arms.
+    ``sigma_certified``, ``kc_certified``: σ̄ and k_C that hold for every q
+    (:mod:`fleet.mathematics.model_bounds`), used in place of the sampled ones when given;
+    σ_min stays sampled for arms.
     """
     if not ms.sigma_min > 0:
         return None
@@ -165,12 +167,21 @@ def mass_bounds(ms: MassSample, sigma_certified: float | None = None) -> theory.
         return theory.MassBounds(ms.sigma_min, ms.sigma_max, 0.0, True,
                                  f"exact: M(q) constant and C = 0 at all {ms.count} sampled configurations")
     top = ms.sigma_max * MASS_MARGIN if sigma_certified is None else max(sigma_certified, ms.sigma_max)
+    kc = ms.k_C * MASS_MARGIN if kc_certified is None else max(kc_certified, ms.k_C)
+    which = [n for n, v in (("sigma_max", sigma_certified), ("k_C", kc_certified)) if v is not None]
     return theory.MassBounds(
-        ms.sigma_min / MASS_MARGIN, top, ms.k_C * MASS_MARGIN, False,
-        ("sigma_max certified for every q; sigma_min, k_C " if sigma_certified is not None else "") +
+        ms.sigma_min / MASS_MARGIN, top, kc, False,
+        (f"{' and '.join(which)} certified for every q; sigma_min " if which else "") +
         f"sampled: {ms.count} configurations (recorded, q0, {RANDOM_CONFIGURATIONS} random per agent), "
         f"{MASS_MARGIN:g}x margin: an estimate, not a proof",
     )
+
+
+def fleet_kc_certified(agents) -> float | None:
+    """max_i of the certified k_C,i (None if some agent's is not certified)."""
+    vals = [coriolis_bound(a.robot.model) for a in agents]
+    known = [v for v in vals if v is not None]
+    return max(known) if len(known) == len(vals) else None
 
 
 def fleet_sigma_certified(agents) -> float | None:
@@ -269,7 +280,7 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     eta = _paper_eta(infos)
     ms = sample_mass(system.agents, agent_arrays.get("q") if T else None)
     sig_cert = fleet_sigma_certified(system.agents)
-    mb = mass_bounds(ms, sig_cert)
+    mb = mass_bounds(ms, sig_cert, fleet_kc_certified(system.agents))
     conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
                         min_distance=min_distance, r_bar=r_bar)
     out = {
@@ -326,7 +337,8 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
     covers = [observer_cover(a, inf, b) for a, inf in zip(system.agents, infos, strict=True)]
     v_bar = float(system.lyapunov(system.initial_state())) + sum(c.energy for c in covers)
     lam_min, lam_max = theory.gram_spectrum(system.graph.connection_gram())
-    mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents))
+    mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
+                     fleet_kc_certified(system.agents))
     return sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
 
 
@@ -353,7 +365,7 @@ def _ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar) -> 
     out: dict = {"mass_bounds": None if mb is None else {
         "sigma_min": mb.sigma_min, "sigma_max": mb.sigma_max, "k_C": mb.k_C, "exact": mb.exact, "source": mb.source,
         "sigma_max_certified": fleet_sigma_certified(system.agents), "sigma_max_sampled": ms.sigma_max,
-        "sigma_min_sampled": ms.sigma_min, "k_C_sampled": ms.k_C}}
+        "sigma_min_sampled": ms.sigma_min, "k_C_sampled": ms.k_C, "k_C_certified": fleet_kc_certified(system.agents)}}
     z_max = theory.formation_radius(v_bar, k, lam_min)
     out["formation_radius"] = z_max
     if mb is None or any(e is None for e in e_bounds) or not system.joint_space:

@@ -80,3 +80,62 @@ def certified_sigma_max(robot) -> tuple[float | None, str]:
     if bound is None:
         return None, "not certified: a joint with nv > 1"
     return bound, "certified: tr M bounded from link masses, inertias and joint-to-CoM distances"
+
+
+def _chain_lengths(model: pin.Model, body: int, kinds, travel) -> tuple[list[int], dict[int, float]]:
+    """Joints from the root to ``body`` (root first) and ℓ_jl ≥ ‖c_l − p_j‖ for each."""
+    chain, j = [], body
+    while j > 0:
+        chain.append(j)
+        j = model.parents[j]
+    length, lengths = float(np.linalg.norm(model.inertias[body].lever)), {}
+    for j in chain:
+        lengths[j] = length
+        length += float(np.linalg.norm(model.jointPlacements[j].translation)) + travel[j]
+    return chain[::-1], lengths
+
+
+def coriolis_bound(model: pin.Model) -> float | None:
+    r"""k_C with ‖C(q, q̇)‖ ≤ k_C‖q̇‖ for every q (None for unsupported joints).
+
+    With T_k ≥ ‖∂M/∂q_k‖_F and c_ijk = ½(∂_kM_ij + ∂_jM_ik − ∂_iM_jk),
+    √(Σ_k ‖C(q, e_k)‖_F²) ≤ (3/2)√(Σ_k T_k²) (each of the three terms is a rearrangement of the
+    tensor ∂M). T_k sums over the bodies 2m_l‖∂_kJ_v‖_F‖J_v‖_F + 2λ_I‖∂_kJ_ω‖_F‖J_ω‖_F + 2λ_I‖J_ω‖_F²
+    (∂(R I Rᵀ)/∂q_k = [a_k]×RIRᵀ − RIRᵀ[a_k]×), with the columns' derivatives bounded by the
+    rotations they ride on: ‖∂_k(a_j × (c − p_j))‖ ≤ 2ℓ_jl (k ≺ j), ℓ_jl (k = j), ℓ_kl (j ≺ k);
+    ‖∂_k a_j‖ ≤ 1 (k ≺ j); prismatic k contribute 1 where they move c (j ≺ k).
+    """
+    kinds = [None] + [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
+    if any(k is None for k in kinds[1:]):
+        return None
+    travel = np.zeros(model.njoints)
+    for i in range(1, model.njoints):
+        if kinds[i] == "prismatic":
+            q = model.idx_qs[i]
+            travel[i] = max(abs(model.lowerPositionLimit[q]), abs(model.upperPositionLimit[q]))
+    if not np.all(np.isfinite(travel)):
+        return None
+    T = np.zeros(model.njoints)
+    for body in range(1, model.njoints):
+        chain, ell = _chain_lengths(model, body, kinds, travel)
+        m = float(model.inertias[body].mass)
+        lam = float(np.linalg.eigvalsh(np.asarray(model.inertias[body].inertia))[-1])
+        rev = [j for j in chain if kinds[j] == "revolute"]
+        jv = np.sqrt(sum(ell[j] ** 2 if kinds[j] == "revolute" else 1.0 for j in chain))
+        jw = np.sqrt(len(rev))
+        for pos_k, k in enumerate(chain):
+            dv2, dw2 = 0.0, 0.0
+            for pos_j, j in enumerate(chain):
+                if kinds[j] == "revolute":
+                    if pos_k < pos_j:
+                        dv2 += (2.0 * ell[j]) ** 2 if kinds[k] == "revolute" else 0.0
+                        dw2 += 1.0 if kinds[k] == "revolute" else 0.0
+                    elif pos_k == pos_j:
+                        dv2 += ell[j] ** 2
+                    else:
+                        dv2 += (ell[k] if kinds[k] == "revolute" else 1.0) ** 2
+                elif pos_k < pos_j and kinds[k] == "revolute":  # prismatic j: its axis turns with k
+                    dv2 += 1.0
+            di = 2.0 * lam if kinds[k] == "revolute" else 0.0
+            T[k] += 2.0 * m * np.sqrt(dv2) * jv + 2.0 * lam * np.sqrt(dw2) * jw + di * jw * jw
+    return float(1.5 * np.sqrt(np.sum(T[1:] ** 2)))
