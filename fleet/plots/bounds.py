@@ -1,8 +1,9 @@
 """The run against the theory's bounds: ‖ξ(t)‖ against the ultimate bound, V_col(t) against V̄.
 
 Top: ‖ξ(t)‖ = √(‖Z‖² + ‖Ẋ‖²) (joint space; Z = X − goal) and the formation error ‖S Z‖,
-with the ultimate bound √(c₂/c₁)·ν_ε of Theorems 1-2 (summary ``theory.ultimate_bound``)
-and the bound ``theory.state_bound`` that V_col ≤ V̄ gives for all t. Bottom: V_col(t) of
+with the ultimate bound √(c₂/c₁)·ν_ε of Theorems 1-2 (summary ``theory.ultimate_bound``),
+the bound ``theory.state_bound`` that V_col ≤ V̄ gives for all t, and the certified late bounds
+(``theory.certified``: ‖SZ‖, and the master error ‖x_1 − x*‖ drawn with its bound). Bottom: V_col(t) of
 (18) against V̄ = V_col(0) + W (``theory.V_col_bound``). Log axes: the a-priori bounds
 are typically orders of magnitude above the run (docs/guarantees.md).
 """
