@@ -21,7 +21,7 @@ import numpy as np
 from ..mathematics import certificate as cert
 from ..mathematics.limit_set import LimitSetProblem, limit_set_bound
 
-BNB_MAX_BOXES = 40_000  # live boxes of the branch-and-bound before it stops (the bound stays sound)
+BNB_MAX_BOXES = 15_000  # live boxes of the branch-and-bound before it stops (the bound stays sound)
 BNB_TOL = 0.05  # stop when the certified supremum is within 5 % of a value attained in 𝒜
 
 
