@@ -38,7 +38,7 @@ SIMPLE = {"type": "simple", "s": 8.0}
 # ----------------------------------------------------------------- interface
 def test_controller_from_scenario_path_matches_continuous_law_at_start():
     ctrl = FleetController.from_scenario(str(PAPER_ADVANCED))
-    system = ctrl.system
+    system = build_system(load_scenario(PAPER_ADVANCED))[0]  # the simulator's loop, to compare with
     y = system.initial_state()
     qs, vs, _ = system.split(y)
     ctrl.reset([q.copy() for q in qs], [v.copy() for v in vs])
@@ -55,7 +55,7 @@ def test_controller_from_scenario_path_matches_continuous_law_at_start():
 @pytest.mark.parametrize("observer", [SIMPLE, ADVANCED])
 def test_controller_reset_sets_initial_estimates(observer):
     system = _arm_system(observer)
-    ctrl = FleetController(system)
+    ctrl = FleetController(system.spec)
     with pytest.raises(FleetError, match="reset"):
         ctrl(0.0, [a.q0 for a in system.agents], [a.v0 for a in system.agents])
     with pytest.raises(FleetError, match="reset"):
@@ -69,7 +69,7 @@ def test_controller_reset_sets_initial_estimates(observer):
 
 def test_controller_rejects_bad_measurements_and_time_going_back():
     system = _arm_system(SIMPLE)
-    ctrl = FleetController(system)
+    ctrl = FleetController(system.spec)
     q = [a.q0 for a in system.agents]
     v = [np.zeros(2), np.zeros(2)]
     with pytest.raises(FleetError, match="expected 2"):
@@ -99,12 +99,12 @@ def _held_terms(a, q, v, tau, delta):
 def test_observer_tick_is_backward_euler_of_the_held_observer_ode(rng, observer):
     """One tick of h: (I + hA) δ⁺ = δ + h u with A, u of the nominal model at the held values."""
     system = _arm_system(observer)
-    ctrl = FleetController(system)
+    ctrl = FleetController(system.spec)
     q = [a.q0 + rng.normal(scale=0.3, size=2) for a in system.agents]
     v = [rng.normal(size=2) for _ in system.agents]
     ctrl.reset(q, v)
     taus = ctrl(0.0, q, v)
-    deltas = [ctrl.law.DL[i, :2].copy() for i in range(2)]
+    deltas = [ctrl.law.delta[i, :2].copy() for i in range(2)]
     for h in (1e-3, 0.05, 2.0):
         ctrl.reset(q, v)
         ctrl(0.0, q, v)
@@ -112,32 +112,35 @@ def test_observer_tick_is_backward_euler_of_the_held_observer_ode(rng, observer)
         for i, a in enumerate(system.agents):
             A, u = _held_terms(a, q[i], v[i], taus[i], deltas[i])
             want = np.linalg.solve(np.eye(2) + h * A, deltas[i] + h * u)
-            np.testing.assert_allclose(ctrl.law.DL[i, :2], want, rtol=1e-11, atol=1e-11)
+            np.testing.assert_allclose(ctrl.law.delta[i, :2], want, rtol=1e-11, atol=1e-11)
 
 
 @pytest.mark.parametrize("observer", [SIMPLE, ADVANCED])
 def test_observer_ticks_converge_to_the_exact_flow_at_first_order(rng, observer):
     """n ticks of T/n with everything held approach exp(−AT) δ + A⁻¹(I − exp(−AT)) u: error ∝ 1/n."""
     system = _arm_system(observer)
-    ctrl = FleetController(system)
+    ctrl = FleetController(system.spec)
     q = [a.q0 for a in system.agents]
     v = [rng.normal(size=2) for _ in system.agents]
     ctrl.reset(q, v)
     taus = ctrl(0.0, q, v)
     a = system.agents[0]
-    delta0 = ctrl.law.DL[0, :2].copy()
+    delta0 = ctrl.law.delta[0, :2].copy()
     A, u = _held_terms(a, q[0], v[0], taus[0], delta0)
     T = 0.2
     E = scipy.linalg.expm(-A * T)
     exact = E @ delta0 + np.linalg.solve(A, (np.eye(2) - E) @ u)
     errors = []
     for n in (20, 40, 80):
-        ctrl.law.DL[0, :2] = delta0
-        ctrl.law.DH[0, :2] = delta0 + ctrl.law.P[0, :2]  # d̂ = δ + p at the held measurement
-        ctrl.law.TAU[0, :2] = taus[0]
+        delta = ctrl.law.delta.copy()
+        delta[0, :2] = delta0
+        ctrl.law.set_delta(delta)  # and d̂ = δ + p at the held measurement
+        tau = ctrl.law.tau.copy()
+        tau[0, :2] = taus[0]
+        ctrl.law.hold_torques(tau)
         for _ in range(n):
             ctrl.law.delta_step(T / n)
-        errors.append(float(np.linalg.norm(ctrl.law.DL[0, :2] - exact)))
+        errors.append(float(np.linalg.norm(ctrl.law.delta[0, :2] - exact)))
     assert errors[0] > 1e-8
     for e1, e2 in zip(errors, errors[1:], strict=False):
         assert 1.7 < e1 / e2 < 2.3  # first order
@@ -152,7 +155,7 @@ def test_observer_tick_is_stable_at_any_gain_and_rate(rng, monkeypatch):
 
     monkeypatch.setattr(fleet.io.build, "_check_stiffness", lambda *a, **k: None)
     system = _arm_system({"type": "simple", "s": 2000.0})
-    ctrl = FleetController(system)
+    ctrl = FleetController(system.spec)
     q = [a.q0 for a in system.agents]
     v = [rng.normal(size=2) for _ in system.agents]
     ctrl.reset(q, v)
@@ -164,7 +167,7 @@ def test_observer_tick_is_stable_at_any_gain_and_rate(rng, monkeypatch):
     for _ in range(30):
         law.delta_step(h)
     for i, a in enumerate(system.agents):
-        d_hat = law.DL[i, :2] + law.P[i, :2]
+        d_hat = law.delta[i, :2] + law.p[i, :2]
         want = a.robot.nonlinear_effects(q[i], v[i]) - taus[i]
         np.testing.assert_allclose(d_hat, want, rtol=1e-9, atol=1e-9)
 

@@ -19,6 +19,7 @@ import pytest
 from helpers import REPO, point_mass_fleet, scenario
 
 from fleet.bench import reference as capture
+from fleet.controller.law import FleetLaw
 from fleet.io.build import build_system
 from fleet.loop.simulation import simulate
 from fleet.mathematics import avoidance as av
@@ -197,7 +198,7 @@ def test_sampled_plant_rates_are_the_held_torques_dynamics(rng):
 
     system, _ = build_system(SCENARIOS["mixed_fleet"])
     y = _random_state(system, rng, 0.5)
-    ctrl = FleetController(system)
+    ctrl = FleetController(system.spec)
     qs, vs, _ = system.split(y)
     ctrl.reset(qs, vs)
     plant = SampledPlant(system, ctrl)
@@ -270,33 +271,33 @@ def test_law_measurements_equal_the_public_methods(rng, name, observer):
                     "points": [Robot.load(name).frame_names[-2]], "armature": 0.1} for i in range(2)],
     }
     system, _ = build_system(scenario(raw))
-    law = system.make_law()
+    law = FleetLaw(system.spec)
     qs = [a.robot.random_configuration(rng) for a in system.agents]
     vs = [rng.normal(size=a.nv) for a in system.agents]
-    for i in range(2):
-        law.qs[i][...], law.vs[i][...] = qs[i], vs[i]
+    law.load_agents(qs, vs)
     law.measure()
+    terms = law.terms()
     law.torques()  # forms C q̇ + g of the advanced observer from K and g (Christoffel identity)
     for i, a in enumerate(system.agents):
         r, k, q, v = a.robot, a.nv, qs[i], vs[i]
-        np.testing.assert_allclose(law.M[i, :k, :k], r.mass_matrix(q), atol=1e-12)
+        np.testing.assert_allclose(terms["M"][i, :k, :k], r.mass_matrix(q), atol=1e-12)
         if observer == "advanced":
-            np.testing.assert_allclose(law.K[i, :k, :k], r.mass_matrix_jacobian(q, v), atol=1e-12)
-        np.testing.assert_allclose(law.G[i, :k], r.gravity(q), atol=1e-12)
-        np.testing.assert_allclose(law.NLE[i, :k], r.nonlinear_effects(q, v), atol=1e-12)
+            np.testing.assert_allclose(terms["K"][i, :k, :k], r.mass_matrix_jacobian(q, v), atol=1e-12)
+        np.testing.assert_allclose(terms["g"][i, :k], r.gravity(q), atol=1e-12)
+        np.testing.assert_allclose(terms["nle"][i, :k], r.nonlinear_effects(q, v), atol=1e-12)
         for p, f in zip(range(system.point_index[i], system.point_index[i + 1]),
                         (a.frame, *a.extra_frames), strict=True):
-            np.testing.assert_allclose(law.Pb[p], r.frame_position(q, f), atol=1e-13)
-            np.testing.assert_allclose(law.J6[p, :3, :k], r.frame_jacobian(q, f), atol=1e-13)
+            np.testing.assert_allclose(terms["positions"][p], r.frame_position(q, f), atol=1e-13)
+            np.testing.assert_allclose(terms["jacobians"][p, :3, :k], r.frame_jacobian(q, f), atol=1e-13)
     # the buffers are the law's own, filled with copies: later Pinocchio calls on the robots'
     # Data (another state) change them only through measure(), never through Pinocchio's buffers
-    saved = [law.M.copy(), law.K.copy(), law.G.copy(), law.NLE.copy(), law.J6.copy()]
+    saved = [terms[k].copy() for k in ("M", "K", "g", "nle", "jacobians")]
     for a in system.agents:
         q2 = a.robot.random_configuration(rng)
         pin.computeRNEADerivatives(a.robot.model, a.robot._data, q2, q2[: a.nv] * 0 + 1, q2[: a.nv] * 0 + 1)
         a.robot.mass_matrix(q2)
         a.robot.frame_jacobian(q2, a.frame)
-    for x, y in zip((law.M, law.K, law.G, law.NLE, law.J6), saved, strict=True):
+    for x, y in zip((terms[k] for k in ("M", "K", "g", "nle", "jacobians")), saved, strict=True):
         np.testing.assert_array_equal(x, y)
 
 
@@ -352,7 +353,7 @@ def test_point_mass_fleets_make_no_per_agent_pinocchio_call():
     for sc in (scenario(_big_grid()), SCENARIOS["paper_simple"]):
         system, _ = build_system(sc)
         law, plant = system.law, system.plant
-        assert law.uniform and law._measure_jobs == []
+        assert law.uniform and not law.makes_pinocchio_calls
         assert len(plant._aba) == 1 and isinstance(plant._aba[0], _ConstantMassBatch)
 
 

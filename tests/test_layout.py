@@ -123,3 +123,76 @@ def test_no_module_reads_another_objects_private_attributes(sub):
                 bad += [f"{path.relative_to(REPO)}:{node.lineno}: import {a.name}" for a in node.names
                         if a.name.startswith("_") and not a.name.startswith("__")]
     assert bad == [], bad
+
+
+def _module_level_closure(graph_top: dict[str, set[str]], start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        m = todo.pop()
+        if m in seen:
+            continue
+        seen.add(m)
+        todo += graph_top.get(m, ())
+        parts = m.split(".")  # importing a.b.c runs a and a.b first
+        todo += [".".join(parts[:k]) for k in range(1, len(parts)) if ".".join(parts[:k]) in MODULES]
+    return seen
+
+
+def _top_level_graph() -> dict[str, set[str]]:
+    """module -> fleet modules it imports when it is imported (module level, not inside functions)."""
+    graph: dict[str, set[str]] = {}
+    for mod, path in MODULES.items():
+        deps: set[str] = set()
+        tree = ast.parse(path.read_text())
+        body = [n for n in tree.body if not (isinstance(n, ast.If) and "TYPE_CHECKING" in ast.unparse(n.test))]
+        for node in (n for top in body if not isinstance(top, ast.FunctionDef | ast.ClassDef)
+                     for n in ast.walk(top)):
+            if isinstance(node, ast.ImportFrom):
+                deps.update(_resolve(mod, path.name == "__init__.py", node))
+            elif isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names if a.name in MODULES)
+        graph[mod] = {d for d in deps if d != mod}
+    return graph
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if m.startswith("fleet.controller")))
+def test_the_controller_imports_nothing_of_the_plant_or_the_loop(module):
+    """The controller is built from the fleet alone: no module of fleet.controller reaches
+    fleet.plant or fleet.loop when imported (an AST walk of the module-level imports)."""
+    reached = _module_level_closure(_top_level_graph(), module)
+    assert sorted(m for m in reached if m.startswith(("fleet.plant", "fleet.loop"))) == []
+
+
+def test_importing_and_building_the_controller_loads_no_plant_or_loop_module(tmp_path):
+    """The same at run time, in a fresh interpreter: import, then build a controller from a scenario
+    with no disturbance and no plant section, and run one tick."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "cell.toml"
+    path.write_text(
+        'name = "cell"\n[formation]\nspace = "task"\nsensing_radius = 0.3\navoidance_radius = 0.1\n'
+        'target = [0.4, 0.0, 0.4]\n[control]\nb = 5.0\nk = 20.0\n[observer]\ntype = "advanced"\nL = 5.0\n'
+        '[[agents]]\nname = "a"\nrobot = "ur5"\nbase = { position = [0.0, 0.0, 0.0] }\n'
+        '[[agents]]\nname = "b"\nrobot = "ur5"\nbase = { position = [1.0, 0.0, 0.0] }\noffset = [0.5, 0.0, 0.0]\n'
+    )
+    code = (
+        "import sys\n"
+        "import fleet.controller, fleet.controller.controller\n"
+        "bad = lambda: sorted(m for m in sys.modules if m.startswith(('fleet.plant', 'fleet.loop')))\n"
+        "print(bad())\n"
+        "from fleet.controller.controller import FleetController\n"
+        f"ctrl = FleetController.from_scenario({str(path)!r})\n"
+        "q, v = ctrl.initial_state\n"
+        "ctrl.reset(q, v)\n"
+        "tau = ctrl(0.0, q, v)\n"
+        "print(bad())\n"
+        "print(len(tau), tau[0].shape, all(abs(t).max() < 1e6 for t in tau))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, check=True,
+                         env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
+    lines = out.stdout.strip().splitlines()
+    assert lines[0] == "[]", lines[0]
+    # the scenario's (absent) disturbances design the observer bounds: only their description is read
+    assert [m for m in eval(lines[1]) if m != "fleet.plant" and m != "fleet.plant.disturbances"] == [], lines[1]
+    assert lines[2] == "2 (6,) True", lines[2]

@@ -48,7 +48,7 @@ def build_body_avoidance(sc, agents: Sequence) -> BodyAvoidance | None:
 
     Args:
         sc: the :class:`~fleet.io.scenario.Scenario`.
-        agents: the built :class:`~fleet.loop.agents.Agent` objects (robots, names, q0).
+        agents: the built :class:`~fleet.controller.spec.AgentSpec` objects (robots, names, q0).
 
     Raises:
         ScenarioError: see the module docstring.

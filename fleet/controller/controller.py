@@ -11,7 +11,8 @@ joint angles, and locked joints are not part of q — they stay at the values
 given by :attr:`locked_joint_values`); ``v_list[i]`` its joint velocities
 (nv_i,). The torques come back in the same order, shape (nv_i,) [N m or N].
 
-The controller is :class:`fleet.controller.law.FleetLaw` (the one implementation of (14)
+The controller is built from a :class:`~fleet.controller.spec.FleetSpec` alone (nothing of the plant or
+the simulator) and runs :class:`fleet.controller.law.FleetLaw` (the one implementation of (14)
 and of the observers) plus the observer states δ. It knows only what a real
 controller knows: the measurements, the torques it sent and its nominal
 models. Between two ticks t_k < t_{k+1} its observers advance with the
@@ -30,64 +31,68 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import FleetError
-from ..loop.system import FleetSystem
+from .law import FleetLaw
+from .spec import FleetSpec
 
 
 class FleetController:
     """Discrete-time fleet controller with its own disturbance observers.
 
     Args:
-        system: the fleet (its agents' ``robot`` are the controller's nominal models).
+        spec: the fleet as the controller knows it (:class:`~fleet.controller.spec.FleetSpec`: nominal
+            robots, graph, gains, formation, observers); nothing of the plant.
 
     Attributes:
-        d_hat: current estimates d̂_i at the last tick, list of (nv_i,) arrays (copies).
+        spec: the :class:`~fleet.controller.spec.FleetSpec` (``ctrl.spec.agents[i].robot`` is agent i's model).
+        law: its :class:`~fleet.controller.law.FleetLaw` (read-only views of its outputs).
     """
 
-    def __init__(self, system: FleetSystem):
-        self.system = system
-        self.law = system.make_law()
+    def __init__(self, spec: FleetSpec):
+        if not isinstance(spec, FleetSpec):
+            raise FleetError(f"FleetController takes a FleetSpec (fleet.io.fleet_spec.build_fleet_spec), got "
+                             f"{type(spec).__name__}")
+        self.spec = spec
+        self.law = FleetLaw(spec)
         self._t: float | None = None
         self._sent = False
         self._ready = False
 
     @classmethod
     def from_scenario(cls, scenario) -> FleetController:
-        """Build from a :class:`~fleet.io.scenario.Scenario` or a path to a scenario file."""
-        from ..io.build import build_system
+        """Build from a :class:`~fleet.io.scenario.Scenario` or a path to a scenario file (its controller side only)."""
+        from ..io.fleet_spec import build_fleet_spec
         from ..io.scenario import Scenario, load_scenario
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return cls(build_system(sc)[0])
+        return cls(build_fleet_spec(sc)[0])
 
     # ------------------------------------------------------------ description
     @property
+    def robots(self) -> tuple:
+        """The nominal robots, one per agent (:class:`~fleet.robot.robot.Robot`)."""
+        return self.spec.robots
+
+    @property
     def joint_names(self) -> list[tuple[str, ...]]:
         """Per agent the names of its movable joints, in the order of q̇ and τ."""
-        return [a.robot.joint_names for a in self.system.agents]
+        return [a.robot.joint_names for a in self.spec.agents]
 
     @property
     def locked_joint_values(self) -> list[dict[str, float]]:
         """Per agent the joints the model keeps fixed, and where (their neutral value) [rad or m]."""
-        return [dict(a.robot.locked_joint_values) for a in self.system.agents]
+        return [dict(a.robot.locked_joint_values) for a in self.spec.agents]
 
     @property
     def initial_state(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """The scenario's (q0, v0) per agent (copies)."""
-        agents = self.system.agents
+        agents = self.spec.agents
         return [np.array(a.q0) for a in agents], [np.array(a.v0) for a in agents]
 
     # -------------------------------------------------------------- interface
     def reset(self, q: Sequence, v: Sequence, t: float = 0.0) -> None:
         """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0)."""
-        law = self.law
         self._load(q, v)
-        law.DL[...] = 0.0
-        law.measure()
-        law.torques(count=False)
-        p = law.p()
-        for i, a in enumerate(self.system.agents):
-            law.DL[i, : a.nv] = a.d_hat0 - p[i, : a.nv]
-        law.torques(count=False)  # d̂ at the reset measurement (no torque is sent)
+        self.law.reset_estimates()  # d̂ at the reset measurement (no torque is sent)
         self._t, self._sent, self._ready = float(t), False, True
 
     def __call__(self, t: float, q: Sequence, v: Sequence) -> list[np.ndarray]:
@@ -108,34 +113,27 @@ class FleetController:
             law.tick_finish()
         law.torques()
         self._t, self._sent = t, True
-        return self._rows(law.TAU)
+        return self.spec.layout.rows(law.tau)
 
     @property
     def d_hat(self) -> list[np.ndarray]:
         """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last measurement."""
         if not self._ready:
             raise FleetError("call controller.reset(q, v) first")
-        return self._rows(self.law.DH)
+        return self.spec.layout.rows(self.law.d_hat)
 
     @property
     def torque(self) -> list[np.ndarray]:
         """The torques of the last tick (copies)."""
-        return self._rows(self.law.TAU)
+        return self.spec.layout.rows(self.law.tau)
 
     # --------------------------------------------------------------- internals
-    def _rows(self, A: np.ndarray) -> list[np.ndarray]:
-        """Per agent its (nv_i,) row of A, in one fresh copy of A (the caller owns the arrays)."""
-        B = A.copy()
-        if self.law.uniform:
-            return list(B)
-        return [B[i, : a.nv] for i, a in enumerate(self.system.agents)]
-
     def _load(self, q, v) -> None:
         """Measured q, q̇ into the law's buffers, checking the shapes (any sequence of array-likes)."""
-        agents, law = self.system.agents, self.law
+        agents = self.spec.agents
         if len(q) != len(agents) or len(v) != len(agents):
             raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
-        padded = not law.uniform
+        qs, vs = [], []
         for i, a in enumerate(agents):
             qi, vi = q[i], v[i]
             if getattr(qi, "shape", None) != (a.nq,) or getattr(vi, "shape", None) != (a.nv,):
@@ -143,7 +141,6 @@ class FleetController:
                 if qi.shape != (a.nq,) or vi.shape != (a.nv,):
                     raise FleetError(f"agent '{a.name}': q must have shape ({a.nq},) and v ({a.nv},), "
                                      f"got {qi.shape} and {vi.shape}")
-            law.qs[i][...] = qi
-            law.vs[i][...] = vi
-            if padded and a.nq == a.nv:
-                law.Q[i, : a.nv] = qi
+            qs.append(qi)
+            vs.append(vi)
+        self.law.load_agents(qs, vs)

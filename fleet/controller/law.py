@@ -41,70 +41,116 @@ class FleetLaw:
     """Control law (14) and the observers of a fleet, on the controller's nominal models.
 
     Args:
-        agents: the fleet's agents (their ``robot`` is the controller's nominal model).
-        laplacian: graph Laplacian, (N, N).
-        gains: :class:`~fleet.mathematics.formation.ControlGains`.
-        formation: :class:`~fleet.loop.system.FormationSpec`.
-        allowed: (N, N) bool mask of the pairs that avoid each other, or None for all.
-        bodies: body avoidance (:class:`fleet.bodies.BodyAvoidance`) or None: its generalised
-            forces Σ κ ∂V(d_body)/∂q_i enter (14) like the point terms (the ``EXT`` rows).
+        spec: the fleet as the controller knows it (:class:`~fleet.controller.spec.FleetSpec`): its
+            agents' nominal robots, graph, gains, formation, body avoidance (its generalised forces
+            Σ κ ∂V(d_body)/∂q_i enter (14) like the point terms) and :class:`~fleet.controller.layout.Layout`.
 
-    Buffers (inputs written by the caller before :meth:`measure`): ``qflat`` (Σ nq,),
-    ``V`` and ``DL`` (N, n): q, q̇ and δ. Outputs: ``DH`` (d̂), ``TAU`` (τ), ``DR`` (δ̇), (N, n).
+    The buffers are the law's own. Inputs: :meth:`load` / :meth:`load_agents` / :meth:`load_state`
+    (measured q, q̇, and δ), :meth:`set_delta`, :meth:`hold_torques`. Outputs, as read-only (N, n)
+    row views (padded entries zero): :attr:`d_hat`, :attr:`tau`, :attr:`delta`, :attr:`delta_rate`,
+    :attr:`p`, and :attr:`points` (P, m), :attr:`saturated` (N,), :attr:`body_info`, :meth:`terms`.
     """
 
-    def __init__(self, agents: Sequence, laplacian: np.ndarray, gains, formation, allowed=None, owner=None,
-                 point_index=None, bodies=None):
-        self.agents = tuple(agents)
-        N = self.N = len(self.agents)
-        nvs = np.array([a.nv for a in self.agents])
-        nqs = np.array([a.nq for a in self.agents])
-        n = self.n = int(nvs.max())
-        self.nv = nvs.astype(np.int64)
-        self.uniform = bool(np.all(nvs == n) and np.all(nqs == nvs))
-        self.joint_space = formation.space == "joint"
-        qo = np.cumsum([0, *nqs])
-        self.q_slices = [slice(int(qo[i]), int(qo[i + 1])) for i in range(N)]
-        self.state: np.ndarray | None
+    def __init__(self, spec):
+        self.spec = spec
+        self.layout = lay = spec.layout
+        self.agents = spec.agents
+        formation, gains = spec.formation, spec.gains
+        N, n = self.N, self.n = lay.N, lay.n
+        self.nv = np.array(lay.nv, dtype=np.int64)
+        self.uniform = lay.uniform
+        self._joint_space = spec.joint_space
+        self._state: np.ndarray | None
         if self.uniform:  # one buffer [q, q̇, δ] laid out like the closed loop's state: one copy loads it
-            self.state = np.zeros(3 * N * n)
-            self.qflat = self.state[: N * n]
-            self.Q = self.qflat.reshape(N, n)  # a view: q itself
-            self.V, self.DL = self.state[N * n : 2 * N * n].reshape(N, n), self.state[2 * N * n :].reshape(N, n)
+            self._state = np.zeros(3 * N * n)
+            self._qflat = self._state[: N * n]
+            self._Q = self._qflat.reshape(N, n)  # a view: q itself
+            self._V, self._DL = self._state[N * n : 2 * N * n].reshape(N, n), self._state[2 * N * n :].reshape(N, n)
         else:
-            self.state = None
-            self.qflat = np.zeros(int(qo[-1]))
-            self.Q = np.zeros((N, n))  # q for r(q) = q (nq = nv rows), zeros elsewhere
-            self.V, self.DL = np.zeros((N, n)), np.zeros((N, n))
-        self.qs = [self.qflat[sl] for sl in self.q_slices]
-        self.vs = [self.V[i, : a.nv] for i, a in enumerate(self.agents)]
-        self.OUT = np.zeros((4, N, n))
-        self.DH, self.TAU, self.P = self.OUT[0], self.OUT[1], self.OUT[3]
-        self.DR = np.zeros((N, n))
+            self._state = None
+            self._qflat = np.zeros(lay.nq_total)
+            self._Q = np.zeros((N, n))  # q for r(q) = q (nq = nv rows), zeros elsewhere
+            self._V, self._DL = np.zeros((N, n)), np.zeros((N, n))
+        self._qs = lay.split_q(self._qflat)
+        self._vs = [self._V[i, :k] for i, k in enumerate(lay.nv)]
+        self._OUT = np.zeros((4, N, n))
+        self._DH, self._TAU, self._P = self._OUT[0], self._OUT[1], self._OUT[3]
+        self._DR = np.zeros((N, n))
         # a control tick's observer update (kernels.observer_prepare / observer_finish)
-        self.AM, self.BM = np.zeros((N, n, n)), np.zeros((N, n, n))
-        self.RHS, self.POLD = np.zeros((N, n)), np.zeros((N, n))
-        self.MK = np.zeros((N, 2 * n, n))  # [M; ∂(M q̇)/∂q]
-        self.M, self.K = self.MK[:, :n], self.MK[:, n:]
-        self.NLE, self.G = np.zeros((N, n)), np.zeros((N, n))
-        self.EXT = np.zeros((N, n))  # body-avoidance generalised forces (when enabled)
-        self.nlek = np.zeros(N, dtype=np.int64)  # 1: the kernel forms C q̇ + g from K and G (see _agent_job)
-        self.owner = np.ascontiguousarray(owner, dtype=np.int64)
-        self.point_index = np.asarray(point_index)
-        P = len(self.owner)
-        self.Pb = np.zeros((P, 3))
-        self.J6 = np.zeros((P, 6, n))
-        self.saturated = np.zeros(N, dtype=np.int64)
-        self.bodies = bodies
-        self.body_info = None  # the last evaluation's fleet.bodies.BodyInfo
-        self._gains(gains, formation, laplacian)
+        self._AM, self._BM = np.zeros((N, n, n)), np.zeros((N, n, n))
+        self._RHS, self._POLD = np.zeros((N, n)), np.zeros((N, n))
+        self._MK = np.zeros((N, 2 * n, n))  # [M; ∂(M q̇)/∂q]
+        self._M, self._K = self._MK[:, :n], self._MK[:, n:]
+        self._NLE, self._G = np.zeros((N, n)), np.zeros((N, n))
+        self._EXT = np.zeros((N, n))  # body-avoidance generalised forces (when enabled)
+        self._nlek = np.zeros(N, dtype=np.int64)  # 1: the kernel forms C q̇ + g from K and G (see _agent_job)
+        self._owner = np.ascontiguousarray(lay.point_owner, dtype=np.int64)
+        self._point_index = lay.point_index
+        self._Pb = np.zeros((lay.P, 3))
+        self._J6 = np.zeros((lay.P, 6, n))
+        self._saturated = np.zeros(N, dtype=np.int64)
+        self.bodies = spec.bodies
+        self._body_info = None  # the last evaluation's fleet.bodies.BodyInfo
+        self._gains(gains, formation, spec.laplacian)
         self._observers()
         self._jobs()
-        self.points = self.Q if self.joint_space else self.Pb  # (P, m) avoidance points
-        self._AV = np.zeros(self.points.shape)  # kernel work arrays: avoidance and formation forces
-        self._FX = np.zeros((N, self.points.shape[1]))
-        self.pairs = PairSearch(self.owner, float(formation.sensing_radius), allowed=allowed)
+        self._points = self._Q if self._joint_space else self._Pb  # (P, m) avoidance points
+        self._AV = np.zeros(self._points.shape)  # kernel work arrays: avoidance and formation forces
+        self._FX = np.zeros((N, self._points.shape[1]))
+        self._pairs = PairSearch(self._owner, float(formation.sensing_radius), allowed=spec.allowed)
         self._warm_up()
+
+    # --------------------------------------------------------- read-only views
+    @property
+    def d_hat(self) -> np.ndarray:
+        """d̂ = δ + p at the last :meth:`torques`, (N, n) read-only view."""
+        return _view(self._DH)
+
+    @property
+    def tau(self) -> np.ndarray:
+        """τ of (14) at the last :meth:`torques` (or as held by :meth:`hold_torques`), (N, n) read-only view."""
+        return _view(self._TAU)
+
+    @property
+    def delta(self) -> np.ndarray:
+        """The observer states δ, (N, n) read-only view."""
+        return _view(self._DL)
+
+    @property
+    def delta_rate(self) -> np.ndarray:
+        """δ̇ of the last ``torques(rate=True)``, (N, n) read-only view."""
+        return _view(self._DR)
+
+    @property
+    def p(self) -> np.ndarray:
+        """p(q, q̇) of every observer at the loaded, measured state (after :meth:`torques`), (N, n) read-only view."""
+        return _view(self._P)
+
+    @property
+    def points(self) -> np.ndarray:
+        """Avoidance points at the last :meth:`measure`, (P, m) read-only view."""
+        return _view(self._points)
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """(N,) count of evaluations in which an agent's torque was clipped at its limits (read-only view)."""
+        return _view(self._saturated)
+
+    @property
+    def body_info(self):
+        """The last evaluation's :class:`fleet.bodies.BodyInfo` (None without body avoidance)."""
+        return self._body_info
+
+    def terms(self) -> dict[str, np.ndarray]:
+        """Read-only views of the nominal terms of the last :meth:`measure`: ``M``, ``K`` = ∂(M q̇)/∂q
+        (N, n, n), ``nle`` = C q̇ + g, ``g`` (N, n), ``positions`` (P, 3), ``jacobians`` (P, 6, n)."""
+        return {"M": _view(self._M), "K": _view(self._K), "nle": _view(self._NLE), "g": _view(self._G),
+                "positions": _view(self._Pb), "jacobians": _view(self._J6)}
+
+    @property
+    def makes_pinocchio_calls(self) -> bool:
+        """Whether :meth:`measure` calls Pinocchio at all (not for point masses whose terms are constant)."""
+        return bool(self._measure_jobs)
 
     # ----------------------------------------------------------------- set-up
     def _gains(self, gains, formation, laplacian) -> None:
@@ -113,86 +159,118 @@ class FleetLaw:
         kappa = float(formation.avoidance_gain)
         R2, r2 = R * R, r * r
         c4k = 4.0 * (R2 - r2) if kappa == 1.0 else kappa * (4.0 * (R2 - r2))
-        self.par = np.array([R2, r2, r2 * (1.0 + 1e-9), c4k, -gains.b, gains.boundary_layer])
-        offsets = np.array([a.offset for a in self.agents], dtype=float)
+        self._par = np.array([R2, r2, r2 * (1.0 + 1e-9), c4k, -gains.b, gains.boundary_layer])
+        offsets = self.spec.offsets
         target = np.asarray(formation.target, dtype=float)
         lap = laplacian + np.eye(N)[0][:, None] * np.eye(N)[0][None, :]
         lk = scipy.sparse.csr_array(gains.k * lap)  # k 𝓛' in CSR form, as kernels.control reads it
-        self.lk = (np.ascontiguousarray(lk.indptr, dtype=np.int64), np.ascontiguousarray(lk.indices, dtype=np.int64),
+        self._lk = (np.ascontiguousarray(lk.indptr, dtype=np.int64), np.ascontiguousarray(lk.indices, dtype=np.int64),
                    np.ascontiguousarray(lk.data))
         C0 = gains.k * (laplacian @ offsets)
         C0[0] += gains.k * target
-        self.C0 = np.ascontiguousarray(C0, dtype=float)
-        self.tracked = np.ascontiguousarray(self.point_index[:-1], dtype=np.int64)
-        self.lim = np.full((N, n), np.inf)
+        self._C0 = np.ascontiguousarray(C0, dtype=float)
+        self._tracked = np.ascontiguousarray(self._point_index[:-1], dtype=np.int64)
+        self._lim = np.full((N, n), np.inf)
         for i, a in enumerate(self.agents):
             lim = np.array(a.robot.effort_limit, dtype=float)
             lim[(lim <= 0) | ~np.isfinite(lim)] = np.inf
-            self.lim[i, : a.nv] = lim
-        self.gravity = gains.gravity_compensation and not all(a.robot.gravity_free for a in self.agents)
+            self._lim[i, : a.nv] = lim
+        self._gravity = gains.gravity_compensation and not all(a.robot.gravity_free for a in self.agents)
         rho = np.array([float(a.robust_gain) for a in self.agents])
-        self.flags = np.array([bool(np.any(rho != 0.0)), self.gravity, gains.torque_limits, not self.joint_space,
+        self._flags = np.array([bool(np.any(rho != 0.0)), self._gravity, gains.torque_limits, not self._joint_space,
                                self.bodies is not None, False], dtype=np.int64)  # kernels.ROBUST .. kernels.RATE
-        self.coef = np.zeros((3, N))  # s_i, ι_i, ρ_i
-        self.coef[2] = rho
+        self._coef = np.zeros((3, N))  # s_i, ι_i, ρ_i
+        self._coef[2] = rho
 
     def _observers(self) -> None:
         N, n = self.N, self.n
         codes = []
-        self.L = np.zeros((N, n, n))
+        self._L = np.zeros((N, n, n))
         for i, a in enumerate(self.agents):
             if isinstance(a.observer, SimpleObserver):
                 codes.append(kernels.SIMPLE)
-                self.coef[0, i] = a.observer.s
+                self._coef[0, i] = a.observer.s
             elif isinstance(a.observer, AdvancedObserver):
                 codes.append(kernels.ADVANCED)
-                self.L[i, : a.nv, : a.nv] = a.observer.L
-                self.coef[1, i] = 1.0 if a.observer.uses_identity_r else 0.0
+                self._L[i, : a.nv, : a.nv] = a.observer.L
+                self._coef[1, i] = 1.0 if a.observer.uses_identity_r else 0.0
             else:
                 codes.append(kernels.NONE)
-        self.kind = np.array(codes, dtype=np.int64)
+        self._kind = np.array(codes, dtype=np.int64)
 
     def _jobs(self) -> None:
         """Per agent one closure making the agent's nominal Pinocchio calls (see the module docstring)."""
-        self._measure_jobs = [job for i, a in enumerate(self.agents) if (job := _agent_job(self, i, a)) is not None]
-        self._point_jobs = [] if self.joint_space else [_points_job(self, i, a) for i, a in enumerate(self.agents)]
+        self._measure_jobs = [job for i, a in enumerate(self.agents) if (job := self._agent_job(i, a)) is not None]
+        self._point_jobs = [] if self._joint_space else [self._points_job(i, a) for i, a in enumerate(self.agents)]
 
     def _warm_up(self) -> None:
         """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations."""
         none = np.zeros(0, dtype=np.int64)
-        self._control(none, none, np.zeros_like(self.saturated))
-        kernels.observer_rate(self.V, self.MK, self.NLE, self.DH, self.TAU, self.kind, self.nv, self.coef, self.L,
-                              np.zeros_like(self.DR))
-        saved = self.OUT.copy(), self.DL.copy()
+        self._control(none, none, np.zeros_like(self._saturated))
+        kernels.observer_rate(self._V, self._MK, self._NLE, self._DH, self._TAU, self._kind, self.nv, self._coef, self._L,
+                              np.zeros_like(self._DR))
+        saved = self._OUT.copy(), self._DL.copy()
         self.tick_prepare(0.0)
         self.tick_finish()
-        self.OUT[...], self.DL[...] = saved
+        self._OUT[...], self._DL[...] = saved
 
     def _control(self, pi, pj, saturated) -> float:
         return kernels.control(
-            self.V, self.Q, self.DL, self.MK, self.kind, self.coef, self.L, self.points, pi, pj, self.par, self.flags,
-            self.tracked, *self.lk, self.C0, self.owner, self.J6, self.G, self.lim, saturated, self.EXT, self.OUT,
-            self._AV, self._FX, self.NLE, self.nlek, self.nv, self.DR,
+            self._V, self._Q, self._DL, self._MK, self._kind, self._coef, self._L, self._points, pi, pj, self._par, self._flags,
+            self._tracked, *self._lk, self._C0, self._owner, self._J6, self._G, self._lim, saturated, self._EXT, self._OUT,
+            self._AV, self._FX, self._NLE, self._nlek, self.nv, self._DR,
         )
 
     # ------------------------------------------------------------- evaluation
     def load(self, q: np.ndarray, V: np.ndarray | None = None, DL: np.ndarray | None = None) -> None:
         """Copy measured q (Σ nq,) and, if given, q̇ and δ rows (N, n) into the input buffers."""
-        np.copyto(self.qflat, q)
+        np.copyto(self._qflat, q)
         if not self.uniform:
             for i, a in enumerate(self.agents):
                 if a.nq == a.nv:
-                    self.Q[i, : a.nv] = self.qs[i]
+                    self._Q[i, : a.nv] = self._qs[i]
         if V is not None:
-            np.copyto(self.V, V)
+            np.copyto(self._V, V)
         if DL is not None:
-            np.copyto(self.DL, DL)
+            np.copyto(self._DL, DL)
+
+    def load_agents(self, q: Sequence[np.ndarray], v: Sequence[np.ndarray]) -> None:
+        """Copy per-agent measured q_i (nq_i,) and q̇_i (nv_i,) into the input buffers (shapes checked by the caller)."""
+        padded = not self.uniform
+        for i, a in enumerate(self.agents):
+            self._qs[i][...] = q[i]
+            self._vs[i][...] = v[i]
+            if padded and a.nq == a.nv:
+                self._Q[i, : a.nv] = q[i]
+
+    def set_delta(self, delta: np.ndarray) -> None:
+        """Set the observer states δ (N, n) and d̂ = δ + p at the loaded measurement."""
+        np.copyto(self._DL, delta)
+        np.add(self._DL, self._P, out=self._DH)
+
+    def hold_torques(self, tau: np.ndarray) -> None:
+        """Set the commanded torques (N, n) that the observers' next tick holds (:meth:`tick_prepare`)."""
+        np.copyto(self._TAU, tau)
+
+    def reset_estimates(self) -> None:
+        """δ such that d̂ = each agent's ``d_hat0`` at the loaded measurement; then d̂ and τ (nothing counted)."""
+        self._DL[...] = 0.0
+        self.measure()
+        self.torques(count=False)
+        p = self._P.copy()
+        for i, a in enumerate(self.agents):
+            self._DL[i, : a.nv] = a.d_hat0 - p[i, : a.nv]
+        self.torques(count=False)
+
+    def add_saturated(self, counts: np.ndarray) -> None:
+        """Add clipped-evaluation counts (N,) of another evaluation of the same fleet."""
+        self._saturated += counts
 
     def load_state(self, y: np.ndarray) -> None:
         """Load a closed-loop state y = [q, q̇, δ] in one copy (fleets with ``uniform`` rows only)."""
-        if self.state is None:
+        if self._state is None:
             raise ValueError("load_state needs a fleet whose agents all have nq = nv = n (FleetLaw.uniform)")
-        np.copyto(self.state, y)
+        np.copyto(self._state, y)
 
     def measure(self) -> None:
         """The nominal Pinocchio quantities at the loaded (q, q̇): M, ∂(M q̇)/∂q, C q̇ + g, g, points
@@ -200,15 +278,15 @@ class FleetLaw:
         for job in self._measure_jobs:
             job()
         if self.bodies is not None:
-            forces, self.body_info = self.bodies.generalized_forces(self.qs)
+            forces, self._body_info = self.bodies.generalized_forces(self._qs)
             for i, f in enumerate(forces):
-                self.EXT[i, : len(f)] = f
+                self._EXT[i, : len(f)] = f
 
     def measure_points(self) -> np.ndarray:
         """Only the avoidance points (P, m) at the loaded q (for a plant's distance bookkeeping)."""
         for job in self._point_jobs:
             job()
-        return self.points
+        return self._points
 
     def torques(self, count: bool = True, rate: bool = False) -> float:
         """d̂ and τ of (14) into ``DH``, ``TAU``; returns the closest distance of a pair within R (inf if none).
@@ -217,68 +295,70 @@ class FleetLaw:
         the observers' δ̇ (:func:`fleet.controller.kernels.observer_rate`) is computed into ``DR`` in the same
         compiled call.
         """
-        pi, pj = self.pairs.pairs(self.points)
-        self.flags[kernels.RATE] = rate
-        return self._control(pi, pj, self.saturated if count else np.zeros_like(self.saturated))
+        pi, pj = self._pairs.pairs(self._points)
+        self._flags[kernels.RATE] = rate
+        return self._control(pi, pj, self._saturated if count else np.zeros_like(self._saturated))
 
     def tick_prepare(self, h: float) -> None:
         """First half of the observers' update over a control tick of h [s] (:func:`~.kernels.observer_prepare`):
         call with the tick's measurement, model terms and commanded ``TAU`` still loaded."""
-        kernels.observer_prepare(self.V, self.MK, self.NLE, self.DH, self.P, self.TAU, self.kind, self.nv, self.coef,
-                                 self.L, float(h), self.AM, self.RHS, self.BM, self.POLD)
+        kernels.observer_prepare(self._V, self._MK, self._NLE, self._DH, self._P, self._TAU, self._kind, self.nv, self._coef,
+                                 self._L, float(h), self._AM, self._RHS, self._BM, self._POLD)
 
     def tick_finish(self) -> None:
         """Second half (:func:`fleet.controller.kernels.observer_finish`): call after loading and :meth:`measure` of the
         next measurement; writes δ⁺ into ``DL``."""
-        kernels.observer_finish(self.V, self.Q, self.MK, self.kind, self.nv, self.coef, self.L, self.AM, self.RHS,
-                                self.BM, self.POLD, self.DL, self.DH, self.P)
+        kernels.observer_finish(self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM, self._RHS,
+                                self._BM, self._POLD, self._DL, self._DH, self._P)
 
     def delta_step(self, h: float) -> None:
         """Advance ``DL`` over a tick of h [s] with the loaded measurement and ``TAU`` held throughout (Δp = 0)."""
         self.tick_prepare(h)
         self.tick_finish()
 
-    def p(self) -> np.ndarray:
-        """p(q, q̇) of every observer at the loaded, measured state, (N, n) (after :meth:`torques`; a copy)."""
-        return self.P.copy()
+    def _agent_job(self, i: int, a):
+        """The closure of agent i's nominal Pinocchio calls (:meth:`fleet.robot.Robot.terms_job`), or None.
+
+        Which terms: M and ∂(M q̇)/∂q (advanced observer; M once for constant-M robots), M alone (simple
+        observer), C q̇ + g (the simple observer's; the advanced observer's comes from K and g in the kernel,
+        C q̇ = K q̇ − ½ Kᵀ q̇, and C = 0 for constant M), g (gravity compensation, and the advanced
+        observer), the avoidance points (task space).
+        """
+        rb, k = a.robot, a.nv
+        advanced = self._kind[i] == kernels.ADVANCED
+        observed = self._kind[i] != kernels.NONE
+        constant, gfree = rb.constant_mass, rb.gravity_free
+        M_out, K_out = self._M[i, :k, :k], self._K[i, :k, :k]
+        if observed and constant:
+            M_out[...] = rb.mass_matrix(a.q0)  # constant M: once; then ∂(M q̇)/∂q = 0 and C = 0
+        need_K = advanced and not constant
+        need_M = observed and not constant and not advanced
+        self._nlek[i] = advanced and not gfree or need_K
+        need_nle = observed and not advanced and not (constant and gfree)
+        need_g = (self._gravity or advanced) and not gfree
+        frames = () if self._joint_space else tuple(
+            (f, self._Pb[p], self._J6[p, :, :k])
+            for f, p in zip(a.frame_ids, range(self._point_index[i], self._point_index[i + 1]), strict=True))
+        if not (need_K or need_M or need_nle or need_g or frames):
+            return None
+        return rb.terms_job(
+            self._qs[i], self._vs[i],
+            mass=(M_out, K_out) if need_K else None,
+            M=M_out if need_M else None,
+            nle=self._NLE[i, :k] if need_nle else None,
+            gravity=self._G[i, :k] if need_g else None,
+            frames=frames,
+        )
 
 
-def _agent_job(law: FleetLaw, i: int, a):
-    """The closure of agent i's nominal Pinocchio calls (:meth:`fleet.robot.Robot.terms_job`), or None.
-
-    Which terms: M and ∂(M q̇)/∂q (advanced observer; M once for constant-M robots), M alone (simple
-    observer), C q̇ + g (the simple observer's; the advanced observer's comes from K and g in the kernel,
-    C q̇ = K q̇ − ½ Kᵀ q̇, and C = 0 for constant M), g (gravity compensation, and the advanced
-    observer), the avoidance points (task space).
-    """
-    rb, k = a.robot, a.nv
-    advanced = law.kind[i] == kernels.ADVANCED
-    observed = law.kind[i] != kernels.NONE
-    constant, gfree = rb.constant_mass, rb.gravity_free
-    M_out, K_out = law.M[i, :k, :k], law.K[i, :k, :k]
-    if observed and constant:
-        M_out[...] = rb.mass_matrix(a.q0)  # constant M: once; then ∂(M q̇)/∂q = 0 and C = 0
-    need_K = advanced and not constant
-    need_M = observed and not constant and not advanced
-    law.nlek[i] = advanced and not gfree or need_K
-    need_nle = observed and not advanced and not (constant and gfree)
-    need_g = (law.gravity or advanced) and not gfree
-    frames = () if law.joint_space else tuple(
-        (f, law.Pb[p], law.J6[p, :, :k])
-        for f, p in zip(a.frame_ids, range(law.point_index[i], law.point_index[i + 1]), strict=True))
-    if not (need_K or need_M or need_nle or need_g or frames):
-        return None
-    return rb.terms_job(
-        law.qs[i], law.vs[i],
-        mass=(M_out, K_out) if need_K else None,
-        M=M_out if need_M else None,
-        nle=law.NLE[i, :k] if need_nle else None,
-        gravity=law.G[i, :k] if need_g else None,
-        frames=frames,
-    )
+    def _points_job(self, i: int, a):
+        """A closure writing the world positions of agent i's avoidance points into ``self._Pb``."""
+        pts = [(f, self._Pb[p]) for f, p in zip(a.frame_ids, range(self._point_index[i], self._point_index[i + 1]), strict=True)]
+        return a.robot.points_job(self._qs[i], pts)
 
 
-def _points_job(law: FleetLaw, i: int, a):
-    """A closure writing the world positions of agent i's avoidance points into ``law.Pb``."""
-    pts = [(f, law.Pb[p]) for f, p in zip(a.frame_ids, range(law.point_index[i], law.point_index[i + 1]), strict=True)]
-    return a.robot.points_job(law.qs[i], pts)
+def _view(a: np.ndarray) -> np.ndarray:
+    """A read-only view of one of the law's buffers."""
+    v = a.view()
+    v.setflags(write=False)
+    return v

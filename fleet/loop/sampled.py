@@ -1,9 +1,12 @@
 """The plant side of a sampled-data loop: torques held between controller ticks.
 
 Used by :func:`fleet.loop.simulation.simulate` when ``simulation.control_rate > 0``:
-the plant state is integrated with the torques of the last tick (zero-order
+the plant integrates its own state with the torques of the last tick (zero-order
 hold) while :class:`~fleet.controller.controller.FleetController` integrates its own
-observers. This is the same code path another simulator or a real arm uses.
+observers. At a tick the measurement step copies the plant's (q, q̇) to the controller
+and its torques back to the plant, as on real arms. No second controller evaluation is
+built: the closest distance of the true points is the loop's own bookkeeping (the nominal
+kinematics at the plant's q, :class:`~fleet.mathematics.avoidance.PairSearch`).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import math
 
 import numpy as np
 
+from ..mathematics.avoidance import PairSearch
 from .system import FleetSystem
 
 
@@ -30,25 +34,43 @@ class SampledPlant:
         self.plant = system.plant
         self.held = np.zeros_like(self.plant.TAU)
         self._dy = np.zeros(3 * system.nv_total)
+        lay = system.layout
+        self._joint = system.joint_space
+        self._points = np.zeros((lay.P, system.m))  # joint space: x_i = q_i (P = N, m = n)
+        self._jobs = [] if self._joint else [
+            a.robot.points_job(self.plant.qs[i], [(f, self._points[p]) for f, p in
+                                                   zip(a.frame_ids, range(lay.point_index[i], lay.point_index[i + 1]),
+                                                       strict=True)])
+            for i, a in enumerate(system.spec.agents)]
+        self._pairs = PairSearch(np.ascontiguousarray(lay.point_owner, dtype=np.int64), system.R,
+                                 allowed=system.allowed)
 
     def advance(self, y, dy, h):
         return self.system.advance(y, dy, h)
 
     def tick(self, t: float, y: np.ndarray) -> None:
-        """Measure (q, q̇), ask the controller for torques, hold them."""
+        """The measurement step: the plant's (q, q̇) to the controller, its torques held on the plant."""
         qs, vs, _ = self.system.split(y)
         taus = self.controller(t, qs, vs)
         for i, tau in enumerate(taus):
             self.held[i, : len(tau)] = tau
 
+    def _true_points(self) -> np.ndarray:
+        """The avoidance points (P, m) at the plant's q (nominal kinematics, as the controller computes them)."""
+        if self._joint:
+            np.copyto(self._points, self.plant.Q)
+        for job in self._jobs:
+            job()
+        return self._points
+
     def rates(self, t: float, y: np.ndarray, record: bool = False):
-        s, law, plant = self.system, self.system.law, self.plant
-        s.load(y, delta=False)
-        pts = law.points if s.joint_space else law.measure_points()
-        d2 = law.pairs.find(pts)[1]
+        s, plant = self.system, self.plant
+        plant.set_state(y)
+        pts = self._true_points()
+        d2 = self._pairs.find(pts)[1]
         d2min = float(d2.min()) if d2.size else math.inf
         dmin = math.sqrt(d2min) if d2min < s.R * s.R else math.inf
-        np.copyto(plant.TAU, self.held)
+        plant.apply(self.held)
         acc = plant.acceleration(t)
         nq, nv = s.nq_total, s.nv_total
         dy = self._dy
@@ -56,4 +78,4 @@ class SampledPlant:
         dy[nv : 2 * nv] = s.flatten(acc)
         if not record:
             return dy.copy(), dmin
-        return dy.copy(), dmin, s.record(y, pts, self.held, plant.D, self.controller.law.DH, acc)
+        return dy.copy(), dmin, s.record(y, pts, self.held, plant.D, self.controller.law.d_hat, acc)

@@ -57,6 +57,12 @@ def simulate(
     step = STEPPERS[sim.integrator]
     sampled = sim.control_rate > 0
     ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sampled else 0
+    ctrl = None
+    if sampled:  # the loop closes through the controller's own law: no second FleetLaw
+        from ..controller.controller import FleetController
+
+        ctrl = FleetController(system.spec)
+        system.close_through(ctrl.law)
     y = system.initial_state()
     system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
     zeros = np.zeros(3 * system.nv_total)  # k1 @ zeros is 0 when k1 is finite, NaN otherwise
@@ -66,11 +72,9 @@ def simulate(
     wall0, cpu0 = time.perf_counter(), time.thread_time()
     done = 0
     plant = None
-    if sampled:
-        from ..controller.controller import FleetController
+    if ctrl is not None:
         from .sampled import SampledPlant
 
-        ctrl = FleetController(system)
         qs, vs, _ = system.split(y)
         ctrl.reset(qs, vs)
         plant = SampledPlant(system, ctrl)
@@ -114,8 +118,6 @@ def simulate(
     except KeyboardInterrupt:
         status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
     wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
-    if plant is not None:  # the torques were the sampled controller's: its clipped evaluations count
-        system.law.saturated += ctrl.law.saturated
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,

@@ -23,17 +23,14 @@ writes it, and is the oracle of this fast evaluation.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 
-from ..controller.gains import ControlGains
+from ..controller.spec import FleetSpec
 from ..mathematics import avoidance
 from ..mathematics.formation import formation_energy, formation_error
-from ..mathematics.graph import CommunicationGraph
 from ..plant.plant import Plant
+from ..plant.spec import PlantSpec
 from .agents import Agent
 
 _KERNELS: list = []
@@ -48,70 +45,49 @@ def _kernels():
     return _KERNELS[0]
 
 
-@dataclass(frozen=True)
-class FormationSpec:
-    """Where the formation lives and how agents avoid each other.
-
-    Attributes:
-        space: ``"joint"`` (x_i = q_i) or ``"task"`` (x_i = world frame position).
-        target: master target x*, shape (m,).
-        sensing_radius: R [m], > r.
-        avoidance_radius: r [m], > 0.
-        avoid: ``"all"`` pairs (default; what (18) needs) or ``"neighbors"`` ((14) literally).
-        avoidance_gain: κ > 0 multiplying every V_ij (1 in the paper). Scaling the
-            potential keeps (18)-(19) intact and lets task-space fleets in metres
-            balance repulsion against the formation stiffness.
-    """
-
-    space: str
-    target: np.ndarray
-    sensing_radius: float
-    avoidance_radius: float
-    avoid: str = "all"
-    avoidance_gain: float = 1.0
-
-
 class FleetSystem:
-    """The closed loop of a fleet. See the module docstring for the state layout.
+    """The closed loop of a fleet: the controller and the plant joined by a measurement step.
+
+    Args:
+        spec: the fleet as the controller knows it (:class:`~fleet.controller.spec.FleetSpec`).
+        plant_spec: the plant (:class:`~fleet.plant.spec.PlantSpec`).
 
     Attributes:
-        agents: the agents; ``agent.robot`` is the controller's nominal model,
-            ``agent.plant_robot`` the true one (the same object without model error).
-        law: the controller's evaluation (:class:`~fleet.controller.law.FleetLaw`).
-        plant: the true dynamics (:class:`~fleet.plant.plant.Plant`).
+        spec, plant_spec, layout: the two descriptions and the fleet's one :class:`~fleet.controller.layout.Layout`.
+        agents: per agent its :class:`~fleet.loop.agents.Agent` (the controller's view and the plant's, for
+            the simulator's bookkeeping): ``agent.robot`` is the nominal model, ``agent.plant_robot`` the true one.
+        law: the controller's evaluation (:class:`~fleet.controller.law.FleetLaw`), built on first use or
+            given by :meth:`close_through`.
+        plant: the true dynamics (:class:`~fleet.plant.plant.Plant`), with its own state.
     """
 
-    def __init__(
-        self,
-        agents: Sequence[Agent],
-        graph: CommunicationGraph,
-        gains: ControlGains,
-        formation: FormationSpec,
-        bodies=None,
-    ):
-        self.agents = tuple(agents)
-        self.bodies = bodies  # fleet.bodies.BodyAvoidance or None
-        self.graph = graph
-        self.gains = gains
+    def __init__(self, spec: FleetSpec, plant_spec: PlantSpec):
+        self.spec, self.plant_spec = spec, plant_spec
+        lay = self.layout = spec.layout
+        self.agents = tuple(
+            Agent(a.name, a.robot, a.frame, a.extra_frames, a.q0, a.v0, a.offset, d, a.observer, a.robust_gain,
+                  a.error_bound, a.d_hat0, p if p is not a.robot else None, f)
+            for a, d, p, f in zip(spec.agents, plant_spec.disturbances, plant_spec.robots, plant_spec.friction,
+                                  strict=True))
+        formation = spec.formation
+        self.bodies = spec.bodies  # fleet.bodies.BodyAvoidance or None
+        self.graph = spec.graph
+        self.gains = spec.gains
         self.formation = formation
-        self.N = len(self.agents)
+        self.N = lay.N
         self.R = float(formation.sensing_radius)
         self.r = float(formation.avoidance_radius)
         self.kappa = float(formation.avoidance_gain)
-        self.joint_space = formation.space == "joint"
+        self.joint_space = spec.joint_space
         self.target = np.array(formation.target, dtype=float)
         self.m = self.target.shape[0]
-        self.offsets = np.array([a.offset for a in self.agents], dtype=float)
-        self.laplacian = graph.laplacian()
-        self.edges = list(graph.edges)
-        self.allowed = graph.pair_mask() if formation.avoid == "neighbors" else None
-        nq = [a.nq for a in self.agents]
-        nv = [a.nv for a in self.agents]
-        self.nq_total, self.nv_total = sum(nq), sum(nv)
-        qo, vo = np.cumsum([0, *nq]), np.cumsum([0, *nv])
-        self.q_slices = [slice(int(qo[i]), int(qo[i + 1])) for i in range(self.N)]
-        self.v_slices = [slice(int(vo[i]), int(vo[i + 1])) for i in range(self.N)]
-        self.euclidean = all(a.nq == a.nv for a in self.agents)
+        self.offsets = spec.offsets
+        self.laplacian = spec.laplacian
+        self.edges = list(spec.graph.edges)
+        self.allowed = spec.allowed
+        self.nq_total, self.nv_total = lay.nq_total, lay.nv_total
+        self.q_slices, self.v_slices = lay.q_slices, lay.v_slices
+        self.euclidean = lay.euclidean
         eu = [i for i, a in enumerate(self.agents) if a.nq == a.nv]
         self._eu_q = np.array([k for i in eu for k in range(self.q_slices[i].start, self.q_slices[i].stop)], dtype=int)
         self._eu_v = np.array([k for i in eu for k in range(self.v_slices[i].start, self.v_slices[i].stop)], dtype=int)
@@ -119,44 +95,41 @@ class FleetSystem:
             (a.robot.model, self.q_slices[i], self.v_slices[i]) for i, a in enumerate(self.agents) if a.nq != a.nv
         ]
         self.fids = [a.frame_ids if not self.joint_space else () for a in self.agents]
-        owner = []
-        for i in range(self.N):
-            owner += [i] * (1 if self.joint_space else len(self.fids[i]))
-        self.point_owner = np.array(owner, dtype=int)
-        self.point_index = np.cumsum([0] + [int(np.sum(self.point_owner == i)) for i in range(self.N)])
-        self.b = gains.b
-        self.eps = gains.boundary_layer
+        self.point_owner = lay.point_owner
+        self.point_index = lay.point_index
+        self.b = spec.gains.b
+        self.eps = spec.gains.boundary_layer
         self._law = None  # fleet.controller.law.FleetLaw, built on first use
         self._plant: Plant | None = None
         self._rates = None
+        N, n, nq_t, nv_t = lay.N, lay.n, lay.nq_total, lay.nv_total
+        rows = np.full(N * n, nq_t + 2 * nv_t, dtype=np.intp)  # padded entries gather a 0 after y
+        rows[lay.flat_index] = nq_t + np.arange(nv_t)
+        self._rows_v = rows.reshape(N, n)  # y index of each (N, n) row entry of q̇ (δ: + Σ nv)
+        self._rows_d = np.where(self._rows_v == nq_t + 2 * nv_t, nq_t + 2 * nv_t, self._rows_v + nv_t)
+        self._yext = np.zeros(nq_t + 2 * nv_t + 1)
 
     # ------------------------------------------------------------ components
-    def make_law(self):
-        """A new controller evaluation of this fleet (its own buffers): a :class:`~fleet.controller.law.FleetLaw`."""
-        from ..controller.law import FleetLaw  # Numba kernels: imported when a fleet is evaluated, not built
-
-        return FleetLaw(self.agents, self.laplacian, self.gains, self.formation, allowed=self.allowed,
-                        owner=self.point_owner, point_index=self.point_index, bodies=self.bodies)
-
     @property
     def law(self):
-        """The controller evaluation of the continuous loop, built on first use."""
+        """The controller evaluation the loop closes through (:class:`~fleet.controller.law.FleetLaw`)."""
         if self._law is None:
-            self._law = self.make_law()
+            from ..controller.law import FleetLaw  # Numba kernels: imported when a fleet is evaluated, not built
+
+            self._law = FleetLaw(self.spec)
         return self._law
+
+    def close_through(self, law) -> None:
+        """Close the loop through this law (a FleetController's), instead of building a second one."""
+        if self._law is not None and self._law is not law:
+            raise RuntimeError("the loop already closes through another FleetLaw")
+        self._law = law
 
     @property
     def plant(self) -> Plant:
-        """The true dynamics, on the same (q, q̇) buffers as :attr:`law` (the continuous loop measures exactly)."""
+        """The true dynamics, on their own state (built on first use)."""
         if self._plant is None:
-            law = self.law
-            self._plant = Plant(
-                [a.plant_robot for a in self.agents], [a.disturbance for a in self.agents],
-                [a.friction for a in self.agents], law.qs, law.V, law.Q if law.uniform else None,
-                tau=law.TAU,  # the plant applies exactly the torque the controller commands
-                nominal=[a.robot for a in self.agents],
-            )
-            self._build_layout()
+            self._plant = Plant(self.plant_spec, self.layout)
         return self._plant
 
     @property
@@ -168,18 +141,6 @@ class FleetSystem:
     def has_model_error(self) -> bool:
         return self.plant.has_model_error
 
-    def _build_layout(self) -> None:
-        """Index arrays between the flat y and the (N, n) rows of the law and plant."""
-        law = self.law
-        N, n, nq_t, nv_t = self.N, law.n, self.nq_total, self.nv_total
-        flat = np.concatenate([i * n + np.arange(a.nv) for i, a in enumerate(self.agents)])
-        self._flat = flat  # (Σ nv,): position of each flat entry in the (N, n) rows
-        rows = np.full(N * n, nq_t + 2 * nv_t, dtype=np.intp)  # padded entries gather a 0 after y
-        rows[flat] = nq_t + np.arange(nv_t)
-        self._rows_v = rows.reshape(N, n)
-        self._rows_d = np.where(self._rows_v == nq_t + 2 * nv_t, nq_t + 2 * nv_t, self._rows_v + nv_t)
-        self._yext = np.zeros(nq_t + 2 * nv_t + 1)
-
     # ------------------------------------------------------------------ state
     def initial_state(self) -> np.ndarray:
         """``y(0)`` with δ(0) chosen so that d̂(0) equals each agent's ``d_hat0``."""
@@ -187,13 +148,10 @@ class FleetSystem:
         v = np.concatenate([a.v0 for a in self.agents])
         y = np.concatenate([q, v, np.zeros(self.nv_total)])
         law = self.law
-        _ = self.plant
         self.load(y)
-        law.measure()
-        law.torques(count=False)
-        p = law.p()
-        for i, a in enumerate(self.agents):
-            y[self.nq_total + self.nv_total + self.v_slices[i].start :][: a.nv] = a.d_hat0 - p[i, : a.nv]
+        law.reset_estimates()
+        delta = self.layout.flatten(law.delta)
+        y[self.nq_total + self.nv_total :] = delta
         return y
 
     def split(self, y: np.ndarray):
@@ -221,14 +179,14 @@ class FleetSystem:
         return out
 
     def load(self, y: np.ndarray, delta: bool = True) -> None:
-        """Measured (q, q̇) and the observer states δ of y into the law's (and plant's) buffers."""
+        """The measurement step: (q, q̇) of y into the controller's input (and δ of y into its observers)."""
         law = self.law
         nq_t, nv_t = self.nq_total, self.nv_total
         if law.uniform:
             if delta:
                 law.load_state(y)
             else:
-                law.load(y[:nq_t], y[nq_t : nq_t + nv_t].reshape(law.V.shape))
+                law.load(y[:nq_t], y[nq_t : nq_t + nv_t].reshape(self.layout.N, self.layout.n))
             return
         ext = self._yext
         ext[:-1] = y
@@ -236,7 +194,7 @@ class FleetSystem:
 
     def flatten(self, rows: np.ndarray) -> np.ndarray:
         """The (Σ nv,) flat vector of (N, n) rows (a copy)."""
-        return rows.reshape(-1)[self._flat] if not self.law.uniform else rows.reshape(-1).copy()
+        return self.layout.flatten(rows)
 
     # -------------------------------------------------------- continuous loop
     def rates(self, t: float, y: np.ndarray, record: bool = False):
@@ -258,16 +216,19 @@ class FleetSystem:
         nq_t, nv_t = self.nq_total, self.nv_total
         dy_buf = np.zeros(3 * nv_t)
         load, measure, torques = self.load, law.measure, law.torques
-        accel, TAU = plant.acceleration, law.TAU
+        set_state, apply, accel = plant.set_state, plant.apply, plant.acceleration
+        TAU, DR, DH, points = law.tau, law.delta_rate, law.d_hat, law.points
         copyto, concatenate = np.copyto, np.concatenate
-        uniform, flat = law.uniform, self._flat
-        ACC, DR = plant.ACC, law.DR
+        uniform, flat = self.layout.uniform, self.layout.flat_index
+        ACC = plant.ACC
         _kernels().warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
 
         def rates(t: float, y: np.ndarray, record: bool = False):
-            load(y)
+            load(y)  # the measurement: the plant's (q, q̇) -> the controller's input (and δ)
+            set_state(y)  # the plant's own state
             measure()
-            dmin = torques(True, True)  # τ and δ̇: the controller (τ lands in the plant's TAU)
+            dmin = torques(True, True)  # τ and δ̇: the controller
+            apply(TAU)  # the controller's τ -> the plant's input
             accel(t)  # q̈: the plant
             if uniform:
                 dy = concatenate((y[nq_t : nq_t + nv_t], ACC.reshape(-1), DR.reshape(-1)))
@@ -278,7 +239,7 @@ class FleetSystem:
                 DR.reshape(-1).take(flat, out=dy[2 * nv_t :])
             if not record:
                 return dy, dmin
-            return dy, dmin, self.record(y, law.points, TAU, plant.D, law.DH, ACC)
+            return dy, dmin, self.record(y, points, TAU, plant.D, DH, ACC)
 
         return rates
 

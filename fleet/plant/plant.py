@@ -21,7 +21,6 @@ which equals d_i when the plant is the nominal model (:meth:`Plant.lumped`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +28,6 @@ import numpy as np
 from ..robot.robot import Robot
 from . import aba
 from .disturbance_bank import DisturbanceBank
-from .disturbances import Disturbance
 
 
 @dataclass(frozen=True)
@@ -82,37 +80,44 @@ class _ConstantMassBatch:
 
 
 class Plant:
-    """The fleet's true dynamics on agent-stacked rows (N, n), padded like :class:`~fleet.controller.law.FleetLaw`.
+    """The fleet's true dynamics on agent-stacked rows (N, n), padded as the fleet's
+    :class:`~fleet.controller.layout.Layout` says; it owns its state.
 
     Args:
-        robots: each agent's *plant* robot (at its base).
-        disturbances: each agent's d_i(t).
-        friction: each agent's :class:`Friction` or None.
-        qs, V: the caller's buffers of the true state: per-agent q views and q̇ rows (N, n).
-        Q: q as rows (N, n) when every robot has nq = nv and the same n (for batched ABA), else None.
-        tau: the (N, n) buffer of applied torques to read (default: the plant's own ``TAU``).
-        nominal: the controller's robots, for :meth:`lumped` (default: ``robots``, no model error).
+        spec: the :class:`~fleet.plant.spec.PlantSpec` (true robots, disturbances, friction, nominal robots).
+        layout: the fleet's :class:`~fleet.controller.layout.Layout`.
 
-    Buffers: ``TAU`` (N, n) the applied torques (written by the caller), ``D`` (N, n) d(t),
-    ``ACC`` (N, n) q̈ after :meth:`acceleration`.
+    Buffers (the plant's own): the true state, loaded by :meth:`set_state`; ``TAU`` (N, n) the applied
+    torques (:meth:`apply`); ``D`` (N, n) d(t), ``ACC`` (N, n) q̈ after :meth:`acceleration`.
+    Read the state through ``qs`` (per-agent q views) and ``V`` (N, n).
     """
 
-    def __init__(self, robots: Sequence[Robot], disturbances: Sequence[Disturbance], friction: Sequence, qs, V,
-                 Q=None, tau=None, nominal: Sequence[Robot] | None = None):
-        self.robots = tuple(robots)
-        self.nominal = self.robots if nominal is None else tuple(nominal)
-        N, n = V.shape
+    def __init__(self, spec, layout):
+        self.spec, self.layout = spec, layout
+        self.robots = spec.robots
+        self.nominal = spec.nominal
+        N, n = layout.N, layout.n
         self.N, self.n = N, n
-        self.nv = [rb.nv for rb in self.robots]
-        self.qs, self.V, self.Q = qs, V, Q
-        self.vs = [V[i, :k] for i, k in enumerate(self.nv)]
+        self.nv = list(layout.nv)
+        if layout.uniform:  # [q, q̇] in one buffer: a closed-loop state loads in one copy
+            self._state = np.zeros(2 * N * n)
+            self._qflat = self._state[: N * n]
+            self.Q = self._qflat.reshape(N, n)
+            self.V = self._state[N * n :].reshape(N, n)
+        else:
+            self._state = None
+            self._qflat = np.zeros(layout.nq_total)
+            self.Q = None
+            self.V = np.zeros((N, n))
+        self.qs = layout.split_q(self._qflat)
+        self.vs = [self.V[i, :k] for i, k in enumerate(self.nv)]
         self.D, self.TD, self.ACC = (np.zeros((N, n)) for _ in range(3))
-        self.TAU = np.zeros((N, n)) if tau is None else tau  # the applied torques (the caller may share its own)
-        self.friction = tuple(friction)
+        self.TAU = np.zeros((N, n))
+        self.friction = spec.friction
         self._friction = [(i, f) for i, f in enumerate(self.friction) if f is not None and f.active]
-        self.bank = DisturbanceBank(list(disturbances))
-        self._flat_index = np.concatenate([i * n + np.arange(k) for i, k in enumerate(self.nv)])
-        self._padded = len(self._flat_index) != N * n
+        self.bank = DisturbanceBank(list(spec.disturbances))
+        self._flat_index = layout.flat_index
+        self._padded = not layout.uniform and len(self._flat_index) != N * n
         # every entry a sine, rows not padded: d(t) in one compiled call into a buffer of the plant's own
         sn = None if self._padded else self.bank.sines()
         self._sines: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -127,6 +132,21 @@ class Plant:
         self._dbuf = np.zeros(N * n)
         self._d_time = np.nan
         self._aba = self._aba_jobs()
+
+    def set_state(self, y: np.ndarray) -> None:
+        """Load the true state from a closed-loop vector y = [q (Σ nq), q̇ (Σ nv), ...]."""
+        lay = self.layout
+        if self._state is not None:
+            np.copyto(self._state, y[: 2 * lay.nq_total])
+            return
+        np.copyto(self._qflat, y[: lay.nq_total])
+        v = y[lay.nq_total : lay.nq_total + lay.nv_total]
+        for i, sl in enumerate(lay.v_slices):
+            self.vs[i][...] = v[sl]
+
+    def apply(self, tau: np.ndarray) -> None:
+        """The torques (N, n) that act on the plant until the next call (the drives' input)."""
+        np.copyto(self.TAU, tau)
 
     def _aba_jobs(self) -> list:
         """Callables writing ACC_i = aba_i(q_i, q̇_i, TD_i); runs of agents sharing one model are batched."""
