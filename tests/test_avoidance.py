@@ -53,7 +53,10 @@ def test_value_blows_up_at_r_and_vanishes_beyond_R(R, r):
     np.testing.assert_array_equal(av.pair_gradient_coefficient(beyond, R, r), 0.0)
     inside = np.array([0.0, 0.5 * r, r]) ** 2
     assert np.all(np.isinf(av.pair_value(inside, R, r)))
-    assert np.all(np.isnan(av.pair_gradient_coefficient(inside, R, r)))
+    c_inside = av.pair_gradient_coefficient(inside, R, r)  # clamped at d² = r²(1 + 1e-9): finite, repulsive
+    c_clamp = 4.0 * (R * R - r * r) * (r * r * (1 + 1e-9) - R * R) / (r * r * 1e-9) ** 3
+    assert np.all(np.isfinite(c_inside)) and np.all(c_inside < 0)
+    np.testing.assert_allclose(c_inside, c_clamp, rtol=1e-6)  # the clamp's q = r²·1e-9 is rounded
 
 
 @pytest.mark.parametrize(("R", "r"), RADII)
@@ -162,10 +165,12 @@ def test_pair_forces_are_opposite_and_repulsive():
     np.testing.assert_array_equal(av.avoidance_forces(pts, 12.0, 10.0), 0.0)  # beyond R
 
 
-def test_forces_within_r_are_nan():
+def test_forces_within_r_are_finite_and_push_apart():
+    """d <= r: the clamped coefficient (one decision, mathematics.avoidance_kernel): −∂V/∂x points apart."""
     pts = np.array([[0.0, 0.0], [5.0, 0.0], [100.0, 0.0]])
     f = av.avoidance_forces(pts, 15.0, 10.0)
-    assert np.all(np.isnan(f[:2])) and np.all(f[2] == 0.0)
+    assert np.all(np.isfinite(f)) and np.all(f[2] == 0.0)
+    assert -f[0] @ (pts[0] - pts[1]) > 0 and -f[1] @ (pts[1] - pts[0]) > 0
 
 
 def test_potential_is_the_sum_of_pair_values(rng):
@@ -208,3 +213,56 @@ def test_bad_inputs_name_the_problem():
         av.close_pairs(pts, 1.0, owner=np.arange(4), allowed=np.ones((2, 2), bool))
     with pytest.raises(FleetError, match=r"shape \(P, m\)"):
         av.avoidance_forces(np.zeros(4), 15.0, 10.0)
+
+
+def _distances(R: float, r: float) -> np.ndarray:
+    """d < r (and overlap 0), d = r, r < d < R (near r, middle, near R), d = R, d > R [m]."""
+    return np.array([0.0, 0.5 * r, r, r * (1 + 1e-12), r * (1 + 1e-6), 0.5 * (r + R), 0.999 * R, R, 1.5 * R])
+
+
+@pytest.mark.parametrize(("R", "r"), [(15.0, 10.0), (0.3, 0.1)])
+def test_every_caller_of_the_avoidance_coefficient_agrees(R, r):
+    """One implementation of (2)'s coefficient and one decision for d <= r: the compiled scalar
+    (called from Python), the array function, the forces, the controller's point kernel (through a
+    FleetLaw) and the body paths give the same numbers at d < r, d = r, r < d < R and d >= R."""
+    from helpers import point_mass_fleet, scenario
+
+    from fleet.bodies.avoidance import _potential_and_coefficient
+    from fleet.controller.law import FleetLaw
+    from fleet.io.fleet_spec import build_fleet_spec
+    from fleet.mathematics import avoidance_kernel as ak
+
+    d = _distances(R, r)
+    R2, r2 = R * R, r * r
+    scalar = np.array([ak.coefficient(x * x, R2, r2) for x in d])
+    assert np.all(np.isfinite(scalar)) and np.all(scalar[d < R] < 0) and np.all(scalar[d >= R] == 0)
+    assert scalar[0] == scalar[1] == scalar[2] == ak.coefficient(r2 * (1 + ak.CLAMP), R2, r2)  # the clamp
+    np.testing.assert_array_equal(av.pair_gradient_coefficient(d**2, R, r), scalar)
+    V = np.array([ak.potential(x * x, R2, r2) for x in d])
+    assert np.all(np.isinf(V[d <= r])) and np.all(np.isfinite(V[d > r])) and np.all(V[d >= R] == 0)
+    np.testing.assert_array_equal(av.pair_value(d**2, R, r), V)
+    # the array forces of two points
+    for x, c in zip(d, scalar, strict=True):
+        pts = np.array([[0.0, 0.0], [x, 0.0]])
+        np.testing.assert_array_equal(av.avoidance_forces(pts, R, r)[0], [c * -x, 0.0])
+    # the body paths' V and c (d <= r covers overlaps, d < 0) and their distance along n
+    Vb, cb = _potential_and_coefficient(np.array([-0.1 * r, *d]), np.full(len(d) + 1, R), np.full(len(d) + 1, r))
+    np.testing.assert_array_equal(cb, [scalar[0], *scalar])
+    np.testing.assert_array_equal(Vb, [np.inf, *V])
+    fd = av.force_distance(np.array([-0.1 * r, *d]), r)
+    assert np.all(fd > r) and np.all(fd[1:][d > r * np.sqrt(1 + ak.CLAMP)] == d[d > r * np.sqrt(1 + ak.CLAMP)])
+    # the controller's point kernel: 2 point masses, no observer, v = 0, target 0, offsets 0, k, κ = 1:
+    # τ_0 = −k (2 x_0 − x_1) − κ c (x_0 − x_1)
+    k = 2.0
+    raw = point_mass_fleet([[0.0, 0.0], [2.0 * R, 0.0]], R=R, r=r, k=k, b=1.0, observer={"type": "none"})
+    spec, _ = build_fleet_spec(scenario(raw))
+    law = FleetLaw(spec)
+    for x, c in zip(d, scalar, strict=True):
+        q = [np.array([0.0, 0.0]), np.array([x, 0.0])]
+        law.load_agents(q, [np.zeros(2), np.zeros(2)])
+        law.measure()
+        law.torques(count=False)
+        tau0 = law.tau[0]
+        assert np.all(np.isfinite(tau0))
+        np.testing.assert_allclose(tau0, -k * (2 * q[0] - q[1]) - c * (q[0] - q[1]), rtol=1e-12, atol=1e-12)
+

@@ -252,12 +252,19 @@ def test_capsules_contain_the_convex_hulls(rng):
         assert np.all(dc <= dh + 1e-9)
 
 
-def test_overlap_gives_infinite_potential_and_nan_force():
+def test_overlap_gives_infinite_potential_and_the_clamped_finite_force():
+    """d <= r (here overlap, d < 0): V = inf, and the force of the clamped coefficient
+    (mathematics.avoidance_kernel), the same in the compiled body kernel and the coal path."""
     a, b = two_link([0.4, 0.0, 0.0], math.pi), two_link([-0.4, 0.0, 0.0], 0.0)  # arms along one line
     ba = BodyAvoidance([a, b], ["a", "b"], sensing_radius=0.3, avoidance_radius=0.01)
     forces, info = ba.generalized_forces([np.zeros(2), np.zeros(2)])
     assert info.min_distance < 0 and info.potential == math.inf
-    assert np.isnan(forces[0]).any() and np.isnan(forces[1]).any()
+    assert np.all(np.isfinite(forces[0])) and np.all(np.isfinite(forces[1]))
+    assert np.abs(forces[0]).max() > 1e20  # the barrier's push saturates any torque limit
+    coal, coal_info = ba.generalized_forces_coal([np.zeros(2), np.zeros(2)])
+    assert coal_info.potential == math.inf
+    for f, g in zip(forces, coal, strict=True):
+        np.testing.assert_allclose(f, g, rtol=1e-6)
 
 
 def test_min_body_distance_over_a_trajectory():

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 
-from ..mathematics.avoidance import pair_gradient_coefficient, pair_value
+from ..mathematics.avoidance import force_distance, pair_gradient_coefficient, pair_value
 from ..robot import Robot
 from .capsule_path import CapsulePath, compiled_shapes
 from .checks import GeometryPlacements
@@ -54,7 +54,8 @@ class BodyDistances:
 
 
 def _potential_and_coefficient(d: np.ndarray, R: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """V (K,) and c (K,) of :mod:`fleet.mathematics.avoidance` for per-pair radii; d <= r gives inf and NaN."""
+    """V (K,) and c (K,) of :mod:`fleet.mathematics.avoidance` for per-pair radii; d <= r gives inf and
+    the clamped coefficient (:mod:`fleet.mathematics.avoidance_kernel`)."""
     d2 = np.where(d > r, d * d, 0.0)  # overlapping bodies (d < 0) are inside r as well
     if R.min() == R.max() and r.min() == r.max():  # one pair of radii (no per-pair override)
         return pair_value(d2, R[0], r[0]), pair_gradient_coefficient(d2, R[0], r[0])
@@ -232,7 +233,8 @@ class BodyAvoidance:
         V, c = _potential_and_coefficient(d, R_ab, r_ab)
         act = d < R_ab
         if act.any():
-            f = (kappa * c * d)[act, None] * n[act]  # κ dV/dd n: ∂(κV)/∂q_i = fᵀ J_a, ∂(κV)/∂q_j = -fᵀ J_b
+            # κ dV/dd n: ∂(κV)/∂q_i = fᵀ J_a, ∂(κV)/∂q_j = -fᵀ J_b
+            f = (kappa * c * force_distance(d, r_ab))[act, None] * n[act]
             tau = self._accumulate(qs, np.concatenate([A[act], B[act]]), np.concatenate([pa[act], pb[act]]),
                                    np.concatenate([f, -f]))
             off = self._v_offsets

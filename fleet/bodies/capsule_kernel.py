@@ -22,8 +22,8 @@ evaluation:
    :math:`w = (f, p_a \times f)` is applied to body a and :math:`-w` (at :math:`p_b`)
    to body b through the stacked world joint Jacobians :math:`J` (6, Σ nv):
    :math:`\tau_c \mathrel{+}= w^T J_{:,c}` for every velocity column c that moves the
-   body (``support``). A pair at :math:`d \le r_{ab}` gets :math:`V = +\infty` and NaN
-   forces, like :func:`fleet.mathematics.avoidance.pair_gradient_coefficient`.
+   body (``support``). V and c are :mod:`fleet.mathematics.avoidance_kernel`'s: a pair at
+   :math:`d \le r_{ab}` gets :math:`V = +\infty` and the clamped, finite, repulsive force.
 
 Shapes: S joint slots (+1: the world, identity, for bodies fixed to a base), B bodies,
 K enabled pairs, nv = Σ nv_i. The coal path of :class:`~fleet.bodies.avoidance.BodyAvoidance`
@@ -36,6 +36,8 @@ import math
 
 import numba
 import numpy as np
+
+from ..mathematics.avoidance_kernel import coefficient, force_distance, potential
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 
@@ -150,17 +152,10 @@ def capsule_forces(Rot, Tr, slot, ends, cen, rho, rad, pa, pb, thr, Rp, rp, gp, 
         if d >= R:
             continue
         act += 1
-        d2 = d * d if d > rr else 0.0
+        d2 = d * d if d > rr else 0.0  # overlapping bodies (d < 0) are inside r as well
         R2, r2 = R * R, rr * rr
-        if d2 <= r2:
-            V, c = math.inf, math.nan
-        else:
-            q = d2 - r2
-            ratio = (d2 - R2) / q
-            V = ratio * ratio
-            c = 4.0 * (R2 - r2) * (d2 - R2) / (q * q * q)
-        pot += kap * V
-        m = kap * c * d
+        pot += kap * potential(d2, R2, r2)
+        m = kap * coefficient(d2, R2, r2) * force_distance(d, rr)  # κ dV/dd, clamped inside r: apart
         _apply(J, support, cols, a, wit[k, 0], m * nx, m * ny, m * nz, 1.0, tau)
         _apply(J, support, cols, b, wit[k, 1], m * nx, m * ny, m * nz, -1.0, tau)
     stats[MIN_D], stats[ARGMIN], stats[POTENTIAL], stats[CANDIDATES], stats[ACTIVE] = best, arg, pot, cand, act

@@ -43,19 +43,32 @@ on a new machine spends a few seconds compiling.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
+from ..mathematics.avoidance_kernel import coefficient
+
 #: Observer kinds of :func:`control` and :func:`observer` (the ``kind`` array).
 NONE, SIMPLE, ADVANCED = 0, 1, 2
 
-#: ``flags`` of :func:`control`: robust term, add g(q) to τ, torque limits, task space, external forces,
-#: and the observers' δ̇ (:func:`observer_rate`) at the end of the same call.
-ROBUST, GRAVITY, LIMITS, TASK, EXTERNAL, RATE = 0, 1, 2, 3, 4, 5
 
-#: ``par`` of :func:`control`: R², r², the clamp r²(1 + 1e-9), κ 4 (R² − r²), −b, ε.
-R2, r2, R2C, C4K, NEG_B, EPS = 0, 1, 2, 3, 4, 5
+
+class LawParameters(NamedTuple):
+    """The scalar parameters and switches of :func:`control`, by name (a Numba named tuple)."""
+
+    sensing_radius2: float  #: R² [m²]
+    avoidance_radius2: float  #: r² [m²]
+    avoidance_gain: float  #: κ
+    damping: float  #: b of (14) [N m s/rad]
+    boundary_layer: float  #: ε of the robust term [rad/s]
+    robust: bool  #: add the robust term −ρ q̇ / max(||q̇||, ε)
+    gravity: bool  #: add g(q) to τ
+    torque_limits: bool  #: clip τ at the effort limits
+    task_space: bool  #: the points are task-space positions (forces through Jᵀ)
+    external: bool  #: add the further generalised forces EXT (body avoidance)
+    rate: bool  #: compute the observers' δ̇ (:func:`observer_rate`) at the end of the same call
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 
@@ -143,7 +156,7 @@ def observer_rate(V, MK, NLE, DH, TAU, kind, nv, coef, L, DR):  # pragma: no cov
 
 @_jit
 def control(
-    V, Q, DL, MK, kind, coef, L, pts, pi, pj, par, flags, tracked, lk_ptr, lk_idx, lk_val, C0, owner,
+    V, Q, DL, MK, kind, coef, L, pts, pi, pj, par, tracked, lk_ptr, lk_idx, lk_val, C0, owner,
     J6, G, lim, saturated, EXT, out, AV, FX, NLE, nlek, nv, DR,
 ):  # pragma: no cover - compiled (covered through FleetLaw, against the per-agent oracle in tests/)
     r"""d̂ and τ of every agent (control law (14)); returns the closest distance of a pair within R (inf if none).
@@ -155,14 +168,14 @@ def control(
         coef: (3, N): s_i (simple observer), ι_i (1 where r(q) = q), ρ_i (robust gain).
         L: advanced observer gains, (N, n, n).
         pts: avoidance points, (P, m). pi, pj: candidate pairs, (K,) int64.
-        par: (6,) see :data:`R2` .. :data:`EPS`. flags: (6,) int64, see :data:`ROBUST` .. :data:`EXTERNAL`.
+        par: :class:`LawParameters` (radii, gains, switches).
         tracked: index of each agent's tracked point, (N,) int64.
         lk_ptr, lk_idx, lk_val: k 𝓛' (the Laplacian with the master's anchor) in CSR form.
         C0: the formation's constant term, (N, m). owner: agent of each point, (P,) int64.
         J6: world-aligned point Jacobians (linear rows first), (P, 6, n) (task space only).
-        G: g(q), (N, n) (added to τ with ``flags[GRAVITY]``). lim: torque limits, (N, n).
+        G: g(q), (N, n) (added to τ with ``par.gravity``). lim: torque limits, (N, n).
         saturated: (N,) int64, incremented for every agent whose τ was clipped.
-        EXT: further generalised avoidance forces (N, n) added to Jᵀ(...) with ``flags[EXTERNAL]``
+        EXT: further generalised avoidance forces (N, n) added to Jᵀ(...) with ``par.external``
             (body avoidance).
         out: (4, N, n) written: d̂, τ, the generalised forces J^T(...) and p(q, q̇).
         AV: (P, m) work: avoidance forces. FX: (N, m) work: formation forces.
@@ -170,7 +183,7 @@ def control(
             from the Christoffel identity :math:`C(q,\dot q)\dot q = K\dot q - \tfrac12 K^T\dot q`
             (K = ∂(M q̇)/∂q: :math:`\dot M\dot q = K\dot q` and
             :math:`\partial(\dot q^T M\dot q)/\partial q = K^T\dot q`) plus G.
-        nv, DR: as :func:`observer_rate`, which runs at the end with ``flags[RATE]``.
+        nv, DR: as :func:`observer_rate`, which runs at the end with ``par.rate``.
     """
     N, n = V.shape
     P, m = pts.shape
@@ -207,7 +220,7 @@ def control(
         for a in range(n):
             DH[i, a] = PP[i, a] + DL[i, a]
     # --- avoidance: the closest candidate pair, then the forces of the pairs within R
-    Rsq, rsq, rsqc, c4k = par[R2], par[r2], par[R2C], par[C4K]
+    Rsq, rsq, kappa = par.sensing_radius2, par.avoidance_radius2, par.avoidance_gain
     d2min, nan = math.inf, False
     for k in range(pi.shape[0]):
         d2 = _sqdist(pts, pi[k], pj[k])
@@ -224,10 +237,8 @@ def control(
         for k in range(pi.shape[0]):
             p, o = pi[k], pj[k]
             d2 = _sqdist(pts, p, o)
-            if d2 < Rsq:
-                d2c = max(d2, rsqc)  # just outside r, so that the push stays repulsive
-                q3 = d2c - rsq
-                w = (d2c - Rsq) * c4k / (q3 * q3 * q3)
+            if d2 < Rsq:  # κ c(d²), clamped inside r (mathematics.avoidance_kernel): finite and repulsive
+                w = kappa * coefficient(d2, Rsq, rsq)
                 for c in range(m):
                     f = w * (pts[p, c] - pts[o, c])
                     AV[p, c] += f
@@ -242,7 +253,7 @@ def control(
             for c in range(m):
                 FX[i, c] += w * pts[tj, c]
     # --- generalised forces J_iᵀ[formation gradient + avoidance gradients] (+ body avoidance)
-    if flags[TASK]:
+    if par.task_space:
         for i in range(N):
             for a in range(n):
                 FQ[i, a] = 0.0
@@ -259,13 +270,13 @@ def control(
         for i in range(N):
             for a in range(n):
                 FQ[i, a] = FX[i, a] + AV[i, a]
-    if flags[EXTERNAL]:
+    if par.external:
         for i in range(N):
             for a in range(n):
                 FQ[i, a] += EXT[i, a]
     # --- control law (14) and saturation
-    neg_b, eps = par[NEG_B], par[EPS]
-    robust, gravity, limits = flags[ROBUST], flags[GRAVITY], flags[LIMITS]
+    neg_b, eps = -par.damping, par.boundary_layer
+    robust, gravity, limits = par.robust, par.gravity, par.torque_limits
     for i in range(N):
         gain = neg_b
         if robust:
@@ -285,7 +296,7 @@ def control(
             TAU[i, a] = tau
         if clipped:
             saturated[i] += 1
-    if flags[RATE]:
+    if par.rate:
         observer_rate(V, MK, NLE, DH, TAU, kind, nv, coef, L, DR)
     return dmin
 

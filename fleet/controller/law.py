@@ -156,10 +156,6 @@ class FleetLaw:
     def _gains(self, gains, formation, laplacian) -> None:
         N, n = self.N, self.n
         R, r = float(formation.sensing_radius), float(formation.avoidance_radius)
-        kappa = float(formation.avoidance_gain)
-        R2, r2 = R * R, r * r
-        c4k = 4.0 * (R2 - r2) if kappa == 1.0 else kappa * (4.0 * (R2 - r2))
-        self._par = np.array([R2, r2, r2 * (1.0 + 1e-9), c4k, -gains.b, gains.boundary_layer])
         offsets = self.spec.offsets
         target = np.asarray(formation.target, dtype=float)
         lap = laplacian + np.eye(N)[0][:, None] * np.eye(N)[0][None, :]
@@ -177,8 +173,12 @@ class FleetLaw:
             self._lim[i, : a.nv] = lim
         self._gravity = gains.gravity_compensation and not all(a.robot.gravity_free for a in self.agents)
         rho = np.array([float(a.robust_gain) for a in self.agents])
-        self._flags = np.array([bool(np.any(rho != 0.0)), self._gravity, gains.torque_limits, not self._joint_space,
-                               self.bodies is not None, False], dtype=np.int64)  # kernels.ROBUST .. kernels.RATE
+        par = kernels.LawParameters(
+            sensing_radius2=R * R, avoidance_radius2=r * r, avoidance_gain=float(formation.avoidance_gain),
+            damping=float(gains.b), boundary_layer=float(gains.boundary_layer), robust=bool(np.any(rho != 0.0)),
+            gravity=bool(self._gravity), torque_limits=bool(gains.torque_limits), task_space=not self._joint_space,
+            external=self.bodies is not None, rate=False)
+        self._par = {False: par, True: par._replace(rate=True)}  # without / with the observers' δ̇
         self._coef = np.zeros((3, N))  # s_i, ι_i, ρ_i
         self._coef[2] = rho
 
@@ -207,18 +207,18 @@ class FleetLaw:
         """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations."""
         none = np.zeros(0, dtype=np.int64)
         self._control(none, none, np.zeros_like(self._saturated))
-        kernels.observer_rate(self._V, self._MK, self._NLE, self._DH, self._TAU, self._kind, self.nv, self._coef, self._L,
-                              np.zeros_like(self._DR))
+        kernels.observer_rate(self._V, self._MK, self._NLE, self._DH, self._TAU, self._kind, self.nv, self._coef,
+                              self._L, np.zeros_like(self._DR))
         saved = self._OUT.copy(), self._DL.copy()
         self.tick_prepare(0.0)
         self.tick_finish()
         self._OUT[...], self._DL[...] = saved
 
-    def _control(self, pi, pj, saturated) -> float:
+    def _control(self, pi, pj, saturated, rate: bool = False) -> float:
         return kernels.control(
-            self._V, self._Q, self._DL, self._MK, self._kind, self._coef, self._L, self._points, pi, pj, self._par, self._flags,
-            self._tracked, *self._lk, self._C0, self._owner, self._J6, self._G, self._lim, saturated, self._EXT, self._OUT,
-            self._AV, self._FX, self._NLE, self._nlek, self.nv, self._DR,
+            self._V, self._Q, self._DL, self._MK, self._kind, self._coef, self._L, self._points, pi, pj,
+            self._par[rate], self._tracked, *self._lk, self._C0, self._owner, self._J6, self._G, self._lim, saturated,
+            self._EXT, self._OUT, self._AV, self._FX, self._NLE, self._nlek, self.nv, self._DR,
         )
 
     # ------------------------------------------------------------- evaluation
@@ -296,19 +296,20 @@ class FleetLaw:
         compiled call.
         """
         pi, pj = self._pairs.pairs(self._points)
-        self._flags[kernels.RATE] = rate
-        return self._control(pi, pj, self._saturated if count else np.zeros_like(self._saturated))
+        return self._control(pi, pj, self._saturated if count else np.zeros_like(self._saturated), bool(rate))
 
     def tick_prepare(self, h: float) -> None:
         """First half of the observers' update over a control tick of h [s] (:func:`~.kernels.observer_prepare`):
         call with the tick's measurement, model terms and commanded ``TAU`` still loaded."""
-        kernels.observer_prepare(self._V, self._MK, self._NLE, self._DH, self._P, self._TAU, self._kind, self.nv, self._coef,
+        kernels.observer_prepare(self._V, self._MK, self._NLE, self._DH, self._P, self._TAU, self._kind, self.nv,
+                                 self._coef,
                                  self._L, float(h), self._AM, self._RHS, self._BM, self._POLD)
 
     def tick_finish(self) -> None:
         """Second half (:func:`fleet.controller.kernels.observer_finish`): call after loading and :meth:`measure` of the
         next measurement; writes δ⁺ into ``DL``."""
-        kernels.observer_finish(self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM, self._RHS,
+        kernels.observer_finish(self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM,
+                                self._RHS,
                                 self._BM, self._POLD, self._DL, self._DH, self._P)
 
     def delta_step(self, h: float) -> None:
@@ -353,7 +354,8 @@ class FleetLaw:
 
     def _points_job(self, i: int, a):
         """A closure writing the world positions of agent i's avoidance points into ``self._Pb``."""
-        pts = [(f, self._Pb[p]) for f, p in zip(a.frame_ids, range(self._point_index[i], self._point_index[i + 1]), strict=True)]
+        span = range(self._point_index[i], self._point_index[i + 1])
+        pts = [(f, self._Pb[p]) for f, p in zip(a.frame_ids, span, strict=True)]
         return a.robot.points_job(self._qs[i], pts)
 
 

@@ -10,7 +10,9 @@ and an avoidance radius r with :math:`R > r > 0`,
 
 and :math:`c = 0` for :math:`d \ge R`. :math:`V_{ij} \to +\infty` as
 :math:`d \to r^+` (eq. (20)) and :math:`c < 0` inside the sensing ring, so the
-control term :math:`-\partial V_{ij}/\partial x_i` pushes i away from j.
+control term :math:`-\partial V_{ij}/\partial x_i` pushes i away from j. For d ≤ r,
+V = +inf and c is clamped to its (finite, repulsive) value at d² = r²(1 + 1e-9): the one
+implementation and decision is :mod:`fleet.mathematics.avoidance_kernel`.
 
 A *point* is any tracked position (a point mass, an arm's tool or elbow); each
 point has an ``owner`` agent and points of the same owner never avoid each
@@ -49,7 +51,8 @@ def _check_radii(R: float, r: float) -> tuple[float, float]:
 
 
 def pair_value(d2: np.ndarray, R: float, r: float) -> np.ndarray:
-    """Avoidance function :math:`V_{ij}` of eq. (2) from squared distances.
+    """Avoidance function :math:`V_{ij}` of eq. (2) from squared distances
+    (:func:`fleet.mathematics.avoidance_kernel.potential`, the one implementation).
 
     Args:
         d2: squared distances :math:`d^2` [m^2], any shape.
@@ -60,27 +63,15 @@ def pair_value(d2: np.ndarray, R: float, r: float) -> np.ndarray:
         V of the shape of ``d2`` [dimensionless]: 0 for ``d >= R``,
         ``+inf`` for ``d <= r`` (inside the avoidance region).
     """
+    from .avoidance_kernel import potentials
+
     R, r = _check_radii(R, r)
-    d2 = np.asarray(d2, dtype=float)
-    R2, r2 = R * R, r * r
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f = (d2 - R2) / (d2 - r2)
-    v = np.where(d2 >= R2, 0.0, f * f)
-    return np.where(d2 <= r2, np.inf, v)
-
-
-def _coefficient(d2: np.ndarray, R2: float, r2: float) -> np.ndarray:
-    q = d2 - r2
-    if q.size and q.min() > 0.0:  # no collided pair: c > 0 beyond R, clip it to 0
-        return np.minimum(4.0 * (R2 - r2) * (d2 - R2) / (q * q * q), 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = 4.0 * (R2 - r2) * (d2 - R2) / (q * q * q)
-    c = np.where(d2 >= R2, 0.0, c)
-    return np.where(q <= 0.0, np.nan, c)
+    return potentials(d2, R * R, r * r)
 
 
 def pair_gradient_coefficient(d2: np.ndarray, R: float, r: float) -> np.ndarray:
-    """Scalar c with :math:`\\partial V_{ij}/\\partial x_i = c\\,(x_i - x_j)`.
+    """Scalar c with :math:`\\partial V_{ij}/\\partial x_i = c\\,(x_i - x_j)`
+    (:func:`fleet.mathematics.avoidance_kernel.coefficient`, the one implementation).
 
     .. math::  c = \\frac{4 (R^2 - r^2)(d^2 - R^2)}{(d^2 - r^2)^3} \\le 0 \\quad (r < d < R)
 
@@ -90,13 +81,24 @@ def pair_gradient_coefficient(d2: np.ndarray, R: float, r: float) -> np.ndarray:
         r: avoidance radius [m].
 
     Returns:
-        c [1/m^2] of the shape of ``d2``: 0 for ``d >= R``, and NaN for ``d <= r``
-        where the gradient does not exist (the pair has collided). NaN, rather
-        than an exception, lets a simulator detect the non-finite torque and stop
-        with the time and agents named.
+        c [1/m^2] of the shape of ``d2``: 0 for ``d >= R``; for ``d² <= r²(1 + 1e-9)`` (a collided
+        pair, where V = +inf) clamped to its value at d² = r²(1 + 1e-9): finite and repulsive, so
+        that a controller never outputs NaN (:mod:`fleet.mathematics.avoidance_kernel`).
     """
+    from .avoidance_kernel import coefficients
+
     R, r = _check_radii(R, r)
-    return _coefficient(np.asarray(d2, dtype=float), R * R, r * r)
+    return coefficients(d2, R * R, r * r)
+
+
+def force_distance(d: np.ndarray, r) -> np.ndarray:
+    """d [m] where the force coefficient is evaluated: d, or r√(1 + 1e-9) at and inside the clamp
+    (:func:`fleet.mathematics.avoidance_kernel.force_distance`); r scalar or of the shape of d."""
+    from .avoidance_kernel import CLAMP
+
+    d = np.asarray(d, dtype=float)
+    dc = np.asarray(r, dtype=float) * np.sqrt(1.0 + CLAMP)
+    return np.where(d > dc, d, dc)
 
 
 def gradient_bound(R: float, r: float, r_bar: float) -> float:
@@ -272,7 +274,8 @@ def avoidance_forces(
             R); ``None`` calls :func:`close_pairs` with ``owner`` and ``allowed``.
 
     Returns:
-        Gradients [1/m], shape (P, m); rows of points in a pair within r are NaN.
+        Gradients [1/m], shape (P, m); a pair within r gets the clamped, repulsive coefficient
+        (:func:`pair_gradient_coefficient`).
     """
     R, r = _check_radii(R, r)
     pts = _points(points)
@@ -284,7 +287,9 @@ def avoidance_forces(
         d2 = (diff * diff).sum(axis=1)
     if len(i) == 0:
         return np.zeros(pts.shape)
-    c = _coefficient(d2, R * R, r * r)
+    from .avoidance_kernel import coefficients
+
+    c = coefficients(d2, R * R, r * r)
     return _scatter(pts.shape[0], i, j, c[:, None] * diff)
 
 
