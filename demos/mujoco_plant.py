@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 import fleet
+from fleet.io.build import build_plant_spec
 from fleet.io.scenario import load_scenario
 from fleet.loop.simulation import simulate
 
@@ -47,8 +48,9 @@ def run(scenario_path: str, rate: float) -> dict:
     import mujoco
 
     sc = load_scenario(scenario_path, [f"simulation.control_rate={rate!r}"])
-    ctrl = fleet.FleetController.from_scenario(sc)
-    agents = ctrl.system.agents
+    ctrl = fleet.FleetController.from_scenario(sc)  # the controller: the FleetSpec alone
+    agents = ctrl.spec.agents
+    disturbances = build_plant_spec(sc, ctrl.spec).disturbances  # the plant's side of the scenario
     if any(a.nq != a.nv for a in agents):
         raise SystemExit("this example handles robots with nq == nv only")
     dt = sc.cfg.simulation.dt
@@ -73,8 +75,8 @@ def run(scenario_path: str, rate: float) -> dict:
             points.append([a.robot.frame_position(d.qpos, a.frame) for a, d in zip(agents, datas, strict=True)])
         if n == steps:
             break
-        for a, m, d, tau in zip(agents, models, datas, taus, strict=True):
-            d.qfrc_applied[:] = tau + a.disturbance(t)
+        for dist, m, d, tau in zip(disturbances, models, datas, taus, strict=True):
+            d.qfrc_applied[:] = tau + dist(t)
             mujoco.mj_step(m, d)
     ours = simulate(sc)
     x_mj, x_fleet = np.array(points), ours.arrays["x"]

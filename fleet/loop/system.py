@@ -5,13 +5,18 @@ State of the continuous-time closed loop, a flat vector
 tangent coordinates ``ẏ = [q̇ (Σ nv), q̈ (Σ nv), δ̇ (Σ nv)]`` (configurations are
 advanced with Pinocchio's ``integrate`` for joints with nq ≠ nv).
 
-One evaluation of ẏ (:meth:`FleetSystem.rates`) is the controller and the plant
-apart, as on a real fleet:
+The loop is built from the two descriptions of a scenario, the controller's
+:class:`~fleet.controller.spec.FleetSpec` and the plant's :class:`~fleet.plant.spec.PlantSpec`,
+sharing one :class:`~fleet.controller.layout.Layout`. One evaluation of ẏ
+(:meth:`FleetSystem.rates`) is the controller and the plant apart, as on a real fleet,
+each on its own state:
 
-1. the controller (:class:`fleet.controller.law.FleetLaw`) measures (q, q̇), evaluates its
-   nominal models and computes d̂ = δ + p and the torques τ of (14);
-2. the plant (:class:`fleet.plant.plant.Plant`) applies τ: q̈ from its *true* dynamics,
-   the disturbances and any model error;
+0. the measurement step: the plant's state is y, and its (q, q̇) (with the observer
+   states δ of y) are copied into the controller's input;
+1. the controller (:class:`fleet.controller.law.FleetLaw`) evaluates its nominal models at
+   the measurement and computes d̂ = δ + p and the torques τ of (14);
+2. τ is copied into the plant's input, and the plant (:class:`fleet.plant.plant.Plant`)
+   gives q̈ from its *true* dynamics, the disturbances and any model error;
 3. the controller's observers give δ̇ from the measured (q, q̇), the torques it
    commanded and its nominal model (never from q̈ or d).
 
