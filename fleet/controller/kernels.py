@@ -56,7 +56,7 @@ NONE, SIMPLE, ADVANCED = 0, 1, 2
 
 
 class LawParameters(NamedTuple):
-    """The scalar parameters and switches of :func:`control`, by name (a Numba named tuple)."""
+    """The scalar parameters and switches of :func:`control`, in the order of its last arguments."""
 
     sensing_radius2: float  #: R² [m²]
     avoidance_radius2: float  #: r² [m²]
@@ -156,8 +156,10 @@ def observer_rate(V, MK, NLE, DH, TAU, kind, nv, coef, L, DR):  # pragma: no cov
 
 @_jit
 def control(
-    V, Q, DL, MK, kind, coef, L, pts, pi, pj, par, tracked, lk_ptr, lk_idx, lk_val, C0, owner,
+    V, Q, DL, MK, kind, coef, L, pts, pi, pj, tracked, lk_ptr, lk_idx, lk_val, C0, owner,
     J6, G, lim, saturated, EXT, out, AV, FX, NLE, nlek, nv, DR,
+    sensing_radius2, avoidance_radius2, avoidance_gain, damping, boundary_layer,
+    robust, gravity, torque_limits, task_space, external, rate,
 ):  # pragma: no cover - compiled (covered through FleetLaw, against the per-agent oracle in tests/)
     r"""d̂ and τ of every agent (control law (14)); returns the closest distance of a pair within R (inf if none).
 
@@ -168,14 +170,13 @@ def control(
         coef: (3, N): s_i (simple observer), ι_i (1 where r(q) = q), ρ_i (robust gain).
         L: advanced observer gains, (N, n, n).
         pts: avoidance points, (P, m). pi, pj: candidate pairs, (K,) int64.
-        par: :class:`LawParameters` (radii, gains, switches).
         tracked: index of each agent's tracked point, (N,) int64.
         lk_ptr, lk_idx, lk_val: k 𝓛' (the Laplacian with the master's anchor) in CSR form.
         C0: the formation's constant term, (N, m). owner: agent of each point, (P,) int64.
         J6: world-aligned point Jacobians (linear rows first), (P, 6, n) (task space only).
-        G: g(q), (N, n) (added to τ with ``par.gravity``). lim: torque limits, (N, n).
+        G: g(q), (N, n) (added to τ with ``gravity``). lim: torque limits, (N, n).
         saturated: (N,) int64, incremented for every agent whose τ was clipped.
-        EXT: further generalised avoidance forces (N, n) added to Jᵀ(...) with ``par.external``
+        EXT: further generalised avoidance forces (N, n) added to Jᵀ(...) with ``external``
             (body avoidance).
         out: (4, N, n) written: d̂, τ, the generalised forces J^T(...) and p(q, q̇).
         AV: (P, m) work: avoidance forces. FX: (N, m) work: formation forces.
@@ -183,7 +184,9 @@ def control(
             from the Christoffel identity :math:`C(q,\dot q)\dot q = K\dot q - \tfrac12 K^T\dot q`
             (K = ∂(M q̇)/∂q: :math:`\dot M\dot q = K\dot q` and
             :math:`\partial(\dot q^T M\dot q)/\partial q = K^T\dot q`) plus G.
-        nv, DR: as :func:`observer_rate`, which runs at the end with ``par.rate``.
+        nv, DR: as :func:`observer_rate`, which runs at the end with ``rate``.
+        sensing_radius2 .. rate: the fields of :class:`LawParameters`, by name (scalars: the
+            dispatcher types them fast; ``control(..., *params)``).
     """
     N, n = V.shape
     P, m = pts.shape
@@ -220,7 +223,7 @@ def control(
         for a in range(n):
             DH[i, a] = PP[i, a] + DL[i, a]
     # --- avoidance: the closest candidate pair, then the forces of the pairs within R
-    Rsq, rsq, kappa = par.sensing_radius2, par.avoidance_radius2, par.avoidance_gain
+    Rsq, rsq, kappa = sensing_radius2, avoidance_radius2, avoidance_gain
     d2min, nan = math.inf, False
     for k in range(pi.shape[0]):
         d2 = _sqdist(pts, pi[k], pj[k])
@@ -253,7 +256,7 @@ def control(
             for c in range(m):
                 FX[i, c] += w * pts[tj, c]
     # --- generalised forces J_iᵀ[formation gradient + avoidance gradients] (+ body avoidance)
-    if par.task_space:
+    if task_space:
         for i in range(N):
             for a in range(n):
                 FQ[i, a] = 0.0
@@ -270,13 +273,12 @@ def control(
         for i in range(N):
             for a in range(n):
                 FQ[i, a] = FX[i, a] + AV[i, a]
-    if par.external:
+    if external:
         for i in range(N):
             for a in range(n):
                 FQ[i, a] += EXT[i, a]
     # --- control law (14) and saturation
-    neg_b, eps = -par.damping, par.boundary_layer
-    robust, gravity, limits = par.robust, par.gravity, par.torque_limits
+    neg_b, eps = -damping, boundary_layer
     for i in range(N):
         gain = neg_b
         if robust:
@@ -290,13 +292,13 @@ def control(
             tau = V[i, a] * gain - (FQ[i, a] + DH[i, a])
             if gravity:
                 tau += G[i, a]
-            if limits and abs(tau) > lim[i, a]:
+            if torque_limits and abs(tau) > lim[i, a]:
                 tau = min(max(tau, -lim[i, a]), lim[i, a])
                 clipped = True
             TAU[i, a] = tau
         if clipped:
             saturated[i] += 1
-    if par.rate:
+    if rate:
         observer_rate(V, MK, NLE, DH, TAU, kind, nv, coef, L, DR)
     return dmin
 

@@ -217,8 +217,8 @@ class FleetLaw:
     def _control(self, pi, pj, saturated, rate: bool = False) -> float:
         return kernels.control(
             self._V, self._Q, self._DL, self._MK, self._kind, self._coef, self._L, self._points, pi, pj,
-            self._par[rate], self._tracked, *self._lk, self._C0, self._owner, self._J6, self._G, self._lim, saturated,
-            self._EXT, self._OUT, self._AV, self._FX, self._NLE, self._nlek, self.nv, self._DR,
+            self._tracked, *self._lk, self._C0, self._owner, self._J6, self._G, self._lim, saturated,
+            self._EXT, self._OUT, self._AV, self._FX, self._NLE, self._nlek, self.nv, self._DR, *self._par[rate],
         )
 
     # ------------------------------------------------------------- evaluation
