@@ -46,11 +46,12 @@ def _scenario(name: str, repository: Callable):
 def run_tick_case(name: str, repository: Callable, quick: bool = False) -> dict:
     """Time one controller tick of case ``name`` (module docstring); returns a result row."""
     from ..controller.controller import FleetController
+    from ..io.build import build_system
     from .simulation import floor_per_evaluation
 
     sc = _scenario(name, repository)
     ctrl = FleetController.from_scenario(sc)
-    system = ctrl.system
+    system = build_system(sc)[0]  # the same fleet's closed loop: for the floor's Pinocchio calls only
     q0, v0 = ctrl.initial_state
     rng = np.random.default_rng(0)
     states = []
