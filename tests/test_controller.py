@@ -221,3 +221,41 @@ def test_joint_names_locked_values_and_continuous_joint_angles(rng):
     np.testing.assert_allclose(kinova.angles_from_q(q), angles, atol=1e-12)
     # the same configuration as Pinocchio's integrate from the neutral one along the angles
     np.testing.assert_allclose(q, kinova.integrate(kinova.neutral(), angles), atol=1e-12)
+
+
+def test_the_controller_takes_only_the_fleet_spec_and_its_outputs_are_read_only():
+    import dataclasses
+
+    system = _arm_system(SIMPLE)
+    with pytest.raises(FleetError, match="FleetSpec"):
+        FleetController(system)  # not the simulator's closed loop
+    spec = system.spec
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        spec.gains = None
+    ctrl = FleetController(spec)
+    assert ctrl.robots == tuple(a.robot for a in system.agents) and not hasattr(ctrl, "system")
+    ctrl.reset([a.q0 for a in system.agents], [a.v0 for a in system.agents])
+    for view in (ctrl.law.tau, ctrl.law.d_hat, ctrl.law.delta, ctrl.law.p, ctrl.law.points, ctrl.law.saturated,
+                 spec.layout.flat_index, spec.layout.point_owner, spec.laplacian, spec.agents[0].q0):
+        with pytest.raises(ValueError, match="read-only"):
+            view[...] = 0
+
+
+def test_layout_maps_flat_vectors_and_padded_rows_both_ways(rng):
+    """A heterogeneous fleet (nv 2, 6 and 7; nq 8 for a continuous-joint arm): rows ↔ flat vectors."""
+    from fleet.controller.layout import Layout
+
+    lay = Layout.build(nq=[2, 6, 8], nv=[2, 6, 7], points=[1, 3, 2])
+    assert (lay.N, lay.n, lay.nq_total, lay.nv_total, lay.P) == (3, 7, 16, 15, 6)
+    assert not lay.uniform and not lay.euclidean
+    assert lay.q_slices[2] == slice(8, 16) and lay.v_slices[1] == slice(2, 8)
+    np.testing.assert_array_equal(lay.point_owner, [0, 1, 1, 1, 2, 2])
+    np.testing.assert_array_equal(lay.point_index, [0, 1, 4, 6])
+    flat = rng.normal(size=lay.nv_total)
+    rows = np.zeros((lay.N, lay.n))
+    for i, sl in enumerate(lay.v_slices):
+        rows[i, : lay.nv[i]] = flat[sl]
+    np.testing.assert_array_equal(lay.flatten(rows), flat)
+    for got, want in zip(lay.rows(rows), lay.split_v(flat), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert Layout.build([3, 3], [3, 3], [1, 1]).uniform
