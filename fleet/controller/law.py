@@ -173,12 +173,15 @@ class FleetLaw:
             self._lim[i, : a.nv] = lim
         self._gravity = gains.gravity_compensation and not all(a.robot.gravity_free for a in self.agents)
         rho = np.array([float(a.robust_gain) for a in self.agents])
-        par = kernels.LawParameters(
-            sensing_radius2=R * R, avoidance_radius2=r * r, avoidance_gain=float(formation.avoidance_gain),
-            damping=float(gains.b), boundary_layer=float(gains.boundary_layer), robust=bool(np.any(rho != 0.0)),
-            gravity=bool(self._gravity), torque_limits=bool(gains.torque_limits), task_space=not self._joint_space,
-            external=self.bodies is not None, rate=False)
-        self._par = {False: par, True: par._replace(rate=True)}  # without / with the observers' δ̇
+
+        def params(rate: bool) -> kernels.LawParameters:
+            return kernels.LawParameters(
+                sensing_radius2=R * R, avoidance_radius2=r * r, avoidance_gain=float(formation.avoidance_gain),
+                damping=float(gains.b), boundary_layer=float(gains.boundary_layer), robust=bool(np.any(rho != 0.0)),
+                gravity=bool(self._gravity), torque_limits=bool(gains.torque_limits),
+                task_space=not self._joint_space, external=self.bodies is not None, rate=rate)
+
+        self._par = {False: params(False), True: params(True)}  # without / with the observers' δ̇
         self._coef = np.zeros((3, N))  # s_i, ι_i, ρ_i
         self._coef[2] = rho
 
