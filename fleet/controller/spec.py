@@ -15,6 +15,7 @@ and :class:`~fleet.controller.controller.FleetController`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,9 @@ from ..mathematics.observers import Observer
 from ..robot.robot import Robot
 from .gains import ControlGains
 from .layout import Layout
+
+if TYPE_CHECKING:
+    from ..bodies.avoidance import BodyAvoidance
 
 
 @dataclass(frozen=True)
@@ -116,7 +120,7 @@ class FleetSpec:
     graph: CommunicationGraph
     gains: ControlGains
     formation: FormationSpec
-    bodies: object | None = None
+    bodies: BodyAvoidance | None = None
     layout: Layout = field(init=False)
     laplacian: np.ndarray = field(init=False)
     allowed: np.ndarray | None = field(init=False)
