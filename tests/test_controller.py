@@ -193,6 +193,26 @@ def test_sampled_loop_converges_to_the_continuous_loop_at_first_order(path):
         assert 1.6 < d1 / d2 < 2.4, diffs  # first order in the tick
 
 
+def test_sampled_run_builds_one_law_the_controllers(monkeypatch):
+    """A sampled run closes through the FleetController's law: one FleetLaw is built (as for a
+    continuous run), no second one to hold the plant's state."""
+    from fleet.controller import law as law_module
+
+    built = []
+    init = law_module.FleetLaw.__init__
+
+    def counting(self, spec):
+        built.append(self)
+        init(self, spec)
+
+    monkeypatch.setattr(law_module.FleetLaw, "__init__", counting)
+    common = ["simulation.duration=0.05", "simulation.dt=0.001", "simulation.record_dt=0.01"]
+    samp = simulate(load_scenario(PAPER_SIMPLE, [*common, "simulation.control_rate=100"]))
+    assert samp.ok and len(built) == 1
+    cont = simulate(load_scenario(PAPER_SIMPLE, common))
+    assert cont.ok and len(built) == 2
+
+
 # ------------------------------------------------------------ API for real arms
 def test_controller_doc_example_runs_as_written(monkeypatch):
     import re
