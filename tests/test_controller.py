@@ -279,3 +279,18 @@ def test_layout_maps_flat_vectors_and_padded_rows_both_ways(rng):
     for got, want in zip(lay.rows(rows), lay.split_v(flat), strict=True):
         np.testing.assert_array_equal(got, want)
     assert Layout.build([3, 3], [3, 3], [1, 1]).uniform
+
+
+def test_the_plant_and_the_controller_each_own_their_state():
+    """The measurement step copies: changing the plant's state leaves the controller's input as measured."""
+    system = build_system(load_scenario(PAPER_SIMPLE))[0]
+    y = system.initial_state()
+    system.rates(0.0, y)
+    law, plant = system.law, system.plant
+    points = law.points.copy()  # joint space: the measured q rows
+    moved = y.copy()
+    moved[: system.nq_total] += 1.0
+    plant.set_state(moved)
+    np.testing.assert_array_equal(law.points, points)
+    np.testing.assert_array_equal(plant.Q, moved[: system.nq_total].reshape(plant.Q.shape))
+    assert not np.shares_memory(plant.Q, law.points) and not np.shares_memory(plant.TAU, law.tau)
