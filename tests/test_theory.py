@@ -260,3 +260,24 @@ def test_arms_in_joint_space_sampled_control_neighbours_only_and_no_gravity_comp
     assert mb["sigma_min"] <= eig.min() and eig.max() <= mb["sigma_max"]
     assert th["ultimate_bound"] > 0 and th["ultimate_bound_guaranteed"] is False
     assert th["ultimate_bound_reason"].startswith("fails: ")
+
+
+def test_paper_certified_late_bounds_are_sound_and_within_the_targets(paper):
+    """theory.certified: above what the run does late, and within 4x (master) and 3x (formation) of it;
+    the all-time bound from the single inequality ½σ_min‖Ẋ‖² + ½kλ_min‖Z‖² ≤ V̄."""
+    th = paper.summary["theory"]
+    c, ms = th["certified"], th["certified"]["measured"]
+    assert c["guaranteed"] and c["from_time"] is None
+    t = paper.arrays["t"]
+    late = t >= t[-1] / 2
+    x1 = np.linalg.norm(paper.arrays["x"][late, 0] - paper.arrays["target"], axis=1)
+    assert ms["master_error_late_max"] == pytest.approx(x1.max())
+    assert ms["formation_error_late_max"] == pytest.approx(paper.arrays["formation_error"][late].max())
+    assert ms["master_error_late_max"] <= c["master_error"] <= 4 * ms["master_error_late_max"]
+    assert ms["formation_error_late_max"] <= c["formation_error"] <= 3 * ms["formation_error_late_max"]
+    assert ms["xi_norm_late_max"] <= c["state_error"]
+    assert c["branch_and_bound"]["attained_in_set"] <= c["formation_error"] <= c["formation_closed_form"]
+    # master: Σ(ρ_i + ē_i)/k from the budgets written out
+    assert c["master_error"] == pytest.approx(sum(c["error_budgets"]) / paper.summary["gains"]["k"])
+    lam = th["lambda_min_StS"]
+    assert th["state_bound"] == pytest.approx(math.sqrt(2 * th["V_col_bound"] / min(1.0, 10.0 * lam)))
