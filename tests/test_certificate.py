@@ -213,3 +213,11 @@ def test_certified_coriolis_bound_is_above_the_sampled_one(name):
         q = rb.random_configuration(rng)
         v = rng.normal(size=rb.nv)
         assert np.linalg.norm(rb.coriolis_matrix(q, v), 2) <= kc * np.linalg.norm(v) + 1e-12
+
+
+def test_a_large_fleet_gets_the_closed_forms_only():
+    pos = [[12.0 * i, 0.0] for i in range(8)]
+    res = fleet.simulate(scenario(point_mass_fleet(pos, R=3.0, r=1.0, duration=0.05, record_dt=0.01)))
+    c = res.summary["theory"]["certified"]
+    assert c["branch_and_bound"] is None and "closed forms only: 13 coordinates" in c["reason"]
+    assert c["formation_error"] == c["formation_closed_form"] and c["master_error"] == sum(c["error_budgets"]) / 10.0

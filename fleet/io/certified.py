@@ -19,10 +19,11 @@ import math
 import numpy as np
 
 from ..mathematics import certificate as cert
-from ..mathematics.limit_set import LimitSetProblem, limit_set_bound
+from ..mathematics.limit_set import LimitSetProblem, free_dimension, limit_set_bound
 
 BNB_MAX_BOXES = 15_000  # live boxes of the branch-and-bound before it stops (the bound stays sound)
 BNB_TOL = 0.05  # stop when the certified supremum is within 5 % of a value attained in 𝒜
+BNB_MAX_DIMENSION = 12  # free coordinates (relative positions after the symmetry reduction) searched at most
 
 
 def error_budget(agent, info: dict, cover) -> tuple[float, str] | None:
@@ -86,6 +87,14 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
     box = np.sqrt(cert.hop_counts(N, system.edges)) * F + np.linalg.norm(offs, axis=1)
     prob = LimitSetProblem(k, system.kappa, system.R, system.r, tuple(map(tuple, system.edges)), pairs,
                            offs, B, mu, v_bar, max(d_a, d_floor), box)
+    dims = free_dimension(prob)
+    if dims > BNB_MAX_DIMENSION:
+        out.update(guaranteed=bool(guaranteed), master_error=mu, formation_error=F,
+                   state_error=F / math.sqrt(lam_min), master_closed_form=mu, formation_closed_form=F,
+                   pair_floor=d_a, branch_and_bound=None, error_budgets=[float(b) for b in B],
+                   reason=f"closed forms only: {dims} coordinates are more than the branch-and-bound searches "
+                   f"({BNB_MAX_DIMENSION})")
+        return out
     bb = limit_set_bound(prob, tol=BNB_TOL, max_boxes=bnb_max_boxes, state=True)
     form = min(F, bb.formation)
     out.update(

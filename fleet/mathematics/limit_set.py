@@ -99,6 +99,11 @@ def _layout(p: LimitSetProblem) -> list[tuple[int, int]]:
     return free
 
 
+def free_dimension(p: LimitSetProblem) -> int:
+    """Number of coordinates the search bisects (after the symmetry reduction)."""
+    return len(_layout(p))
+
+
 def _initial_box(p: LimitSetProblem, free) -> tuple[np.ndarray, np.ndarray]:
     lo = np.array([-p.box[i] for i, _ in free], float)
     hi = np.array([p.box[i] for i, _ in free], float)
@@ -153,9 +158,9 @@ def _box_floor(p: LimitSetProblem, table, T: np.ndarray) -> np.ndarray:
 
 
 def _subsets(N: int) -> list[frozenset]:
-    """Agent sets whose gradient sums are checked: all proper non-empty subsets up to N = 8,
+    """Agent sets whose gradient sums are checked: all proper non-empty subsets up to N = 6,
     else the single agents and their complements."""
-    if N <= 8:
+    if N <= 6:
         return [frozenset(i for i in range(N) if mask >> i & 1) for mask in range(1, 2**N - 1)]
     singles = [frozenset([i]) for i in range(N)]
     return singles + [frozenset(range(N)) - s for s in singles]
