@@ -221,3 +221,21 @@ def test_a_large_fleet_gets_the_closed_forms_only():
     c = res.summary["theory"]["certified"]
     assert c["branch_and_bound"] is None and "closed forms only: 13 coordinates" in c["reason"]
     assert c["formation_error"] == c["formation_closed_form"] and c["master_error"] == sum(c["error_budgets"]) / 10.0
+
+
+def test_observer_error_against_a_zero_bound_uses_a_tolerance_that_names_itself(capsys, tmp_path):
+    """ω = 0 (constant d, advanced observer): the bound c·ω is 0 and the error ends at round-off."""
+    from fleet.cli.run import print_table
+
+    raw = point_mass_fleet([[-20.0, 0.0], [20.0, 0.0]], duration=10.0, observer={"type": "advanced", "L": 7.0,
+                                                                                 "r": "identity"},
+                           disturbance=[{"type": "constant", "value": [1.0, 1.0]}])
+    s = fleet.simulate(scenario(raw)).summary
+    assert s["observer_error_bound"] == [0.0, 0.0] and s["observer_error_bound_tolerance"] == 1e-9
+    assert all(0.0 <= e <= 1e-9 for e in s["observer_error_late_max"])
+    assert s["observer_error_within_bound"] == [True, True]
+    print_table(s, tmp_path, [])
+    out = capsys.readouterr().out
+    assert "EXCEEDS" not in out
+    if max(s["observer_error_late_max"]) > 0:
+        assert "ok (within tolerance 1e-09)" in out
