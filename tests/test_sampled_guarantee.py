@@ -24,31 +24,41 @@ def _data(**kw) -> SampledData:
 def test_power_grows_with_the_period_and_max_period_meets_the_energy_budget():
     s = _data()
     hs = np.geomspace(1e-8, 1e-1, 30)
-    p = [power(s, h, 2 * s.v_bar) for h in hs]
-    assert np.all(np.diff(p) > 0)
+    p = np.array([power(s, h, 2 * s.v_bar) for h in hs])
+    fin = np.isfinite(p)  # P = inf once h >= 2b/H: the dissipation no longer absorbs the curvature
+    assert fin[0] and np.all(np.diff(p[fin]) > 0) and np.all(fin[: fin.sum()])
     g = max_period(s)
     assert g.max_period_s is not None and g.max_period_s > 0
     budget = s.v_bar / s.duration
     assert power(s, g.max_period_s, g.level) <= budget < power(s, g.max_period_s * 1.01, g.level)
-    # the held robust term alone over budget: no period at all
-    assert max_period(_data(rho=np.full(3, 50.0))).max_period_s is None
+    assert power(s, 0.0, 2 * s.v_bar) == 0.0  # the dissipation absorbs every term as h -> 0
+    assert max_period(_data(v_bar=0.0)).max_period_s is None  # no energy budget at all
 
 
-def test_a_sampled_run_that_gains_energy_stays_below_the_energy_the_bound_allows():
-    """A stiff formation, light damping and a 40 ms hold: the hold pumps energy into V_col (it rises),
-    and V_col(t) ≤ V̄ + t P(h) while V_col ≤ 2V̄ (the level the constants are computed on)."""
-    raw = point_mass_fleet([[-30.0, 0.0], [30.0, 0.0]], R=3.0, r=1.0, b=0.2, k=40.0, duration=1.0,
-                           simulation={"control_rate": 25.0}, observer={"type": "advanced", "L": 5.0,
-                                                                        "r": "identity"},
-                           disturbance=[{"type": "sine", "amplitude": [0.3, 0.3], "frequency": [1.0, 1.0]}])
-    raw["formation"]["target"] = [-30.0, 0.0]
-    raw["agents"][1]["offset"] = [59.0, 0.0]
-    res = fleet.simulate(scenario(raw))
-    sp, th = res.summary["theory"]["sampled"], res.summary["theory"]
-    v, t = res.arrays["V_col"], res.arrays["t"]
-    assert np.max(v) > 1.5 * v[0]  # the hold injects energy
-    inside = np.maximum.accumulate(v) <= sp["level"]
-    assert np.all(v[inside] <= th["V_col_bound"] + t[inside] * sp["power_at_control_period"])
+def test_every_step_of_a_sampled_run_obeys_the_one_step_energy_bound():
+    """ΔV_k ≤ −h(b − ½Hh)w_k² + hw_kβ + hγ at every control step of a zero-order-hold run
+    (h below 2b/H), w_k = ‖x_{k+1} − x_k‖/h measured: the dissipation term makes the bound
+    negative while the fleet moves, so a wrong constant would show there."""
+    from fleet.io.sampled import sampled_data
+    from fleet.mathematics.sampled_guarantee import step_bound
+
+    h = 0.004
+    goal = [[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]]  # the formation's goal, pairs beyond R: V_col(0) = kinetic only
+    raw = point_mass_fleet(goal, R=3.0, r=1.0, b=6.0, k=1.0, duration=0.4, dt=h / 4, record_dt=h,
+                           simulation={"control_rate": 1.0 / h},
+                           observer={"type": "advanced", "L": 5.0, "r": "identity"})
+    for a, c, v0 in zip(raw["agents"], goal, ([1.5, 0.5], [-1.5, 0.3], [0.2, -1.6]), strict=True):
+        a["offset"], a["v0"] = c, v0
+    sc = scenario(raw)
+    res = fleet.simulate(sc)
+    s, level = sampled_data(sc, res.summary)
+    v, x = res.arrays["V_col"], res.arrays["x"]
+    w = np.linalg.norm((x[1:] - x[:-1]).reshape(len(x) - 1, -1), axis=1) / h
+    dv = np.diff(v)
+    bound = np.array([step_bound(s, h, level, wk) for wk in w])
+    assert np.all(np.maximum.accumulate(v) <= level)
+    assert np.all(dv <= bound), (dv - bound).max()
+    assert np.sum(bound < 0) >= 10  # while the fleet moves the bound is negative: not trivially loose
 
 
 def test_fleet_check_says_whether_the_control_rate_meets_the_guaranteed_period():

@@ -2,8 +2,9 @@ r"""``theory.sampled``: the largest control period for which the zero-order-hold
 avoids collisions over the run (:mod:`fleet.mathematics.sampled_guarantee`), and whether the
 scenario's ``simulation.control_rate`` meets it.
 
-Joint space only (the task-space Hessian needs the arm's second kinematic derivatives, not
-bounded here). Latency is not in the condition: this branch has no measurement chain
+Joint space with constant M only (point masses, prismatic chains: the bound has no Coriolis
+or Ṁ terms; the task-space Hessian needs the arm's second kinematic derivatives, not bounded
+here). Latency is not in the condition: this branch has no measurement chain
 (``delay_ticks`` / ``torque_delay_ticks``), so the period is the only sampling parameter.
 """
 
@@ -24,6 +25,17 @@ def _rate_of_change(agent, info: dict) -> float:
     return float(d.sup_rate()) + (d.max_jump() / T if T > 0 and np.isfinite(T) else np.inf)
 
 
+def _data(sc, system, infos, covers, v_bar: float, lam_min: float, lam_max: float, mb) -> SampledData:
+    omega = np.array([_rate_of_change(a, i) for a, i in zip(system.agents, infos, strict=True)])
+    return SampledData(
+        v_bar=v_bar, duration=float(sc.cfg.simulation.duration), N=system.N, b=system.gains.b, k=system.gains.k,
+        kappa=system.kappa, R=system.R, r=system.r, lam_max=lam_max, sigma_min=mb.sigma_min, k_C=mb.k_C,
+        e_bar=np.array([float(c.e_bound) for c in covers]), rho=np.array([float(a.robust_gain) for a in system.agents]),
+        omega=omega, d_sup=np.array([float(a.disturbance.sup_norm()) for a in system.agents]),
+        z_max=theory.formation_radius(2.0 * v_bar, system.gains.k, lam_min),
+    )
+
+
 def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, lam_max: float, mb) -> dict:
     """The ``theory.sampled`` dict: max_period_s, its condition and the scenario's period against it."""
     rate = float(sc.cfg.simulation.control_rate)
@@ -35,20 +47,31 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     if mb is None or any(c.e_bound is None for c in covers):
         out["condition"] = "none: no mass bounds or no bound on some observer error"
         return out
-    omega = np.array([_rate_of_change(a, i) for a, i in zip(system.agents, infos, strict=True)])
-    data = SampledData(
-        v_bar=v_bar, duration=float(sc.cfg.simulation.duration), N=system.N, b=system.gains.b, k=system.gains.k,
-        kappa=system.kappa, R=system.R, r=system.r, lam_max=lam_max, sigma_min=mb.sigma_min, k_C=mb.k_C,
-        e_bar=np.array([float(c.e_bound) for c in covers]), rho=np.array([float(a.robust_gain) for a in system.agents]),
-        omega=omega, d_sup=np.array([float(a.disturbance.sup_norm()) for a in system.agents]),
-        z_max=theory.formation_radius(2.0 * v_bar, system.gains.k, lam_min),
-    )
+    if not mb.exact:
+        out["condition"] = "none: M(q) not constant (the bound is for point masses and prismatic chains)"
+        return out
+    data = _data(sc, system, infos, covers, v_bar, lam_min, lam_max, mb)
     g = max_period(data)
     if rate > 0:  # P(h) at the scenario's period: V_col(t) <= V_bar + t P(h) while V_col <= level
         out["power_at_control_period"] = power(data, 1.0 / rate, g.level)
-    out.update(max_period_s=g.max_period_s, level=g.level, floor=g.floor, power_at_zero=g.power_at_zero,
-               condition=g.reason + "; assumes the controller's estimate at the ticks keeps the continuous-time "
-               "observer bound (the discrete update is not analysed); no latency (no measurement chain here)")
+    out.update(max_period_s=g.max_period_s, level=g.level, floor=g.floor,
+               condition=g.reason + "; assumes ||e_i|| <= rho_i at the ticks for the controller's discrete observer "
+               "update (not analysed); no latency (no measurement chain here)")
     if g.max_period_s is not None:
         out["meets"] = bool(rate > 0 and 1.0 / rate <= g.max_period_s) or rate == 0
     return out
+
+
+def sampled_data(sc, summary: dict) -> tuple[SampledData, float]:
+    """(the SampledData of a finished run, its level V₁) — for checking the one-step bound on a run."""
+    from .build import build_system
+    from .guarantees import fleet_kc_certified, fleet_sigma_certified, mass_bounds, observer_cover, sample_mass
+
+    system, extra = build_system(sc)
+    infos = extra["observers"]
+    covers = [observer_cover(a, i, system.gains.b) for a, i in zip(system.agents, infos, strict=True)]
+    th = summary["theory"]
+    mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
+                     fleet_kc_certified(system.agents))
+    data = _data(sc, system, infos, covers, th["V_col_bound"], th["lambda_min_StS"], th["lambda_max_StS"], mb)
+    return data, 2.0 * th["V_col_bound"]
