@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from helpers import DEMOS, REPO, point_mass_fleet, scenario
 
 import fleet
@@ -70,3 +71,20 @@ def test_fleet_check_says_whether_the_control_rate_meets_the_guaranteed_period()
     task = subprocess.run([sys.executable, "-m", "fleet", "check", str(DEMOS / "mixed_fleet.toml")],
                           capture_output=True, text=True, cwd=REPO)
     assert "sampled control: no guaranteed period (none: task space" in task.stdout
+
+
+@pytest.mark.slow
+def test_the_sampled_demo_runs_at_a_guaranteed_period_and_keeps_its_floor():
+    """demos/sampled_fleet.toml: zero-order hold at 6250 Hz, below max_period_s; every distance stays
+    above d_V(2V̄) and V_col below 2V̄, and the collision-avoidance guarantee holds for the sampled run."""
+    res = fleet.simulate(fleet.load_scenario(DEMOS / "sampled_fleet.toml", ["simulation.duration=1.0"]))
+    s, th = res.summary, res.summary["theory"]
+    sp = th["sampled"]
+    assert sp["meets"] and 1.0 / sp["control_rate"] <= sp["max_period_s"]
+    assert s["min_distance"] >= sp["floor"] > s["avoidance_radius"]
+    assert s["min_distance"] < s["sensing_radius"]  # the barrier acted
+    assert np.max(res.arrays["V_col"]) <= sp["level"]
+    assert s["guarantees_hold"] and th["certified"]["master_error"] is None
+    names = {c["name"]: c for c in th["conditions"]}
+    assert names["sampled_period_guaranteed"]["holds"]
+    assert names["continuous_control"]["needed_for"] == ["ultimate_bound"]

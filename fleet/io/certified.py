@@ -38,7 +38,9 @@ def error_budget(agent, info: dict, cover) -> tuple[float, str] | None:
     return rho + float(cover.e_bound), f"rho + limsup ||e|| = {rho:.4g} + {float(cover.e_bound):.4g}"
 
 
-def _why_not(system, has_bodies: bool) -> str | None:
+def _why_not(system, has_bodies: bool, rate: float = 0.0) -> str | None:
+    if rate > 0:
+        return "sampled control: the limit-set argument is for the continuous-time law"
     if not system.joint_space:
         return "task space: J^T grad(Phi) = 0 can hold away from the formation"
     if any(a.extra_frames for a in system.agents):
@@ -68,7 +70,7 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
                  "measured": {"master_error_late_max": m_master, "formation_error_late_max": m_form,
                               "xi_norm_late_max": m_xi}}
     has_bodies = sc.cfg.bodies is not None and sc.cfg.bodies.enabled
-    why = _why_not(system, has_bodies)
+    why = _why_not(system, has_bodies, float(sc.cfg.simulation.control_rate))
     budgets = [error_budget(a, i, c) for a, i, c in zip(system.agents, infos, covers, strict=True)]
     if why is None and any(b is None for b in budgets):
         why = "no bound on some observer error"

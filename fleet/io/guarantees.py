@@ -207,15 +207,34 @@ def _boundary_layer(system, v_arrays) -> Condition:
                      f"{', '.join(inside[:3])}{', ...' if len(inside) > 3 else ''}: there (19) fails")
 
 
-def _loop_conditions(sc, system, ms: MassSample, status: str) -> list[Condition]:
+def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
+    """continuous_control (rate 0); for a zero-order hold at a period the sampled bound covers, with
+    the observer errors measured within ρ_i (the bound's assumption), avoidance needs only
+    ``sampled_period_guaranteed`` and continuous_control is needed for the ultimate bound alone."""
+    if rate == 0:
+        return [Condition("continuous_control", True, "continuous-time control law")]
+    sp = sampled or {}
+    h = sp.get("max_period_s")
+    sampled_ok = h is not None and bool(sp.get("meets")) and bool(sp.get("observer_errors_within_rho"))
+    cont = Condition("continuous_control", False, f"sampled control at {rate:g} Hz (zero-order hold): the "
+                     "proofs of the ultimate bounds are for continuous time",
+                     (ULTIMATE,) if sampled_ok else BOTH)
+    if h is None:
+        return [cont]
+    why = (f"period {1 / rate:.3g} s <= guaranteed {h:.3g} s, observer errors measured within rho" if sampled_ok
+           else f"period {1 / rate:.3g} s > guaranteed {h:.3g} s" if not sp.get("meets")
+           else "observer errors not within rho at every sample (the sampled bound's assumption)")
+    return [cont, Condition("sampled_period_guaranteed", sampled_ok, why + " (theory.sampled)", (AVOID,))]
+
+
+def _loop_conditions(sc, system, ms: MassSample, status: str, sampled: dict | None = None) -> list[Condition]:
     sat = int(np.sum(system.saturated)) if system.gains.torque_limits else 0
     rate = sc.cfg.simulation.control_rate
     grav = system.gains.gravity_compensation or ms.gravity_max == 0.0
     out = [
         Condition("no_saturation", sat == 0, "torque limits off" if not system.gains.torque_limits else
                   (f"{sat} saturated evaluations: tau is not (14)" if sat else "torque limits on, never reached")),
-        Condition("continuous_control", rate == 0, "continuous-time control law" if rate == 0 else
-                  f"sampled control at {rate:g} Hz (zero-order hold): the proofs are for continuous time"),
+        *_control_conditions(rate, sampled),
         Condition("gravity_compensated", grav, "g(q) compensated" if system.gains.gravity_compensation else
                   ("g(q) = 0 at every sampled configuration" if grav else
                    f"gravity not compensated (||g|| up to {ms.gravity_max:.4g}): not in V_col")),
@@ -281,8 +300,10 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     ms = sample_mass(system.agents, agent_arrays.get("q") if T else None)
     sig_cert = fleet_sigma_certified(system.agents)
     mb = mass_bounds(ms, sig_cert, fleet_kc_certified(system.agents))
+    sampled = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
+    sampled["observer_errors_within_rho"] = _errors_within_rho(system, arrays) if T else False
     conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
-                        min_distance=min_distance, r_bar=r_bar)
+                        min_distance=min_distance, r_bar=r_bar, sampled=sampled)
     out = {
         "lambda_min_StS": lam_min, "lambda_max_StS": lam_max, "S_norm": math.sqrt(lam_max), "c3": c3,
         "V_col_initial": v0, "transient_energy": W, "V_col_bound": v_bar,
@@ -299,10 +320,11 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     out["body_floor"] = _body_floor(sc, v_bar)
     out.update(_ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar))
     guaranteed = all(c.holds for c in conds if AVOID in c.needed_for)
-    out["sampled"] = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
+    out["sampled"] = sampled
     xi = _joint_state(system, arrays, agent_arrays) if T else None
     out["certified"] = certified_block(sc, system, infos, covers, arrays, v_bar=v_bar, lam_min=lam_min,
-                                       d_floor=d_v, guaranteed=guaranteed, xi=xi)
+                                       d_floor=d_v, guaranteed=guaranteed and sc.cfg.simulation.control_rate == 0,
+                                       xi=xi)
     out["measured"] = {
         "min_distance": min_distance,
         "V_col_max": float(np.nanmax(arrays["V_col"])) if T else math.nan,
@@ -313,9 +335,16 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     return out
 
 
-def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance, r_bar) -> list[Condition]:
+def _errors_within_rho(system, arrays) -> bool:
+    """Measured: ‖e_i‖ ≤ ρ_i (+ the summary's tolerance) at every recorded sample, every agent."""
+    rho = np.array([float(a.robust_gain) for a in system.agents])
+    return bool(np.all(np.asarray(arrays["e_norm"]) <= rho[None, :] + 1e-9))
+
+
+def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance, r_bar,
+                sampled: dict | None = None) -> list[Condition]:
     """Every named condition, in the order of the module docstring."""
-    conds = _loop_conditions(sc, system, ms, status)
+    conds = _loop_conditions(sc, system, ms, status, sampled)
     covered = all(c.covered for c in covers)
     conds.insert(1, Condition("observer_error_covered", covered, _cover_reason(system.agents, covers, W)))
     conds.insert(2, _plant_is_nominal(system))
