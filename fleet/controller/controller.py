@@ -41,10 +41,12 @@ class FleetController:
     What is (not) guaranteed: the collision-avoidance and boundedness proofs
     (docs/guarantees.md) are for the continuous-time law. This controller holds τ over each
     control period (zero-order hold), and a hold on the stiff avoidance barrier can inject
-    energy: **for the periods real arms use, avoidance is NOT guaranteed**, only measured.
-    ``theory.sampled.max_period_s`` (``fleet check``) is the period below which a bound on
-    that energy proves avoidance over the run; for the shipped demos it is ~1e-13 s or none
-    (task space), i.e. no useful guarantee. Measurement delays are not covered at all.
+    energy: **for arms and the periods real arms use, avoidance is NOT guaranteed**, only
+    measured. ``theory.sampled.max_period_s`` (``fleet check``) is the period below which a
+    bound on that energy proves avoidance over the run, for point-mass fleets only (constant M;
+    assuming the estimate keeps ‖e_i‖ ≤ ρ_i at the ticks): 175 µs for demos/sampled_fleet.toml,
+    ~1e-10 s (useless) for the paper's fleets, none for arms (task space). Measurement delays
+    are not covered at all.
 
     Args:
         spec: the fleet as the controller knows it (:class:`~fleet.controller.spec.FleetSpec`: nominal
