@@ -40,7 +40,7 @@ def test_every_step_of_a_sampled_run_obeys_the_one_step_energy_bound():
     """ΔV_k ≤ −h(b − ½Hh)w_k² + hw_kβ + hγ at every control step of a zero-order-hold run
     (h below 2b/H), w_k = ‖x_{k+1} − x_k‖/h measured: the dissipation term makes the bound
     negative while the fleet moves, so a wrong constant would show there."""
-    from fleet.io.sampled import sampled_data
+    from fleet.io.guarantees import sampled_constants_of_run
     from fleet.mathematics.sampled_guarantee import step_bound
 
     h = 0.004
@@ -52,7 +52,7 @@ def test_every_step_of_a_sampled_run_obeys_the_one_step_energy_bound():
         a["offset"], a["v0"] = c, v0
     sc = scenario(raw)
     res = fleet.simulate(sc)
-    s, level = sampled_data(sc, res.summary)
+    s, level = sampled_constants_of_run(sc, res.summary)
     v, x = res.arrays["V_col"], res.arrays["x"]
     w = np.linalg.norm((x[1:] - x[:-1]).reshape(len(x) - 1, -1), axis=1) / h
     dv = np.diff(v)

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..mathematics import certificate as cert
 from ..mathematics.limit_set import LimitSetProblem, free_dimension, limit_set_bound
+from ..mathematics.model_bounds import certified_sigma_max
 
 BNB_MAX_BOXES = 15_000  # live boxes of the branch-and-bound before it stops (the bound stays sound)
 BNB_TOL = 0.05  # stop when the certified supremum is within 5 % of a value attained in 𝒜
@@ -33,7 +34,8 @@ def error_budget(agent, info: dict, cover) -> tuple[float, str] | None:
         return None
     if info["type"] == "simple":
         d = agent.disturbance
-        avg = cert.averaged_error_bound(d.max_jump(), d.min_jump_interval(), info["s"], info["sigma_max"])
+        sigma = certified_sigma_max(agent.robot)[0] or float(info["sigma_max"])  # σ̄ for every q when known
+        avg = cert.averaged_error_bound(d.max_jump(), d.min_jump_interval(), info["s"], sigma)
         return rho + avg, f"rho + window average of ||e|| = {rho:.4g} + {avg:.4g}"
     return rho + float(cover.e_bound), f"rho + limsup ||e|| = {rho:.4g} + {float(cover.e_bound):.4g}"
 

@@ -30,7 +30,7 @@ from ..errors import FleetError
 from ..mathematics import theory
 from ..mathematics.model_bounds import certified_sigma_max, coriolis_bound
 from .certified import certified_block
-from .sampled import sampled_block
+from .sampled import sampled_block, sampled_constants
 
 AVOID, ULTIMATE = "collision_avoidance", "ultimate_bound"
 BOTH = (AVOID, ULTIMATE)
@@ -369,6 +369,22 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
     mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
                      fleet_kc_certified(system.agents))
     return sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
+
+
+def sampled_constants_of_run(sc, summary: dict):
+    """(SampledData, level V₁) of a finished run, from its scenario and summary (tests check the
+    one-step bound of :mod:`fleet.mathematics.sampled_guarantee` on a run with them)."""
+    from .build import build_system
+
+    system, extra = build_system(sc)
+    infos = extra["observers"]
+    covers = [observer_cover(a, i, system.gains.b) for a, i in zip(system.agents, infos, strict=True)]
+    th = summary["theory"]
+    mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
+                     fleet_kc_certified(system.agents))
+    data = sampled_constants(sc, system, infos, covers, th["V_col_bound"], th["lambda_min_StS"],
+                             th["lambda_max_StS"], mb)
+    return data, 2.0 * th["V_col_bound"]
 
 
 def _body_floor(sc, v_bar: float) -> float | None:

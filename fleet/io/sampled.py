@@ -25,7 +25,8 @@ def _rate_of_change(agent, info: dict) -> float:
     return float(d.sup_rate()) + (d.max_jump() / T if T > 0 and np.isfinite(T) else np.inf)
 
 
-def _data(sc, system, infos, covers, v_bar: float, lam_min: float, lam_max: float, mb) -> SampledData:
+def sampled_constants(sc, system, infos, covers, v_bar: float, lam_min: float, lam_max: float, mb) -> SampledData:
+    """The fleet constants of :class:`SampledData` (ω_i from the disturbance model)."""
     omega = np.array([_rate_of_change(a, i) for a, i in zip(system.agents, infos, strict=True)])
     return SampledData(
         v_bar=v_bar, duration=float(sc.cfg.simulation.duration), N=system.N, b=system.gains.b, k=system.gains.k,
@@ -36,11 +37,24 @@ def _data(sc, system, infos, covers, v_bar: float, lam_min: float, lam_max: floa
     )
 
 
+def _latency_ticks(cfg) -> int:
+    """Measurement and torque delays [ticks] if the scenario schema has them (the measurement chain of
+    the deployable-controller issue: ``delay_ticks``, ``torque_delay_ticks``), else 0."""
+    total = 0
+    for section in (getattr(cfg, "simulation", None), getattr(cfg, "sensing", None)):
+        for key in ("delay_ticks", "torque_delay_ticks"):
+            total += int(getattr(section, key, 0) or 0) if section is not None else 0
+    return total
+
+
 def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, lam_max: float, mb) -> dict:
     """The ``theory.sampled`` dict: max_period_s, its condition and the scenario's period against it."""
     rate = float(sc.cfg.simulation.control_rate)
     out: dict = {"max_period_s": None, "control_rate": rate, "control_period_s": 1.0 / rate if rate > 0 else 0.0,
                  "meets": None, "latency_included": False}
+    if _latency_ticks(sc.cfg) > 0:
+        out["condition"] = "none: measurement or torque delays (the bound covers the hold, not latency)"
+        return out
     if not system.joint_space:
         out["condition"] = "none: task space (the bound needs the arms' kinematic curvature)"
         return out
@@ -50,7 +64,7 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     if not mb.exact:
         out["condition"] = "none: M(q) not constant (the bound is for point masses and prismatic chains)"
         return out
-    data = _data(sc, system, infos, covers, v_bar, lam_min, lam_max, mb)
+    data = sampled_constants(sc, system, infos, covers, v_bar, lam_min, lam_max, mb)
     g = max_period(data)
     if rate > 0:  # P(h) at the scenario's period: V_col(t) <= V_bar + t P(h) while V_col <= level
         out["power_at_control_period"] = power(data, 1.0 / rate, g.level)
@@ -60,18 +74,3 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     if g.max_period_s is not None:
         out["meets"] = bool(rate > 0 and 1.0 / rate <= g.max_period_s) or rate == 0
     return out
-
-
-def sampled_data(sc, summary: dict) -> tuple[SampledData, float]:
-    """(the SampledData of a finished run, its level V₁) — for checking the one-step bound on a run."""
-    from .build import build_system
-    from .guarantees import fleet_kc_certified, fleet_sigma_certified, mass_bounds, observer_cover, sample_mass
-
-    system, extra = build_system(sc)
-    infos = extra["observers"]
-    covers = [observer_cover(a, i, system.gains.b) for a, i in zip(system.agents, infos, strict=True)]
-    th = summary["theory"]
-    mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
-                     fleet_kc_certified(system.agents))
-    data = _data(sc, system, infos, covers, th["V_col_bound"], th["lambda_min_StS"], th["lambda_max_StS"], mb)
-    return data, 2.0 * th["V_col_bound"]
