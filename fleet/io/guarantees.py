@@ -221,7 +221,8 @@ def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
                      (ULTIMATE,) if sampled_ok else BOTH)
     if h is None:
         return [cont]
-    why = (f"period {1 / rate:.3g} s <= guaranteed {h:.3g} s, observer errors measured within rho" if sampled_ok
+    why = (f"period {1 / rate:.3g} s <= guaranteed {h:.3g} s, observer errors within rho at the recorded samples"
+           if sampled_ok
            else f"period {1 / rate:.3g} s > guaranteed {h:.3g} s" if not sp.get("meets")
            else "observer errors not within rho at every sample (the sampled bound's assumption)")
     return [cont, Condition("sampled_period_guaranteed", sampled_ok, why + " (theory.sampled)", (AVOID,))]
