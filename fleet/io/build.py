@@ -19,6 +19,7 @@ from ..plant import disturbances as dist
 from ..robot.model_error import plant_robot
 from ..robot.placement import Placement
 from ..robot.robot import Robot
+from .derived import check_derived, check_gains
 from .fleet_size import check_robot_memory
 from .scenario import Scenario
 from .schema import ObserverCfg
@@ -283,6 +284,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     )
     _check_stiffness(sc, agents, gains)
     spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain)
+    check_gains(sc, graph, gains.k, target, agents, spec)
     bodies = None
     if sc.cfg.bodies is not None and sc.cfg.bodies.enabled:  # coal and the bodies: only when asked for
         from ..bodies.config import build_body_avoidance
@@ -291,6 +293,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     system = FleetSystem(agents, graph, gains, spec, bodies=bodies)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)
+    check_derived(sc, system, infos)  # V_col(0), V̄, M(q0), ... finite, or the key that overflowed
     return system, {"observers": infos, "bodies": bodies}
 
 

@@ -32,6 +32,14 @@ from ..plant.plant import Friction
 from .robot import Robot, armature_vector
 
 
+#: Ranges of a payload (``add_payload``): far beyond any arm's, small enough that M(q), g(q) and their
+#: products with the state stay finite in double precision (1e308 kg made them inf and the run NaN).
+MAX_PAYLOAD_MASS = 1e9  # [kg]
+MAX_PAYLOAD_COM = 1e3  # [m]
+MAX_PAYLOAD_INERTIA = 1e9  # [kg m^2]
+MIN_MASS_SCALE, MAX_MASS_SCALE = 1e-9, 1e9  # factor of ``mass_scale`` (a link 10⁹ times heavier is another robot)
+
+
 def _vector(value, n: int, what: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
@@ -43,12 +51,27 @@ def _vector(value, n: int, what: str) -> np.ndarray:
     return arr
 
 
+def _joint_types(robot: Robot) -> list[str]:
+    """The Pinocchio joint type of each movable joint (``JointModelRZ``, ``JointModelPX``, ...), in order."""
+    model = robot.model
+    return [model.joints[j].shortname() for j in range(1, model.njoints)]
+
+
 def _check_same_joints(nominal: Robot, plant: Robot) -> None:
     if plant.joint_names != nominal.joint_names or plant.nq != nominal.nq or plant.nv != nominal.nv:
         raise RobotError(
             f"the plant robot '{plant.name}' must have the nominal robot's movable joints in the same order: "
             f"nominal {list(nominal.joint_names)} (nq={nominal.nq}, nv={nominal.nv}), "
             f"plant {list(plant.joint_names)} (nq={plant.nq}, nv={plant.nv})"
+        )
+    kinds_n, kinds_p = _joint_types(nominal), _joint_types(plant)
+    differ = [f"'{name}' ({a} vs {b})" for name, a, b in zip(nominal.joint_names, kinds_n, kinds_p, strict=False)
+              if a != b]
+    if differ:
+        raise RobotError(
+            f"the plant robot '{plant.name}' must have the nominal robot's joint types: joints of another type "
+            f"(nominal vs plant): {', '.join(differ)}; a joint of the same name but another type (prismatic for "
+            "revolute, another axis) is another robot"
         )
 
 
@@ -63,8 +86,10 @@ def scale_masses(model: pin.Model, scale, robot_name: str) -> None:
     for name, factor in items:
         if name not in bodies:
             raise RobotError(f"robot '{robot_name}' has no link '{name}' to scale; links: {', '.join(bodies)}")
-        if not (np.isfinite(factor) and factor > 0):
-            raise RobotError(f"mass_scale of link '{name}' must be a positive number, got {factor!r}")
+        if not (np.isfinite(factor) and MIN_MASS_SCALE <= factor <= MAX_MASS_SCALE):
+            which = f"of link '{name}'" if isinstance(scale, dict) else "(every link)"
+            raise RobotError(f"mass_scale {which} must be a number in [{MIN_MASS_SCALE:g}, "
+                             f"{MAX_MASS_SCALE:g}], got {factor!r}")
     done: set[int] = set()
     for name, factor in items:
         j = bodies[name]
@@ -88,6 +113,13 @@ def add_payload(model: pin.Model, frame: str, mass: float, com, inertia, robot_n
         raise RobotError("payload com must be 3 numbers and inertia 3 numbers (diagonal) or a 3x3 matrix")
     if not (mass > 0 and np.all(np.isfinite(c)) and np.all(np.isfinite(Ic))):
         raise RobotError(f"payload mass must be > 0 and com, inertia finite, got mass {mass!r}")
+    if not (mass <= MAX_PAYLOAD_MASS and np.max(np.abs(c)) <= MAX_PAYLOAD_COM
+            and np.max(np.abs(Ic)) <= MAX_PAYLOAD_INERTIA):
+        raise RobotError(
+            f"payload mass {mass!r} kg, com {c.tolist()} m, inertia {Ic.tolist()} kg m^2 out of range: valid are "
+            f"0 < mass <= {MAX_PAYLOAD_MASS:g} kg, |com| <= {MAX_PAYLOAD_COM:g} m, |inertia| <= "
+            f"{MAX_PAYLOAD_INERTIA:g} kg m^2 (the dynamics overflow long before)"
+        )
     if not np.allclose(Ic, Ic.T) or np.linalg.eigvalsh(0.5 * (Ic + Ic.T))[0] < 0:
         raise RobotError(f"payload inertia must be symmetric positive semi-definite, got {Ic.tolist()}")
     f = model.frames[model.getFrameId(frame)]
