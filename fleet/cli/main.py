@@ -205,6 +205,39 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except BrokenPipeError:
         return 1
+    except MemoryError:
+        print(f"fleet: error: out of memory{_memory_limit_hint()}", file=sys.stderr)
+        return 1
+    except (ImportError, OSError) as exc:
+        if not _while_importing(exc):
+            raise
+        print(f"fleet: error: a library could not be loaded ({type(exc).__name__}: {_first_line(exc)})"
+              f"{_memory_limit_hint()}", file=sys.stderr)
+        return 1
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:200] if text else ""
+
+
+def _while_importing(exc: BaseException) -> bool:
+    """Whether ``exc`` is a library that could not load: an ImportError, or the OSError of a
+    ``dlopen`` (``ctypes.CDLL``, as llvmlite loads itself: no errno, a shared object named)."""
+    if isinstance(exc, ImportError):
+        return True
+    return getattr(exc, "errno", None) is None and ("shared object" in str(exc) or ".so" in str(exc))
+
+
+def _memory_limit_hint() -> str:
+    """'; the address-space limit ...' when ``ulimit -v`` caps this process (the usual cause), else ''."""
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY:
+        return ""
+    return (f"; this process is limited to {soft / 2**20:.0f} MiB of address space (ulimit -v "
+            f"{soft // 1024}): raise the limit, e.g. 'ulimit -v unlimited'")
 
 
 def _positive_float(text: str) -> float:
@@ -233,9 +266,11 @@ def _dispatch(args) -> int:
 
         return run_command(args)
     if cmd == "plot":
+        from ..io.dirlock import locked_run
         from ..plots import plot_run
 
-        files = plot_run(args.run_dir, formats=("png", "svg") if args.svg else ("png",))
+        with locked_run(args.run_dir):  # not while a 'fleet run --force' rewrites it
+            files = plot_run(args.run_dir, formats=("png", "svg") if args.svg else ("png",))
         for f in files:
             print(f)
         return 0
@@ -253,9 +288,12 @@ def _dispatch(args) -> int:
             )
         from ..io.atomic import check_output_dir
 
+        from ..io.dirlock import locked_run
+
         if Path(args.run_dir).is_dir():  # (a missing run is reported by replay_from_run)
             check_output_dir(out.parent)  # exit 2 before the replay is built
-        info = replay_from_run(args.run_dir, out, max_bytes=int(args.max_mb * 1e6))
+        with locked_run(args.run_dir):  # not while a 'fleet run --force' rewrites it
+            info = replay_from_run(args.run_dir, out, max_bytes=int(args.max_mb * 1e6))
         print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)")
         return 0
     if cmd == "bench":

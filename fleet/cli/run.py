@@ -22,11 +22,12 @@ def _progress_bar(total: float, quiet: bool):
 
 def run_command(args) -> int:
     from ..io.dirlock import locked_dir
-    from .outdir import prepare_out_dir
+    from .outdir import prepare_out_dir, refuse_nested
 
     sc = load_scenario(args.scenario, args.overrides)
     build_system(sc)  # validate everything before touching the output directory
     out = Path(args.out)
+    refuse_nested(out)  # RUN/figures as --out: a later --force on RUN would delete it
     with locked_dir(out):  # a second command on the same --out is refused (exit 2)
         prepare_out_dir(out, args.force)
         return _run_into(args, sc, out)

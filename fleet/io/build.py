@@ -21,6 +21,7 @@ from ..robot.placement import Placement
 from ..robot.robot import Robot
 from .derived import check_derived, check_gains
 from .fleet_size import check_robot_memory
+from .resources import memory_budget
 from .scenario import Scenario
 from .schema import ObserverCfg
 
@@ -396,9 +397,12 @@ def _refuse_big_record(sc: Scenario, N: int, nv_total: int, nq_total: int, P: in
     samples = sim.duration / sim.record_dt + 2  # a float: 1e308 / 0.01 is inf, not an error
     per_sample = 8 * (5 * nv_total + 2 * nq_total + 3 * P * 2 + 4 * N)
     need = samples * per_sample
-    if need > MAX_RECORD_BYTES:
+    budget = memory_budget()
+    limit, why = (MAX_RECORD_BYTES, "the limit") if MAX_RECORD_BYTES <= budget else (
+        budget, "half the memory this process may still use: available memory and ulimit -v")
+    if need > limit:
         raise sc.error(
             "simulation.record_dt",
             f"recording {samples:.4g} samples of {N} agents needs about {need / 1e9:.4g} GB "
-            f"(limit {MAX_RECORD_BYTES / 1e9:.0f} GB); raise record_dt or shorten the duration",
+            f"({why}: {limit / 1e9:.3g} GB); raise record_dt or shorten the duration",
         )

@@ -20,10 +20,12 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
 import fcntl
 import json
 import os
 import socket
+import stat
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -56,26 +58,47 @@ def locked_dir(path: str | Path, option: str = "--out") -> Iterator[Path]:
 
 
 def holder(lock: Path) -> dict | None:
-    """Who holds (or last held) ``lock``: the JSON its holder wrote, or None."""
+    """Who holds (or last held) ``lock``: the JSON its holder wrote, or None.
+
+    Read without following a symbolic link and at most 64 kB (a lock file
+    replaced by a link to ``/dev/zero`` or a FIFO neither hangs nor fills memory).
+    """
     try:
-        return json.loads(lock.read_text())
+        fd = os.open(lock, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return None
+        info = json.loads(os.read(fd, 65536))
+        return info if isinstance(info, dict) else None
     except (OSError, ValueError):
         return None
+    finally:
+        os.close(fd)
 
 
 def _acquire(lock: Path, option: str, d: Path) -> int:
     for _ in range(_ATTEMPTS):
-        try:
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:  # never through a symbolic link: a lock linked to ~/.bashrc must not truncate it
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
         except OSError as exc:
+            if exc.errno == errno.ELOOP or os.path.islink(lock):
+                raise RunDirectoryError(
+                    f"{option} '{d}': the lock file '{lock}' is a symbolic link (to '{os.readlink(lock)}'); fleet "
+                    "never writes through a link in a run directory: remove the link and run again"
+                ) from None
             raise RunDirectoryError(f"{option} '{d}': cannot create the lock file '{lock}': {exc.strerror}") from None
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise RunDirectoryError(f"{option} '{d}': the lock file '{lock}' is not a regular file; remove it")
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
             raise RunDirectoryError(_busy_message(option, d, holder(lock))) from None
         try:
-            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+            same = os.lstat(lock).st_ino == os.fstat(fd).st_ino
         except FileNotFoundError:
             same = False
         if same:
@@ -107,6 +130,20 @@ def _write_holder(fd: int) -> None:
     with contextlib.suppress(OSError):  # best effort: a full disk must not stop the run here
         os.ftruncate(fd, 0)
         os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
+
+
+@contextlib.contextmanager
+def locked_run(run_dir: str | Path) -> Iterator[Path]:
+    """Hold the lock of an existing run directory (``fleet plot``, ``fleet replay``), never creating it.
+
+    A ``fleet run --force`` on the same directory then waits its turn: it is
+    refused while the replay or the figures are written, and vice versa.
+    """
+    d = Path(run_dir)
+    if not d.is_dir():
+        raise RunDirectoryError(f"run directory '{d}' does not exist")
+    with locked_dir(d, "RUN_DIR") as held:
+        yield held
 
 
 def visible_entries(d: Path) -> list[Path]:

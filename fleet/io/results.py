@@ -32,10 +32,14 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import zipfile
+
 import numpy as np
+from numpy.lib import format as npformat
 
 from ..errors import RunDirectoryError
 from .atomic import atomic_write, atomic_write_text
+from .input_files import read_regular_file
 
 PER_AGENT = ("q", "v", "d", "d_lumped", "d_hat", "tau")
 
@@ -106,11 +110,15 @@ class RunData:
                 "as written by 'fleet run SCENARIO --out DIR')"
             )
         try:
-            summary = json.loads(sfile.read_text())
+            summary = json.loads(read_regular_file(
+                sfile, max_bytes=MAX_SUMMARY_BYTES, what="a summary.json",
+                error=lambda msg: RunDirectoryError(f"'{sfile}': {msg}")))
+            check_npz_sizes(tfile)
             with np.load(tfile, allow_pickle=False) as z:
                 raw = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
             raise RunDirectoryError(f"'{d}' holds a damaged run: {exc}") from exc
+        _check_summary(summary, sfile)
         arrays: dict[str, np.ndarray] = {}
         agent: dict[str, dict[int, np.ndarray]] = {}
         for k, v in raw.items():
@@ -121,6 +129,58 @@ class RunData:
                 arrays[k] = v
         agent_arrays = {b: [parts[i] for i in sorted(parts)] for b, parts in agent.items()}
         return cls(summary, arrays, agent_arrays)
+
+
+MAX_SUMMARY_BYTES = 64_000_000  # [bytes] a summary.json is a few kB; 64 MB is a damaged or hostile one
+#: Deflate cannot shrink data more than about 1032:1; a zip member claiming more is a bomb.
+DEFLATE_MAX_RATIO = 1100
+
+
+def check_npz_sizes(path: Path, budget: float | None = None) -> int:
+    """Refuse an ``.npz`` whose arrays would not fit, from its headers alone; returns their total size [bytes].
+
+    Each member's ``.npy`` header (``numpy.lib.format.read_array_header_*``) gives
+    its shape and dtype, hence its size; that size must fit in the member's
+    uncompressed size, which must be reachable from its compressed size
+    (:data:`DEFLATE_MAX_RATIO`), and the total must fit ``budget`` (default: the
+    memory this process may still use, :func:`fleet.io.resources.memory_budget`).
+    A header that claims 10⁹ samples is thus refused before anything is allocated.
+
+    Raises:
+        RunDirectoryError: a member's header lies or the arrays exceed the budget.
+    """
+    from .resources import memory_budget
+
+    total = 0
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            with zf.open(info) as f:
+                version = npformat.read_magic(f)
+                if version == (1, 0):
+                    shape, _, dtype = npformat.read_array_header_1_0(f, max_header_size=10_000)
+                else:
+                    shape, _, dtype = npformat.read_array_header_2_0(f, max_header_size=10_000)
+            nbytes = math.prod(shape) * dtype.itemsize
+            ratio = info.file_size / max(info.compress_size, 1)
+            if nbytes > info.file_size or (info.compress_type != zipfile.ZIP_STORED and ratio > DEFLATE_MAX_RATIO):
+                raise RunDirectoryError(
+                    f"'{path}': array '{info.filename}' claims shape {shape} ({nbytes / 1e9:.4g} GB), more than its "
+                    f"{info.compress_size} bytes in the file can hold: a damaged or hostile trajectory.npz"
+                )
+            total += nbytes
+    cap = memory_budget() if budget is None else budget
+    if total > cap:
+        raise RunDirectoryError(f"'{path}' holds {total / 1e9:.4g} GB of arrays, more than the {cap / 1e9:.4g} GB of "
+                                "memory available; read it on a larger machine")
+    return total
+
+
+def _check_summary(summary, sfile: Path) -> None:
+    """The keys every reader of a run needs: a JSON object with ``agents``, a list of objects with a ``name``."""
+    agents = summary.get("agents") if isinstance(summary, dict) else None
+    if not isinstance(agents, list) or not agents or not all(isinstance(a, dict) and "name" in a for a in agents):
+        raise RunDirectoryError(f"'{sfile}' holds a damaged run: it needs 'agents', a list of objects with a 'name' "
+                                "each (as written by 'fleet run')")
 
 
 def jsonable(obj):

@@ -34,6 +34,7 @@ data, regenerated from ``trajectory.npz``.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
@@ -94,6 +95,9 @@ def plot_run(
         run_dir = Path(run)
         run = RunData.load(run_dir)
         out_dir = run_dir / "figures" if out_dir is None else out_dir
+        if os.path.islink(out_dir):
+            raise RunDirectoryError(f"'{out_dir}' is a symbolic link (to '{os.readlink(out_dir)}'); figures are "
+                                    "never written through a link in a run directory: remove it")
     out = check_output_dir(out_dir, "figures directory")
     ctx = _Context(run)
     makers = {

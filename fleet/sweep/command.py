@@ -17,8 +17,9 @@ from .table import CSV, LOG, PARQUET
 
 def sweep_command(args) -> int:
     """Exit 0 when every run finished (completed or diverged), 1 when some failed or on Ctrl-C."""
-    if args.workers is not None and args.workers < 1:
-        raise FleetError(f"--workers must be at least 1, got {args.workers}")
+    if args.workers is not None and not 1 <= args.workers <= max_workers():
+        raise FleetError(f"--workers must be between 1 and {max_workers()} (4 per CPU, and ~"
+                         f"{WORKER_BYTES / 1e6:.0f} MB of free memory each), got {args.workers}")
     spec = SweepSpec.create(
         args.scenario,
         vary=args.vary,
@@ -54,6 +55,19 @@ def sweep_command(args) -> int:
         )
         return 1
     return 0
+
+
+WORKER_BYTES = 300e6  # [bytes] what one worker process (Python, numpy, Pinocchio, a run) needs, about
+
+
+def max_workers() -> int:
+    """The most local worker processes a sweep may start: 4 per CPU, and as many as the free memory holds."""
+    import os
+
+    from ..io.resources import available_memory
+
+    by_memory = available_memory() / WORKER_BYTES
+    return max(1, int(min(4 * (os.cpu_count() or 1), by_memory)))
 
 
 def format_report(report: SweepReport, keys) -> str:

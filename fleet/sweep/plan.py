@@ -23,7 +23,8 @@ from ..errors import ScenarioError
 from ..io.scenario import apply_override, parse_toml, read_scenario_bytes, validate
 from .initial import INIT_METHOD
 
-MAX_RUNS = 1_000_000  # a larger plan is almost certainly a typo in --seeds
+MAX_RUNS = 100_000  # a larger plan is almost certainly a typo in --seeds (and days of work): refused up front
+FULL_CHECK = 2_000  # up to this many combinations each one is validated; beyond, each value on its own
 
 
 @dataclass(frozen=True)
@@ -176,10 +177,20 @@ class SweepSpec:
         params = tuple(parse_vary(v, src) for v in vary)
         seed_tuple = parse_seeds(seeds) if isinstance(seeds, str) else tuple(int(s) for s in seeds)
         spec = cls(src, digest, raw, tuple(overrides), params, seed_tuple, bool(randomize))
-        spec.check_keys()
-        for combo in spec.combinations():
+        spec.check_keys()  # the size first: 10⁶ combinations are refused before any is built
+        for combo in spec.checked_combinations():
             spec.scenario_for(combo, spec.seeds[0])
         return spec
+
+    def checked_combinations(self) -> list[dict[str, str]]:
+        """The combinations :meth:`create` validates: all of them up to :data:`FULL_CHECK`, else each
+        value of each ``--vary`` once, the other keys at their first value (a combination that the
+        schema still refuses then becomes a failed row)."""
+        n = math.prod(len(p.values) for p in self.params)
+        if n <= FULL_CHECK:
+            return self.combinations()
+        first = {p.key: p.texts[0] for p in self.params}
+        return [{**first, p.key: t} for p in self.params for t in p.texts]
 
     def check_keys(self) -> None:
         keys = [p.key for p in self.params]
@@ -207,10 +218,13 @@ class SweepSpec:
                     "pass --no-randomize",
                     source=self.scenario,
                 )
-        n = len(self.seeds) * math.prod(len(p.values) for p in self.params)
+        combos = math.prod(len(p.values) for p in self.params)
+        n = len(self.seeds) * combos
         if n > MAX_RUNS:
             raise ScenarioError(
-                f"the sweep has {n} runs (limit {MAX_RUNS}); use fewer values or seeds"
+                f"the sweep has {n} runs ({combos} combinations x {len(self.seeds)} seeds; limit {MAX_RUNS}), "
+                "refused before any work; use fewer values or seeds, or split it into several sweeps",
+                source=self.scenario,
             )
 
     @property

@@ -11,10 +11,16 @@
 Only this package imports meshcat.
 """
 
-from .live import scene_for_system, serve
-from .replay import replay_from_run, write_replay
-from .scene import FleetScene, Track
-from .server import MeshcatServer
+import warnings
+
+# meshcat's server imports zmq.eventloop.ioloop, which pyzmq >= 17 deprecates: a library's chatter,
+# not the user's business (it made 'fleet replay' print two lines for one error)
+warnings.filterwarnings("ignore", message="zmq.eventloop.ioloop is deprecated", category=DeprecationWarning)
+
+from .live import scene_for_system, serve  # noqa: E402
+from .replay import replay_from_run, write_replay  # noqa: E402
+from .scene import FleetScene, Track  # noqa: E402
+from .server import MeshcatServer  # noqa: E402
 
 __all__ = [
     "FleetScene",
