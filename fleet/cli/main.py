@@ -287,7 +287,6 @@ def _dispatch(args) -> int:
                 "or --out FILE to write another one"
             )
         from ..io.atomic import check_output_dir
-
         from ..io.dirlock import locked_run
 
         if Path(args.run_dir).is_dir():  # (a missing run is reported by replay_from_run)

@@ -135,8 +135,8 @@ def _check_points(sc, system, points: np.ndarray) -> None:
 
 def _check_energies(sc, system, y0: np.ndarray, qs, points: np.ndarray) -> dict[str, float]:
     """Each term of V_col(0) finite; returns them, keyed by the scenario key that scales each."""
-    from ..mathematics.formation import formation_energy
     from ..mathematics import avoidance
+    from ..mathematics.formation import formation_energy
 
     terms: dict[str, float] = {}
     with np.errstate(all="ignore"):

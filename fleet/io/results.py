@@ -29,10 +29,9 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import zipfile
 
 import numpy as np
 from numpy.lib import format as npformat

@@ -31,7 +31,6 @@ from ..errors import RobotError
 from ..plant.plant import Friction
 from .robot import Robot, armature_vector
 
-
 #: Ranges of a payload (``add_payload``): far beyond any arm's, small enough that M(q), g(q) and their
 #: products with the state stay finite in double precision (1e308 kg made them inf and the run NaN).
 MAX_PAYLOAD_MASS = 1e9  # [kg]
