@@ -81,23 +81,87 @@ class BodySet:
         return tuple(b.name for b in self.bodies)
 
 
-def _models(urdf: str, package_dirs: tuple[str, ...], locked: tuple[str, ...]):
-    """(model, collision, visual) of a URDF, reduced like the robot's model (locked joints)."""
+def _models(urdf: str, package_dirs: tuple[str, ...], locked: tuple[str, ...], name: str):
+    """(model, collision, visual) of a URDF, reduced like the robot's model (locked joints).
+
+    Collision meshes are checked before Pinocchio loads them and a bad one is an error naming
+    it (:func:`_collision_problem`); the visual geometry is built only when there is no
+    collision geometry, with every unusable visual mesh replaced by a sphere and a warning
+    (:func:`fleet.robot.meshes.drawable_urdf`), as the viewer does.
+    """
+    from ..robot.mesh_files import quiet_stdout
     from ..robot.meshes import package_dirs as search_package_dirs
 
     full = pin.buildModelFromUrdf(urdf)
     # package://PKG meshes of a URDF given by path: also PKG beside and above the file, in
     # example-robot-data's share folder and ROS_PACKAGE_PATH (as the viewer does)
     dirs = list(dict.fromkeys([*package_dirs, *search_package_dirs(Path(urdf))]))
-    with warnings.catch_warnings():  # pin warns about its own package-dir overload
+    _refuse_bad_collision_meshes(urdf, name)
+    with warnings.catch_warnings(), quiet_stdout():  # pin warns about its own package-dir overload
         warnings.simplefilter("ignore", UserWarning)
-        geoms = [pin.buildGeomFromUrdf(full, urdf, kind, dirs)
-                 for kind in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL)]
+        try:
+            collision = pin.buildGeomFromUrdf(full, urdf, pin.GeometryType.COLLISION, dirs)
+        except (RuntimeError, ValueError) as exc:
+            raise RobotError(_collision_failure(urdf, name, exc)) from None
+        problems: list[str] = []
+        if len(collision.geometryObjects):
+            visual = pin.GeometryModel()
+        else:
+            visual, problems = _visual_geometry(full, urdf, dirs)
+    if problems:
+        from ..robot.meshes import FALLBACK_RADIUS, MeshWarning
+
+        warnings.warn(f"robot '{name}': [bodies]: {len(problems)} visual mesh(es) stand in as spheres of radius "
+                      f"{FALLBACK_RADIUS:g} m: " + "; ".join(problems), MeshWarning, stacklevel=3)
+    geoms = [collision, visual]
     if not locked:
         return full, *geoms
     ids = [full.getJointId(n) for n in locked]
     model, geoms = pin.buildReducedModel(full, geoms, ids, pin.neutral(full))
     return model, *geoms
+
+
+def _refuse_bad_collision_meshes(urdf: str, name: str) -> None:
+    """Every ``<collision>`` mesh found, non-empty, a mesh by its header, and not too large; else a
+    RobotError naming the mesh, the URDF and the reason (no loader is run: constant time per file)."""
+    import xml.etree.ElementTree as ET
+
+    from ..robot.mesh_files import mesh_file_problem
+    from ..robot.meshes import mesh_refs
+
+    try:
+        refs = mesh_refs(urdf, element="collision")
+    except (OSError, ET.ParseError):
+        return  # the URDF itself was read by the robot loader
+    for m in refs:
+        if m.path is None:
+            why = m.problem or "it was not found"
+        else:
+            why = mesh_file_problem(m.path)
+        if why is not None:
+            raise RobotError(f"robot '{name}': collision mesh '{m.uri}' of link '{m.link}' in URDF '{urdf}' "
+                             f"cannot be used: {why}")
+
+
+def _collision_failure(urdf: str, name: str, exc: Exception) -> str:
+    """The message for a collision geometry Pinocchio could not build: the first mesh the loader
+    refuses, or Pinocchio's own first line when every mesh loads alone."""
+    from ..robot.meshes import mesh_refs, unloadable
+
+    for m in mesh_refs(urdf, element="collision"):
+        why = unloadable(m.path.resolve()) if m.path is not None else m.problem
+        if why is not None:
+            return f"robot '{name}': collision mesh '{m.uri}' of link '{m.link}' in URDF '{urdf}' cannot be used: {why}"
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return f"robot '{name}': the collision geometry of URDF '{urdf}' could not be loaded: {first}"
+
+
+def _visual_geometry(full: pin.Model, urdf: str, dirs: list[str]) -> tuple[pin.GeometryModel, list[str]]:
+    """The visual geometry with unusable meshes replaced by spheres, and one line per such mesh."""
+    from ..robot.meshes import drawable_urdf
+
+    text, problems = drawable_urdf(urdf, check_loading=True)
+    return pin.buildGeomFromUrdfString(full, text, pin.GeometryType.VISUAL, dirs), problems
 
 
 def _link_segments(model: pin.Model) -> list[tuple[str, int, np.ndarray, np.ndarray]]:
@@ -171,8 +235,8 @@ def _prototypes(urdf: str, package_dirs: tuple[str, ...], locked: tuple[str, ...
     Shapes are shared between robots of one URDF (coal shapes are never modified here).
     """
     try:
-        model, collision, visual = _models(urdf, package_dirs, locked)
-    except (RuntimeError, ValueError) as exc:  # e.g. a mesh file that cannot be found or read
+        model, collision, visual = _models(urdf, package_dirs, locked, name)
+    except (RuntimeError, ValueError) as exc:  # a visual geometry pinocchio still refuses
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RobotError(f"robot '{name}': the geometry of URDF '{urdf}' could not be loaded: {first}") from exc
     for origin, geom in (("collision", collision), ("visual", visual)):

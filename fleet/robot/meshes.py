@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
+from .mesh_files import mesh_file_problem
+
 #: Radius [m] of the sphere drawn in place of a mesh that cannot be used.
 FALLBACK_RADIUS = 0.03
 
@@ -105,14 +107,14 @@ def _resolve_package(pkg: str, rest: str, dirs: list[Path]) -> tuple[Path, Path]
     return None
 
 
-def mesh_refs(urdf: str | Path, dirs: list[Path] | None = None) -> list[MeshRef]:
-    """Every visual mesh of ``urdf``, resolved and checked (see module docstring)."""
+def mesh_refs(urdf: str | Path, dirs: list[Path] | None = None, element: str = "visual") -> list[MeshRef]:
+    """Every ``<visual>`` (or ``<collision>``) mesh of ``urdf``, resolved and checked (see module docstring)."""
     urdf = Path(urdf).resolve()
     dirs = search_dirs(urdf) if dirs is None else dirs
     root = ET.parse(urdf).getroot()
     raw: list[tuple[str, str, Path | None, Path | None]] = []
     for link in root.iter("link"):
-        for visual in link.findall("visual"):
+        for visual in link.findall(element):
             mesh = visual.find("geometry/mesh")
             if mesh is None or not mesh.get("filename"):
                 continue
@@ -171,12 +173,23 @@ def mesh_problems(urdf: str | Path, check_loading: bool = False) -> list[str]:
 
 
 def unloadable(path: Path) -> str | None:
-    """Why the mesh loader (coal, assimp) cannot read ``path``, or None when it can."""
+    """Why the mesh loader (coal, assimp) cannot read ``path``, or None when it can.
+
+    The file's size and header are checked first (:func:`fleet.robot.mesh_files.mesh_file_problem`:
+    empty, garbage, too many triangles), so a huge mesh is refused without being loaded; the
+    loader's own prints on stdout are silenced.
+    """
     import coal
     import numpy as np
 
+    from .mesh_files import quiet_stdout
+
+    head = mesh_file_problem(path)
+    if head is not None:
+        return f"'{path}': {head}"
     try:
-        coal.MeshLoader().load(str(path), np.ones(3))
+        with quiet_stdout():
+            coal.MeshLoader().load(str(path), np.ones(3))
     except Exception as exc:  # noqa: BLE001 - assimp reports every failure as ValueError/RuntimeError
         lines = [ln for ln in str(exc).splitlines() if ln.strip() and "Hint" not in ln]
         return f"'{path}' cannot be loaded as a mesh ({lines[-1].strip() if lines else type(exc).__name__})"
@@ -202,6 +215,9 @@ def drawable_urdf(urdf: str | Path, check_loading: bool = False) -> tuple[str, l
                 continue
             ref = next(refs)
             problem = ref.problem
+            if problem is None and ref.path is not None:  # size and header: constant time, always
+                head = mesh_file_problem(ref.path.resolve())
+                problem = None if head is None else f"'{ref.path.resolve()}': {head}"
             if problem is None and ref.path is not None and check_loading:
                 problem = unloadable(ref.path.resolve())
             if problem is None and ref.path is not None:
