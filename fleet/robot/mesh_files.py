@@ -54,7 +54,8 @@ def mesh_file_problem(path: str | os.PathLike) -> str | None:
     if size == 0:
         return "the file is empty"
     if size > MAX_MESH_BYTES:
-        return f"the file is {size / 1e6:.0f} MB, more than the {MAX_MESH_BYTES / 1e6:.0f} MB a mesh may have; decimate it"
+        cap = MAX_MESH_BYTES / 1e6
+        return f"the file is {size / 1e6:.0f} MB, more than the {cap:.0f} MB a mesh may have; decimate it"
     return _format_problem(p.suffix.lower(), head, size)
 
 
