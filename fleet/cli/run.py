@@ -60,7 +60,8 @@ def _run_into(args, sc, out: Path) -> int:
             if scene is not None:
                 scene.finish()  # draws the last state
         result.save(out)
-        figures, notes = _outputs(args, result, out)
+        faults: list[str] = []
+        figures, notes = _outputs(args, result, out, faults)
         if not args.quiet:
             print_table(result.summary, out, figures)
             for line in notes:
@@ -73,15 +74,19 @@ def _run_into(args, sc, out: Path) -> int:
     if not result.ok:
         print(f"fleet: error: {result.error}; partial results saved in {out}", file=sys.stderr)
         return 1
+    if faults:
+        print(f"fleet: error: {faults[0]}", file=sys.stderr)
+        return 1
     return 0
 
 
-def _outputs(args, result, out: Path) -> tuple[list, list[str]]:
+def _outputs(args, result, out: Path, faults: list[str]) -> tuple[list, list[str]]:
     """Figures and replay asked for; and one line for each one asked for but not written.
 
     A run that diverged or was interrupted still gets them, drawn from its
     finite samples (the replay stops at the last finite one); with fewer
-    than two samples there is nothing to draw, and the lines say so.
+    than two samples there is nothing to draw, and the lines say so. Figures
+    that could not be drawn are a fault appended to ``faults`` (exit code 1).
     """
     figures: list = []
     notes: list[str] = []
@@ -91,9 +96,14 @@ def _outputs(args, result, out: Path) -> tuple[list, list[str]]:
         if few:
             notes.append(f"figures       not written: the run recorded {len(result.t)} sample(s), fewer than 2")
         else:
-            from ..plots import plot_run
+            from ..plots import FigureError, plot_run
 
-            figures = plot_run(out, formats=("png", "svg") if args.svg else ("png",))
+            try:
+                figures = plot_run(out, formats=("png", "svg") if args.svg else ("png",))
+            except FigureError as exc:  # the run is saved; say which figures are missing, never silently
+                figures = exc.written
+                notes.append(f"figures       {len(exc.failed)} not drawn: {'; '.join(exc.failed)}")
+                faults.append(f"{exc}; the run itself is saved in {out}")
     if args.replay:
         if few:
             notes.append(f"replay        not written: the run recorded {len(result.t)} sample(s), fewer than 2")

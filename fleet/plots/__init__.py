@@ -109,14 +109,39 @@ def plot_run(
         "lyapunov": lambda: _lyapunov(ctx),
         "bounds": lambda: _bounds(ctx),
     }
-    written = []
+    written: list[Path] = []
+    failed: list[str] = []
     for name in FIGURES:
-        fig = makers[name]()
-        for fmt in fmts:
-            path = out / f"{name}.{fmt}"
-            atomic_write(path, partial(fig.savefig, format=fmt, dpi=DPI))  # never a cut-off image
-            written.append(path)
+        try:
+            fig = makers[name]()
+            for fmt in fmts:
+                path = out / f"{name}.{fmt}"
+                atomic_write(path, partial(fig.savefig, format=fmt, dpi=DPI))  # never a cut-off image
+                written.append(path)
+        except FleetError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - matplotlib's many errors: the other figures are still drawn
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            failed.append(f"{name} ({type(exc).__name__}: {first[:160]})")
+    if failed:
+        raise FigureError(out, written, failed)
     return written
+
+
+class FigureError(FleetError):
+    """Some figures could not be drawn (exit code 1); the others were written.
+
+    Attributes:
+        written: the files that were written.
+        failed: one ``name (reason)`` per figure not drawn.
+    """
+
+    exit_code = 1
+
+    def __init__(self, out: Path, written: list[Path], failed: list[str]):
+        self.written, self.failed = written, failed
+        super().__init__(f"{len(failed)} of {len(FIGURES)} figures could not be drawn in '{out}': "
+                         f"{'; '.join(failed)}; {len(written)} files were written")
 
 
 def _check_formats(formats: Sequence[str]) -> list[str]:

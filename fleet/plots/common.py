@@ -21,6 +21,12 @@ MAX_SAMPLES = 3000  # time samples drawn per line (data are strided above this)
 MASTER_COLOR = "black"
 
 
+def plain(text: object) -> str:
+    r"""``text`` as matplotlib draws it literally: every ``$`` escaped, so user text (a scenario's
+    ``name``, ``length_unit``, agent names) never opens mathtext (``$\frac{$`` made it raise)."""
+    return str(text).replace("$", r"\$")
+
+
 # --------------------------------------------------------------------- context
 class _Context:
     """What every figure needs: arrays as floats (inf -> nan), names, colours, units."""
@@ -29,10 +35,10 @@ class _Context:
         self.run = run
         self.s = run.summary
         self.t = np.asarray(run.t, dtype=float)
-        self.names = [str(n) for n in run.names]
+        self.names = [plain(n) for n in run.names]
         self.N = len(self.names)
         self.colors = _agent_colors(self.N)
-        self.lu = str(self.s.get("length_unit", "m"))
+        self.lu = plain(self.s.get("length_unit", "m"))
         # the paper's scenarios have unitless lengths: say what the unit is made of, not "[units]"
         self.force_u = "N or N·m" if self.lu == "m" else f"mass·{self.lu}/s²"
         self.energy_u = "J" if self.lu == "m" else f"energy, mass·{self.lu}²/s²"
@@ -55,13 +61,13 @@ class _Context:
         return fig, axes
 
     def subtitle(self) -> str:
-        bits = [str(self.s[k]) for k in ("scenario", "name") if self.s.get(k)][:1]
+        bits = [plain(self.s[k]) for k in ("scenario", "name") if self.s.get(k)][:1]
         obs = _observer_types(self.s, self.N)
         kinds = sorted({o for o in obs if o})
         if kinds:
             bits.append("/".join(kinds) + " DO")
         if self.s.get("formation_space"):
-            bits.append(f"{self.s['formation_space']} space")
+            bits.append(f"{plain(self.s['formation_space'])} space")
         return f" — {', '.join(bits)}" if bits else ""
 
     def agent_label(self, k: int) -> str:

@@ -58,7 +58,8 @@ def combinations(table, keys) -> tuple[list[str], list[np.ndarray]]:
     for combo in dict.fromkeys(combos):
         idx = np.flatnonzero((combos == combo).to_numpy())
         row = table.iloc[idx[0]]
-        labels.append("\n".join(f"{n}={_fmt(row[k])}" for n, k in zip(names, keys, strict=True)))
+        labels.append("\n".join(f"{n}={_fmt(row[k])}" for n, k in zip(names, keys, strict=True))
+                      .replace("$", r"\$"))  # user values drawn literally, never as mathtext
         groups.append(idx)
     return labels, groups
 
