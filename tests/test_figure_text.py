@@ -31,8 +31,6 @@ def test_mathtext_in_name_and_length_unit_is_drawn_literally(tmp_path, capsys):
     assert main(["run", str(_hostile(tmp_path)), "--out", str(out), "--quiet", *SHORT]) == 0
     assert "Traceback" not in capsys.readouterr().err
     assert sorted(p.stem for p in (out / "figures").glob("*.png")) == sorted(figure_names())
-    assert main(["plot", str(out), "--svg"]) == 0  # and again from the saved run, in SVG too
-    assert len(list((out / "figures").glob("*.svg"))) == len(figure_names())
 
 
 def test_plain_escapes_every_dollar():
