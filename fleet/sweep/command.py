@@ -7,8 +7,6 @@ import sys
 import numpy as np
 
 from ..errors import FleetError
-from ..io.build import build_system
-from ..io.scenario import validate
 from .figures import combinations, wilson_interval
 from .plan import SweepSpec
 from .runner import SweepReport, run_sweep
@@ -29,7 +27,9 @@ def sweep_command(args) -> int:
     )
     # The scenario with its --set items must build (robots, frames, graph): exit 2 before
     # any worker starts. A combination that does not build becomes a failed row.
-    build_system(validate(spec.raw, spec.scenario))
+    # (with_inputs builds it, and hashes the robot files (URDFs, meshes) the runs read: a resumed
+    # sweep refuses changed ones)
+    spec = spec.with_inputs()
     report = run_sweep(
         spec,
         args.out,
@@ -71,8 +71,9 @@ def max_workers() -> int:
 
 
 def format_report(report: SweepReport, keys) -> str:
-    """Per combination: runs, collision-free rate (95 % Wilson interval), smallest distance
-    and worst observer-error ratio (over completed runs), diverged and failed counts."""
+    """Per combination: runs, collision-free rate (95 % Wilson interval, over completed and
+    diverged runs: a diverged run counts as not collision-free), smallest distance and worst
+    observer-error ratio (over completed runs), diverged and failed counts."""
     t = report.table
     done = sum(report.counts.values())
     lines = [
@@ -90,7 +91,8 @@ def format_report(report: SweepReport, keys) -> str:
     for lab, g in zip(labels, groups, strict=True):
         rows = t.iloc[g]
         ok = rows[rows["status"] == "completed"]
-        k, n = int(ok["collision_free"].astype(bool).sum()), len(ok)
+        # a diverged run is not certified collision-free: it counts, as a run that is not
+        k, n = int(ok["collision_free"].astype(bool).sum()), len(ok) + int((rows["status"] == "diverged").sum())
         lo, hi = wilson_interval(k, n)
         rate = f"{k}/{n} [{100 * lo:.0f}-{100 * hi:.0f}%]" if n else "-"
         dist = ok["min_distance"].to_numpy(dtype=float)
@@ -104,6 +106,10 @@ def format_report(report: SweepReport, keys) -> str:
             f"{name:<{w}}  {len(rows):>5}  {rate:>22}  {dmin:>9}  {worst:>9}  "
             f"{diverged:>8}  {failed:>6}"
         )
+    diverged_all = int((t["status"] == "diverged").sum())
+    if diverged_all:
+        lines.append(f"note          {diverged_all} diverged run(s) count as not collision-free "
+                     "(the rate is over completed and diverged runs)")
     lines.append(
         f"saved         {report.out}/{CSV}, {PARQUET}, {LOG}"
         + (f", {report.figure.name}" if report.figure else "")

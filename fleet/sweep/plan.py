@@ -12,6 +12,7 @@ rerun into the same directory recognises the runs it already has.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -158,6 +159,7 @@ class SweepSpec:
     params: tuple[Param, ...]
     seeds: tuple[int, ...]
     randomize: bool = True
+    inputs: tuple[tuple[str, str], ...] = ()  # (path, sha256) of robot files (fleet.sweep.inputs)
 
     @classmethod
     def create(cls, scenario, vary=(), seeds="0:1", overrides=(), randomize=True) -> SweepSpec:
@@ -191,6 +193,20 @@ class SweepSpec:
             return self.combinations()
         first = {p.key: p.texts[0] for p in self.params}
         return [{**first, p.key: t} for p in self.params for t in p.texts]
+
+    def with_inputs(self) -> SweepSpec:
+        """This spec with :attr:`inputs` set: the scenario (with its ``--set`` items) is built, which
+        validates its robots, and every robot file it reads is hashed (:mod:`fleet.sweep.inputs`).
+
+        Raises:
+            FleetError: the scenario does not build (exit 2 before any worker starts).
+        """
+        from ..io.build import build_system
+        from .inputs import fleet_inputs
+
+        system, _ = build_system(validate(self.raw, self.scenario))
+        varied = [v for p in self.params for v in p.values]
+        return dataclasses.replace(self, inputs=tuple(fleet_inputs(system, varied).items()))
 
     def check_keys(self) -> None:
         keys = [p.key for p in self.params]
@@ -276,4 +292,5 @@ class SweepSpec:
             "vary_keys": list(self.keys),
             "randomize": self.randomize,
             "init": INIT_METHOD if self.randomize else None,
+            "input_files": dict(self.inputs),
         }

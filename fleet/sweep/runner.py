@@ -175,6 +175,8 @@ def run_sweep(
         FleetError: the scheduler cannot be reached.
         ClusterError: the scheduler was lost mid-sweep (the tables are written first).
     """
+    if not spec.inputs:  # (sweep_command has done it already)
+        spec = spec.with_inputs()
     with locked_dir(out):  # one sweep at a time in a directory
         return _run_locked(spec, out, client, workers, scheduler, force, progress, on_row)
 

@@ -245,11 +245,24 @@ def _check_same(p: Path, definition: dict) -> None:
         ) from exc
     diff = [k for k, v in definition.items() if old.get(k) != v]
     if diff:
-        what = ", ".join("scenario file content" if k == "scenario_sha256" else k for k in diff)
+        what = ", ".join("scenario file content" if k == "scenario_sha256" else
+                         _changed_files(old.get(k), definition[k]) if k == "input_files" else k for k in diff)
         raise RunDirectoryError(
             f"--out '{p}' holds a different sweep (differs in: {what}); choose a new directory, "
             "or pass --force to delete its results and start over"
         )
+
+
+def _changed_files(old, new: dict) -> str:
+    """Which robot files (URDFs, meshes) differ from the ones the sweep started with."""
+    if not isinstance(old, dict):
+        return "robot files (the sweep recorded none: it was made by an older fleet, so its rows may be of other models)"
+    changed = sorted(p for p in set(old) | set(new) if old.get(p) != new.get(p))
+    shown = ", ".join(f"'{p}' ({'new' if p not in old else 'gone' if p not in new else 'changed'})"
+                      for p in changed[:5])
+    more = f" and {len(changed) - 5} more" if len(changed) > 5 else ""
+    return (f"robot files: {shown}{more}; the finished rows were run with the old files and would be mixed "
+            "with new ones in one table")
 
 
 def _parse_row(line: bytes) -> dict | None:
