@@ -256,7 +256,8 @@ def _check_same(p: Path, definition: dict) -> None:
 def _changed_files(old, new: dict) -> str:
     """Which robot files (URDFs, meshes) differ from the ones the sweep started with."""
     if not isinstance(old, dict):
-        return "robot files (the sweep recorded none: it was made by an older fleet, so its rows may be of other models)"
+        return ("robot files (the sweep recorded none: an older fleet made it, so its rows may be of "
+                "other models)")
     changed = sorted(p for p in set(old) | set(new) if old.get(p) != new.get(p))
     shown = ", ".join(f"'{p}' ({'new' if p not in old else 'gone' if p not in new else 'changed'})"
                       for p in changed[:5])
