@@ -69,7 +69,12 @@ KEYS = [
     ("disturbance[1].amplitude", "[{}, 1.0]"), ("disturbance[1].frequency", "[{}, 1.0]"),
     ("disturbance[1].phase", "[{}, 0.0]"), ("agents[0].q0", "[{}, 0.0]"), ("agents[0].v0", "[{}, 0.0]"),
     ("agents[0].offset", "[{}, 0.0]"), ("agents[0].d_hat0", "[{}, 0.0]"),
+    ("observer.eta", "{}"), ("observer.robust_gain", "{}"),
 ]
+#: the advanced observer's keys, with observer.type = "advanced" and a smooth disturbance only
+ADVANCED = ("observer.type='advanced'", "disturbance=[{type='sine', amplitude=[1.0, 1.0], frequency=[1.0, 2.0]}]")
+ADVANCED_KEYS = [("observer.L", "{}"), ("observer.omega", "{}"), ("observer.robust_gain", "{}"),
+                 ("agents[1].observer", "{{ L = {} }}")]
 VALUES = ["1e308", "-1e308", "1e200", "1e154", "1e100", "1e-300", "-1e-300", "inf", "-inf", "nan", "0.0", "-1.0"]
 
 
@@ -79,10 +84,10 @@ def _cli(capsys, argv: list[str]) -> tuple[int, str]:
     return rc, err
 
 
-def _agree(tmp_path: Path, capsys, key: str, value: str) -> None:
+def _agree(tmp_path: Path, capsys, key: str, value: str, extra: tuple[str, ...] = ()) -> None:
     path = tmp_path / "agree.toml"
     path.write_text(SCENARIO)
-    override = ["--set", f"{key}={value}"]
+    override = [*sum((["--set", e] for e in extra), []), "--set", f"{key}={value}"]
     rc_check, err_check = _cli(capsys, ["check", str(path), *override])
     out = tmp_path / f"run_{abs(hash((key, value)))}"
     rc_run, err_run = _cli(capsys, ["run", str(path), "--out", str(out), "--no-plots", "--quiet", *override])
@@ -105,6 +110,12 @@ def _agree(tmp_path: Path, capsys, key: str, value: str) -> None:
 def test_check_and_run_agree_on_extreme_values(tmp_path, capsys, key, value):
     fmt = dict(KEYS)[key]
     _agree(tmp_path, capsys, key, fmt.format(value))
+
+
+@pytest.mark.parametrize("value", ["1e308", "1e200", "1e-300"])
+@pytest.mark.parametrize("key", [k for k, _ in ADVANCED_KEYS])
+def test_check_and_run_agree_on_the_advanced_observer(tmp_path, capsys, key, value):
+    _agree(tmp_path, capsys, key, dict(ADVANCED_KEYS)[key].format(value), ADVANCED)
 
 
 @pytest.mark.slow

@@ -116,7 +116,7 @@ def test_no_model_error_records_d_as_the_lumped_disturbance():
     [
         ({"robot": "three_link_arm"}, "agents[0].plant.robot", "same order"),
         ({"payload": {"frame": "no_such_frame", "mass": 1.0}}, "agents[0].plant.payload", "no frame 'no_such_frame'"),
-        ({"friction": {"viscous": -0.5}}, "agents[0].plant.friction.viscous", "must be finite and >= 0"),
+        ({"friction": {"viscous": -0.5}}, "agents[0].plant.friction.viscous", "must be finite, >= 0"),
         ({"mass_scale": {"nope": 1.2}}, "agents[0].plant.mass_scale", "no link 'nope'"),
     ],
 )

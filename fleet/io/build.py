@@ -19,13 +19,14 @@ from ..plant import disturbances as dist
 from ..robot.model_error import plant_robot
 from ..robot.placement import Placement
 from ..robot.robot import Robot
-from .derived import check_derived, check_gains
+from .derived import check_derived, check_disturbance, check_gains
 from .fleet_size import check_robot_memory
 from .resources import memory_budget
 from .scenario import Scenario
 from .schema import ObserverCfg
 
 MAX_RECORD_BYTES = 4e9  # refuse runs whose recorded arrays would exceed this
+MAX_MAGNITUDE = 1e150  # entries of a vector key: their squares (norms, energies) must stay finite
 MAX_STEPS = 1e12  # refuse runs with more integration steps (years of wall time, and int overflow)
 
 
@@ -35,6 +36,9 @@ def _vec(sc: Scenario, key: str, value, n: int, what: str) -> np.ndarray:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
         raise sc.error(key, f"{what} must have {n} entries, got {np.asarray(value).tolist()!r}")
+    if not np.all(np.abs(arr) <= MAX_MAGNITUDE):  # (the schema has refused nan and inf)
+        raise sc.error(key, f"{what} = {arr.tolist()} is out of range: every entry must be at most "
+                       f"{MAX_MAGNITUDE:.0e} in magnitude (norms and energies square it)")
     return arr
 
 
@@ -84,6 +88,7 @@ def _disturbance(sc: Scenario, key: str, terms, nv: int) -> dist.Disturbance:
             raise
         except FleetError as exc:
             raise sc.error(tk, str(exc)) from None
+        check_disturbance(sc, tk, parts[-1])
     if not parts:
         return dist.Zero(nv)
     return parts[0] if len(parts) == 1 else dist.Sum(tuple(parts))

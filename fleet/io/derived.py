@@ -79,6 +79,20 @@ def _blame_largest(sc, candidates: list[tuple[str, np.ndarray]], what: str) -> S
                     "use values whose squares stay finite (|x| well below 1e150)")
 
 
+def check_disturbance(sc, key: str, d) -> None:
+    """A disturbance term's bounds sup ‖d‖, sup ‖ḋ‖ and largest jump finite, well below overflow
+    (the observers' η and c ω, and the report, square them)."""
+    with np.errstate(all="ignore"):
+        try:
+            bounds = [d.sup_norm(), d.sup_rate(), d.max_jump()]
+        except (ArithmeticError, ValueError):
+            bounds = [math.inf]
+        ok = all(_finite(np.float64(b) * np.float64(b) * 1e6) for b in bounds)
+    if not ok:
+        raise sc.error(key, f"the disturbance's bounds (sup ‖d‖, sup ‖ḋ‖, largest jump) = {bounds} are too large "
+                       "for the observers' bounds to stay finite; use amplitudes and frequencies well below 1e150")
+
+
 def check_gains(sc, graph, k: float, target: np.ndarray, agents, formation) -> None:
     """The law's constants (:mod:`fleet.controller.law`) finite, before the law is built:
     k 𝓛, k 𝓛 c + k x* (offsets c, target x*), R², r² and 4 κ (R² − r²)."""
@@ -119,6 +133,7 @@ def check_derived(sc, system, infos: list[dict]) -> None:
         points, _ = system.kinematics(qs)
     _check_points(sc, system, points)
     terms = _check_energies(sc, system, y0, qs, points)
+    _check_observers(sc, system, infos)
     _check_report(sc, system, infos, terms)
 
 
@@ -201,6 +216,39 @@ def _check_bodies(sc, system, qs) -> float:
                        f"the body barrier Σ κ_b V at the start is not finite with R_body = {R:g}, "
                        f"gain = {float(b.gain):g}; use a smaller sensing_radius or gain")
     return float(pot)
+
+
+#: Observer numbers the report squares and sums over agents, and the key behind each when not 'auto'.
+_OBSERVER_FIELDS = {"eta": "eta", "omega": "omega", "robust_gain": "robust_gain", "c": "L"}
+
+
+def _observer_key(sc, i: int, field: str) -> str:
+    """The key that set an observer number of agent i: its override or [observer]; for an 'auto'
+    number, the disturbance it was derived from."""
+    over = sc.cfg.agents[i].observer
+    base = f"agents[{i}].observer" if over is not None and getattr(over, field, None) is not None else "observer"
+    cfg = over if base != "observer" else sc.cfg.observer
+    if getattr(cfg, field, None) == "auto":
+        return f"agents[{i}].disturbance" if sc.cfg.agents[i].disturbance is not None else "disturbance"
+    return f"{base}.{field}"
+
+
+def _check_observers(sc, system, infos: list[dict]) -> None:
+    """Each observer number (η, ω, ρ, c) squared times N² stays finite: the report's ν and forcing
+    terms square and sum them over agents (an ω of 1e308 overflowed there)."""
+    n2 = float(system.N) ** 2
+    for i, info in enumerate(infos):
+        for name, field in _OBSERVER_FIELDS.items():
+            v = info.get(name)
+            if v is None or isinstance(v, str):
+                continue
+            with np.errstate(all="ignore"):
+                ok = _finite(np.float64(v) * np.float64(v) * n2)
+            if not ok:
+                key = _observer_key(sc, i, field)
+                raise sc.error(key, f"the observer's {name} = {float(v):.4g} of agent '{system.agents[i].name}' is "
+                               "too large: its square over the fleet overflows the guarantees' bounds; use a value "
+                               "well below 1e150")
 
 
 def _check_report(sc, system, infos: list[dict], terms: dict[str, float]) -> None:

@@ -36,6 +36,7 @@ from .robot import Robot, armature_vector
 MAX_PAYLOAD_MASS = 1e9  # [kg]
 MAX_PAYLOAD_COM = 1e3  # [m]
 MAX_PAYLOAD_INERTIA = 1e9  # [kg m^2]
+MAX_FRICTION = 1e9  # [N·m·s/rad], [N·m]: friction coefficients (1e308 made the first step non-finite)
 MIN_MASS_SCALE, MAX_MASS_SCALE = 1e-9, 1e9  # factor of ``mass_scale`` (a link 10⁹ times heavier is another robot)
 
 
@@ -45,8 +46,8 @@ def _vector(value, n: int, what: str) -> np.ndarray:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
         raise RobotError(f"{what} must be one number or {n} numbers (one per joint), got {np.asarray(value).tolist()}")
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise RobotError(f"{what} must be finite and >= 0, got {arr.tolist()}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0) or np.any(arr > MAX_FRICTION):
+        raise RobotError(f"{what} must be finite, >= 0 and <= {MAX_FRICTION:g}, got {arr.tolist()}")
     return arr
 
 
