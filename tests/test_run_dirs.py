@@ -185,3 +185,23 @@ def test_a_sweep_of_a_million_combinations_is_refused_before_any_work(tmp_path, 
 def test_workers_100000_is_refused(tmp_path, capsys):
     assert main(["sweep", str(SIMPLE), "--workers", "100000", "--out", str(tmp_path / "s")]) == 2
     assert "--workers must be between 1 and" in _err_line(capsys)
+
+
+def test_a_sweep_directory_whose_runs_is_a_link_is_refused_and_force_removes_the_link_only(tmp_path):
+    from fleet.errors import RunDirectoryError
+    from fleet.sweep import SweepDir, SweepSpec
+
+    spec = SweepSpec.create(str(SIMPLE), vary=("control.b=10,20",), seeds="0:1", overrides=())
+    out = tmp_path / "sweep"
+    d = SweepDir.open(out, spec.definition())
+    d.record_invocation(spec.definition(), {"runs": 2})
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "keep.txt").write_text("mine")
+    os.rmdir(out / "runs")
+    (out / "runs").symlink_to(victim, target_is_directory=True)
+    with pytest.raises(RunDirectoryError, match="symbolic link"):
+        SweepDir.open(out, spec.definition())
+    SweepDir.open(out, spec.definition(), force=True)
+    assert (victim / "keep.txt").read_text() == "mine"
+    assert (out / "runs").is_dir() and not (out / "runs").is_symlink()

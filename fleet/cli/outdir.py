@@ -11,11 +11,11 @@ deletes a run nested in the one it replaces.
 from __future__ import annotations
 
 import os
-import shutil
 import stat
 from pathlib import Path
 
 from ..errors import RunDirectoryError
+from ..io.nofollow import remove_entry
 
 #: Files that mark a directory as a run (``fleet run``) or a sweep (``fleet sweep``).
 RUN_MARKERS = ("summary.json", "trajectory.npz")
@@ -73,8 +73,8 @@ def prepare_out_dir(out: Path, force: bool) -> None:
                         f"--force on '{out}' would delete the {holds_run(nested)} in '{nested}'; move it out "
                         "first (nothing was deleted)"
                     )
-        for path, st in doomed:
-            _remove(path, st)
+        for path, _ in doomed:
+            remove_entry(path)
     out.mkdir(parents=True, exist_ok=True)
 
 
@@ -94,14 +94,3 @@ def _nested_run(d: Path, depth: int = 4) -> Path | None:
             if found is not None:
                 return found
     return None
-
-
-def _remove(path: Path, st: os.stat_result) -> None:
-    """Remove a file, a link (the link, never its target) or a directory tree (links inside not followed)."""
-    try:
-        if stat.S_ISDIR(st.st_mode):
-            shutil.rmtree(path)  # fd-based on Linux (shutil.rmtree.avoids_symlink_attacks)
-        else:
-            os.unlink(path)
-    except OSError as exc:
-        raise RunDirectoryError(f"--force cannot remove '{path}': {exc.strerror or exc}") from None

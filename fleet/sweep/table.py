@@ -29,13 +29,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import sys
 from pathlib import Path
 
 from ..errors import RunDirectoryError
 from ..io.atomic import atomic_write, atomic_write_text, check_output_dir, write_failure
 from ..io.dirlock import visible_entries
+from ..io.nofollow import refuse_links, remove_entry
 from ..io.results import jsonable
 
 MANIFEST, LOG, CSV, PARQUET, RUNS, FIGURE = (
@@ -97,12 +97,9 @@ class SweepDir:
         if visible_entries(p):
             if force:
                 for name in OURS:
-                    c = p / name
-                    if c.is_dir():
-                        shutil.rmtree(c)
-                    else:
-                        c.unlink(missing_ok=True)
+                    remove_entry(p / name)  # a link: the link only, never what it points to
             else:
+                refuse_links(p, OURS, "sweep directory")
                 _check_same(p, definition)
         (p / RUNS).mkdir(parents=True, exist_ok=True)
         d = cls(p)
@@ -173,7 +170,7 @@ class SweepDir:
             )
         line = (json.dumps(jsonable(row), default=str) + "\n").encode("utf-8")
         try:
-            fd = os.open(self.log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            fd = os.open(self.log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
             try:
                 written = os.write(fd, line)
                 if written != len(line):
