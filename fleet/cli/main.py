@@ -7,6 +7,7 @@ Exit codes: 0 success, 2 invalid input (one message on stderr, no traceback),
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -291,7 +292,8 @@ def _dispatch(args) -> int:
 
         if Path(args.run_dir).is_dir():  # (a missing run is reported by replay_from_run)
             check_output_dir(out.parent)  # exit 2 before the replay is built
-        with locked_run(args.run_dir):  # not while a 'fleet run --force' rewrites it
+        inside = Path(os.path.abspath(out)).parent == Path(os.path.abspath(args.run_dir))
+        with locked_run(args.run_dir, writes_into=inside):  # not while a 'fleet run --force' rewrites it
             info = replay_from_run(args.run_dir, out, max_bytes=int(args.max_mb * 1e6))
         print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)")
         return 0

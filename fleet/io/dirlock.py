@@ -133,15 +133,21 @@ def _write_holder(fd: int) -> None:
 
 
 @contextlib.contextmanager
-def locked_run(run_dir: str | Path) -> Iterator[Path]:
+def locked_run(run_dir: str | Path, writes_into: bool = True) -> Iterator[Path]:
     """Hold the lock of an existing run directory (``fleet plot``, ``fleet replay``), never creating it.
 
     A ``fleet run --force`` on the same directory then waits its turn: it is
-    refused while the replay or the figures are written, and vice versa.
+    refused while the replay or the figures are written, and vice versa. A
+    command that only reads the run (``writes_into=False``: a replay to an
+    ``--out`` elsewhere) reads a directory it cannot write without the lock
+    (it cannot hold one there, and no ``fleet run`` of its user can rewrite it).
     """
     d = Path(run_dir)
     if not d.is_dir():
         raise RunDirectoryError(f"run directory '{d}' does not exist")
+    if not writes_into and not os.access(d, os.W_OK):
+        yield d
+        return
     with locked_dir(d, "RUN_DIR") as held:
         yield held
 
