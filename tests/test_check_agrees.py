@@ -118,7 +118,6 @@ def test_check_and_run_agree_on_the_advanced_observer(tmp_path, capsys, key, val
     _agree(tmp_path, capsys, key, dict(ADVANCED_KEYS)[key].format(value), ADVANCED)
 
 
-@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(k=st.sampled_from(KEYS), v=st.sampled_from(VALUES))
 def test_check_and_run_agree_property(tmp_path_factory, capsys, k, v):
