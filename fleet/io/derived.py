@@ -11,6 +11,9 @@ The run would only notice at its end, when the guarantees' report
 report need, in the order they depend on each other, and maps the first
 non-finite (or out of range) one back to the scenario key that produced it:
 
+0. while building (:func:`check_disturbance`, :func:`check_gains`): each disturbance
+   term's bounds sup ‖d‖, sup ‖ḋ‖ and largest jump, and the law's constants k 𝓛,
+   k (𝓛 c + x*), R², 4 κ (R² − r²), before the law is built from them;
 1. per agent, the nominal and the plant robot: M(q0) (finite, symmetric
    positive definite: λ_min > 0), g(q0), the tracked points x_i(q0) [m];
 2. the kinetic energy ½ q̇₀ᵀ M q̇₀ (``agents[i].v0``);
@@ -18,7 +21,9 @@ non-finite (or out of range) one back to the scenario key that produced it:
    ``control.k``);
 4. the point barrier κ Σ V_ij with R², r² (``formation.sensing_radius``,
    ``formation.avoidance_gain``) and the body barrier (``bodies.*``);
-5. the observers' transient energy W and the report's own numbers at t = 0:
+5. the observers' η, ω, ρ, c, squared over the fleet (``observer.*``, or the
+   disturbance an ``"auto"`` one came from);
+6. the observers' transient energy W and the report's own numbers at t = 0:
    V̄ = V_col(0) + W, d_V, g, the formation radius, σ̄ (``observer``,
    ``agents[i].d_hat0``, ``disturbance``).
 
@@ -170,10 +175,7 @@ def _check_energies(sc, system, y0: np.ndarray, qs, points: np.ndarray) -> dict[
         if not _finite(form):
             raise sc.error("control.k", f"the formation energy ½ k ‖S X̃‖² is not finite with k = "
                            f"{system.gains.k:g}; use a smaller k")
-        R, r = np.float64(system.R), np.float64(system.r)
-        if not (_finite(R * R - r * r) and _finite((R * R - r * r) ** 2)):
-            raise sc.error("formation.sensing_radius", f"R = {R:g} is too large: (R² − r²)² in V_ij is not finite; "
-                           "use R well below 1e75 (in the scenario's length unit)")
+        R, r = system.R, system.r  # (R², r², 4κ(R² − r²) finite: check_gains)
         pot = avoidance.avoidance_potential(points, R, r, owner=system.point_owner, allowed=system.allowed)
         if not _finite(pot):
             raise sc.error("formation.sensing_radius", f"the barrier Σ V_ij at the start is not finite with R = {R:g}, "
