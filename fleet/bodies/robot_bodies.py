@@ -134,10 +134,7 @@ def _refuse_bad_collision_meshes(urdf: str, name: str) -> None:
     except (OSError, ET.ParseError):
         return  # the URDF itself was read by the robot loader
     for m in refs:
-        if m.path is None:
-            why = m.problem or "it was not found"
-        else:
-            why = mesh_file_problem(m.path)
+        why: str | None = (m.problem or "it was not found") if m.path is None else mesh_file_problem(m.path)
         if why is not None:
             raise RobotError(f"robot '{name}': collision mesh '{m.uri}' of link '{m.link}' in URDF '{urdf}' "
                              f"cannot be used: {why}")

@@ -17,6 +17,7 @@ import hashlib
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+from ..errors import FleetError
 from ..io.input_files import read_regular_file
 from ..robot.mesh_files import MAX_MESH_BYTES
 
@@ -26,8 +27,8 @@ MAX_URDF_BYTES = 50_000_000  # [bytes] as the robot loader allows at most
 def _sha256(path: Path, cap: int) -> str:
     """The SHA-256 of a file's bytes, or ``"unreadable"`` (a missing mesh is a state too)."""
     try:
-        data = read_regular_file(path, max_bytes=cap, what="an input", error=lambda msg: OSError(msg))
-    except OSError:
+        data = read_regular_file(path, max_bytes=cap, what="an input", error=FleetError)
+    except FleetError:
         return "unreadable"
     return hashlib.sha256(data).hexdigest()
 
