@@ -132,14 +132,16 @@ def check_derived(sc, system, infos: list[dict]) -> None:
         _check_robot(sc, f"agents[{i}].robot", a.robot, np.asarray(a.q0), f"robot '{a.robot.name}'")
         if a.plant is not None:
             _check_robot(sc, _plant_key(sc, i), a.plant, np.asarray(a.q0), f"the plant of agent '{a.name}'")
-    y0 = system.initial_state()
+    # y(0) without δ(0): V_col reads q and v only, and choosing δ(0) would build the law, which the
+    # run may rather close through a controller's own (fleet.loop.system.FleetSystem.close_through)
+    y0 = np.concatenate([*(a.q0 for a in system.agents), *(a.v0 for a in system.agents), np.zeros(system.nv_total)])
     qs = system.split(y0)[0]
     with np.errstate(all="ignore"):
         points, _ = system.kinematics(qs)
     _check_points(sc, system, points)
     terms = _check_energies(sc, system, y0, qs, points)
     _check_observers(sc, system, infos)
-    _check_report(sc, system, infos, terms)
+    _check_report(sc, _AtStart(system), infos, terms, float(system.lyapunov(y0)))
 
 
 def _check_points(sc, system, points: np.ndarray) -> None:
@@ -253,14 +255,26 @@ def _check_observers(sc, system, infos: list[dict]) -> None:
                                "well below 1e150")
 
 
-def _check_report(sc, system, infos: list[dict], terms: dict[str, float]) -> None:
+class _AtStart:
+    """The fleet as the guarantees' report sees it before the run: nothing evaluated (no torque
+    saturated), and no law built for it (attributes otherwise those of the system)."""
+
+    def __init__(self, system):
+        self._system = system
+        self.saturated = np.zeros(system.N, dtype=int)
+
+    def __getattr__(self, name: str):
+        return getattr(self._system, name)
+
+
+def _check_report(sc, system, infos: list[dict], terms: dict[str, float], v0: float) -> None:
     """The guarantees' report at t = 0 (what the run computes at its end) must be finite."""
     from .guarantees import theory_report
 
-    empty = {"t": np.zeros(0), "V_col": np.zeros(0)}
+    start = {"t": np.zeros(1), "V_col": np.array([v0])}  # one sample: V_col(0), no trajectory
     try:
         with np.errstate(all="ignore"):
-            rep = theory_report(sc, system, infos, empty, {}, min_distance=math.inf, status="completed")
+            rep = theory_report(sc, system, infos, start, {}, min_distance=math.inf, status="completed")
         bad = [k for k in REPORT_KEYS if rep.get(k) is not None and not _finite(rep[k])]
         why = ", ".join(f"{k} = {rep[k]}" for k in bad)
     except (FleetError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
