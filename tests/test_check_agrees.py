@@ -70,6 +70,14 @@ KEYS = [
     ("disturbance[1].phase", "[{}, 0.0]"), ("agents[0].q0", "[{}, 0.0]"), ("agents[0].v0", "[{}, 0.0]"),
     ("agents[0].offset", "[{}, 0.0]"), ("agents[0].d_hat0", "[{}, 0.0]"),
     ("observer.eta", "{}"), ("observer.robust_gain", "{}"),
+    # model error of agent a1 (the plant): each table with the one number under test
+    ("agents[0].plant", "{{ mass_scale = {} }}"),
+    ("agents[0].plant", "{{ friction = {{ viscous = {} }} }}"),
+    ("agents[0].plant", "{{ friction = {{ coulomb = {}, smoothing = 0.01 }} }}"),
+    ("agents[0].plant", "{{ payload = {{ frame = 'ee', mass = {} }} }}"),
+    ("agents[0].plant", "{{ payload = {{ frame = 'ee', mass = 1.0, com = [{}, 0.0, 0.0] }} }}"),
+    ("agents[0].plant", "{{ payload = {{ frame = 'ee', mass = 1.0, inertia = [{}, 1.0, 1.0] }} }}"),
+    ("agents[0].armature", "{}"),
 ]
 #: the advanced observer's keys, with observer.type = "advanced" and a smooth disturbance only
 ADVANCED = ("observer.type='advanced'", "disturbance=[{type='sine', amplitude=[1.0, 1.0], frequency=[1.0, 2.0]}]")
@@ -106,9 +114,8 @@ def _agree(tmp_path: Path, capsys, key: str, value: str, extra: tuple[str, ...] 
 
 
 @pytest.mark.parametrize("value", ["1e308", "1e200", "1e-300", "inf"])
-@pytest.mark.parametrize("key", [k for k, _ in KEYS])
-def test_check_and_run_agree_on_extreme_values(tmp_path, capsys, key, value):
-    fmt = dict(KEYS)[key]
+@pytest.mark.parametrize(("key", "fmt"), KEYS, ids=[f"{k}:{f}" for k, f in KEYS])
+def test_check_and_run_agree_on_extreme_values(tmp_path, capsys, key, fmt, value):
     _agree(tmp_path, capsys, key, fmt.format(value))
 
 
