@@ -66,6 +66,11 @@ def _make(tmp_path: Path, kind: str, where: str = "collision") -> tuple[Path, Pa
             f.truncate(84 + 50 * 2_000_000)
     elif kind == "ok":
         _tetra_stl(mesh)
+    elif kind == "nan":  # a well-formed binary STL whose vertices are NaN
+        with open(mesh, "wb") as f:
+            f.write(b"\0" * 80 + struct.pack("<I", 4))
+            for _ in range(4):
+                f.write(struct.pack("<12fH", 0, 0, 0, *([float("nan")] * 9), 0))
     if where == "collision":
         collision = f'<collision><geometry><mesh filename="{mesh.name}"/></geometry></collision>\n    '
         text = ARM.replace(LINK1_VISUAL, collision + LINK1_VISUAL, 1)
@@ -93,6 +98,14 @@ def test_a_bad_collision_mesh_is_named_with_its_urdf_and_reason(tmp_path, capfd,
     assert len(lines) == 1 and "Traceback" not in err, err
     assert f"collision mesh '{kind}.stl' of link 'link1'" in err and str(urdf) in err and reason in err
     assert "GeometryModel" not in err
+
+
+def test_a_collision_mesh_of_nan_vertices_is_named_without_eigen_chatter(tmp_path, capfd):
+    urdf, scen = _make(tmp_path, "nan")
+    assert main(["check", str(scen)]) == 2
+    out, err = capfd.readouterr()
+    assert out == "" and len(err.strip().splitlines()) == 1, err  # no "eigen: too many iterations ..."
+    assert "nan.stl" in err and str(urdf) in err and "not all finite numbers" in err
 
 
 def test_a_good_collision_mesh_is_used(tmp_path, capfd):

@@ -140,6 +140,16 @@ def _refuse_bad_collision_meshes(urdf: str, name: str) -> None:
                              f"cannot be used: {why}")
 
 
+def _refuse_non_finite(o, urdf: str, name: str) -> None:
+    """A mesh whose vertices are not finite numbers (NaN in an STL) is refused, naming it."""
+    if isinstance(o.geometry, coal.BVHModelBase):
+        with np.errstate(all="ignore"):
+            finite = bool(np.all(np.isfinite(np.asarray(o.geometry.vertices()))))
+        if not finite:
+            raise RobotError(f"robot '{name}': mesh '{o.meshPath}' of '{o.name}' in URDF '{urdf}' cannot be used: "
+                             "its vertices are not all finite numbers")
+
+
 def _collision_failure(urdf: str, name: str, exc: Exception) -> str:
     """The message for a collision geometry Pinocchio could not build: the first mesh the loader
     refuses, or Pinocchio's own first line when every mesh loads alone."""
@@ -240,6 +250,7 @@ def _prototypes(urdf: str, package_dirs: tuple[str, ...], locked: tuple[str, ...
         if len(geom.geometryObjects):
             items = []
             for o in geom.geometryObjects:
+                _refuse_non_finite(o, urdf, name)
                 s, H, k = stand_in(o.geometry, shape, o.name)
                 items.append((o.name, int(o.parentJoint), o.placement.homogeneous @ H, s, k))
             return origin, tuple(items)

@@ -14,7 +14,7 @@ constant time and memory:
   starts with ``solid``; COLLADA (``.dae``) is XML; OBJ is text;
   other formats are left to the loader.
 
-:func:`quiet_stdout` silences a C++ loader's own prints on file descriptor 1.
+:func:`quiet_stdout` silences a C++ loader's own prints on file descriptors 1 and 2.
 """
 
 from __future__ import annotations
@@ -89,17 +89,27 @@ def _stl_problem(head: bytes, size: int) -> str | None:
 
 @contextlib.contextmanager
 def quiet_stdout() -> Iterator[None]:
-    """Send what C/C++ code prints on file descriptor 1 to /dev/null for the ``with`` block."""
+    """Send what C/C++ code prints on file descriptors 1 and 2 to /dev/null for the ``with`` block
+    (assimp's ``Caught: Mesh ... could not be found``, Eigen's ``too many iterations in Jacobi
+    transform`` on a mesh of NaN vertices); Python exceptions still propagate."""
+    saved: list[tuple[int, int]] = []
     try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError, AttributeError):
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(AttributeError, ValueError, OSError):
+                stream.flush()
+        for fd in (1, 2):
+            saved.append((fd, os.dup(fd)))
+    except OSError:
+        for _fd, copy in saved:
+            os.close(copy)
         yield
         return
     try:
         with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
+            for fd, _ in saved:
+                os.dup2(null.fileno(), fd)
         yield
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
