@@ -581,7 +581,9 @@ class Robot(FastPaths):
                 raise RobotError(f"the visuals of '{self.source.urdf}' cannot be read: {exc}") from None
 
             def build(urdf_text: str) -> pin.GeometryModel:
-                with warnings.catch_warnings():  # pin warns about its own package-dir overload
+                from .mesh_files import quiet_stdout  # (the mesh loader's own prints)
+
+                with warnings.catch_warnings(), quiet_stdout():  # pin warns about its own package-dir overload
                     warnings.simplefilter("ignore", UserWarning)
                     return pin.buildGeomFromUrdfString(
                         full, urdf_text, pin.GeometryType.VISUAL, None, list(self.source.package_dirs)
