@@ -205,3 +205,10 @@ def test_a_sweep_directory_whose_runs_is_a_link_is_refused_and_force_removes_the
     SweepDir.open(out, spec.definition(), force=True)
     assert (victim / "keep.txt").read_text() == "mine"
     assert (out / "runs").is_dir() and not (out / "runs").is_symlink()
+
+
+def test_a_sweep_inside_a_run_directory_is_refused(tmp_path, saved_run, capsys):
+    run = _copy_run(saved_run, tmp_path / "run")
+    assert main(["sweep", str(SIMPLE), "--out", str(run / "figures" / "sweep")]) == 2
+    assert "inside the run directory" in _err_line(capsys)
+    assert not (run / "figures").exists()

@@ -303,6 +303,9 @@ def _dispatch(args) -> int:
         return bench_command(args)
     if cmd == "sweep":
         from ..sweep import sweep_command
+        from .outdir import refuse_nested
+
+        refuse_nested(Path(args.out))  # a sweep inside a run (or another sweep) would be deleted by its --force
 
         return sweep_command(args)
     raise FleetError(f"unknown command {cmd!r}")  # pragma: no cover - argparse rejects it first
