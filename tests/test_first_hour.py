@@ -385,7 +385,8 @@ def test_a_corrupt_mesh_is_reported_by_check_and_drawn_as_a_sphere(tmp_path, cap
 
     urdf = _mesh_package(tmp_path)
     (tmp_path / "pkg" / "meshes" / "ok.stl").write_text("not a mesh at all\n")
-    with pytest.warns(MeshWarning, match="4 mesh.*cannot be loaded as a mesh"):
+    # refused by its first bytes (fleet.robot.mesh_files), before any loader sees it
+    with pytest.warns(MeshWarning, match="4 mesh.*ok.stl.*it is not an STL file"):
         visuals = Robot.load(str(urdf)).visual_model()
     assert all(type(g.geometry) is not coal.BVHModelOBBRSS for g in visuals.geometryObjects)
     scenario = tmp_path / "arm.toml"
@@ -403,7 +404,7 @@ q0 = [0.0, 0.5]
 """)
     assert main(["check", str(scenario)]) == 0
     err = capsys.readouterr().err
-    assert "ok.stl': " in err and "cannot be loaded as a mesh" in err
+    assert "ok.stl': " in err and "it is not an STL file" in err
 
 
 def test_packages_are_found_in_example_robot_data_and_ros_package_path(tmp_path, monkeypatch):
