@@ -69,7 +69,8 @@ def build_body_avoidance(sc, agents: Sequence) -> BodyAvoidance | None:
             try:
                 robot_bodies(a.robot, cfg.shape, cfg.link_radius)
             except RobotError as exc:
-                hint = f"; leave agent '{a.name}' out of bodies.agents or give its URDF <collision> elements"
+                fix = "fix or replace the mesh" if "mesh" in str(exc) else "give its URDF <collision> elements"
+                hint = f"; leave agent '{a.name}' out of bodies.agents or {fix}"
                 raise sc.error(f"agents[{i}].robot", f"{exc}{hint}") from None
     try:
         bodies = BodyAvoidance(
