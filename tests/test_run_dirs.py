@@ -212,3 +212,16 @@ def test_a_sweep_inside_a_run_directory_is_refused(tmp_path, saved_run, capsys):
     assert main(["sweep", str(SIMPLE), "--out", str(run / "figures" / "sweep")]) == 2
     assert "inside the run directory" in _err_line(capsys)
     assert not (run / "figures").exists()
+
+
+def test_only_what_a_force_deletes_is_refused_as_nested(tmp_path, saved_run, capsys):
+    from fleet.cli.outdir import SWEEP_RESULTS, refuse_nested
+    from fleet.errors import RunDirectoryError
+    from fleet.sweep.table import OURS
+
+    assert SWEEP_RESULTS == OURS
+    run = _copy_run(saved_run, tmp_path / "run")
+    refuse_nested(run / "notes" / "another_run")  # --force on run deletes only its results: fine
+    for inside in ("figures", "replay.html", "summary.json"):
+        with pytest.raises(RunDirectoryError, match="inside the run directory"):
+            refuse_nested(run / inside / "x")

@@ -20,7 +20,9 @@ from ..io.nofollow import remove_entry
 #: Files that mark a directory as a run (``fleet run``) or a sweep (``fleet sweep``).
 RUN_MARKERS = ("summary.json", "trajectory.npz")
 SWEEP_MARKERS = ("sweep.json", "results.jsonl")
-RESULTS = ("summary.json", "trajectory.npz", "replay.html", "figures")
+RESULTS = ("summary.json", "trajectory.npz", "replay.html", "figures")  # what --force on a run deletes
+#: what --force on a sweep deletes (fleet.sweep.table.OURS; not imported: fleet.sweep pulls in Dask)
+SWEEP_RESULTS = ("sweep.json", "results.jsonl", "results.csv", "results.parquet", "runs", "summary.png")
 
 
 def holds_run(d: Path) -> str | None:
@@ -37,11 +39,13 @@ def holds_run(d: Path) -> str | None:
 
 
 def refuse_nested(out: Path, option: str = "--out") -> None:
-    """Refuse an output directory inside another run or sweep directory (a later ``--force`` there deletes it)."""
+    """Refuse an output directory inside what a ``--force`` on an enclosing run or sweep directory
+    deletes (``RUN/figures/...``, ``SWEEP/runs/...``); elsewhere below such a directory is fine."""
     here = Path(os.path.abspath(out))
     for parent in here.parents:
         kind = holds_run(parent)
-        if kind is not None:
+        below = here.relative_to(parent).parts[0]
+        if kind is not None and below in (RESULTS if kind == "run" else SWEEP_RESULTS):
             raise RunDirectoryError(
                 f"{option} '{out}' is inside the {kind} directory '{parent}'; a --force there would delete it: "
                 "choose a directory outside it"
