@@ -179,3 +179,23 @@ q0 = [1.0, 0.5]
     rc, err = _cli(capsys, ["check", str(scen)])
     assert rc == 2, err
     assert "agents[0].plant.robot" in err and "type" in err and "Traceback" not in err
+
+
+# -------------------------------------------------------------- body avoidance keys, on the two-link demo
+TWO_LINK = Path(__file__).resolve().parents[1] / "demos" / "two_link_fleet.toml"
+BODY_KEYS = ["bodies.sensing_radius", "bodies.avoidance_radius", "bodies.gain", "bodies.link_radius"]
+
+
+@pytest.mark.parametrize("value", ["1e308", "1e200", "1e-300"])
+@pytest.mark.parametrize("key", BODY_KEYS)
+def test_check_and_run_agree_on_body_keys(tmp_path, capsys, key, value):
+    short = ["--set", "simulation.duration=0.01", "--set", "simulation.record_dt=0.01"]
+    override = [*short, "--set", f"{key}={value}"]
+    rc_check, err_check = _cli(capsys, ["check", str(TWO_LINK), *override])
+    rc_run, err_run = _cli(capsys, ["run", str(TWO_LINK), "--out", str(tmp_path / "r"), "--no-plots", "--quiet",
+                                    *override])
+    assert "Traceback" not in err_check + err_run
+    assert rc_check in (0, 2) and rc_run in (0, 1, 2)
+    if rc_run == 2 or rc_check == 2:
+        assert rc_check == rc_run == 2, (err_check, err_run)
+        assert err_check.strip().splitlines()[-1] == err_run.strip().splitlines()[-1]
