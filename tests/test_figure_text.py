@@ -72,3 +72,21 @@ def test_a_sweep_value_with_dollars_is_drawn_literally(value):
                           "avoidance_radius": [0.5, 0.5], "observer_error_ratio": [0.5, float("nan")]})
     fig = plot_sweep(table, ["name"])
     fig.canvas.draw()
+
+
+def test_a_sweep_figure_that_fails_is_a_warning_and_the_tables_stay(tmp_path, monkeypatch):
+    import pandas as pd
+
+    import fleet.sweep.figures as figures
+    from fleet.sweep import SweepDir
+    from fleet.sweep.runner import _figure
+
+    def broken(table, keys):
+        raise ValueError("mathtext exploded")
+
+    monkeypatch.setattr(figures, "plot_sweep", broken)
+    d = SweepDir.open(tmp_path / "s", {"fleet_sweep": 1})
+    table = pd.DataFrame({"status": ["completed"], "collision_free": [True], "min_distance": [1.0],
+                          "avoidance_radius": [0.5], "observer_error_ratio": [0.5]})
+    with pytest.warns(UserWarning, match="summary.png could not be drawn .*mathtext exploded.*tables are saved"):
+        assert _figure(d, table, ()) is None

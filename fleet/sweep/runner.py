@@ -304,6 +304,17 @@ def _seeds_text(seeds: tuple[int, ...]) -> str:
 def _figure(d: SweepDir, table, keys) -> Path | None:
     if table is None or len(table) == 0:
         return None
+    from ..errors import FleetError
     from .figures import save_sweep_figure
 
-    return save_sweep_figure(table, keys, d.path)
+    try:
+        return save_sweep_figure(table, keys, d.path)
+    except FleetError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - matplotlib's many errors: the rows and tables are saved
+        import warnings
+
+        first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else ""
+        warnings.warn(f"the sweep figure {d.path / 'summary.png'} could not be drawn ({type(exc).__name__}: "
+                      f"{first}); the rows and tables are saved", stacklevel=2)
+        return None
