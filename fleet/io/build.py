@@ -22,6 +22,7 @@ from ..mathematics.observers import AdvancedObserver, SimpleObserver
 from ..plant.spec import PlantSpec
 from ..robot.model_error import plant_robot
 from ..robot.robot import Robot
+from .derived import check_derived
 from .fleet_spec import (
     agent_disturbance,
     base_placement,
@@ -29,6 +30,7 @@ from .fleet_spec import (
     check_formation,
     fleet_spec_and_disturbances,
 )
+from .resources import memory_budget
 from .scenario import Scenario
 
 __all__ = ["base_placement", "build_fleet_spec", "build_plant_spec", "build_system"]
@@ -84,6 +86,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     _check_stiffness(sc, spec.agents, spec.gains)
     system = FleetSystem(spec, plant_spec)
     _check_memory(sc, system)
+    check_derived(sc, system, info["observers"])  # V_col(0), V̄, M(q0), ... finite, or the key that overflowed
     return system, info
 
 
@@ -196,9 +199,12 @@ def _refuse_big_record(sc: Scenario, N: int, nv_total: int, nq_total: int, P: in
     samples = sim.duration / sim.record_dt + 2  # a float: 1e308 / 0.01 is inf, not an error
     per_sample = 8 * (5 * nv_total + 2 * nq_total + 3 * P * 2 + 4 * N)
     need = samples * per_sample
-    if need > MAX_RECORD_BYTES:
+    budget = memory_budget()
+    limit, why = (MAX_RECORD_BYTES, "the limit") if MAX_RECORD_BYTES <= budget else (
+        budget, "half the memory this process may still use: available memory and ulimit -v")
+    if need > limit:
         raise sc.error(
             "simulation.record_dt",
             f"recording {samples:.4g} samples of {N} agents needs about {need / 1e9:.4g} GB "
-            f"(limit {MAX_RECORD_BYTES / 1e9:.0f} GB); raise record_dt or shorten the duration",
+            f"({why}: {limit / 1e9:.3g} GB); raise record_dt or shorten the duration",
         )
