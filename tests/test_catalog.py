@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from fleet import RobotError
@@ -69,3 +70,61 @@ def test_bad_sources(name, pattern):
 def test_directory_is_refused(tmp_path):
     with pytest.raises(RobotError, match="is a directory, not a URDF file"):
         catalog.resolve(tmp_path)
+
+
+# ---------------------------------------------- example-robot-data as it really is (issue 22)
+def test_ur3_loads_the_ur3_urdf_not_the_ur5():
+    """example-robot-data 5.0.0 maps 'ur3' to UR5Loader; fleet loads the UR3's own URDF."""
+    from fleet import Robot
+
+    ur3, ur5 = catalog.resolve("ur3"), catalog.resolve("ur5")
+    assert ur3.urdf.name == "ur3_robot.urdf" and ur3.urdf.is_file() and ur3.alias_of is None
+    assert ur5.urdf.name == "ur5_robot.urdf"
+    # the UR3 is the smaller, lighter arm: a shorter reach and a smaller M at the same q
+    a, b = Robot.load("ur3"), Robot.load("ur5")
+    q = a.neutral()
+    reach = [float(abs(r.frame_position(q, "tool0")[0])) for r in (a, b)]
+    assert reach[0] < 0.7 * reach[1], reach
+    assert np.trace(a.mass_matrix(q)) < 0.5 * np.trace(b.mass_matrix(q))
+    note = catalog.erd_robot("ur3").note
+    assert note is not None and "UR5Loader" in note and "ur3_robot.urdf" in note
+
+
+def test_names_sharing_one_urdf_are_marked_aliases(tmp_path):
+    urdf = tmp_path / "arm5_robot.urdf"
+    robots = {n: catalog.ErdRobot(n, urdf, str(tmp_path), False, "fixed-base arm") for n in ("arm3", "arm5")}
+    robots["other"] = catalog.ErdRobot("other", tmp_path / "other.urdf", str(tmp_path), False, "fixed-base arm")
+    out = catalog._with_aliases(robots)
+    assert out["arm3"].alias_of == "arm5"  # the name of the file keeps it
+    assert out["arm5"].alias_of is None and out["other"].alias_of is None
+
+
+def test_loading_an_alias_warns_once(monkeypatch, capfd):
+    from fleet import Robot
+    from fleet.robot import robot as robot_mod
+
+    real = catalog.resolve("ur5")
+    alias = catalog.RobotSource("ur3x", real.urdf, real.package_dirs, real.origin, alias_of="ur5")
+    monkeypatch.setattr(catalog, "resolve", lambda name: alias)
+    monkeypatch.setattr(robot_mod, "_WARNED", set())
+    Robot.load("ur3x")
+    Robot.load("ur3x")
+    err = capfd.readouterr().err
+    assert err.count("is an alias of 'ur5'") == 1 and "ur5_robot.urdf" in err
+
+
+@pytest.mark.parametrize("name", ["so100", "so101"])
+def test_so_arms_are_fixed_base_arms_by_name(name):
+    """Their loader says free-flyer, their URDFs are fixed-base desk arms."""
+    from fleet import Robot
+
+    assert catalog.erd_robot(name).free_flyer and not catalog.erd_robot(name).floating
+    assert name in catalog.example_robot_names() and name not in catalog.floating_robot_names()
+    robot = Robot.load(name)
+    assert (robot.nq, robot.nv) == (6, 6)
+    assert np.linalg.eigvalsh(robot.mass_matrix(robot.neutral()))[0] > 0
+
+
+def test_floating_names_say_their_kind():
+    with pytest.raises(RobotError, match=r"'solo12' \(floating base\) has a floating base"):
+        catalog.resolve("solo12")

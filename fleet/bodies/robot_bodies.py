@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from ..errors import RobotError
 from ..robot import Robot
+from ..robot.locking import reduced_model
 from .shapes import bounding_sphere, homogeneous, rotation_z_to, stand_in
 
 ORIGINS = ("collision", "visual", "links", "excluded")
@@ -95,8 +96,7 @@ def _models(urdf: str, package_dirs: tuple[str, ...], locked: tuple[str, ...]):
                  for kind in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL)]
     if not locked:
         return full, *geoms
-    ids = [full.getJointId(n) for n in locked]
-    model, geoms = pin.buildReducedModel(full, geoms, ids, pin.neutral(full))
+    model, geoms = reduced_model(full, locked, Path(urdf).stem, geoms)  # by joint name (fleet.robot.locking)
     return model, *geoms
 
 

@@ -139,8 +139,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("robots", help="list loadable robots", formatter_class=raw,
                    description="Every robot name a scenario's 'robot' key accepts: the URDFs of robots/ and the "
-                   "fixed-base arms of example-robot-data, with nq, nv, the number of frames and the frame "
-                   "tracked by default (task space, no 'frame' key). Any .urdf path works too.")
+                   "fixed-base robots of example-robot-data, with their kind (fixed-base arm, dual-arm torso, hand, "
+                   "mobile manipulator...), nq, nv, the number of frames and the frame tracked by default (task "
+                   "space, no 'frame' key); then notes (a name example-robot-data maps to another robot's URDF), "
+                   "the fixed-base robots fleet refuses and why, and the floating-base ones it does not "
+                   "support. Any .urdf path works too.")
 
     plot = sub.add_parser("plot", help="redraw the figures of a saved run",
                           description="Redraw RUN_DIR/figures/*.png from RUN_DIR/summary.json and trajectory.npz.")
@@ -270,15 +273,9 @@ def _dispatch(args) -> int:
 
 
 def _robots() -> int:
-    from ..robot.listing import list_robots
+    from ..robot.listing import listing_lines
 
-    rows = list_robots()
-    w = max(len(r["name"]) for r in rows)
-    f = max(len("default frame"), *(len(r.get("default_frame", "")) for r in rows))
-    print(f"{'name':<{w}}  {'nq':>3} {'nv':>3} {'frames':>6}  {'default frame':<{f}}  source")
-    for r in rows:
-        print(f"{r['name']:<{w}}  {r['nq']:>3} {r['nv']:>3} {r['frames']:>6}  {r.get('default_frame', '?'):<{f}}  "
-              f"{r['origin']}")
+    print("\n".join(listing_lines()))
     return 0
 
 

@@ -33,6 +33,7 @@ from ..errors import RobotError
 from . import catalog
 from .fast_paths import FastPaths
 from .inertia_check import check_mass_matrix, check_urdf_inertials, inertial_warning
+from .locking import reduced_model
 from .placement import IDENTITY, Placement
 from .urdf_file import check_dof, read_urdf
 
@@ -208,6 +209,9 @@ class Robot(FastPaths):
                 unknown locked joint, no movable joint left, bad armature.
         """
         src = catalog.resolve(name_or_path)
+        if src.alias_of is not None:
+            _warn_once(f"robot '{src.name}' is an alias of '{src.alias_of}' in example-robot-data: "
+                       f"both names load {src.urdf.name}")
         model = _build_model(src)
         if isinstance(locked_joints, str):
             raise RobotError(
@@ -215,7 +219,7 @@ class Robot(FastPaths):
             )
         locked = tuple(dict.fromkeys(locked_joints))
         if locked:
-            model = cls._lock(model, locked, src)
+            model = reduced_model(model, locked, src.name)
         if model.nv == 0:
             raise RobotError(
                 f"robot '{src.name}' ({src.urdf}) has no movable joint"
@@ -225,16 +229,6 @@ class Robot(FastPaths):
             model.armature = armature_vector(armature, model, src.name)
         check_mass_matrix(model, src.name, str(src.urdf))
         return cls(model, src, IDENTITY if base is None else base, locked)
-
-    @staticmethod
-    def _lock(model: pin.Model, names: Sequence[str], src) -> pin.Model:
-        ids = []
-        for n in names:
-            if not model.existJointName(n):
-                known = ", ".join(model.names[j] for j in range(1, model.njoints))
-                raise RobotError(f"robot '{src.name}' has no joint '{n}' to lock; joints: {known}")
-            ids.append(model.getJointId(n))
-        return pin.buildReducedModel(model, ids, pin.neutral(model))
 
     def with_base(self, base: Placement) -> Robot:
         """The same robot (locked joints, armature) placed elsewhere, with its own buffers."""
@@ -594,8 +588,7 @@ class Robot(FastPaths):
                 vis = build(text)
             warn_meshes(self.name, problems)
             if self.locked_joints:
-                ids = [full.getJointId(n) for n in self.locked_joints]
-                _, vis = pin.buildReducedModel(full, vis, ids, pin.neutral(full))
+                _, vis = reduced_model(full, self.locked_joints, self.name, vis)
             self._visual = vis
         return self._visual
 
