@@ -68,3 +68,22 @@ def test_stiff_advanced_observer_and_damping_are_refused(key, value, where):
     with pytest.raises(ScenarioError, match="too stiff") as err:
         build_system(scenario(raw))
     assert err.value.key == where
+
+
+def test_the_message_names_every_agent_that_needs_the_fix_and_the_fixes_work():
+    """Two stiff arms: one line naming both, with an armature for each; applying both builds."""
+    raw = point_mass_fleet([[0.3, -0.4, 0.2], [-0.3, 0.4, 0.2]], R=0.3, r=0.1, k=5.0, b=3.0, duration=0.3,
+                           dt=1e-3, observer={"type": "simple", "s": 20.0})
+    for ag in raw["agents"]:
+        ag["robot"] = "three_link_arm"
+    with pytest.raises(ScenarioError, match="too stiff") as err:
+        build_system(scenario(raw))
+    msg = str(err.value)
+    assert "agents 'a1' (three_link_arm), 'a2' (three_link_arm)" in msg
+    need = {int(i): float(v) for v, i in re.findall(r"armature >= ([0-9.e-]+) on agents\[(\d)\]\.armature", msg)}
+    assert set(need) == {0, 1}
+    raw["agents"][0]["armature"] = need[0]
+    with pytest.raises(ScenarioError, match="for agent 'a2'"):  # fixing only the first is not enough
+        build_system(scenario(raw))
+    raw["agents"][1]["armature"] = need[1]
+    build_system(scenario(raw))

@@ -328,6 +328,7 @@ def _check_stiffness(sc: Scenario, agents, gains: ControlGains) -> None:
         return
     limit, h = STIFFNESS_LIMIT[sim.integrator], sim.dt
     cache: dict = {}
+    stiff: dict[str, list] = {}  # key -> [(i, agent, what, gain, λ, λ_min(M))] of every agent too stiff on it
     for i, a in enumerate(agents):
         over = sc.cfg.agents[i].observer
         okey = f"agents[{i}].observer" if over is not None else "observer"
@@ -339,18 +340,33 @@ def _check_stiffness(sc: Scenario, agents, gains: ControlGains) -> None:
             lam_L = float(np.max(np.abs(np.linalg.eigvals(np.asarray(a.observer.L)))))
             modes.append((f"{okey}.L", "the advanced observer gain L", lam_L, lam_L))
         for key, what, gain, lam in modes:
-            if h * lam <= limit:
-                continue
-            fix = f"use a gain <= {gain * limit / (h * lam):.3g}, simulation.dt <= {limit / lam:.3g} s"
-            if not key.endswith(".L"):
-                fix += f", armature >= {max(gain * h / limit - lam_M, 0.0) * 1.01:.3g} on agents[{i}].armature"
-            raise sc.error(
-                key,
-                f"{what} = {gain:g} is too stiff for agent '{a.name}' ({a.robot.name}) at simulation.dt = {h:g} s: "
-                f"h·λ = {h * lam:.3g} > {limit:.3g} (the stability limit of the fixed step with a 10 % margin; "
-                f"λ = {'gain' if key.endswith('.L') else 'gain / λ_min(M)'}, λ_min(M) = {lam_M:.3g} sampled at "
-                f"65 configurations); {fix}",
-            )
+            if h * lam > limit:
+                stiff.setdefault(key, []).append((i, a, what, gain, lam, lam_M))
+    if stiff:
+        key, rows = next(iter(stiff.items()))
+        raise sc.error(key, _stiffness_message(key, rows, h, limit, [k for k in stiff if k != key], stiff))
+
+
+def _stiffness_message(key: str, rows: list, h: float, limit: float, others: list[str], stiff: dict) -> str:
+    """One line naming every agent too stiff on ``key``, with the fixes for all of them at once."""
+    what, gain = rows[0][2], rows[0][3]
+    who = ", ".join(f"'{a.name}' ({a.robot.name})" for _, a, *_ in rows)
+    plural = "agents" if len(rows) > 1 else "agent"
+    lams = ", ".join(f"{h * lam:.3g}" for *_, lam, _ in rows)
+    lam_Ms = ", ".join(f"{lam_M:.3g}" for *_, lam_M in rows)
+    fix = (f"use a gain <= {min(g * limit / (h * lam) for *_, g, lam, _ in rows):.3g}, "
+           f"simulation.dt <= {min(limit / lam for *_, lam, _ in rows):.3g} s")
+    if not key.endswith(".L"):
+        need = [f"armature >= {max(g * h / limit - lam_M, 0.0) * 1.01:.3g} on agents[{i}].armature"
+                for i, _, _, g, _, lam_M in rows]
+        fix += ", " + (need[0] if len(need) == 1 else ", ".join(need[:-1]) + " and " + need[-1])
+    also = "".join(f"; also too stiff: {k} ({', '.join(repr(r[1].name) for r in stiff[k])})" for k in others)
+    return (
+        f"{what} = {gain:g} is too stiff for {plural} {who} at simulation.dt = {h:g} s: "
+        f"h·λ = {lams} > {limit:.3g} (the stability limit of the fixed step with a 10 % margin; "
+        f"λ = {'gain' if key.endswith('.L') else 'gain / λ_min(M)'}, λ_min(M) = {lam_Ms} sampled at "
+        f"65 configurations); {fix}{also}"
+    )
 
 
 def _check_initial_distances(sc: Scenario, system: FleetSystem) -> None:
