@@ -422,3 +422,18 @@ def test_packages_are_found_in_example_robot_data_and_ros_package_path(tmp_path,
     monkeypatch.setenv("ROS_PACKAGE_PATH", f"/does/not/exist:{ros}")
     found = {m.uri: m for m in mesh_refs(urdf)}["package://nopkg/meshes/x.stl"]
     assert found.problem is None and found.path == ros / "nopkg" / "meshes" / "x.stl"
+
+
+def test_the_terminal_shows_every_distance_class_beside_its_radius(tmp_path, capsys):
+    """Points against r and bodies against r_body (issue 22: the body distance was in summary.json only)."""
+    import json
+
+    out = tmp_path / "ur5"
+    assert main(["run", str(REPO / "demos" / "ur5_fleet.toml"), "--out", str(out), "--no-plots",
+                 "--set", "simulation.duration=0.2"]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("collision-free"))
+    s = json.loads((out / "summary.json").read_text())
+    body = s["min_body_distance"]
+    assert f"points {s['min_distance']:.4g} m vs r = 0.1" in line
+    assert f"bodies {body['value']:.4g} m vs r_body = 0.01" in line
+    assert all(name in line for name in (*body["agents"], *body["bodies"]))

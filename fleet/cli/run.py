@@ -139,6 +139,21 @@ def _keep_viewer(scene) -> None:
         scene.close()
 
 
+def distance_classes(s: dict) -> list[str]:
+    """Each distance class of a summary (points, bodies) as its smallest distance beside its radius."""
+    unit = s.get("length_unit", "m")
+    out = [f"points {s['min_distance']:.4g} {unit} vs r = {s['avoidance_radius']:g}"]
+    body = s.get("min_body_distance")
+    if body:
+        if body.get("agents"):
+            (a, b), (ba, bb) = body["agents"], body["bodies"]
+            out.append(f"bodies {body['value']:.4g} m vs r_body = {body['avoidance_radius']:g} "
+                       f"({a} {ba} - {b} {bb}, t = {body['time']:.3g} s)")
+        else:
+            out.append("bodies: no pair checked")
+    return out
+
+
 def print_table(s: dict, out: Path, figures) -> None:
     """The short result table at the end of a run."""
     ok = "yes" if s["collision_free"] else "NO"
@@ -147,7 +162,7 @@ def print_table(s: dict, out: Path, figures) -> None:
         ok = "NO (a diverged run is not certified)"
     lines = [
         f"run           {s['scenario']}  ({s['status']})",
-        f"collision-free {ok}: min distance {s['min_distance']:.4g} vs r = {s['avoidance_radius']:g}",
+        f"collision-free {ok}: {'; '.join(distance_classes(s))}",
         f"formation err {s['formation_error_initial']:.4g} -> {s['formation_error_final']:.4g} {s['length_unit']}",
     ]
     lines += table_lines(s)

@@ -20,6 +20,7 @@ from ..robot.model_error import plant_robot
 from ..robot.placement import Placement
 from ..robot.robot import Robot
 from .fleet_size import check_robot_memory
+from .joint_limits import check_q0_limits
 from .scenario import Scenario
 from .schema import ObserverCfg
 
@@ -251,6 +252,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         q0 = rb.neutral() if a.q0 is None else _vec(sc, f"{key}.q0", a.q0, rb.nq, "q0")
         if rb.nq != rb.nv:
             q0 = _normalized(sc, f"{key}.q0", rb, q0)
+        check_q0_limits(sc, f"{key}.q0", a.name, rb, q0, a.q0 is not None)
         v0 = np.zeros(rb.nv) if a.v0 is None else _vec(sc, f"{key}.v0", a.v0, rb.nv, "v0")
         offset = np.zeros(m) if a.offset is None else _vec(sc, f"{key}.offset", a.offset, m, "offset")
         d_hat0 = np.zeros(rb.nv) if a.d_hat0 is None else _vec(sc, f"{key}.d_hat0", a.d_hat0, rb.nv, "d_hat0")

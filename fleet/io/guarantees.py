@@ -342,6 +342,12 @@ def table_lines(summary: dict) -> list[str]:
     bad_avoid = failing(AVOID)
     lines = ["guarantees    collision avoidance: " + ("holds (every condition below)" if not bad_avoid else
                                                        "NOT guaranteed (fails: " + ", ".join(bad_avoid) + ")")]
+    outside = [(a["name"], n) for a, n in zip(summary.get("agents") or [], summary.get("joint_limit_violations")
+                                              or [], strict=False) if n]
+    if outside:  # the guarantee is about the model, which has no joint limits; the arm has them
+        where = ", ".join(f"{name} {n} of {summary.get('samples', '?')}" for name, n in outside)
+        lines[0] = (lines[0].replace("holds (every", "holds for the model (every")
+                    + f"; NOT for the real arms: samples with joints outside their URDF limits ({where})")
     ub = th.get("ultimate_bound")
     if ub is None:
         lines.append(f"              ultimate bound: none ({th.get('ultimate_bound_reason')})")
