@@ -123,7 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
     run.add_argument("--replay", action="store_true", help="also write DIR/replay.html (Meshcat)")
     run.add_argument("--replay-max-mb", type=_positive_float, default=None, metavar="MB",
-                     help="size cap of replay.html in MB (default 20); frames are subsampled to fit")
+                     help="size cap of replay.html in MB (default 20); frames are subsampled to fit, and meshes "
+                          "decimated when they alone take more than 60 %% of it")
     run.add_argument("--view", action="store_true", help="live Meshcat viewer on 127.0.0.1 while running")
     run.add_argument("--view-rate", type=_positive_float, default=None, metavar="HZ",
                      help="frames per second sent to the live viewer (default 20)")
@@ -159,7 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", help="html file (default RUN_DIR/replay.html)")
     rep.add_argument("--force", action="store_true", help="overwrite an existing replay")
     rep.add_argument("--max-mb", type=_positive_float, default=20.0, metavar="MB",
-                     help="size cap of the file in MB (default 20); frames are subsampled to fit")
+                     help="size cap of the file in MB (default 20); frames are subsampled to fit, and meshes "
+                          "decimated when they alone take more than 60 %% of it")
 
     bench = sub.add_parser("bench", help="measure speed against the bare Pinocchio cost", description=_bench_help(),
                            formatter_class=raw)
@@ -259,7 +261,10 @@ def _dispatch(args) -> int:
         if Path(args.run_dir).is_dir():  # (a missing run is reported by replay_from_run)
             check_output_dir(out.parent)  # exit 2 before the replay is built
         info = replay_from_run(args.run_dir, out, max_bytes=int(args.max_mb * 1e6))
-        print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)")
+        from ..viewer.replay import shrink_note
+
+        note = shrink_note(info)
+        print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)" + (f"; {note}" if note else ""))
         return 0
     if cmd == "bench":
         from ..bench.command import bench_command

@@ -98,11 +98,16 @@ def _outputs(args, result, out: Path) -> tuple[list, list[str]]:
             notes.append(f"replay        not written: the run recorded {len(result.t)} sample(s), fewer than 2")
         else:
             from ..viewer import replay_from_run
+            from ..viewer.replay import shrink_note
 
             cap = getattr(args, "replay_max_mb", None)
             info = replay_from_run(out, out / "replay.html", max_bytes=20_000_000 if cap is None else int(cap * 1e6))
             result.summary["replay_frames"] = info["frames"]
             result.summary["replay_bytes"] = info["bytes"]
+            result.summary["replay_mesh_detail"] = info["mesh_detail"]
+            note = shrink_note(info)
+            if note:
+                result.summary["replay_note"] = note
             result.save(out)
     if partial and not few and (figures or args.replay):
         t_end = float(result.t[-1])
@@ -183,4 +188,6 @@ def print_table(s: dict, out: Path, figures) -> None:
     lines.append(saved + (f", {len(figures)} figures in {out}/figures" if figures else ""))
     if s.get("replay_frames"):
         lines.append(f"replay        {out}/replay.html ({s['replay_frames']} frames, {s['replay_bytes'] / 1e6:.1f} MB)")
+        if s.get("replay_note"):
+            lines.append(f"              {s['replay_note']}")
     print("\n".join(lines))

@@ -1,4 +1,4 @@
-"""Locking joints by *joint* name, whatever links share the name.
+"""Joints and frames by name, whatever links share the name: locking joints, finding frames.
 
 Pinocchio's ``buildReducedModel`` looks the locked joints' frames up by name
 and fails ("Several frames match the filter") when a link is named like a
@@ -15,6 +15,18 @@ from collections.abc import Sequence
 import pinocchio as pin
 
 from ..errors import RobotError
+
+
+def frame_index(model: pin.Model, name: str) -> int:
+    """Index of frame ``name``; when a link and a joint share the name (SO-100 ``gripper``), the link's.
+
+    Pinocchio's ``getFrameId(name)`` raises on such a name. Raises KeyError when no frame has it.
+    """
+    matches = [k for k, f in enumerate(model.frames) if f.name == name]
+    if not matches:
+        raise KeyError(name)
+    bodies = [k for k in matches if model.frames[k].type == pin.FrameType.BODY]
+    return (bodies or matches)[0]
 
 
 def joint_ids(model: pin.Model, names: Sequence[str], robot: str) -> list[int]:

@@ -29,6 +29,7 @@ import pinocchio as pin
 
 from ..errors import RobotError
 from ..plant.plant import Friction
+from .locking import frame_index
 from .robot import Robot, armature_vector
 
 
@@ -90,7 +91,7 @@ def add_payload(model: pin.Model, frame: str, mass: float, com, inertia, robot_n
         raise RobotError(f"payload mass must be > 0 and com, inertia finite, got mass {mass!r}")
     if not np.allclose(Ic, Ic.T) or np.linalg.eigvalsh(0.5 * (Ic + Ic.T))[0] < 0:
         raise RobotError(f"payload inertia must be symmetric positive semi-definite, got {Ic.tolist()}")
-    f = model.frames[model.getFrameId(frame)]
+    f = model.frames[frame_index(model, frame)]
     j = f.parentJoint
     if j == 0:
         raise RobotError(f"frame '{frame}' of robot '{robot_name}' is fixed to the base: a payload there does nothing")

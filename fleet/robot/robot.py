@@ -33,7 +33,7 @@ from ..errors import RobotError
 from . import catalog
 from .fast_paths import FastPaths
 from .inertia_check import check_mass_matrix, check_urdf_inertials, inertial_warning
-from .locking import reduced_model
+from .locking import frame_index, reduced_model
 from .placement import IDENTITY, Placement
 from .urdf_file import check_dof, read_urdf
 
@@ -148,6 +148,18 @@ def armature_vector(armature, model: pin.Model, name: str) -> np.ndarray:
             f"(joints: {joints}), got {a.tolist()!r}"
         )
     return a
+
+
+_VISUALS: dict[tuple, pin.GeometryModel] = {}  # (URDF, size, mtime, locked joints) -> visual model
+
+
+def _visual_key(urdf: Path, locked: tuple[str, ...]) -> tuple | None:
+    """Cache key of a robot's visual model: the URDF file as it is now (None when it cannot be read)."""
+    try:
+        st = Path(urdf).stat()
+    except OSError:
+        return None
+    return (str(urdf), st.st_size, st.st_mtime_ns, tuple(locked))
 
 
 class Robot(FastPaths):
@@ -310,7 +322,7 @@ class Robot(FastPaths):
                 f"robot '{self.name}' has no frame {frame!r}; "
                 f"frames: {', '.join(self._frame_names)}"
             )
-        return self._model.getFrameId(frame)
+        return frame_index(self._model, frame)  # a link before a joint of the same name
 
     # -------------------------------------------------------------- validation
     def _vec(self, a, n: int, what: str) -> np.ndarray:
@@ -566,6 +578,10 @@ class Robot(FastPaths):
     def visual_model(self) -> pin.GeometryModel:
         """The URDF's visual geometry, loaded once; unusable meshes are spheres (:mod:`fleet.robot.meshes`)."""
         if self._visual is None:
+            key = _visual_key(self.source.urdf, self.locked_joints)
+            if key in _VISUALS:  # another copy of this robot loaded it: its meshes are read once
+                self._visual = _VISUALS[key].copy()
+                return self._visual
             from .meshes import drawable_urdf, warn_meshes
 
             full = pin.buildModelFromUrdf(str(self.source.urdf))
@@ -589,6 +605,10 @@ class Robot(FastPaths):
             warn_meshes(self.name, problems)
             if self.locked_joints:
                 _, vis = reduced_model(full, self.locked_joints, self.name, vis)
+            if key is not None:
+                if len(_VISUALS) >= 16:
+                    _VISUALS.pop(next(iter(_VISUALS)))
+                _VISUALS[key] = vis.copy()
             self._visual = vis
         return self._visual
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from pathlib import Path
 
 import coal
 import meshcat.geometry as mg
@@ -55,6 +56,74 @@ class _YCylinder(mg.Cylinder):
 
     def intrinsic_transform(self):
         return Y_TO_Z
+
+
+#: Meshes with fewer triangles are never decimated (a box-like part keeps its corners).
+MIN_TRIANGLES = 64
+
+
+def decimated(mesh: mg.Geometry, detail: float) -> mg.Geometry:
+    """``mesh`` with about ``detail`` (0 < detail <= 1) of its triangles, by quadric edge collapse.
+
+    fast-simplification (Fast-Quadric-Mesh-Simplification) collapses the edges whose removal
+    moves the surface least; a primitive, a mesh of fewer than :data:`MIN_TRIANGLES`
+    triangles, or a result with none left, is returned unchanged.
+    """
+    if not isinstance(mesh, mg.TriangularMeshGeometry):
+        return mesh
+    faces = np.asarray(mesh.faces)
+    if detail >= 1.0 or len(faces) < MIN_TRIANGLES:
+        return mesh
+    import fast_simplification
+
+    keep = max(MIN_TRIANGLES, int(round(detail * len(faces))))
+    points, tris = fast_simplification.simplify(
+        np.asarray(mesh.vertices, dtype=np.float64), faces.astype(np.int32), target_count=keep
+    )
+    if len(tris) == 0:
+        return mesh
+    return mg.TriangularMeshGeometry(points.astype(np.float32), tris.astype(np.uint32))
+
+
+_SOUPS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # (file, stat, scale, detail) -> (vertices, faces)
+_SOUP_LIMIT = 512  # meshes kept: one process draws a few robots' worth
+
+
+def robot_mesh(geom: pin.GeometryObject, detail: float = 1.0) -> tuple[mg.Geometry | None, int]:
+    """(meshcat geometry of a visual at ``detail``, its triangles as loaded) for :class:`FleetScene`.
+
+    Triangle soups read from a mesh file are kept per (file, size, mtime, scale, detail), so
+    two copies of one robot, or a replay rebuilt at a lower detail, read and decimate each
+    file once; every call returns a new geometry object (its own uuid) over the same arrays.
+    """
+    key = None
+    path = Path(geom.meshPath) if geom.meshPath else None
+    if isinstance(geom.geometry, coal.BVHModelBase | coal.ConvexBase) and path is not None and path.is_file():
+        st = path.stat()
+        key = (str(path), st.st_size, st.st_mtime_ns, tuple(np.asarray(geom.meshScale).round(12)))
+    if key is not None and (key, 1.0) in _SOUPS:
+        full = _SOUPS[(key, 1.0)]
+    else:
+        mesh = geometry_object(geom)
+        if key is None or not isinstance(mesh, mg.TriangularMeshGeometry):
+            return (None if mesh is None else decimated(mesh, detail)), triangle_count(mesh) if mesh else 0
+        full = (np.asarray(mesh.vertices), np.asarray(mesh.faces))
+        _remember((key, 1.0), full)
+    if (key, detail) not in _SOUPS:
+        low = decimated(mg.TriangularMeshGeometry(*full), detail)
+        _remember((key, detail), (np.asarray(low.vertices), np.asarray(low.faces)))
+    return mg.TriangularMeshGeometry(*_SOUPS[(key, detail)]), len(full[1])
+
+
+def _remember(key: tuple, soup: tuple[np.ndarray, np.ndarray]) -> None:
+    if len(_SOUPS) >= _SOUP_LIMIT:
+        _SOUPS.pop(next(iter(_SOUPS)))
+    _SOUPS[key] = soup
+
+
+def triangle_count(mesh: mg.Geometry) -> int:
+    """Triangles of a triangle soup (0 for primitives)."""
+    return len(mesh.faces) if isinstance(mesh, mg.TriangularMeshGeometry) else 0
 
 
 def geometry_object(geom: pin.GeometryObject) -> mg.Geometry | None:

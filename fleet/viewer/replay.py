@@ -7,7 +7,11 @@ subsampling frames never changes the playback speed, only its smoothness
 (Three.js interpolates between keys). The number of frames F is the largest
 that keeps the file under ``max_bytes``: the static part (JavaScript + meshes)
 is measured, the cost per frame is measured on two short clips, and the clip
-is rebuilt smaller in the rare case the estimate was optimistic.
+is rebuilt smaller in the rare case the estimate was optimistic. When the
+static part alone takes more than :data:`MESH_SHARE` of ``max_bytes`` (two
+Baxters, two SO-101s under 20 MB), the robots' meshes are decimated
+(:func:`fleet.viewer.geometry.decimated`) until it fits, and the result says so
+(``mesh_detail``, :func:`shrink_note`).
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ from .scene import TARGET_COLOR, FleetScene, Track, is_planar
 from .static import command_bytes, html_page, page_overhead, recording_visualizer
 
 MIN_FRAMES = 2
+MESH_SHARE = 0.6  # meshes (and meshcat) over this share of max_bytes are decimated to fit it
+MIN_DETAIL = 0.02  # never keep fewer than 2 % of the triangles (the page is refused instead)
 CAMERA_SAMPLES = 200  # frames used to find the box the camera frames
 
 
@@ -86,7 +92,8 @@ def write_replay(
         "playback_s": one loop [s], "path": str}``.
 
     Raises:
-        FleetError: bad shapes or options, or meshes alone over ``max_bytes``.
+        FleetError: bad shapes or options, or meshes alone over ``max_bytes`` even once
+            decimated to :data:`MIN_DETAIL` of their triangles.
         RunDirectoryError: ``path`` exists and ``overwrite`` is False.
     """
     out = Path(path)
@@ -97,37 +104,37 @@ def write_replay(
     if not (speed > 0 and fps > 0):
         raise FleetError(f"speed and fps must be > 0, got speed = {speed}, fps = {fps}")
     window = trace_window if trace_window is not None else max(duration / 10.0, 1e-9)
-    vis, rec = recording_visualizer()
-    scene = FleetScene(
-        robots,
-        names,
-        R=R,
-        r=r,
-        edges=edges,
-        target=target,
-        vis=vis,
-        owners=owners,
-        frames=frames,
-        planar=planar,
-        trace=trace,
-        trace_window=window,
-        show_radii=show_radii,
-    )
-    pts = scene.world_points(qs, points)  # (T, P, 3)
-    if pts.shape[0] != len(t) or not np.all(np.isfinite(pts)):
-        raise FleetError(
-            f"points must be finite, one row per sample ({len(t)}), got shape {pts.shape}; "
-            "replay the finite part of the run"
-        )
-    if planar is None:
-        scene.set_planar(is_planar(pts))
-    sample = _indices(t, CAMERA_SAMPLES)
-    scene.frame_camera(*scene.view_spheres([q[sample] for q in qs], pts[sample]))
-    x = scene.tracked(pts)
-    highlight = _closest_pair(vis, closest_bodies, len(t), scene.r)
-    static = list(rec.commands)
-    legend = [(name, geo.agent_color(k), " (master)" if k == 0 else "") for k, name in enumerate(scene.names)]
-    static_bytes = page_overhead(legend=legend) + sum(command_bytes(len(c)) for c in static)
+
+    def static_scene(detail: float):
+        """The scene's static part at mesh ``detail``: (scene, vis, commands, legend, bytes, highlight, pts, x)."""
+        vis, rec = recording_visualizer()
+        scene = FleetScene(robots, names, R=R, r=r, edges=edges, target=target, vis=vis, owners=owners,
+                           frames=frames, planar=planar, trace=trace, trace_window=window,
+                           show_radii=show_radii, mesh_detail=detail)
+        pts = scene.world_points(qs, points)  # (T, P, 3)
+        if pts.shape[0] != len(t) or not np.all(np.isfinite(pts)):
+            raise FleetError(
+                f"points must be finite, one row per sample ({len(t)}), got shape {pts.shape}; "
+                "replay the finite part of the run"
+            )
+        if planar is None:
+            scene.set_planar(is_planar(pts))
+        sample = _indices(t, CAMERA_SAMPLES)
+        scene.frame_camera(*scene.view_spheres([q[sample] for q in qs], pts[sample]))
+        highlight = _closest_pair(vis, closest_bodies, len(t), scene.r)
+        static = list(rec.commands)
+        legend = [(name, geo.agent_color(k), " (master)" if k == 0 else "") for k, name in enumerate(scene.names)]
+        size = page_overhead(legend=legend) + sum(command_bytes(len(c)) for c in static)
+        return scene, vis, static, legend, size, highlight, pts, scene.tracked(pts)
+
+    detail = 1.0
+    scene, vis, static, legend, static_bytes, highlight, pts, x = static_scene(detail)
+    full_bytes, triangles = static_bytes, scene.triangles[0]
+    for _ in range(6):  # over the cap's share for meshes: decimate, and again if the estimate was optimistic
+        if static_bytes <= MESH_SHARE * max_bytes or scene.triangles[1] == 0 or detail <= MIN_DETAIL:
+            break
+        detail = max(MIN_DETAIL, detail * MESH_SHARE * max_bytes / static_bytes * 0.95)
+        scene, vis, static, legend, static_bytes, highlight, pts, x = static_scene(detail)
 
     def build(n_frames: int) -> bytes:
         idx = _indices(t, n_frames)
@@ -146,10 +153,22 @@ def write_replay(
     return {
         "frames": len(_indices(t, n)),
         "bytes": out.stat().st_size,
+        "mesh_detail": detail,  # share of the meshes' triangles kept (1: as loaded)
+        "triangles": [triangles, scene.triangles[1]],  # robots' mesh triangles: as loaded, as drawn
+        "static_bytes": [full_bytes, static_bytes],  # meshcat + meshes [bytes]: at full detail, as written
         "duration_s": duration,
         "playback_s": duration / speed,
         "path": str(out),
     }
+
+
+def shrink_note(info: dict) -> str | None:
+    """One sentence saying how a replay's meshes were decimated to fit its cap (None when they were not)."""
+    if info.get("mesh_detail", 1.0) >= 1.0:
+        return None
+    (before, after), (full, kept) = info["triangles"], info["static_bytes"]
+    return (f"meshes decimated to {after:,} of their {before:,} triangles ({after / max(before, 1):.0%}) to fit "
+            f"the size cap: the scene alone was {full / 1e6:.1f} MB, now {kept / 1e6:.1f} MB")
 
 
 CLOSEST_PATH = "bodies/closest"  # the closest body pair's witness points, joined by a red rod

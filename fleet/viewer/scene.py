@@ -98,6 +98,8 @@ class FleetScene:
         trace_window: time span of the ghosts [s].
         show_radii: draw the r and R markers.
         max_rate: most redraws per second of wall time in :meth:`show` [Hz].
+        mesh_detail: share of each robot mesh's triangles drawn, in (0, 1]; replays over
+            their size cap lower it (:func:`fleet.viewer.geometry.decimated`).
     """
 
     def __init__(
@@ -117,6 +119,7 @@ class FleetScene:
         trace_window: float = 2.0,
         show_radii: bool = True,
         max_rate: float = 30.0,
+        mesh_detail: float = 1.0,
     ):
         self.robots, self.names = list(robots), [str(n) for n in names]
         self.R, self.r = float(R), float(r)
@@ -128,6 +131,8 @@ class FleetScene:
         self.planar = planar
         self.trace, self.trace_window = int(trace), float(trace_window)
         self.show_radii, self.max_rate = bool(show_radii), float(max_rate)
+        self.mesh_detail = float(mesh_detail)
+        self.triangles = [0, 0]  # triangles of the robots' meshes: [as loaded, as drawn]
         self._validate()
         self._first = np.searchsorted(self.owners, np.arange(n))  # index of each tracked point
         self._kin = [_kinematics(rb) for rb in self.robots]
@@ -167,6 +172,8 @@ class FleetScene:
             raise FleetError("frames needs one frame per agent and one point per agent")
         for rb, f in zip(self.robots, self.frames or (), strict=False):
             rb.frame_id(f)  # RobotError listing the frames
+        if not 0.0 < self.mesh_detail <= 1.0:
+            raise FleetError(f"mesh_detail must be in (0, 1], got {self.mesh_detail}")
         if self.trace < 0 or not self.trace_window > 0 or not self.max_rate > 0:
             raise FleetError(
                 "trace needs a count >= 0, trace_window and max_rate > 0, got "
@@ -221,8 +228,10 @@ class FleetScene:
         visuals = self._kin[k][2]
         drawn, spheres = [], []
         for i, g in enumerate(visuals.geometryObjects):
-            mesh = geo.geometry_object(g)
+            mesh, loaded = geo.robot_mesh(g, self.mesh_detail)  # decimated when mesh_detail < 1
             if mesh is not None:
+                self.triangles[0] += loaded
+                self.triangles[1] += geo.triangle_count(mesh)
                 node[g.name].set_object(mesh, geo.robot_material(color, mesh))
                 drawn.append(i)
                 spheres.append(geo.bounding_sphere(mesh))
