@@ -446,3 +446,72 @@ def test_camera_distance_keeps_every_sphere_inside_the_frustum(rng):
         # signed distance of each centre to both side planes of the frustum
         margin = depth * np.sin(half) - np.abs(rel @ axis) * np.cos(half)
         assert np.all(margin >= radii - 1e-9)
+
+
+# ------------------------------------------------ replays over their cap: decimated meshes (issue 22)
+def _icosphere(levels: int):
+    """Unit icosphere: vertices (V, 3) on the sphere, faces (F, 3), F = 20·4^levels."""
+    p = (1 + 5 ** 0.5) / 2
+    v = [[-1, p, 0], [1, p, 0], [-1, -p, 0], [1, -p, 0], [0, -1, p], [0, 1, p], [0, -1, -p], [0, 1, -p],
+         [p, 0, -1], [p, 0, 1], [-p, 0, -1], [-p, 0, 1]]
+    f = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
+         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11],
+         [6, 2, 10], [8, 6, 7], [9, 8, 1]]
+    verts = [np.array(x, float) / np.linalg.norm(x) for x in v]
+    for _ in range(levels):
+        mid: dict = {}
+
+        def middle(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in mid:
+                m = verts[a] + verts[b]
+                verts.append(m / np.linalg.norm(m))
+                mid[key] = len(verts) - 1
+            return mid[key]
+
+        f = [tri for a, b, c in f for tri in ((a, middle(a, b), middle(c, a)), (b, middle(b, c), middle(a, b)),
+                                              (c, middle(c, a), middle(b, c)), (middle(a, b), middle(b, c),
+                                                                                middle(c, a)))]
+    return np.array(verts), np.array(f)
+
+
+def test_decimation_keeps_the_share_of_triangles_and_the_surface():
+    import meshcat.geometry as mg
+
+    from fleet.viewer.geometry import MIN_TRIANGLES, decimated
+
+    v, f = _icosphere(4)  # 5120 triangles on the unit sphere
+    mesh = mg.TriangularMeshGeometry(v.astype(np.float32), f.astype(np.uint32))
+    low = decimated(mesh, 0.1)
+    n = len(low.faces)
+    assert 0.08 * len(f) <= n <= 0.12 * len(f)
+    radii = np.linalg.norm(np.asarray(low.vertices), axis=1)
+    assert np.all(np.abs(radii - 1.0) < 0.02)  # the vertices stay on the sphere (quadric error)
+    assert decimated(mesh, 1.0) is mesh
+    small = mg.TriangularMeshGeometry(v[:12].astype(np.float32), np.zeros((MIN_TRIANGLES - 1, 3), np.uint32))
+    assert decimated(small, 0.1) is small
+    box = mg.Box([1.0, 1.0, 1.0])
+    assert decimated(box, 0.1) is box
+
+
+def test_replay_over_its_cap_decimates_the_meshes_and_says_so(tmp_path):
+    from fleet.viewer.replay import MESH_SHARE, shrink_note
+
+    robots = ur5_fleet()
+    t, qs, tools = ur5_motion(robots, T=31)
+    kw = {"R": 0.3, "r": 0.15, "edges": EDGES}
+    full = write_replay(tmp_path / "full.html", robots, ["a", "b", "c"], t, qs, tools, **kw)
+    assert full["mesh_detail"] == 1.0 and shrink_note(full) is None
+    cap = int(full["static_bytes"][0] / MESH_SHARE * 0.7)  # the meshes alone need more than MESH_SHARE of it
+    out = tmp_path / "small.html"
+    info = write_replay(out, robots, ["a", "b", "c"], t, qs, tools, max_bytes=cap, **kw)
+    assert info["bytes"] == out.stat().st_size <= cap
+    assert info["mesh_detail"] < 1.0 and info["static_bytes"][1] <= MESH_SHARE * cap
+    before, after = info["triangles"]
+    assert before == full["triangles"][0] and after < before
+    assert info["frames"] == full["frames"]  # the room saved goes to the frames
+    note = shrink_note(info)
+    assert f"{after:,} of their {before:,} triangles" in note
+    # the page still draws every visual of every robot
+    drawn = [p for p in objects(commands(out.read_text())) if "/robot/" in p]
+    assert len(drawn) == len([p for p in objects(commands((tmp_path / "full.html").read_text())) if "/robot/" in p])
