@@ -127,3 +127,19 @@ def test_bench_help_lists_every_case():
     text = _bench_help()
     for name in [c.name for c in bench.load_cases()] + list(TICK_CASES) + list(BODY_CASES):
         assert name in text, name
+
+
+@pytest.mark.slow  # the whole smoke test, ~13 s
+def test_quick_is_a_smoke_test_with_its_own_report(tmp_path, monkeypatch, capsys):
+    """``fleet bench --quick`` runs one case of each kind and never writes the full bench's report."""
+    from fleet.bench.command import QUICK_CASES, QUICK_REPORT, REPORT
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench", "--quick"]) == 0
+    assert (tmp_path / QUICK_REPORT).is_file() and not (tmp_path / REPORT).exists()
+    report = json.loads((tmp_path / QUICK_REPORT).read_text())
+    assert report["quick"] is True
+    assert [r["name"] for r in report["cases"]] == [c for c in QUICK_CASES if "/" in c]
+    assert [r["case"] for r in report["controller_ticks"]] == ["tick_ur5_fleet"]
+    assert all(r["sim_time_s"] == pytest.approx(0.05) for r in report["cases"])
+    assert f"wrote {QUICK_REPORT}" in capsys.readouterr().out

@@ -461,7 +461,7 @@ def _icosphere(levels: int):
     for _ in range(levels):
         mid: dict = {}
 
-        def middle(a, b):
+        def middle(a, b, mid=mid):
             key = (min(a, b), max(a, b))
             if key not in mid:
                 m = verts[a] + verts[b]

@@ -12,15 +12,21 @@ from .bodies import BODY_CASES, run_body_cases
 from .simulation import HEADER, check_targets, format_row, load_cases, machine, repository, run_case, select
 from .ticks import TICK_CASES, check_tick_targets, format_tick_row, run_tick_case
 
+#: What ``fleet bench --quick`` runs without ``--case``: one case of each kind, a smoke test that
+#: every part of the benchmark works (well under 30 s), not a measurement.
+QUICK_CASES = ("paper_advanced/rk4", "ur5_4/sie", "pm_4/sie", "tick_ur5_fleet", "bodies")
+REPORT = "runs/bench.json"  # the full benchmark's report
+QUICK_REPORT = "runs/bench_quick.json"  # the smoke test's own, never the full one's
+
 
 def bench_command(args) -> int:
     """``fleet bench [--quick] [--case NAME ...] [--json FILE]``: run, print a table, write JSON."""
-    names = list(args.case)
+    names = list(args.case) or (list(QUICK_CASES) if args.quick else [])
     ticks = [n for n in names if n in TICK_CASES] if names else list(TICK_CASES)
     body_cases = [n for n in names if n in BODY_CASES] if names else list(BODY_CASES)
     sim_names = [n for n in names if n not in TICK_CASES and n not in BODY_CASES]
     runs = select(load_cases(), sim_names) if sim_names or not names else []
-    out = Path(args.json)
+    out = Path(args.json if args.json is not None else QUICK_REPORT if args.quick else REPORT)
     if out.is_dir():
         raise FleetError(f"--json '{out}' is a directory; give a file name")
     print(HEADER)

@@ -93,7 +93,7 @@ created). Exit 1 if a case fails.
 cases: {listed}
 
 examples:
-  fleet bench --quick                       # smoke test, a few seconds
+  fleet bench --quick                       # smoke test, 10-30 s, runs/bench_quick.json
   fleet bench --case ur5_4 --case pm_64/sie --json runs/bench_ur5.json
 """
 
@@ -165,11 +165,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="measure speed against the bare Pinocchio cost", description=_bench_help(),
                            formatter_class=raw)
-    bench.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
+    bench.add_argument("--quick", action="store_true",
+                       help="a smoke test (about 10-30 s): one case of each kind, short runs; its report goes "
+                            "to runs/bench_quick.json")
     bench.add_argument("--case", action="append", default=[], metavar="NAME[/rk4|/sie]",
                        help="run only this case (repeatable); the cases are listed above")
-    bench.add_argument("--json", default="runs/bench.json", metavar="FILE",
-                       help="where to write the JSON report (default runs/bench.json)")
+    bench.add_argument("--json", default=None, metavar="FILE",
+                       help="where to write the JSON report (default runs/bench.json; with --quick "
+                            "runs/bench_quick.json)")
 
     sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask (docs/sweeps.md)",
                         description=SWEEP_HELP, formatter_class=raw)
