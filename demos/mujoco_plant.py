@@ -10,11 +10,16 @@ tick the script measures MuJoCo's qpos/qvel, asks `fleet.FleetController` for
 torques (zero-order hold) and steps MuJoCo. It then compares the tracked points
 with fleet's own sampled-data run of the same scenario and prints the largest
 gap [m].
+
+MuJoCo's warnings (an unstable step, a bad inertia) are printed on stderr and
+kept in the result (``warnings``); without a handler MuJoCo would also append
+them to MUJOCO_LOG.TXT in the working directory, e.g. the top of a checkout.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import re
 import sys
 from pathlib import Path
@@ -42,8 +47,34 @@ def mujoco_model(urdf: Path, dt: float):
     return model
 
 
+@contextlib.contextmanager
+def mujoco_warnings():
+    """MuJoCo's warnings as a list (also printed on stderr), never written to MUJOCO_LOG.TXT."""
+    import mujoco
+
+    seen: list[str] = []
+
+    def handler(message: str) -> None:
+        seen.append(message)
+        print(f"mujoco: warning: {message}", file=sys.stderr)
+
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(handler)
+    try:
+        yield seen
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
 def run(scenario_path: str, rate: float) -> dict:
-    """Drive MuJoCo with FleetController; returns the tracked points of both runs and the gap [m]."""
+    """Drive MuJoCo with FleetController; returns the tracked points of both runs, the gap [m] and
+    MuJoCo's warnings."""
+    with mujoco_warnings() as seen:
+        out = _run(scenario_path, rate)
+    return {**out, "warnings": seen}
+
+
+def _run(scenario_path: str, rate: float) -> dict:
     import mujoco
 
     sc = load_scenario(scenario_path, [f"simulation.control_rate={rate!r}"])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from helpers import REPO
 
-pytest.importorskip("mujoco")
+mujoco = pytest.importorskip("mujoco")
 
 
 def _demo():
@@ -18,7 +18,8 @@ def _demo():
     return mod
 
 
-def test_mujoco_plant_follows_fleets_own_run_within_millimetres(tmp_path):
+def test_mujoco_plant_follows_fleets_own_run_within_millimetres(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # whatever MuJoCo writes into its working directory lands here
     text = (REPO / "demos" / "ur5_fleet.toml").read_text().replace("duration = 8.0", "duration = 1.0")
     path = tmp_path / "ur5_short.toml"
     path.write_text(text)
@@ -27,3 +28,22 @@ def test_mujoco_plant_follows_fleets_own_run_within_millimetres(tmp_path):
     moved = float(np.linalg.norm(out["fleet"][-1] - out["fleet"][0], axis=1).max())
     assert moved > 0.05  # the tools really moved [m]
     assert out["gap"] < 3e-3, out["gap"]  # MuJoCo's dynamics and fleet's agree to a few mm
+    assert out["warnings"] == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ur5_short.toml"]
+
+
+def test_mujoco_warnings_are_reported_not_logged_to_the_working_directory(tmp_path, monkeypatch, capsys):
+    """An unstable step makes MuJoCo warn; the demo's handler prints it and no MUJOCO_LOG.TXT appears."""
+    monkeypatch.chdir(tmp_path)
+    demo = _demo()
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body><joint type="hinge"/><geom size=".1"/></body></worldbody></mujoco>'
+    )
+    data = mujoco.MjData(model)
+    data.qpos[0] = np.nan
+    with demo.mujoco_warnings() as seen:
+        mujoco.mj_step(model, data)
+    assert len(seen) == 1 and "unstable" in seen[0]
+    assert "mujoco: warning:" in capsys.readouterr().err
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists() and list(tmp_path.iterdir()) == []
+    assert mujoco.get_mju_user_warning() is None  # the previous handler (none) is back
