@@ -47,3 +47,28 @@ def test_mujoco_warnings_are_reported_not_logged_to_the_working_directory(tmp_pa
     assert "mujoco: warning:" in capsys.readouterr().err
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists() and list(tmp_path.iterdir()) == []
     assert mujoco.get_mju_user_warning() is None  # the previous handler (none) is back
+
+
+def test_running_the_demo_in_the_checkout_leaves_it_clean():
+    """A MuJoCo warning while the demo runs with the checkout as working directory writes nothing there."""
+    import subprocess
+    import sys
+
+    from test_notebook import checkout_state
+
+    before = checkout_state()
+    if before is None:
+        pytest.skip("not a git checkout")
+    code = ("import importlib.util, numpy as np, mujoco\n"
+            "spec = importlib.util.spec_from_file_location('d', 'demos/mujoco_plant.py')\n"
+            "d = importlib.util.module_from_spec(spec); spec.loader.exec_module(d)\n"
+            "m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><joint type=\"hinge\"/>"
+            "<geom size=\".1\"/></body></worldbody></mujoco>')\n"
+            "data = mujoco.MjData(m); data.qpos[0] = np.nan\n"
+            "with d.mujoco_warnings() as seen:\n    mujoco.mj_step(m, data)\n"
+            "assert seen, 'no warning raised'\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "mujoco: warning:" in done.stderr
+    assert not (REPO / "MUJOCO_LOG.TXT").exists()
+    assert checkout_state() == before
