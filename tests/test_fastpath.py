@@ -267,7 +267,10 @@ def test_law_measurements_equal_the_public_methods(rng, name, observer):
         "control": {"b": 3.0, "k": 10.0},
         "observer": {"type": observer, "L": 5.0, "r": "zero"},
         "agents": [{"name": f"a{i}", "robot": name, "base": {"position": [2.0 * i, 0.3, -0.2], "rpy": [0.2, 0.1, 2.0]},
-                    "points": [Robot.load(name).frame_names[-2]], "armature": 0.1} for i in range(2)],
+                    "points": [Robot.load(name).frame_names[-2]], "armature": 0.1,
+                    # a start inside the joint limits (the Kinova's neutral configuration is outside them)
+                    "q0": Robot.load(name).random_configuration(np.random.default_rng(i)).tolist()}
+                   for i in range(2)],
     }
     system, _ = build_system(scenario(raw))
     law = system.make_law()

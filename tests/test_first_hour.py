@@ -214,7 +214,10 @@ def test_readme_commands_work_in_a_fresh_shell(capsys):
 
 # --------------------------------------------------- nothing written into the tree
 def test_results_default_under_runs_and_no_bench_json_tracked():
-    assert build_parser().parse_args(["bench"]).json == "runs/bench.json"
+    from fleet.bench.command import QUICK_REPORT, REPORT
+
+    assert build_parser().parse_args(["bench"]).json is None  # then REPORT, or QUICK_REPORT with --quick
+    assert REPORT == "runs/bench.json" and QUICK_REPORT == "runs/bench_quick.json"
     tracked = subprocess.run(["git", "ls-files", "bench.json"], cwd=REPO, capture_output=True, text=True)
     if tracked.returncode == 0:
         assert tracked.stdout.strip() == ""
