@@ -3,6 +3,14 @@
 A robot source is resolved to a URDF file plus the package directories its
 meshes are found in. Nothing is loaded here except file names, so listing is
 cheap; :mod:`fleet.robot.robot` builds the Pinocchio models.
+
+example-robot-data is read as its files are, not only as its ``ROBOTS`` table says
+(:class:`ErdRobot`): a name the table maps to another robot's loader gets the
+loader named after it when that one ships its URDF (``ur3``: 5.0.0 maps it to the
+UR5's; fleet loads ``ur3_robot.urdf`` and says so in ``fleet robots``); names that
+still share one URDF file are aliases of the one named like the file (listed, and
+warned about when loaded); the loaders' ``free_flyer`` flag decides what is
+floating, except for the arms :mod:`fleet.robot.kinds` knows to be fixed (SO-100/101).
 """
 
 from __future__ import annotations
