@@ -71,3 +71,4 @@ def test_a_run_that_leaves_the_limits_does_not_print_that_avoidance_holds(tmp_pa
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     n = summary["joint_limit_violations"][1]
     assert n > 0 and f"a2 {n} of {summary['samples']}" in line
+

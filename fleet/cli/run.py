@@ -172,9 +172,11 @@ def print_table(s: dict, out: Path, figures) -> None:
     ]
     lines += table_lines(s)
     lines.append("observer      agent        late max ||e||   bound")
-    for a, late, bound in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], strict=False):
+    within = s.get("observer_error_within_bound") or [None] * len(s["agents"])
+    for a, late, bound, ok in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], within,
+                                  strict=False):
         b = "-" if bound is None else f"{bound:.4g}"
-        mark = "" if bound is None else ("  ok" if late <= bound else "  EXCEEDS")
+        mark = "" if bound is None else ("  ok" if ok else "  EXCEEDS")  # summary.within_bound: up to rounding
         if partial and bound is not None:  # the bound is about the whole run, not a partial one
             mark = f"  (not judged: run {s['status']})"
         lines.append(f"              {a['name']:<12} {late:>14.4g}   {b}{mark}")

@@ -16,6 +16,15 @@ from ..bodies.checks import body_summary
 from ..loop.system import FleetSystem
 from .guarantees import avoidance_holds, theory_report
 
+#: Rounding allowed on an observer error against its bound [N·m or N]: with no disturbance the
+#: bound is 0 and the estimate d̂ carries rounding (~1e-14), which is no excess.
+ROUNDING = 1e-9
+
+
+def within_bound(error: float, bound: float) -> bool:
+    """``error <= bound`` up to rounding: ``error <= bound (1 + 1e-9) + ROUNDING``."""
+    return bool(error <= bound * (1.0 + 1e-9) + ROUNDING)
+
 
 def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
     """The summary dict of a run (keys of SPEC section 4 and more)."""
@@ -69,7 +78,7 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
         "observer_error_late_max": np.max(e[half], axis=0).tolist() if T else [],
         "observer_error_bound": [a.error_bound for a in system.agents],
         "observer_error_within_bound": [
-            (None if a.error_bound is None else bool(np.max(e[half, i]) <= a.error_bound))
+            (None if a.error_bound is None else within_bound(float(np.max(e[half, i])), a.error_bound))
             for i, a in enumerate(system.agents)
         ]
         if T
