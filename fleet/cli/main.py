@@ -94,7 +94,7 @@ created). Exit 1 if a case fails.
 cases: {listed}
 
 examples:
-  fleet bench --quick                       # smoke test, a few seconds
+  fleet bench --quick                       # smoke test, 10-30 s, runs/bench_quick.json
   fleet bench --case ur5_4 --case pm_64/sie --json runs/bench_ur5.json
 """
 
@@ -124,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
     run.add_argument("--replay", action="store_true", help="also write DIR/replay.html (Meshcat)")
     run.add_argument("--replay-max-mb", type=_positive_float, default=None, metavar="MB",
-                     help="size cap of replay.html in MB (default 20); frames are subsampled to fit")
+                     help="size cap of replay.html in MB (default 20); frames are subsampled to fit, and meshes "
+                          "decimated when they alone take more than 60 %% of it")
     run.add_argument("--view", action="store_true", help="live Meshcat viewer on 127.0.0.1 while running")
     run.add_argument("--view-rate", type=_positive_float, default=None, metavar="HZ",
                      help="frames per second sent to the live viewer (default 20)")
@@ -140,8 +141,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("robots", help="list loadable robots", formatter_class=raw,
                    description="Every robot name a scenario's 'robot' key accepts: the URDFs of robots/ and the "
-                   "fixed-base arms of example-robot-data, with nq, nv, the number of frames and the frame "
-                   "tracked by default (task space, no 'frame' key). Any .urdf path works too.")
+                   "fixed-base robots of example-robot-data, with their kind (fixed-base arm, dual-arm torso, hand, "
+                   "mobile manipulator...), nq, nv, the number of frames and the frame tracked by default (task "
+                   "space, no 'frame' key); then notes (a name example-robot-data maps to another robot's URDF), "
+                   "the fixed-base robots fleet refuses and why, and the floating-base ones it does not "
+                   "support. Any .urdf path works too.")
 
     plot = sub.add_parser("plot", help="redraw the figures of a saved run",
                           description="Redraw RUN_DIR/figures/*.png from RUN_DIR/summary.json and trajectory.npz.")
@@ -157,15 +161,19 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", help="html file (default RUN_DIR/replay.html)")
     rep.add_argument("--force", action="store_true", help="overwrite an existing replay")
     rep.add_argument("--max-mb", type=_positive_float, default=20.0, metavar="MB",
-                     help="size cap of the file in MB (default 20); frames are subsampled to fit")
+                     help="size cap of the file in MB (default 20); frames are subsampled to fit, and meshes "
+                          "decimated when they alone take more than 60 %% of it")
 
     bench = sub.add_parser("bench", help="measure speed against the bare Pinocchio cost", description=_bench_help(),
                            formatter_class=raw)
-    bench.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
+    bench.add_argument("--quick", action="store_true",
+                       help="a smoke test (about 10-30 s): one case of each kind, short runs; its report goes "
+                            "to runs/bench_quick.json")
     bench.add_argument("--case", action="append", default=[], metavar="NAME[/rk4|/sie]",
                        help="run only this case (repeatable); the cases are listed above")
-    bench.add_argument("--json", default="runs/bench.json", metavar="FILE",
-                       help="where to write the JSON report (default runs/bench.json)")
+    bench.add_argument("--json", default=None, metavar="FILE",
+                       help="where to write the JSON report (default runs/bench.json; with --quick "
+                            "runs/bench_quick.json)")
 
     sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask (docs/sweeps.md)",
                         description=SWEEP_HELP, formatter_class=raw)
@@ -295,7 +303,10 @@ def _dispatch(args) -> int:
         inside = Path(os.path.abspath(out)).parent == Path(os.path.abspath(args.run_dir))
         with locked_run(args.run_dir, writes_into=inside):  # not while a 'fleet run --force' rewrites it
             info = replay_from_run(args.run_dir, out, max_bytes=int(args.max_mb * 1e6))
-        print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)")
+        from ..viewer.replay import shrink_note
+
+        note = shrink_note(info)
+        print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)" + (f"; {note}" if note else ""))
         return 0
     if cmd == "bench":
         from ..bench.command import bench_command
@@ -312,15 +323,9 @@ def _dispatch(args) -> int:
 
 
 def _robots() -> int:
-    from ..robot.listing import list_robots
+    from ..robot.listing import listing_lines
 
-    rows = list_robots()
-    w = max(len(r["name"]) for r in rows)
-    f = max(len("default frame"), *(len(r.get("default_frame", "")) for r in rows))
-    print(f"{'name':<{w}}  {'nq':>3} {'nv':>3} {'frames':>6}  {'default frame':<{f}}  source")
-    for r in rows:
-        print(f"{r['name']:<{w}}  {r['nq']:>3} {r['nv']:>3} {r['frames']:>6}  {r.get('default_frame', '?'):<{f}}  "
-              f"{r['origin']}")
+    print("\n".join(listing_lines()))
     return 0
 
 

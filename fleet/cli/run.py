@@ -109,11 +109,16 @@ def _outputs(args, result, out: Path, faults: list[str]) -> tuple[list, list[str
             notes.append(f"replay        not written: the run recorded {len(result.t)} sample(s), fewer than 2")
         else:
             from ..viewer import replay_from_run
+            from ..viewer.replay import shrink_note
 
             cap = getattr(args, "replay_max_mb", None)
             info = replay_from_run(out, out / "replay.html", max_bytes=20_000_000 if cap is None else int(cap * 1e6))
             result.summary["replay_frames"] = info["frames"]
             result.summary["replay_bytes"] = info["bytes"]
+            result.summary["replay_mesh_detail"] = info["mesh_detail"]
+            note = shrink_note(info)
+            if note:
+                result.summary["replay_note"] = note
             result.save(out)
     if partial and not few and (figures or args.replay):
         t_end = float(result.t[-1])
@@ -150,6 +155,21 @@ def _keep_viewer(scene) -> None:
         scene.close()
 
 
+def distance_classes(s: dict) -> list[str]:
+    """Each distance class of a summary (points, bodies) as its smallest distance beside its radius."""
+    unit = s.get("length_unit", "m")
+    out = [f"points {s['min_distance']:.4g} {unit} vs r = {s['avoidance_radius']:g}"]
+    body = s.get("min_body_distance")
+    if body:
+        if body.get("agents"):
+            (a, b), (ba, bb) = body["agents"], body["bodies"]
+            out.append(f"bodies {body['value']:.4g} m vs r_body = {body['avoidance_radius']:g} "
+                       f"({a} {ba} - {b} {bb}, t = {body['time']:.3g} s)")
+        else:
+            out.append("bodies: no pair checked")
+    return out
+
+
 def print_table(s: dict, out: Path, figures) -> None:
     """The short result table at the end of a run."""
     ok = "yes" if s["collision_free"] else "NO"
@@ -158,16 +178,18 @@ def print_table(s: dict, out: Path, figures) -> None:
         ok = "NO (a diverged run is not certified)"
     lines = [
         f"run           {s['scenario']}  ({s['status']})",
-        f"collision-free {ok}: min distance {s['min_distance']:.4g} vs r = {s['avoidance_radius']:g}",
+        f"collision-free {ok}: {'; '.join(distance_classes(s))}",
         f"formation err {s['formation_error_initial']:.4g} -> {s['formation_error_final']:.4g} {s['length_unit']}",
     ]
     lines += table_lines(s)
     lines.append("observer      agent        late max ||e||   bound")
-    for a, late, bound in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], strict=False):
+    within = s.get("observer_error_within_bound") or [None] * len(s["agents"])
+    for a, late, bound, ok in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], within,
+                                  strict=False):
         b = "-" if bound is None else f"{bound:.4g}"
         tol = s.get("observer_error_bound_tolerance", 0.0)
         mark = "" if bound is None else ("  ok" if late <= bound else f"  ok (within tolerance {tol:g})"
-                                         if late <= bound + tol else f"  EXCEEDS (tolerance {tol:g})")
+                                         if ok else f"  EXCEEDS (tolerance {tol:g})")  # ok: the summary's judgement
         if partial and bound is not None:  # the bound is about the whole run, not a partial one
             mark = f"  (not judged: run {s['status']})"
         lines.append(f"              {a['name']:<12} {late:>14.4g}   {b}{mark}")
@@ -181,4 +203,6 @@ def print_table(s: dict, out: Path, figures) -> None:
     lines.append(saved + (f", {len(figures)} figures in {out}/figures" if figures else ""))
     if s.get("replay_frames"):
         lines.append(f"replay        {out}/replay.html ({s['replay_frames']} frames, {s['replay_bytes'] / 1e6:.1f} MB)")
+        if s.get("replay_note"):
+            lines.append(f"              {s['replay_note']}")
     print("\n".join(lines))

@@ -21,6 +21,11 @@ from .guarantees import avoidance_holds, theory_report
 BOUND_TOLERANCE = 1e-9
 
 
+def within_bound(error: float, bound: float) -> bool:
+    """``error <= bound + BOUND_TOLERANCE``: the measured observer error is covered by its bound."""
+    return bool(error <= bound + BOUND_TOLERANCE)
+
+
 def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
     """The summary dict of a run (keys of SPEC section 4 and more)."""
     t = arrays["t"]
@@ -74,7 +79,7 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
         "observer_error_bound": [a.error_bound for a in system.agents],
         "observer_error_bound_tolerance": BOUND_TOLERANCE,
         "observer_error_within_bound": [
-            (None if a.error_bound is None else bool(np.max(e[half, i]) <= a.error_bound + BOUND_TOLERANCE))
+            (None if a.error_bound is None else within_bound(float(np.max(e[half, i])), a.error_bound))
             for i, a in enumerate(system.agents)
         ]
         if T
