@@ -40,7 +40,6 @@ def test_every_step_of_a_sampled_run_obeys_the_one_step_energy_bound():
     """ΔV_k ≤ −h(b − ½Hh)w_k² + hw_kβ + hγ at every control step of a zero-order-hold run
     (h below 2b/H), w_k = ‖x_{k+1} − x_k‖/h measured: the dissipation term makes the bound
     negative while the fleet moves, so a wrong constant would show there."""
-    from fleet.io.guarantees import sampled_constants_of_run
     from fleet.mathematics.sampled_guarantee import step_bound
 
     h = 0.004
@@ -88,3 +87,27 @@ def test_the_sampled_demo_runs_at_a_guaranteed_period_and_keeps_its_floor():
     names = {c["name"]: c for c in th["conditions"]}
     assert names["sampled_period_guaranteed"]["holds"]
     assert names["continuous_control"]["needed_for"] == ["ultimate_bound"]
+
+
+def sampled_constants_of_run(sc, summary: dict):
+    """(SampledData, level V₁) of a finished run, from its scenario and summary (tests check the
+    one-step bound of :mod:`fleet.mathematics.sampled_guarantee` on a run with them)."""
+    from fleet.io.build import build_system
+    from fleet.io.guarantees import (
+        fleet_kc_certified,
+        fleet_sigma_certified,
+        mass_bounds,
+        observer_cover,
+        sample_mass,
+    )
+    from fleet.io.sampled import sampled_constants
+
+    system, extra = build_system(sc)
+    infos = extra["observers"]
+    covers = [observer_cover(a, i, system.gains.b) for a, i in zip(system.agents, infos, strict=True)]
+    th = summary["theory"]
+    mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
+                     fleet_kc_certified(system.agents))
+    data = sampled_constants(sc, system, infos, covers, th["V_col_bound"], th["lambda_min_StS"],
+                             th["lambda_max_StS"], mb)
+    return data, 2.0 * th["V_col_bound"]

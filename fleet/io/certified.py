@@ -55,7 +55,7 @@ def _why_not(system, has_bodies: bool, rate: float = 0.0) -> str | None:
 def measured_late(system, arrays, xi) -> tuple[float, float, float | None]:
     """(max ‖x_1 − x*‖, max ‖SZ‖, max ‖ξ‖ or None) over the second half of the run."""
     t = arrays["t"]
-    if not len(t):
+    if not len(t) or "x" not in arrays:  # no trajectory (fleet check's report at t = 0)
         return math.nan, math.nan, None
     late = t >= t[-1] / 2
     master = np.linalg.norm(np.asarray(arrays["x"])[late, 0] - system.target, axis=1)

@@ -30,7 +30,7 @@ from ..errors import FleetError
 from ..mathematics import theory
 from ..mathematics.model_bounds import certified_sigma_max, coriolis_bound
 from .certified import certified_block
-from .sampled import sampled_block, sampled_constants
+from .sampled import sampled_block
 
 AVOID, ULTIMATE = "collision_avoidance", "ultimate_bound"
 BOTH = (AVOID, ULTIMATE)
@@ -302,7 +302,7 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     sig_cert = fleet_sigma_certified(system.agents)
     mb = mass_bounds(ms, sig_cert, fleet_kc_certified(system.agents))
     sampled = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
-    sampled["observer_errors_within_rho"] = _errors_within_rho(system, arrays) if T else False
+    sampled["observer_errors_within_rho"] = _errors_within_rho(system, arrays) if "e_norm" in arrays else False
     conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
                         min_distance=min_distance, r_bar=r_bar, sampled=sampled)
     out = {
@@ -370,22 +370,6 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
     mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
                      fleet_kc_certified(system.agents))
     return sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
-
-
-def sampled_constants_of_run(sc, summary: dict):
-    """(SampledData, level V₁) of a finished run, from its scenario and summary (tests check the
-    one-step bound of :mod:`fleet.mathematics.sampled_guarantee` on a run with them)."""
-    from .build import build_system
-
-    system, extra = build_system(sc)
-    infos = extra["observers"]
-    covers = [observer_cover(a, i, system.gains.b) for a, i in zip(system.agents, infos, strict=True)]
-    th = summary["theory"]
-    mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
-                     fleet_kc_certified(system.agents))
-    data = sampled_constants(sc, system, infos, covers, th["V_col_bound"], th["lambda_min_StS"],
-                             th["lambda_max_StS"], mb)
-    return data, 2.0 * th["V_col_bound"]
 
 
 def _body_floor(sc, v_bar: float) -> float | None:
