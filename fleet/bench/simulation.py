@@ -299,7 +299,7 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
 # -------------------------------------------------------------------- runs
 #: Runs whose loop takes less than this [s] are repeated (``REPEATS`` times in
 #: all) and the fastest is kept: on a shared machine single short runs vary by
-#: ±20 %, and the floor is a best-of measurement too.
+#: ±20 %, and the floor is a best-of measurement too. ``--quick`` (a smoke test) runs each case once.
 REPEAT_BELOW_S = 3.0
 REPEATS = 3
 
@@ -315,7 +315,7 @@ def run_case(case: BenchCase, integrator: str, quick: bool) -> dict:
     result = simulate(sc)
     total = time.perf_counter() - w0
     runs = 1
-    while runs < REPEATS and result.summary["wall_time_s"] < REPEAT_BELOW_S:
+    while not quick and runs < REPEATS and result.summary["wall_time_s"] < REPEAT_BELOW_S:  # a smoke test: once
         again = simulate(sc)
         runs += 1
         if again.summary["wall_time_s"] < result.summary["wall_time_s"]:
