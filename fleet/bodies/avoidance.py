@@ -28,12 +28,13 @@ from dataclasses import dataclass
 
 import coal
 import numpy as np
+import pinocchio as pin
 
 from ..mathematics.avoidance import pair_gradient_coefficient, pair_value
 from ..robot import Robot
 from .capsule_path import CapsulePath, compiled_shapes
 from .checks import GeometryPlacements
-from .info import BodyInfo, Pair
+from .info import BodyInfo, JointState, Pair
 from .kinematics import BodyKinematics
 from .pairs import PairOverride, PairTable
 from .robot_bodies import LINK_RADIUS, BodySet, excluded, robot_bodies
@@ -81,6 +82,8 @@ class BodyAvoidance:
         include: per agent, whether its bodies take part (default: all). An agent left
             out has no bodies; :meth:`generalized_forces` still takes (and returns) one
             entry per agent, zero for it.
+        inter_robot: ``False``: no pair of different robots avoids (the bodies, their kinematics and
+            :meth:`joint_state` still serve obstacles and self-collision, :mod:`fleet.bodies.cell`).
 
     Raises:
         RobotError: a robot without any geometry to stand in for its bodies.
@@ -99,6 +102,7 @@ class BodyAvoidance:
         link_radius: float = LINK_RADIUS,
         overrides: Sequence[PairOverride] = (),
         include: Sequence[bool] | None = None,
+        inter_robot: bool = True,
     ):
         if include is None:
             include = [True] * len(robots)
@@ -111,7 +115,7 @@ class BodyAvoidance:
         owner = np.concatenate([np.full(len(s.bodies), i) for i, s in enumerate(self.sets)]).astype(np.intp)
         self.radii = np.concatenate([k.radius for k in self.kinematics])
         self.pairs = PairTable(owner, self.radii, [s.names for s in self.sets], self.names, sensing_radius,
-                               avoidance_radius, gain, overrides)
+                               avoidance_radius, gain, overrides, inter_robot)
         self.shapes = tuple(b.shape for s in self.sets for b in s.bodies)
         self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
         self._req.enable_signed_distance = True
@@ -135,6 +139,37 @@ class BodyAvoidance:
         self._translation_views = [v for k in self.kinematics for v in k.translation_views] + [np.zeros(3)]
         # capsule and sphere stand-ins: the compiled path (fleet.bodies.capsule_path); convex hulls: coal
         self.compiled: CapsulePath | None = CapsulePath(self) if compiled_shapes(self.shapes) else None
+
+    @property
+    def moving(self) -> np.ndarray:
+        """Global indices of the bodies some joint moves (bodies fixed to a base take no part in the cell)."""
+        return np.flatnonzero(self._slot != len(self._rotation_views) - 1).astype(np.int64)
+
+    def joint_state(self, qs: Sequence[np.ndarray]) -> JointState:
+        """One kinematics pass (joint placements and world joint Jacobians) that every barrier reads."""
+        if self.compiled is not None:
+            return self.compiled.joint_state(qs)
+        for k, q in zip(self.kinematics, qs, strict=True):
+            pin.computeJointJacobians(k.model, k.data, q)
+        J = np.concatenate([np.array(k.data.J).reshape(6, k.nv) for k in self.kinematics], axis=1)
+        return JointState(np.array(self._rotation_views), np.array(self._translation_views), J)
+
+    def world_placements(self, state: JointState, bodies: np.ndarray) -> np.ndarray:
+        """World placements (len(bodies), 4, 4) of some bodies' shape frames from a :meth:`joint_state`."""
+        Rj, tj = state.rotation[self._slot[bodies]], state.origin[self._slot[bodies]]
+        L = self._local[bodies]
+        H = np.tile(np.eye(4), (len(bodies), 1, 1))
+        H[:, :3, :3] = Rj @ L[:, :3, :3]
+        H[:, :3, 3] = (Rj @ L[:, :3, 3, None])[:, :, 0] + tj
+        return H
+
+    def wrench_forces(self, state: JointState, bodies: np.ndarray, p: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Σ_k J_{p_k}ᵀ f_k (Σ nv_i,) for world forces f_k (K, 3) at points p_k (K, 3) of ``bodies`` (K,)
+        (see :meth:`_accumulate`), from the Jacobians of a :meth:`joint_state`."""
+        W = np.empty((len(f), 6))
+        W[:, :3] = f
+        W[:, 3:] = np.cross(p, f)
+        return ((W @ state.jacobian) * self._support[bodies]).sum(axis=0)
 
     @property
     def N(self) -> int:

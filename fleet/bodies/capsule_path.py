@@ -25,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from .capsule_kernel import ACTIVE, ARGMIN, CANDIDATES, MIN_D, POTENTIAL, capsule_forces
+from .info import JointState
 
 if TYPE_CHECKING:
     from .avoidance import BodyAvoidance
@@ -89,19 +90,24 @@ class CapsulePath:
         return (A.astype(np.int64), B.astype(np.int64), R + self.rho[A] + self.rho[B], R, P.r[A, B],
                 P.gain[A, B])
 
-    def evaluate(self, qs):
-        """Kinematics and one kernel call: (tau (nv,), dist (K,), witnesses (K, 3, 3), pairs (A, B), stats (5,)).
-
-        ``dist`` is +inf for pairs the broad phase dropped; ``witnesses[k]`` holds p_a, p_b and n (b → a).
-        """
+    def joint_state(self, qs) -> JointState:
+        """One kinematics pass: every agent's joint placements and world joint Jacobians (what every barrier reads)."""
         ba = self.ba
         for k, q in zip(ba.kinematics, qs, strict=True):
             if len(k.joints):
                 pin.computeJointJacobians(k.model, k.data, q)
         Rot = np.concatenate(ba._rotation_views).reshape(-1, 3, 3)  # concatenate: the cheapest gather of views
         Tr = np.concatenate(ba._translation_views).reshape(-1, 3)
+        return JointState(Rot, Tr, np.concatenate(self._J_views, axis=1))
+
+    def evaluate(self, qs, state: JointState | None = None):
+        """Kinematics (unless ``state`` is given) and one kernel call: (tau (nv,), dist (K,), witnesses (K, 3, 3),
+        pairs (A, B), stats (5,)).
+
+        ``dist`` is +inf for pairs the broad phase dropped; ``witnesses[k]`` holds p_a, p_b and n (b → a).
+        """
+        Rot, Tr, J = state if state is not None else self.joint_state(qs)
         A, B, thr, R, r, g = self._pairs(Rot, Tr)
-        J = np.concatenate(self._J_views, axis=1)
         tau = np.empty(self.nv)
         dist = np.empty(len(A))
         wit = np.empty((len(A), 3, 3))
@@ -109,11 +115,11 @@ class CapsulePath:
                        self.support, self.cols, tau, dist, wit, self.stats)
         return tau, dist, wit, (A, B), self.stats
 
-    def generalized_forces(self, qs):
+    def generalized_forces(self, qs, state: JointState | None = None):
         """As :meth:`BodyAvoidance.generalized_forces` (per-agent forces (nv_i,) and a ``BodyInfo``)."""
         from .info import BodyInfo  # (a function-level import kept from before; no cycle)
 
-        tau, _, _, (A, B), st = self.evaluate(qs)
+        tau, _, _, (A, B), st = self.evaluate(qs, state)
         forces = [tau[lo:hi] for lo, hi in self._offsets]
         if st[CANDIDATES] == 0:
             return forces, BodyInfo(math.inf, None, 0.0, 0, 0)

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
 
 Pair = tuple[int, str, int, str]  # (agent i, body name, agent j, body name)
 
@@ -27,3 +30,19 @@ class BodyInfo:
     potential: float
     candidates: int
     active: int
+
+
+class JointState(NamedTuple):
+    """One kinematics pass over the fleet, shared by every barrier of an evaluation.
+
+    Attributes:
+        rotation: world rotations of the joints that carry bodies, (S + 1, 3, 3); the last row is
+            the identity (the "joint" of bodies fixed to a base).
+        origin: their world origins, (S + 1, 3).
+        jacobian: every agent's world joint Jacobians side by side, (6, Σ nv_i): column k is the
+            (v_O, ω) of velocity k's unit motion, v_O the velocity of the body point at the world origin.
+    """
+
+    rotation: np.ndarray
+    origin: np.ndarray
+    jacobian: np.ndarray

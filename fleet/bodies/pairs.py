@@ -62,6 +62,7 @@ class PairTable:
         avoidance_radius: r_body [m], default for every pair (0 < r < R).
         gain: κ_body, default for every pair (> 0).
         overrides: applied in order (a later one wins where they overlap).
+        inter_robot: ``False`` disables every pair (the bodies still serve the cell's other barriers).
 
     Raises:
         ScenarioError: radii not ``R > r > 0``, non-positive gain, unknown agent or
@@ -69,7 +70,7 @@ class PairTable:
     """
 
     def __init__(self, owner, radii, body_names, agent_names, sensing_radius, avoidance_radius, gain=1.0,
-                 overrides=()):
+                 overrides=(), inter_robot=True):
         self.owner = np.asarray(owner, dtype=np.intp)
         self.radii = np.array(radii, dtype=float)
         B = len(self.owner)
@@ -79,7 +80,7 @@ class PairTable:
         self.R = np.full((B, B), float(sensing_radius))
         self.r = np.full((B, B), float(avoidance_radius))
         self.gain = np.full((B, B), float(gain))
-        self.enabled = self.owner[:, None] != self.owner[None, :]
+        self.enabled = (self.owner[:, None] != self.owner[None, :]) & bool(inter_robot)
         self._source = np.full((B, B), -1, dtype=np.intp)  # override that last set a pair's radii
         for k, ov in enumerate(overrides):
             self._apply(k, ov)

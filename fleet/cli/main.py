@@ -298,6 +298,11 @@ def _check(args) -> int:
     if extra.get("bodies") is not None:  # body avoidance: what stands in for each robot's bodies
         for line in dict.fromkeys(s.description for s in extra["bodies"].sets):
             print(f"  bodies: {line}")
+    if extra.get("cell") is not None:  # obstacles, self-collision, joint limits: the pairs that take part
+        from ..bodies.cell_config import describe_cell
+
+        for line in describe_cell(extra["cell"]):
+            print(f"  cell: {line}")
     return 0
 
 

@@ -288,10 +288,15 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         from ..bodies.config import build_body_avoidance
 
         bodies = build_body_avoidance(sc, agents)
-    system = FleetSystem(agents, graph, gains, spec, bodies=bodies)
+    cell = None
+    if sc.cfg.obstacles or sc.cfg.self_collision is not None or sc.cfg.joint_limits is not None:
+        from ..bodies.cell_config import build_cell  # obstacles, own links, joint limits (docs/cell.md)
+
+        cell = build_cell(sc, agents, bodies)
+    system = FleetSystem(agents, graph, gains, spec, bodies=cell if cell is not None else bodies)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)
-    return system, {"observers": infos, "bodies": bodies}
+    return system, {"observers": infos, "bodies": bodies, "cell": cell}
 
 
 #: Largest h·λ of a decaying mode -λ that each fixed-step integrator damps, with a 10 % margin: RK4's

@@ -22,6 +22,8 @@ from pydantic import (
     model_validator,
 )
 
+from .cell_schema import JointLimitsCfg, ObstacleCfg, SelfCollisionCfg
+
 Number = float  # strict mode still accepts TOML integers for floats
 Vector = list[float]
 
@@ -218,3 +220,6 @@ class ScenarioCfg(Section):
     disturbance: list[DisturbanceTerm] = []  # default for every agent (terms add up)
     agents: list[AgentCfg] = Field(min_length=1)
     bodies: BodiesCfg | None = None  # body avoidance; default off
+    obstacles: list[ObstacleCfg] = []  # static obstacles of the cell (docs/cell.md)
+    self_collision: SelfCollisionCfg | None = None  # each robot's own links; default off
+    joint_limits: JointLimitsCfg | None = None  # joint-limit barriers; default off

@@ -54,15 +54,17 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
     if bodies is not None:
         body_entry, body_arrays, bodies_clear = body_summary(bodies, t, agent_arrays["q"])
         arrays.update(body_arrays)  # min_body_distance (T,), closest_bodies (T, 2, 3): trajectory.npz
+    cell_entries, cell_clear = _cell_reports(system, extra.get("cell"), t, agent_arrays["q"], arrays)
     summary = {
         "scenario": sc.name,
         "source": sc.source,
         "status": run["status"],
         "error": run["error"],
         # a diverged run cannot be certified collision-free, whatever its last finite samples say
-        "collision_free": bool(min_dist > system.r) and bodies_clear and run["status"] != "diverged",
+        "collision_free": bool(min_dist > system.r) and bodies_clear and cell_clear and run["status"] != "diverged",
         "min_distance": min_dist,
         "min_body_distance": body_entry,  # None without [bodies]; see fleet.bodies.checks.body_summary
+        **cell_entries,  # min_obstacle_distance, min_self_distance, min_joint_limit_margin (fleet.bodies.cell_checks)
         "avoidance_radius": system.r,
         "sensing_radius": system.R,
         "observer_error_final": e[-1].tolist() if T else [],
@@ -109,16 +111,43 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
     return summary
 
 
+def _cell_reports(system, cell, t, qs, arrays) -> tuple[dict, bool]:
+    """The cell's entries (None where a class is off; the joint-limit margin always) and whether all stayed clear."""
+    from ..bodies.cell_checks import joint_limit_summary, obstacle_summary, self_summary
+
+    entries: dict = {"min_obstacle_distance": None, "min_self_distance": None}
+    clear = True
+    jl = cell.joint_limits if cell is not None else None
+    if cell is not None and cell.obstacles is not None:
+        entries["min_obstacle_distance"], more, ok = obstacle_summary(cell.obstacles, t, qs)
+        arrays.update(more)
+        clear &= ok
+    if cell is not None and cell.self_collision is not None:
+        entries["min_self_distance"], more, ok = self_summary(cell.self_collision, t, qs)
+        arrays.update(more)
+        clear &= ok
+    robots, names = [a.robot for a in system.agents], [a.name for a in system.agents]
+    entry, more, ok = joint_limit_summary(robots, names, t, qs, jl.clearance if jl is not None else None,
+                                          jl.margin if jl is not None else None)
+    entries["min_joint_limit_margin"] = entry
+    arrays.update(more)
+    if jl is not None:  # without [joint_limits] the limits are reported (joint_limit_violations), not a class
+        clear &= ok
+    return entries, clear
+
+
 def _joint_limit_violations(system: FleetSystem, agent_arrays: dict) -> list[int]:
-    """Per agent: number of recorded samples with a joint outside its URDF position limits."""
+    """Per agent: number of recorded samples with a bounded one-dof joint outside its URDF position limits
+    (every robot: the bounded joints of nq ≠ nv robots count, their continuous joints have no limits)."""
+    from ..bodies.joint_limits import bounded_joints
+
     out = []
     for i, a in enumerate(system.agents):
-        q = agent_arrays["q"][i]
-        if a.nq != a.nv or len(q) == 0:
+        q = np.asarray(agent_arrays["q"][i])
+        lims = bounded_joints([a.robot])
+        if len(q) == 0 or not lims:
             out.append(0)
             continue
-        lo, hi = a.robot.lower_position_limit, a.robot.upper_position_limit
-        finite = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
-        bad = ((q < lo - 1e-9) | (q > hi + 1e-9)) & finite
-        out.append(int(np.any(bad, axis=1).sum()))
+        s = np.stack([b.side * (q[:, b.q_index] - b.limit) for b in lims], axis=1)
+        out.append(int(np.any(s < -1e-9, axis=1).sum()))
     return out

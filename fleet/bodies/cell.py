@@ -1,0 +1,95 @@
+r"""Every barrier of the cell composed into one term of the control law (14).
+
+The classes (each one barrier of the form (2) on a distance, see ``docs/cell.md``):
+
+- bodies of different robots (:class:`~fleet.bodies.avoidance.BodyAvoidance`, ``[bodies]``);
+- bodies against static obstacles (:class:`~fleet.bodies.obstacles.ObstacleAvoidance`, ``[[obstacles]]``);
+- bodies of one robot (:class:`~fleet.bodies.self_collision.SelfAvoidance`, ``[self_collision]``);
+- joints against their limits (:class:`~fleet.bodies.joint_limits.JointLimitBarrier`, ``[joint_limits]``).
+
+Each has the same shape: distances and their Jacobians in, generalised forces
+:math:`\sum \kappa\,\partial V/\partial q` and the potential :math:`\sum \kappa V` out.
+:meth:`CellBarriers.generalized_forces` runs the fleet's kinematics once
+(:meth:`BodyAvoidance.joint_state`) and hands the same joint state to every body
+term; the law subtracts the sum from τ (its external-force rows) and the potential
+of every class joins V_col, so :math:`\dot V_{col} \le -b\|\dot q\|^2` covers them all.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .info import BodyInfo
+
+
+class CellBarriers:
+    """The composed barriers of a fleet (the law's ``bodies`` term).
+
+    Args:
+        bodies: the fleet's bodies (inter-robot pairs possibly disabled), or None when no body term is on.
+        obstacles, self_collision, joint_limits: the other terms, or None.
+        inter_robot: whether the inter-robot body pairs take part (``[bodies]`` on).
+
+    Attributes:
+        last: the last evaluation's info per class (``"bodies"``, ``"obstacles"``, ``"self"``, ``"joint_limits"``).
+    """
+
+    def __init__(self, bodies=None, *, obstacles=None, self_collision=None, joint_limits=None,
+                 inter_robot: bool = True):
+        self.bodies, self.obstacles, self.self_collision, self.joint_limits = (
+            bodies, obstacles, self_collision, joint_limits)
+        self.inter_robot = inter_robot and bodies is not None
+        self.last: dict = {}
+        if bodies is not None:
+            off = bodies._v_offsets
+        else:
+            off = np.cumsum([0] + list(joint_limits.nv_per_agent))
+        self._offsets = [(int(a), int(b)) for a, b in zip(off[:-1], off[1:], strict=True)]
+        self._body_terms = [t for t in (obstacles, self_collision) if t is not None]
+
+    @property
+    def terms(self) -> dict:
+        """The classes that are on, by name."""
+        out = {"bodies": self.bodies if self.inter_robot else None, "obstacles": self.obstacles,
+               "self": self.self_collision, "joint_limits": self.joint_limits}
+        return {k: v for k, v in out.items() if v is not None}
+
+    def generalized_forces(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
+        """Per agent Σ over every class of κ ∂V/∂q_i (nv_i,), and the inter-robot :class:`BodyInfo`
+        (its ``potential`` is the sum over every class)."""
+        total = 0.0
+        info = BodyInfo(float("inf"), None, 0.0, 0, 0)
+        tau = None
+        if self.bodies is not None:
+            ba = self.bodies
+            state = ba.joint_state(qs)
+            if self.inter_robot:
+                if ba.compiled is not None:
+                    f, info = ba.compiled.generalized_forces(qs, state)
+                else:
+                    f, info = ba.generalized_forces_coal(qs)
+                tau = np.concatenate(f) if len(f) else np.zeros(0)
+                self.last["bodies"] = info
+                total += info.potential
+            for name, term in zip(("obstacles", "self"), (self.obstacles, self.self_collision), strict=True):
+                if term is None:
+                    continue
+                t, ti = term.forces(state)
+                tau = t if tau is None else tau + t
+                self.last[name] = ti
+                total += ti.potential
+        if self.joint_limits is not None:
+            t, ti = self.joint_limits.forces_flat(np.concatenate(qs))
+            tau = t if tau is None else tau + t
+            self.last["joint_limits"] = ti
+            total += ti.potential
+        if tau is None:
+            tau = np.zeros(self._offsets[-1][1] if self._offsets else 0)
+        forces = [tau[a:b] for a, b in self._offsets]
+        return forces, BodyInfo(info.min_distance, info.closest, total, info.candidates, info.active)
+
+    def potential(self, qs: Sequence[np.ndarray]) -> float:
+        """Σ over every class of κ V (the cell's part of V_col)."""
+        return self.generalized_forces(qs)[1].potential
