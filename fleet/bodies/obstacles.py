@@ -52,6 +52,9 @@ from .obstacle_kernel import (
 )
 from .shapes import homogeneous, rotation_z_to
 
+#: coal's GJK / EPA tolerance [m] for body-obstacle distances (its default 1e-6 shows in the potential's 7th digit).
+GJK_TOLERANCE = 1e-10
+
 KINDS = {"halfspace": HALFSPACE, "sphere": SPHERE, "capsule": CAPSULE, "box": BOX, "cylinder": CYLINDER,
          "mesh": MESH}
 
@@ -254,6 +257,7 @@ class ObstacleAvoidance:
         self._mesh = np.flatnonzero(self.kind == MESH)
         self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
         self._req.enable_signed_distance = True
+        self._req.gjk_tolerance = self._req.epa_tolerance = GJK_TOLERANCE
         self._geometry: list[GeometryPlacements] | None = None
         cp: CapsulePath | None = bodies.compiled
         self.compiled = cp is not None
@@ -372,6 +376,7 @@ class ObstacleAvoidance:
         H = np.concatenate([g(q) for g, q in zip(self._geometry, qs, strict=True)])[self.moving]
         req, res = coal.DistanceRequest(), coal.DistanceResult()
         req.enable_signed_distance = True
+        req.gjk_tolerance = req.epa_tolerance = GJK_TOLERANCE
         out = np.empty((len(self.moving), len(self.obstacles)))
         for m, b in enumerate(self.moving.tolist()):
             tf = coal.Transform3s(H[m, :3, :3], H[m, :3, 3])

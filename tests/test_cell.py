@@ -1,0 +1,206 @@
+"""The cell's barriers (fleet.bodies.obstacles, self_collision, joint_limits, cell): gradients against finite
+differences, the compiled obstacle and self paths against coal, the scenario tables and `fleet check`'s refusals.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from helpers import DEMOS
+
+import fleet
+from fleet.bodies import BodyAvoidance
+from fleet.bodies.cell import CellBarriers
+from fleet.bodies.joint_limits import JointLimitBarrier, bounded_joints
+from fleet.bodies.obstacles import ObstacleAvoidance, make_obstacle
+from fleet.bodies.self_collision import SelfAvoidance
+from fleet.errors import ScenarioError
+from fleet.io.build import build_system
+from fleet.io.scenario import load_scenario
+
+Q_UR5 = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
+
+
+@pytest.fixture(scope="module")
+def ur5_cell():
+    rb = fleet.Robot.load("ur5")
+    ba = BodyAvoidance([rb], ["a"], sensing_radius=0.05, avoidance_radius=0.01, inter_robot=False)
+    common = dict(sensing_radius=0.3, avoidance_radius=0.005, gain=1.0)
+    obs = [make_obstacle("table", "halfspace", position=[0, 0, -0.3], normal=[0.1, 0, 1], **common),
+           make_obstacle("box", "box", position=[0.7, 0.2, 0.3], rpy=[0.1, 0.2, 0.3], size=[0.1, 0.2, 0.3], **common),
+           make_obstacle("ball", "sphere", position=[0.1, 0.7, 0.4], radius=0.05, **common),
+           make_obstacle("post", "cylinder", position=[-0.7, 0.1, 0.4], rpy=[0.5, 0, 0], radius=0.05, length=0.4,
+                         **common),
+           make_obstacle("rail", "capsule", position=[0.0, -0.7, 0.5], rpy=[0, 0.5, 0], radius=0.05, length=0.3,
+                         **common)]
+    return rb, ba, ObstacleAvoidance(ba, obs)
+
+
+def _fd(fun, q, h=1e-6):
+    return np.array([(fun(q + h * e) - fun(q - h * e)) / (2 * h) for e in np.eye(len(q))])
+
+
+def _clear_configs(ba, term, rng, n, lo=0.005):
+    out = []
+    while len(out) < n:
+        q = Q_UR5 + rng.uniform(-1.2, 1.2, 6)
+        tau, info = term.forces(ba.joint_state([q]))
+        if np.isfinite(tau).all() and info.active > 0 and info.min_distance > lo + 0.01:
+            out.append(q)
+    return out
+
+
+def test_obstacle_gradient_is_the_derivative_of_the_potential(ur5_cell):
+    """κ Σ ∂V/∂q of every obstacle kind against central differences of Σ κ V (seeded UR5 configurations)."""
+    _, ba, oa = ur5_cell
+    rng = np.random.default_rng(0)
+    kinds = set()
+    for q in _clear_configs(ba, oa, rng, 8):
+        tau, info = oa.forces(ba.joint_state([q]))
+        kinds.add(info.closest[2])
+        fd = _fd(lambda x: oa.forces(ba.joint_state([x]))[1].potential, q)
+        np.testing.assert_allclose(tau, fd, rtol=1e-6, atol=1e-8 * max(1.0, np.abs(fd).max()))
+    assert len(kinds) >= 2
+
+
+def test_compiled_obstacle_path_matches_coal(ur5_cell):
+    """The kernel's distances, forces and potential equal coal's for every kind (box, cylinder: golden section).
+
+    Forces to 2e-4: coal's GJK on a cylinder's curved side stops ~1e-5 (relative) short in the witness
+    points; the kernel agrees with central differences of its potential to ~1e-9 there (the test above)."""
+    _, ba, oa = ur5_cell
+    rng = np.random.default_rng(1)
+    seen = set()
+    for q in _clear_configs(ba, oa, rng, 12):
+        st = ba.joint_state([q])
+        t1, i1 = oa.forces(st)
+        t2, i2 = oa.forces_coal(st)
+        assert i1.candidates == i2.candidates and i1.active == i2.active
+        assert i1.min_distance == pytest.approx(i2.min_distance, abs=1e-9)
+        assert i1.potential == pytest.approx(i2.potential, rel=1e-6)
+        np.testing.assert_allclose(t1, t2, rtol=2e-4, atol=1e-9)
+        seen.add(i1.closest[2])
+    dist = oa.distances([Q_UR5])  # the independent path agrees with the kernel on the close pairs
+    d_kernel = oa._dist.reshape(len(oa.moving), len(oa.obstacles))
+    oa.forces(ba.joint_state([Q_UR5]))
+    close = np.isfinite(d_kernel)
+    np.testing.assert_allclose(d_kernel[close], dist[close], atol=1e-9)
+    assert len(seen) >= 2
+
+
+def test_halfspace_distance_is_the_lowest_capsule_point():
+    """A horizontal halfspace: d = min over the bodies' capsule ends of z − radius − z_plane."""
+    rb = fleet.Robot.load("ur5")
+    ba = BodyAvoidance([rb], ["a"], sensing_radius=0.05, avoidance_radius=0.01, inter_robot=False)
+    oa = ObstacleAvoidance(ba, [make_obstacle("floor", "halfspace", position=[0, 0, -0.2], normal=[0, 0, 1],
+                                              sensing_radius=0.05, avoidance_radius=0.01)])
+    cp = ba.compiled
+    H = ba.kinematics[0].placements(Q_UR5)
+    d = oa.distances([Q_UR5])[:, 0]
+    for m, b in enumerate(oa.moving):
+        ends = H[b, :3, :3] @ cp.ends[b].T  # ends are in the joint frame: place them through the body frame
+        z = [(ba.world_placements(ba.joint_state([Q_UR5]), np.array([b]))[0] @ np.linalg.inv(ba._local[b])
+              @ np.r_[e, 1.0])[2] for e in cp.ends[b]]
+        assert d[m] == pytest.approx(min(z) - cp.rad[b] + 0.2, abs=1e-9), ends
+
+
+def test_self_collision_gradient_and_coal(ur5_cell):
+    """Self pairs: κ Σ ∂V/∂q against central differences, and the compiled path against coal."""
+    rb, ba, _ = ur5_cell
+    sa = SelfAvoidance(ba, [rb], sensing_radius=0.25, avoidance_radius=0.005, srdf="auto")
+    assert len(sa.I) > 0 and "ur5.srdf" in sa.description[0]
+    rng = np.random.default_rng(2)
+    for q in _clear_configs(ba, sa, rng, 6):
+        st = ba.joint_state([q])
+        tau, info = sa.forces(st)
+        t2, i2 = sa.forces_coal(st)
+        np.testing.assert_allclose(tau, t2, rtol=1e-6, atol=1e-9)
+        assert info.potential == pytest.approx(i2.potential, rel=1e-8)
+        fd = _fd(lambda x: sa.forces(ba.joint_state([x]))[1].potential, q)
+        np.testing.assert_allclose(tau, fd, rtol=2e-4, atol=1e-6 * max(1.0, np.abs(fd).max()))
+
+
+def test_self_pairs_leave_out_adjacent_and_srdf_pairs(ur5_cell):
+    rb, ba, _ = ur5_cell
+    with_srdf = SelfAvoidance(ba, [rb], sensing_radius=0.05, avoidance_radius=0.01, srdf="auto")
+    without = SelfAvoidance(ba, [rb], sensing_radius=0.05, avoidance_radius=0.01, srdf="none")
+    names = {frozenset(with_srdf.pair_name(a, b)[1:]) for a, b in zip(with_srdf.I, with_srdf.J, strict=True)}
+    all_names = {frozenset(without.pair_name(a, b)[1:]) for a, b in zip(without.I, without.J, strict=True)}
+    assert names < all_names  # the SRDF disables some non-adjacent pairs (forearm-wrist_2, ...)
+    assert frozenset(("forearm_link_0", "wrist_2_link_0")) in all_names - names
+    assert frozenset(("upper_arm_link_0", "forearm_link_0")) not in all_names  # adjacent
+    assert frozenset(("upper_arm_link_0", "wrist_1_link_0")) in names  # the wrist against its own upper arm
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "kinova"])
+def test_joint_limit_gradient(name):
+    """κ Σ ∂V/∂q of the joint-limit barrier against differences along pin.integrate (nq ≠ nv: the Kinova)."""
+    rb = fleet.Robot.load(name)
+    jl = JointLimitBarrier([rb], ["a"], margin=0.3, clearance=0.002, gain=2.0)
+    lims = bounded_joints([rb])
+    assert lims and all(rb.model.joints[rb.model.getJointId(b.joint)].nq == 1 for b in lims)
+    rng = np.random.default_rng(3)
+    q = pin.neutral(rb.model)
+    for lo, hi in zip(lims[::2], lims[1::2], strict=True):  # near the lower limit: inside the barrier's reach
+        q[lo.q_index] = lo.limit + min(0.1, 0.3 * (hi.limit - lo.limit)) * (1 + 0.5 * rng.random())
+    tau, info = jl.forces_flat(q)
+    assert info.active >= len(lims) // 2 and info.potential > 0
+    h = 1e-6
+    fd = np.array([(jl.forces_flat(pin.integrate(rb.model, q, h * e))[1].potential
+                    - jl.forces_flat(pin.integrate(rb.model, q, -h * e))[1].potential) / (2 * h)
+                   for e in np.eye(rb.nv)])
+    np.testing.assert_allclose(tau, fd, rtol=1e-5, atol=1e-8)
+
+
+def test_kinova_bounded_joints_take_part_its_continuous_ones_do_not():
+    rb = fleet.Robot.load("kinova")
+    joints = {b.joint for b in bounded_joints([rb])}
+    assert joints == {"j2s6s200_joint_2", "j2s6s200_joint_3", "j2s6s200_joint_5"}
+
+
+def test_cell_potential_is_the_sum_of_its_terms(ur5_cell):
+    rb, ba, oa = ur5_cell
+    sa = SelfAvoidance(ba, [rb], sensing_radius=0.25, avoidance_radius=0.005)
+    jl = JointLimitBarrier([rb], ["a"], margin=1.0, clearance=0.02)
+    cell = CellBarriers(ba, obstacles=oa, self_collision=sa, joint_limits=jl, inter_robot=False)
+    q = _clear_configs(ba, oa, np.random.default_rng(4), 1)[0]
+    forces, info = cell.generalized_forces([q])
+    st = ba.joint_state([q])
+    parts = [oa.forces(st), sa.forces(st), jl.forces_flat(q)]
+    assert info.potential == pytest.approx(sum(p[1].potential for p in parts), rel=1e-12)
+    np.testing.assert_allclose(forces[0], sum(p[0] for p in parts), rtol=1e-12, atol=1e-12)
+
+
+# ------------------------------------------------------------- scenarios and fleet check
+TABLE = ('obstacles=[{name = "table", shape = "box", size = [2.0, 2.0, 0.05], position = [0.0, 0.0, -0.055], '
+         'sensing_radius = 0.05, avoidance_radius = 0.01}]')
+
+
+def test_fleet_check_refuses_a_start_inside_an_obstacle():
+    bad = TABLE.replace("-0.055", "0.3")
+    with pytest.raises(ScenarioError) as exc:
+        build_system(load_scenario(DEMOS / "ur5_fleet.toml", [bad]))
+    msg = str(exc.value)
+    assert "obstacles[0]" in msg and "obstacle 'table'" in msg and "body '" in msg and "agent 'a" in msg
+
+
+def test_fleet_check_refuses_a_joint_start_within_clearance():
+    with pytest.raises(ScenarioError) as exc:
+        build_system(load_scenario(DEMOS / "mixed_fleet.toml", ["joint_limits={clearance = 0.05}",
+                                                                "agents[1].q0=[0.0, -0.6162, 0.0, -0.1, 0.0, 1.3961, 0.8]"]))
+    msg = str(exc.value)
+    assert "agents[1].q0" in msg and "panda_joint4" in msg and "clearance" in msg
+
+
+@pytest.mark.parametrize(("entry", "needle"), [
+    ('{name = "b", shape = "box", position = [0, 0, 1]}', "needs size"),
+    ('{name = "b", shape = "sphere", radius = 0.1, size = [1, 1, 1]}', "takes only radius"),
+    ('{name = "b", shape = "halfspace", normal = [0, 0, 0]}', "non-zero"),
+    ('{name = "b", shape = "cone", radius = 0.1}', "shape"),
+    ('{name = "b", shape = "sphere", radius = 0.1, sensing_radius = 0.01, avoidance_radius = 0.02}', "smaller"),
+])
+def test_bad_obstacles_are_refused(entry, needle):
+    with pytest.raises(ScenarioError) as exc:
+        build_system(load_scenario(DEMOS / "ur5_fleet.toml", [f"obstacles=[{entry}]"]))
+    assert needle in str(exc.value) and "obstacles" in str(exc.value)
