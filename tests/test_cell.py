@@ -187,8 +187,8 @@ def test_fleet_check_refuses_a_start_inside_an_obstacle():
 
 def test_fleet_check_refuses_a_joint_start_within_clearance():
     with pytest.raises(ScenarioError) as exc:
-        build_system(load_scenario(DEMOS / "mixed_fleet.toml", ["joint_limits={clearance = 0.05}",
-                                                                "agents[1].q0=[0.0, -0.6162, 0.0, -0.1, 0.0, 1.3961, 0.8]"]))
+        q0 = "agents[1].q0=[0.0, -0.6162, 0.0, -0.1, 0.0, 1.3961, 0.8]"  # panda_joint4 0.03 below its upper -0.07
+        build_system(load_scenario(DEMOS / "mixed_fleet.toml", ["joint_limits={clearance = 0.05}", q0]))
     msg = str(exc.value)
     assert "agents[1].q0" in msg and "panda_joint4" in msg and "clearance" in msg
 
