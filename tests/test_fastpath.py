@@ -133,8 +133,9 @@ def _scenarios():
     yield "ur5_simple_limits", scenario(_ur5_pair({"type": "simple", "s": 10.0}, torque_limits=True))
     from fleet.io.scenario import load_scenario
 
-    yield "mixed_fleet", load_scenario(REPO / "demos" / "mixed_fleet.toml")
-    yield "ur5_fleet", load_scenario(REPO / "demos" / "ur5_fleet.toml")
+    # the oracle has no body or cell barriers: the demos as before their cell tables (fleet.bench.reference.CELL_OFF)
+    yield "mixed_fleet", load_scenario(REPO / "demos" / "mixed_fleet.toml", capture.CELL_OFF)
+    yield "ur5_fleet", load_scenario(REPO / "demos" / "ur5_fleet.toml", capture.CELL_OFF)
 
 
 SCENARIOS = dict(_scenarios())

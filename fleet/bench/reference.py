@@ -56,6 +56,11 @@ CASES = {
     "two_link_fleet_nograv": ("demos/two_link_fleet.toml", ["control.gravity_compensation=false"], DURATION),
 }
 
+#: The stored results are those of the demos before their cell tables (issue 19: the table,
+#: self-collision, joint limits); each case is loaded with these off. The demos with them are
+#: checked against their own barriers' bounds in tests/test_cell_closed_loop.py.
+CELL_OFF = ["obstacles=[]", "self_collision={enabled = false}", "joint_limits={enabled = false}"]
+
 #: per-agent arrays compared, and stacked ones
 AGENT_KEYS = ("q", "v", "tau", "d", "d_hat")
 ARRAY_KEYS = ("t", "points", "e_norm")
@@ -64,7 +69,7 @@ ARRAY_KEYS = ("t", "points", "e_norm")
 def load(name: str, repo: Path | str = "."):
     """The scenario of case ``name``, its demo read from the repository ``repo``."""
     path, overrides, end = CASES[name]
-    return load_scenario(Path(repo) / path, [f"simulation.duration={end!r}", *overrides])
+    return load_scenario(Path(repo) / path, [f"simulation.duration={end!r}", *CELL_OFF, *overrides])
 
 
 def record(result) -> dict[str, np.ndarray]:
