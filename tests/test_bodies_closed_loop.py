@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from helpers import DEMOS
 
+from fleet.bench.reference import CELL_OFF
 from fleet.bodies.checks import body_distance_series, body_summary
 from fleet.io.build import build_system
 from fleet.io.scenario import load_scenario, validate
@@ -78,9 +79,11 @@ def test_arm_demo_full_run_bodies_never_within_r_body(name):
 
 
 def test_mixed_fleet_overlap_of_issue_12(short_runs):
-    """Without body avoidance the UR5 forearm and the Panda hand overlap around t ≈ 1.2 s; with it they don't."""
-    sc_on, on = short_runs("mixed_fleet")
-    sc_off, off = short_runs("mixed_fleet", ("bodies.enabled=false",))
+    """Without body avoidance the UR5 forearm and the Panda hand overlap around t ≈ 1.2 s; with it they don't.
+
+    The demo of issue 12, before its cell tables (issue 19: ``CELL_OFF``)."""
+    sc_on, on = short_runs("mixed_fleet", tuple(CELL_OFF))
+    sc_off, off = short_runs("mixed_fleet", (*CELL_OFF, "bodies.enabled=false"))
     assert off.summary["min_body_distance"] is None  # no body avoidance: no body report ...
     _, extra = build_system(sc_on)
     d_off, _, pair = body_distance_series(extra["bodies"], off.agent_arrays["q"])  # ... but we measure anyway
