@@ -151,7 +151,9 @@ def _distances(ctx: _Context) -> Figure:
     t, s = ctx.t, ctx.stride
     dist, pairs = _pair_distances(x[::s])
     envelope = _cross_agent_min(x, np.arange(ctx.N))
-    fig, axes = ctx.figure(title)
+    cell = any(ctx.run.summary.get(k) for k in ("min_obstacle_distance", "min_self_distance")) or (
+        (ctx.run.summary.get("min_joint_limit_margin") or {}).get("clearance") is not None)
+    fig, axes = ctx.figure(title, nrows=2 if cell else 1, size=(SIZE[0], SIZE[1] * 1.7) if cell else SIZE)
     ax = axes[0, 0]
     handles = []
     if len(pairs) <= MAX_PAIRS:
@@ -173,6 +175,8 @@ def _distances(ctx: _Context) -> Figure:
         handles += ax.plot(t, _cross_agent_min(points, np.asarray(owner)), color="C1", lw=1.5,
                            ls="-.", label="closest avoidance points")
     handles += _body_distance(ax, ctx)
+    if cell:
+        _cell_panel(axes[1, 0], ctx)
     if ctx.r:
         handles.append(ax.axhline(ctx.r, color="red", lw=1.8, label="r (avoidance radius)"))
     if ctx.R:
@@ -206,6 +210,45 @@ def _body_distance(ax: Axes, ctx: _Context) -> list:
         out += ax.plot(entry["time"], entry["value"], "v", color="k", ms=7, zorder=5, clip_on=False,
                        label=f"min {entry['value']:.3g} {ctx.lu} ({a}:{ba}–{b}:{bb})")
     return out
+
+
+#: The cell's classes in the distances figure: (array and summary key, colour, label, radius label, name keys).
+_CELL = (
+    ("min_obstacle_distance", "saddlebrown", "closest body–obstacle", "r_obs", ("agent", "body", "obstacle")),
+    ("min_self_distance", "purple", "closest own links", "r_self", ("agent", "bodies")),
+)
+
+
+def _cell_panel(ax: Axes, ctx: _Context) -> None:
+    """The cell's classes (lower panel): the closest body–obstacle and own-link pairs against their r [m],
+    and the smallest joint-limit margin against the clearance on a right-hand axis [rad or m]."""
+    out: list = []
+    for key, colour, label, rname, names in _CELL:
+        d, entry = ctx.run.arrays.get(key), ctx.run.summary.get(key) or {}
+        if d is None or len(d) != len(ctx.t):
+            continue
+        out += ax.plot(ctx.t, d, color=colour, lw=1.4, ls="-", label=f"{label} (stand-ins)")
+        if entry.get("avoidance_radius"):
+            out.append(ax.axhline(entry["avoidance_radius"], color=colour, lw=1.0, ls="--", label=rname))
+        if math.isfinite(entry.get("value", math.inf)) and entry.get("agent"):
+            who = ":".join(str(v if not isinstance(v, list) else "–".join(v)) for v in (entry[n] for n in names))
+            out += ax.plot(entry["time"], entry["value"], "v", color=colour, ms=7, zorder=5, clip_on=False,
+                           label=f"min {entry['value']:.3g} {ctx.lu} ({who})")
+    d, entry = ctx.run.arrays.get("min_joint_limit_margin"), ctx.run.summary.get("min_joint_limit_margin") or {}
+    if d is not None and len(d) == len(ctx.t) and entry.get("clearance") is not None:
+        right = ax.twinx()
+        out += right.plot(ctx.t, d, color="teal", lw=1.4, label="smallest joint-limit margin (right axis)")
+        out.append(right.axhline(entry["clearance"], color="teal", lw=1.0, ls="--", label="clearance (right axis)"))
+        if math.isfinite(entry.get("value", math.inf)):
+            out += right.plot(entry["time"], entry["value"], "v", color="teal", ms=7, zorder=5, clip_on=False,
+                              label=f"min {entry['value']:.3g} ({entry['agent']}:{entry['joint']}, {entry['limit']})")
+        right.set_ylim(0.0, 1.05 * max(float(np.nanmax(d, initial=0.0)), entry["clearance"] + (entry["margin"] or 0)))
+        right.set_ylabel("joint-limit margin [rad or m]", color="teal")
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlim(ctx.t[0], ctx.t[-1] if ctx.t[-1] > ctx.t[0] else ctx.t[0] + 1.0)
+    ax.set(xlabel="time t [s]", ylabel=f"distance [{ctx.lu}]", title="the cell: obstacles, own links, joint limits")
+    _grid(ax)
+    ax.legend(handles=out, fontsize="small", loc="upper left", bbox_to_anchor=(1.12, 1.0))
 
 
 def _mark_minimum(ax: Axes, ctx: _Context, x: np.ndarray, envelope: np.ndarray, handles: list):
