@@ -86,6 +86,15 @@ class Obstacle:
     centre: np.ndarray
     radius: float
 
+    def spec(self) -> dict:
+        """Plain numbers for the viewer and ``summary.json``: name, kind, H (4 x 4), dim, and the convex
+        hull's vertices (K, 3, obstacle frame) of a mesh."""
+        out = {"name": self.name, "kind": self.kind, "H": self.H.tolist(), "dim": self.dim.tolist(),
+               "sensing_radius": self.sensing_radius, "avoidance_radius": self.avoidance_radius, "gain": self.gain}
+        if self.kind == "mesh":
+            out["vertices"] = np.asarray(self.shape.points()).tolist()
+        return out
+
     @property
     def transform(self) -> coal.Transform3s:
         """coal placement of :attr:`shape`."""

@@ -115,10 +115,11 @@ def _cell_reports(system, cell, t, qs, arrays) -> tuple[dict, bool]:
     """The cell's entries (None where a class is off; the joint-limit margin always) and whether all stayed clear."""
     from ..bodies.cell_checks import joint_limit_summary, obstacle_summary, self_summary
 
-    entries: dict = {"min_obstacle_distance": None, "min_self_distance": None}
+    entries: dict = {"min_obstacle_distance": None, "min_self_distance": None, "obstacles": []}
     clear = True
     jl = cell.joint_limits if cell is not None else None
     if cell is not None and cell.obstacles is not None:
+        entries["obstacles"] = [o.spec() for o in cell.obstacles.obstacles]  # drawn by the replay
         entries["min_obstacle_distance"], more, ok = obstacle_summary(cell.obstacles, t, qs)
         arrays.update(more)
         clear &= ok

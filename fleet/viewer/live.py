@@ -38,7 +38,18 @@ def scene_arguments(system) -> tuple[list[Robot], list[str], dict]:
                       planar=system.m == 2)
     else:
         kwargs.update(frames=[a.frame for a in agents], show_radii=False)
+    kwargs["obstacles"] = obstacle_specs(system)
     return robots, names, kwargs
+
+
+def obstacle_specs(system) -> list[dict]:
+    """The cell's obstacles of a ``FleetSystem`` as plain dicts (empty without ``[[obstacles]]``)."""
+    from ..bodies.cell import CellBarriers  # numpy only: no coal import here
+
+    cell = system.bodies
+    if not isinstance(cell, CellBarriers) or cell.obstacles is None:
+        return []
+    return [o.spec() for o in cell.obstacles.obstacles]
 
 
 def serve(

@@ -58,6 +58,7 @@ def write_replay(
     repetitions: int = 1_000_000,
     overwrite: bool = False,
     closest_bodies=None,
+    obstacles: Sequence[dict] = (),
 ) -> dict:
     """Write a looping, self-contained ``replay.html`` of a fleet trajectory.
 
@@ -112,6 +113,7 @@ def write_replay(
         trace=trace,
         trace_window=window,
         show_radii=show_radii,
+        obstacles=obstacles,
     )
     pts = scene.world_points(qs, points)  # (T, P, 3)
     if pts.shape[0] != len(t) or not np.all(np.isfinite(pts)):
@@ -319,6 +321,7 @@ def replay_from_run(
     if n == 0:
         raise RunDirectoryError(f"'{run_dir}' holds no finite sample to replay")
     options.setdefault("show_radii", world)
+    options.setdefault("obstacles", s.get("obstacles") or [])  # the cell's obstacles (docs/cell.md)
     closest = run.arrays.get("closest_bodies")  # body avoidance: highlight the closest pair
     if closest is not None and len(closest) >= n:
         options.setdefault("closest_bodies", closest[:n])

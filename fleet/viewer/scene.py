@@ -36,6 +36,7 @@ from ..errors import FleetError
 from ..robot import Robot
 from . import camera
 from . import geometry as geo
+from .obstacles import draw_obstacles
 from .server import MeshcatServer, disconnect
 
 TARGET_COLOR = 0xD62728
@@ -98,6 +99,7 @@ class FleetScene:
         trace_window: time span of the ghosts [s].
         show_radii: draw the r and R markers.
         max_rate: most redraws per second of wall time in :meth:`show` [Hz].
+        obstacles: the cell's static obstacles as plain dicts (:mod:`fleet.viewer.obstacles`).
     """
 
     def __init__(
@@ -117,6 +119,7 @@ class FleetScene:
         trace_window: float = 2.0,
         show_radii: bool = True,
         max_rate: float = 30.0,
+        obstacles: Sequence[dict] = (),
     ):
         self.robots, self.names = list(robots), [str(n) for n in names]
         self.R, self.r = float(R), float(r)
@@ -128,6 +131,7 @@ class FleetScene:
         self.planar = planar
         self.trace, self.trace_window = int(trace), float(trace_window)
         self.show_radii, self.max_rate = bool(show_radii), float(max_rate)
+        self.obstacles = [dict(o) for o in obstacles]
         self._validate()
         self._first = np.searchsorted(self.owners, np.arange(n))  # index of each tracked point
         self._kin = [_kinematics(rb) for rb in self.robots]
@@ -209,6 +213,7 @@ class FleetScene:
         for i, j in self.edges:
             rod = mg.Cylinder(1.0, 0.025 * r)
             v[f"graph/{i}-{j}"].set_object(rod, geo.solid(EDGE_COLOR, 0.8))
+        draw_obstacles(v, self.obstacles)
         if self.target is not None:
             s = 0.3 * r
             v["target"].set_object(mg.Box([s, s, s]), geo.solid(TARGET_COLOR))
