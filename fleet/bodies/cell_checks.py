@@ -111,3 +111,31 @@ def joint_limit_summary(robots, names, t, qs, clearance: float | None, margin: f
     floor = clearance if clearance is not None else 0.0
     clear = bool(np.all(d[np.isfinite(d)] > floor))
     return entry, {"min_joint_limit_margin": d}, clear
+
+
+def cell_floors(cell, v_bound: float) -> dict:
+    r"""The floors of the cell's classes for the ``theory`` block: ``obstacle_floor`` [m], ``self_floor`` [m],
+    ``joint_limit_floor`` [rad or m] (None for a class that is off).
+
+    Every term of V_col is ≥ 0 and V_col ≤ V̄ (``V_col_bound``), so one pair's κ V(d) ≤ V̄: its distance
+    never drops below :math:`d_V = \sqrt{(R^2 + u r^2)/(1 + u)}`, :math:`u = \sqrt{\bar V/\kappa}`
+    (:func:`fleet.mathematics.theory.distance_floor`), the same bound as for the points. For obstacles
+    with their own R, r, κ the smallest over the obstacles; for joint limits R = clearance + margin and
+    r = clearance.
+    """
+    from ..mathematics.theory import distance_floor
+
+    out: dict = {"obstacle_floor": None, "self_floor": None, "joint_limit_floor": None}
+    if cell is None or not math.isfinite(v_bound):
+        return out
+    if cell.obstacles is not None:
+        oa = cell.obstacles
+        out["obstacle_floor"] = min(distance_floor(v_bound, float(R), float(r), float(g))
+                                    for R, r, g in zip(oa.R, oa.r, oa.gain, strict=True))
+    if cell.self_collision is not None:
+        sa = cell.self_collision
+        out["self_floor"] = distance_floor(v_bound, sa.R, sa.r, sa.gain)
+    if cell.joint_limits is not None:
+        jl = cell.joint_limits
+        out["joint_limit_floor"] = distance_floor(v_bound, jl.R, jl.r, jl.gain)
+    return out

@@ -55,6 +55,10 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
         body_entry, body_arrays, bodies_clear = body_summary(bodies, t, agent_arrays["q"])
         arrays.update(body_arrays)  # min_body_distance (T,), closest_bodies (T, 2, 3): trajectory.npz
     cell_entries, cell_clear = _cell_reports(system, extra.get("cell"), t, agent_arrays["q"], arrays)
+    if extra.get("cell") is not None:  # the floors d_V of the cell's classes, from the same bound on V_col
+        from ..bodies.cell_checks import cell_floors
+
+        theory.update(cell_floors(extra["cell"], theory["V_col_bound"]))
     summary = {
         "scenario": sc.name,
         "source": sc.source,
