@@ -204,3 +204,46 @@ def test_bad_obstacles_are_refused(entry, needle):
     with pytest.raises(ScenarioError) as exc:
         build_system(load_scenario(DEMOS / "ur5_fleet.toml", [f"obstacles=[{entry}]"]))
     assert needle in str(exc.value) and "obstacles" in str(exc.value)
+
+
+def test_point_obstacle_gradient():
+    """Tracked points of agents without bodies: κ Σ ∂V/∂q against central differences, every obstacle kind."""
+    from fleet.bodies.point_obstacles import PointObstacleAvoidance
+
+    rb = fleet.Robot.load("point_mass_3d")
+    common = dict(sensing_radius=1.0, avoidance_radius=0.05)
+    obs = [make_obstacle("floor", "halfspace", position=[0, 0, -0.5], normal=[0.2, 0, 1], **common),
+           make_obstacle("box", "box", position=[0.8, 0.0, 0.0], rpy=[0.3, 0.2, 0.1], size=[0.3, 0.4, 0.5], **common),
+           make_obstacle("ball", "sphere", position=[-0.7, 0.3, 0.1], radius=0.2, **common),
+           make_obstacle("post", "cylinder", position=[0.0, 0.9, 0.0], rpy=[0.4, 0, 0], radius=0.1, length=0.6,
+                         **common)]
+    pa = PointObstacleAvoidance([rb], ["a"], [[rb.default_frame]], obs)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        q = rng.uniform(-0.3, 0.3, rb.nq)
+        tau, info = pa.forces([q])
+        assert info.active >= 3 and np.isfinite(tau).all()
+        fd = _fd(lambda x: pa.forces([x])[1].potential, q)
+        np.testing.assert_allclose(tau, fd, rtol=1e-5, atol=1e-9 * max(1.0, np.abs(fd).max()))
+
+
+def test_agents_without_bodies_avoid_obstacles_with_their_points():
+    """Paper-like point masses left out of [bodies] keep their tracked points beyond r_obs of a pillar."""
+    from helpers import point_mass_fleet, scenario
+
+    from fleet.loop.simulation import simulate
+
+    raw = point_mass_fleet([[-50.0, -50.0], [50.0, -50.0], [50.0, 50.0], [-50.0, 50.0]])
+    raw["simulation"]["duration"] = 3.0
+    raw["bodies"] = {"sensing_radius": 2.0, "avoidance_radius": 1.0, "agents": ["a1"]}
+    raw["obstacles"] = [{"name": "pillar", "shape": "cylinder", "radius": 8.0, "length": 10.0,
+                         "position": [20.0, -30.0, 0.0], "sensing_radius": 15.0, "avoidance_radius": 3.0}]
+    sc = scenario(raw)
+    system, extra = build_system(sc)
+    oa = extra["cell"].obstacles
+    assert oa.points is not None and [i for i, _ in oa.points.points] == [1, 2, 3]
+    res = simulate(sc)
+    assert res.ok, res.summary["error"]
+    D = np.array([oa.distances([q[k] for q in res.agent_arrays["q"]]) for k in range(len(res.t))])
+    assert D.min() > 3.0 and D[:, 1:].min() < 15.0  # a point entered the sensing ring and stayed beyond r_obs
+    assert res.summary["min_obstacle_distance"]["value"] == pytest.approx(float(D.min()), abs=1e-9)

@@ -80,6 +80,11 @@ class CellBarriers:
                 tau = t if tau is None else tau + t
                 self.last[name] = ti
                 total += ti.potential
+        if self.obstacles is not None and self.obstacles.points is not None:  # agents without bodies: their points
+            t, ti = self.obstacles.points.forces(qs)
+            tau = t if tau is None else tau + t
+            self.last["obstacle_points"] = ti
+            total += ti.potential
         if self.joint_limits is not None:
             t, ti = self.joint_limits.forces_flat(np.concatenate(qs))
             tau = t if tau is None else tau + t

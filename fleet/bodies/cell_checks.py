@@ -54,14 +54,15 @@ def obstacle_summary(oa, t, qs) -> tuple[dict, dict, bool]:
     """``min_obstacle_distance``: value [m], agent, body, obstacle, time [s], avoidance_radius, sensing_radius,
     samples; array ``min_obstacle_distance`` (T,)."""
     n_obs = len(oa.obstacles)
-    r = np.tile(oa.r, len(oa.moving))
+    rows = len(oa.moving) + (len(oa.points.points) if oa.points is not None else 0)
+    r = np.tile(oa.r, rows)
     d, arg, margin = _series(oa.distances, qs, r)
     entry: dict = {"value": math.inf, "agent": None, "body": None, "obstacle": None, "time": math.nan,
                    "avoidance_radius": None, "sensing_radius": None, "samples": int(np.isfinite(d).sum())}
     k = _best(t, d)
     if k is not None:
         m, o = divmod(int(arg[k]), n_obs)
-        agent, body, obs = oa.pair_name(oa.moving[m], o)
+        agent, body, obs = oa.row_name(m, o)
         entry.update(value=float(d[k]), agent=oa.bodies.names[agent], body=body, obstacle=obs, time=float(t[k]),
                      avoidance_radius=float(oa.r[o]), sensing_radius=float(oa.R[o]))
     clear = bool(np.all(margin[np.isfinite(margin)] > 0.0))

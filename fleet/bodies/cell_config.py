@@ -27,6 +27,7 @@ from .avoidance import BodyAvoidance
 from .cell import CellBarriers
 from .joint_limits import JointLimitBarrier
 from .obstacles import ObstacleAvoidance, make_obstacle, obstacles_from_urdf
+from .point_obstacles import PointObstacleAvoidance
 from .robot_bodies import robot_bodies
 from .self_collision import SelfAvoidance
 
@@ -38,6 +39,8 @@ def _defaults(sc, key: str, cfg) -> tuple[float, float, float]:
         v = getattr(cfg, name)
         if v is None and bodies is not None:
             v = getattr(bodies, name)
+        if v is None and name == "gain":
+            v = 1.0  # as bodies.gain
         if v is None:
             raise sc.error(f"{key}.{name}", f"no {name} given and no [bodies] table to take it from; "
                                             f"set {key}.{name}")
@@ -107,7 +110,10 @@ def build_cell(sc, agents: Sequence, bodies: BodyAvoidance | None) -> CellBarrie
     q0 = [np.asarray(a.q0) for a in agents]
     obstacles = None
     if cfg.obstacles:
-        obstacles = ObstacleAvoidance(base, build_obstacles(sc))
+        obs = build_obstacles(sc)
+        bare = [[a.frame, *a.extra_frames] if not base.sets[i].bodies else [] for i, a in enumerate(agents)]
+        points = PointObstacleAvoidance(robots, names, bare, obs) if any(bare) else None
+        obstacles = ObstacleAvoidance(base, obs, points)
         _check_obstacles(sc, obstacles, q0)
     self_term = None
     if sc_cfg is not None:
@@ -127,16 +133,17 @@ def build_cell(sc, agents: Sequence, bodies: BodyAvoidance | None) -> CellBarrie
 
 
 def _check_obstacles(sc, oa: ObstacleAvoidance, q0) -> None:
-    if len(oa.moving) == 0:
+    D = oa.distances(q0)
+    if D.size == 0:
         return
-    margin = oa.distances(q0) - oa.r[None, :]
+    margin = D - oa.r[None, :]
     m, o = np.unravel_index(int(np.argmin(margin)), margin.shape)
     if margin[m, o] > 0:
         return
     d = float(margin[m, o] + oa.r[o])
     raise sc.error(
         f"obstacles[{_entry(sc, oa.obstacles[o].name)}]",
-        f"{oa.describe(oa.moving[m], o)} start {d:.4g} m apart at t = 0, within its avoidance_radius "
+        f"{oa.describe_row(m, o)} start {d:.4g} m apart at t = 0, within its avoidance_radius "
         f"{oa.r[o]:g} m; move the agent's base or q0, or the obstacle",
     )
 
@@ -182,8 +189,12 @@ def describe_cell(cell: CellBarriers) -> list[str]:
                          f"gain {o.gain:g}")
         per_agent = np.bincount(oa.bodies.pairs.owner[oa.moving], minlength=oa.bodies.N) if len(oa.moving) else \
             np.zeros(oa.bodies.N, int)
+        pts = oa.points.points if oa.points is not None else []
         for i, n in enumerate(per_agent.tolist()):
-            what = f"{n} moving bodies x {len(oa.obstacles)} obstacles" if n else "no moving bodies (takes no part)"
+            frames = [f for j, f in pts if j == i]
+            what = (f"{n} moving bodies x {len(oa.obstacles)} obstacles" if n else
+                    f"no bodies: its points {', '.join(frames)} x {len(oa.obstacles)} obstacles" if frames else
+                    "no moving bodies (takes no part)")
             lines.append(f"obstacle pairs of '{oa.bodies.names[i]}': {what}")
     if cell.self_collision is not None:
         sa = cell.self_collision

@@ -247,11 +247,15 @@ class ObstacleAvoidance:
         bodies: the fleet's bodies (:class:`~fleet.bodies.avoidance.BodyAvoidance`; its inter-robot
             pairs may be disabled): shapes, placements, the shared :meth:`~BodyAvoidance.joint_state`.
         obstacles: the obstacles (each with its own R_o > r_o > 0 and κ_o > 0).
+        points: the tracked points of the agents without bodies
+            (:class:`~fleet.bodies.point_obstacles.PointObstacleAvoidance`), or None; evaluated by
+            :class:`~fleet.bodies.cell.CellBarriers` and reported with the bodies.
     """
 
-    def __init__(self, bodies, obstacles):
+    def __init__(self, bodies, obstacles, points=None):
         self.bodies = bodies
         self.obstacles = tuple(obstacles)
+        self.points = points  # fleet.bodies.point_obstacles.PointObstacleAvoidance of the agents without bodies
         self.moving = bodies.moving
         n_obs = len(self.obstacles)
         self.kind = np.array([KINDS[o.kind] for o in self.obstacles], dtype=np.int64)
@@ -288,6 +292,19 @@ class ObstacleAvoidance:
     def describe(self, body: int, obstacle: int) -> str:
         agent, name, obs = self.pair_name(body, obstacle)
         return f"agent '{self.bodies.names[agent]}' body '{name}' and obstacle '{obs}'"
+
+    def row_name(self, row: int, obstacle: int) -> tuple[int, str, str]:
+        """(agent, body or ``point:<frame>``, obstacle) of a row of :meth:`distances`."""
+        M = len(self.moving)
+        if row < M:
+            return self.pair_name(self.moving[row], obstacle)
+        i, f = self.points.points[row - M]
+        return i, f"point:{f}", self.obstacles[obstacle].name
+
+    def describe_row(self, row: int, obstacle: int) -> str:
+        agent, name, obs = self.row_name(row, obstacle)
+        what = f"point '{name[6:]}'" if name.startswith("point:") else f"body '{name}'"
+        return f"agent '{self.bodies.names[agent]}' {what} and obstacle '{obs}'"
 
     # ---------------------------------------------------------------- forces
     def forces(self, state: JointState) -> tuple[np.ndarray, ObstacleInfo]:
@@ -376,9 +393,9 @@ class ObstacleAvoidance:
 
     # ---------------------------------------------------------------- checks
     def distances(self, qs) -> np.ndarray:
-        """Distances (M, O) [m] of every moving body (rows: :attr:`moving`) to every obstacle, by an
-        independent path: Pinocchio's ``updateGeometryPlacements`` on the robots' own models and one
-        coal call per pair (no broad phase)."""
+        """Distances (M + P, O) [m] of every moving body (rows: :attr:`moving`) and every point of
+        :attr:`points` to every obstacle, by an independent path: Pinocchio's ``updateGeometryPlacements``
+        on the robots' own models (frame positions for points) and one coal call per pair (no broad phase)."""
         ba = self.bodies
         if self._geometry is None:
             self._geometry = [GeometryPlacements(k) for k in ba.kinematics]
@@ -392,6 +409,8 @@ class ObstacleAvoidance:
             for o, ob in enumerate(self.obstacles):
                 res.clear()
                 out[m, o] = coal.distance(ba.shapes[b], tf, ob.shape, ob.transform, req, res)
+        if self.points is not None and self.points.points:
+            out = np.vstack([out, self.points.distances(qs)])
         return out
 
 
