@@ -38,6 +38,7 @@ from ..bodies import BodyAvoidance
 from ..io.build import base_placement as _base_placement
 from ..io.scenario import load_scenario
 from ..robot.robot import Robot
+from .reference import CELL_OFF
 from .simulation import repository, tight_loop, ur5_circle
 
 R_BODY, R_MIN = 0.1, 0.02  # [m]
@@ -142,7 +143,7 @@ def bench_demo_bodies(quick: bool = False, demo: str = "ur5_fleet") -> dict:
     path = repository() / "demos" / f"{demo}.toml"
     duration = 0.05 if quick else 1.0  # the bodies come closest at t ≈ 0.6 s
     n = 200 if quick else 2000
-    common = [f"simulation.duration={duration!r}"]
+    common = [f"simulation.duration={duration!r}", *CELL_OFF]  # the bodies alone: the cell tables off
     scs = {"on": load_scenario(path, common), "off": load_scenario(path, [*common, "bodies.enabled=false"])}
     if scs["on"].cfg.bodies is None:
         raise ValueError(f"{path} has no [bodies] table")

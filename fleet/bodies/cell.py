@@ -23,6 +23,8 @@ import numpy as np
 
 from .info import BodyInfo
 
+_NO_PAIR = BodyInfo(float("inf"), None, 0.0, 0, 0)
+
 
 class CellBarriers:
     """The composed barriers of a fleet (the law's ``bodies`` term).
@@ -47,7 +49,8 @@ class CellBarriers:
         else:
             off = np.cumsum([0] + list(joint_limits.nv_per_agent))
         self._offsets = [(int(a), int(b)) for a, b in zip(off[:-1], off[1:], strict=True)]
-        self._body_terms = [t for t in (obstacles, self_collision) if t is not None]
+        self._body_terms = [(n, t) for n, t in (("obstacles", obstacles), ("self", self_collision)) if t is not None]
+        self._tau = np.zeros(self._offsets[-1][1] if self._offsets else 0)
 
     @property
     def terms(self) -> dict:
@@ -60,41 +63,53 @@ class CellBarriers:
         """Per agent Σ over every class of κ ∂V/∂q_i (nv_i,), and the inter-robot :class:`BodyInfo`
         (its ``potential`` is the sum over every class)."""
         total = 0.0
-        info = BodyInfo(float("inf"), None, 0.0, 0, 0)
-        tau = None
+        info = _NO_PAIR
+        tau = self._tau
+        tau[:] = 0.0
         if self.bodies is not None:
             ba = self.bodies
             state = ba.joint_state(qs)
             if self.inter_robot:
                 if ba.compiled is not None:
-                    f, info = ba.compiled.generalized_forces(qs, state)
+                    t, _, _, (A, B), st = ba.compiled.evaluate(qs, state)
+                    np.add(tau, t, out=tau)
+                    info = _body_info(ba, st, A, B)
                 else:
                     f, info = ba.generalized_forces_coal(qs)
-                tau = np.concatenate(f) if len(f) else np.zeros(0)
+                    for (a, b), fi in zip(self._offsets, f, strict=True):
+                        tau[a:b] += fi
                 self.last["bodies"] = info
                 total += info.potential
-            for name, term in zip(("obstacles", "self"), (self.obstacles, self.self_collision), strict=True):
-                if term is None:
-                    continue
+            for name, term in self._body_terms:
                 t, ti = term.forces(state)
-                tau = t if tau is None else tau + t
+                np.add(tau, t, out=tau)
                 self.last[name] = ti
                 total += ti.potential
         if self.obstacles is not None and self.obstacles.points is not None:  # agents without bodies: their points
             t, ti = self.obstacles.points.forces(qs)
-            tau = t if tau is None else tau + t
+            np.add(tau, t, out=tau)
             self.last["obstacle_points"] = ti
             total += ti.potential
         if self.joint_limits is not None:
             t, ti = self.joint_limits.forces_flat(np.concatenate(qs))
-            tau = t if tau is None else tau + t
+            np.add(tau, t, out=tau)
             self.last["joint_limits"] = ti
             total += ti.potential
-        if tau is None:
-            tau = np.zeros(self._offsets[-1][1] if self._offsets else 0)
-        forces = [tau[a:b] for a, b in self._offsets]
+        out = tau.copy()
+        forces = [out[a:b] for a, b in self._offsets]
         return forces, BodyInfo(info.min_distance, info.closest, total, info.candidates, info.active)
 
     def potential(self, qs: Sequence[np.ndarray]) -> float:
         """Σ over every class of κ V (the cell's part of V_col)."""
         return self.generalized_forces(qs)[1].potential
+
+
+def _body_info(ba, st, A, B) -> BodyInfo:
+    """The inter-robot :class:`BodyInfo` from the compiled kernel's stats (as ``CapsulePath.generalized_forces``)."""
+    from .capsule_kernel import ACTIVE, ARGMIN, CANDIDATES, MIN_D, POTENTIAL
+
+    if st[CANDIDATES] == 0:
+        return _NO_PAIR
+    m = int(st[ARGMIN])
+    (ia, na), (ib, nb) = ba.pairs.name(int(A[m])), ba.pairs.name(int(B[m]))
+    return BodyInfo(float(st[MIN_D]), (ia, na, ib, nb), float(st[POTENTIAL]), int(st[CANDIDATES]), int(st[ACTIVE]))

@@ -25,9 +25,43 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..robot import Robot
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+
+
+@_jit
+def limit_forces(q_flat, q_index, v_column, limit, side, R, r, kappa, tau, out):
+    """Σ κ ∂V/∂q into ``tau`` (zeroed here) for every limit; ``out`` (3,): min s, its index, Σ κ V; returns active.
+
+    s = side (q − limit); within R: V = ((s² − R²)/(s² − r²))², ∂V/∂q = side · c(s²) · s (c of (2));
+    s ≤ r gives V = inf and a NaN force.
+    """
+    tau[:] = 0.0
+    R2, r2 = R * R, r * r
+    best, arg, pot, act = math.inf, -1, 0.0, 0
+    for k in range(q_index.shape[0]):
+        s = side[k] * (q_flat[q_index[k]] - limit[k])
+        if s < best:
+            best, arg = s, k
+        if s >= R:
+            continue
+        act += 1
+        s2 = s * s if s > r else 0.0
+        if s2 <= r2:
+            V, c = math.inf, math.nan
+        else:
+            qd = s2 - r2
+            ratio = (s2 - R2) / qd
+            V = ratio * ratio
+            c = 4.0 * (R2 - r2) * (s2 - R2) / (qd * qd * qd)
+        pot += kappa * V
+        tau[v_column[k]] += kappa * c * s * side[k]
+    out[0], out[1], out[2] = best, arg, pot
+    return act
 
 
 @dataclass(frozen=True)
@@ -98,6 +132,8 @@ class JointLimitBarrier:
         self.limit = np.array([b.limit for b in L], dtype=float)
         self.side = np.array([b.side for b in L], dtype=float)
         self.R, self.r = self.clearance + self.margin, self.clearance
+        self.q_index, self.v_column = self.q_index.astype(np.int64), self.v_column.astype(np.int64)
+        self._out = np.zeros(3)
 
     def distances(self, q_flat: np.ndarray) -> np.ndarray:
         """s (L,) [rad or m] of every limit at the stacked configuration (Σ nq_i,)."""
@@ -108,25 +144,12 @@ class JointLimitBarrier:
         tau = np.zeros(self.nv)
         if len(self.limits) == 0:
             return tau, JointLimitInfo(math.inf, None, 0.0, 0)
-        s = self.distances(q_flat)
-        R2, r2 = self.R * self.R, self.r * self.r
-        act = s < self.R
-        pot = 0.0
-        if act.any():
-            sa = s[act]
-            s2 = np.where(sa > self.r, sa * sa, 0.0)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                q = s2 - r2
-                ratio = (s2 - R2) / q
-                c = 4.0 * (R2 - r2) * (s2 - R2) / (q * q * q)
-            V = np.where(q > 0.0, ratio * ratio, np.inf)
-            c = np.where(q > 0.0, c, np.nan)
-            pot = float(self.gain * V.sum())
-            np.add.at(tau, self.v_column[act], self.gain * c * sa * self.side[act])
-        k = int(np.argmin(s))
-        b = self.limits[k]
-        return tau, JointLimitInfo(float(s[k]), (b.agent, b.joint, "lower" if b.side > 0 else "upper"), pot,
-                                   int(act.sum()))
+        out = self._out
+        act = limit_forces(q_flat, self.q_index, self.v_column, self.limit, self.side, self.R, self.r, self.gain,
+                           tau, out)
+        b = self.limits[int(out[1])]
+        return tau, JointLimitInfo(float(out[0]), (b.agent, b.joint, "lower" if b.side > 0 else "upper"),
+                                   float(out[2]), int(act))
 
     def describe(self, k: int) -> str:
         b = self.limits[k]

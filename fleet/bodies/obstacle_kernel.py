@@ -13,10 +13,12 @@ the obstacle is one of
   :math:`d = \|s_b - s_o\| - \rho_b - a`;
 - ``BOX`` (half extents h) and ``CYLINDER`` (radius a, half-length h along its z):
   solid convex sets whose Euclidean projection P is separable in their own frame
-  (box: clamp every axis; cylinder: the disc times the interval). The distance of
-  the axis point :math:`e(t)` to the set, :math:`f(t) = \|e(t) - P(e(t))\|`, is
-  convex in t ∈ [0, 1], so a golden-section search finds its minimum;
-  :math:`d = f(t^*) - \rho_b`.
+  (box: clamp every axis; cylinder: the disc times the interval). The squared distance
+  of the axis point :math:`e(t)` to the set, :math:`f(t)^2 = \|e(t) - P(e(t))\|^2`, is
+  convex in t ∈ [0, 1]. For a box it is a quadratic of t between the (at most six)
+  parameters where e(t) crosses a face plane, so its minimum is exact: the vertex of
+  each piece clamped to the piece (:func:`box_closest`). For a cylinder a golden-section
+  search finds it (:func:`convex_closest`); :math:`d = f(t^*) - \rho_b`.
 
 The normal n points from the obstacle's witness to the body's; the body's witness
 is :math:`p_b = s - \rho_b n` (s the closest axis point). For :math:`r < d < R`
@@ -46,7 +48,7 @@ HALFSPACE, SPHERE, CAPSULE, BOX, CYLINDER, MESH = 0, 1, 2, 3, 4, 5
 MIN_D, ARGMIN, POTENTIAL, CANDIDATES, ACTIVE = 0, 1, 2, 3, 4
 
 _GOLDEN = 0.3819660112501051  # 2 - φ
-_ITER = 80  # golden-section steps: bracket 0.618^80 ≈ 2e-17
+_ITER = 56  # golden-section steps: bracket 0.618^56 ≈ 2e-12 of the segment
 
 
 @_jit
@@ -104,6 +106,64 @@ def convex_closest(kind, dim, a, b, s_out, p_out):
 
 
 @_jit
+def box_closest(h, a, b, s_out, p_out):
+    """Closest points of segment [a, b] and the box [-h, h] (its frame): exact, piece by piece.
+
+    Between consecutive parameters where :math:`e(t) = a + t(b - a)` crosses a face plane
+    :math:`x_k = \pm h_k`, each axis is below, inside or above its slab throughout, so
+    :math:`f^2(t) = \sum_{\text{outside}} (e_k(t) - c_k)^2` is one quadratic
+    :math:`A t^2 + B t + C`; its minimum on the piece is at :math:`-B/2A` clamped.
+    """
+    ts = np.empty(8)
+    n = 0
+    ts[n] = 0.0
+    n += 1
+    for k in range(3):
+        u = b[k] - a[k]
+        if u != 0.0:
+            for c in (-h[k], h[k]):
+                t = (c - a[k]) / u
+                if 0.0 < t < 1.0:
+                    ts[n] = t
+                    n += 1
+    ts[n] = 1.0
+    n += 1
+    for i in range(1, n):  # insertion sort of at most 8 values
+        v, j = ts[i], i - 1
+        while j >= 0 and ts[j] > v:
+            ts[j + 1] = ts[j]
+            j -= 1
+        ts[j + 1] = v
+    best_f, best_t = math.inf, 0.0
+    for i in range(n - 1):
+        lo, hi = ts[i], ts[i + 1]
+        tm = 0.5 * (lo + hi)
+        A, B = 0.0, 0.0
+        for k in range(3):
+            u = b[k] - a[k]
+            x = a[k] + tm * u
+            if x > h[k]:
+                c = h[k]
+            elif x < -h[k]:
+                c = -h[k]
+            else:
+                continue
+            A += u * u
+            B += 2.0 * u * (a[k] - c)
+        t = lo if A <= 0.0 else min(max(-B / (2.0 * A), lo), hi)
+        f = 0.0
+        for k in range(3):
+            x = a[k] + t * (b[k] - a[k])
+            e = x - min(max(x, -h[k]), h[k])
+            f += e * e
+        if f < best_f:
+            best_f, best_t = f, t
+    for k in range(3):
+        x = a[k] + best_t * (b[k] - a[k])
+        s_out[k], p_out[k] = x, min(max(x, -h[k]), h[k])
+
+
+@_jit
 def _apply(J, support, cols, body, p, fx, fy, fz, tau):
     w3 = p[1] * fz - p[2] * fy
     w4 = p[2] * fx - p[0] * fz
@@ -138,7 +198,10 @@ def _closest(kind, oR, op, dim, e0, e1, sb, so, tmp):
     for r in range(3):
         a[r] = oR[0, r] * (e0[0] - op[0]) + oR[1, r] * (e0[1] - op[1]) + oR[2, r] * (e0[2] - op[2])
         b[r] = oR[0, r] * (e1[0] - op[0]) + oR[1, r] * (e1[1] - op[1]) + oR[2, r] * (e1[2] - op[2])
-    convex_closest(kind, dim, a, b, s_l, p_l)
+    if kind == BOX:
+        box_closest(dim, a, b, s_l, p_l)
+    else:
+        convex_closest(kind, dim, a, b, s_l, p_l)
     for r in range(3):
         sb[r] = oR[r, 0] * s_l[0] + oR[r, 1] * s_l[1] + oR[r, 2] * s_l[2] + op[r]
         so[r] = oR[r, 0] * p_l[0] + oR[r, 1] * p_l[1] + oR[r, 2] * p_l[2] + op[r]
@@ -187,6 +250,13 @@ def obstacle_forces(Rot, Tr, slot, ends, cen, rho, rad, bodies, kind, oR, op, di
             if kd == HALFSPACE:
                 gap = (oR[o, 0, 2] * (c[0] - op[o, 0]) + oR[o, 1, 2] * (c[1] - op[o, 1])
                        + oR[o, 2, 2] * (c[2] - op[o, 2])) - rho[bd]
+            elif kd == BOX or kd == CYLINDER:  # the bounding centre's distance to the solid itself
+                for r in range(3):
+                    tmp[0, r] = (oR[o, 0, r] * (c[0] - op[o, 0]) + oR[o, 1, r] * (c[1] - op[o, 1])
+                                 + oR[o, 2, r] * (c[2] - op[o, 2]))
+                _project(kd, dim[o], tmp[0], tmp[1])
+                gap = math.sqrt((tmp[0, 0] - tmp[1, 0]) ** 2 + (tmp[0, 1] - tmp[1, 1]) ** 2
+                                + (tmp[0, 2] - tmp[1, 2]) ** 2) - rho[bd]
             else:
                 gap = math.sqrt((c[0] - ocen[o, 0]) ** 2 + (c[1] - ocen[o, 1]) ** 2 + (c[2] - ocen[o, 2]) ** 2) \
                     - rho[bd] - orho[o]

@@ -27,7 +27,7 @@ primitive obstacles, coal for meshes and convex-hull stand-ins;
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import coal
 import numpy as np
@@ -229,15 +229,21 @@ class ObstacleInfo:
 
     Attributes:
         min_distance: smallest body-obstacle distance [m] among the pairs the broad phase passed, else inf.
-        closest: (agent index, body name, obstacle name) of that pair, or None.
         potential: Σ κ_o V_bo; candidates, active: pairs passed to the narrow phase, pairs within R_o.
+        pair: (body or point key, obstacle index) of the closest pair, resolved by ``namer`` into
+            :attr:`closest` = (agent index, body name or ``point:<frame>``, obstacle name).
     """
 
     min_distance: float
-    closest: tuple[int, str, str] | None
     potential: float
     candidates: int
     active: int
+    pair: tuple | None = None
+    namer: object = field(default=None, repr=False, compare=False)
+
+    @property
+    def closest(self) -> tuple[int, str, str] | None:
+        return None if self.pair is None or self.namer is None else self.namer(*self.pair)
 
 
 class ObstacleAvoidance:
@@ -308,7 +314,9 @@ class ObstacleAvoidance:
 
     # ---------------------------------------------------------------- forces
     def forces(self, state: JointState) -> tuple[np.ndarray, ObstacleInfo]:
-        """Σ κ_o ∂V_bo/∂q (Σ nv_i,) and an :class:`ObstacleInfo`, from a shared joint state."""
+        """Σ κ_o ∂V_bo/∂q (Σ nv_i,) and an :class:`ObstacleInfo`, from a shared joint state.
+
+        The compiled path returns its own buffer (overwritten by the next call): copy to keep it."""
         if not self.compiled:
             return self.forces_coal(state)
         cp = self.bodies.compiled
@@ -318,17 +326,17 @@ class ObstacleAvoidance:
                         state.jacobian, cp.support, cp.cols, tau, dist, wit, st)
         best, arg, pot = float(st[MIN_D]), int(st[ARGMIN]), float(st[POTENTIAL])
         cand, act = int(st[CANDIDATES]), int(st[ACTIVE])
-        closest = None
-        if arg >= 0:
-            closest = self.pair_name(self.moving[arg // len(self.obstacles)], arg % len(self.obstacles))
-        tau = tau.copy()
+        n_obs = len(self.obstacles)
+        pair = (int(self.moving[arg // n_obs]), arg % n_obs) if arg >= 0 else None
+        namer = self.pair_name
         if len(self._mesh):
+            tau = tau.copy()
             t2, info = self._coal(state, self._mesh)
             tau += t2
             if info.min_distance < best:
-                best, closest = info.min_distance, info.closest
+                best, pair = info.min_distance, info.pair
             pot, cand, act = pot + info.potential, cand + info.candidates, act + info.active
-        return tau, ObstacleInfo(best, closest, pot, cand, act)
+        return tau, ObstacleInfo(best, pot, cand, act, pair, namer)
 
     def forces_coal(self, state: JointState) -> tuple[np.ndarray, ObstacleInfo]:
         """:meth:`forces` through coal for every pair (the oracle of the compiled path)."""
@@ -344,6 +352,15 @@ class ObstacleAvoidance:
             ob = self.obstacles[o]
             if ob.kind == "halfspace":
                 gap = (c - ob.H[:3, 3]) @ ob.H[:3, 2] - rho
+            elif ob.kind in ("box", "cylinder"):  # the bounding centre's distance to the solid
+                x = (c - ob.H[:3, 3]) @ ob.H[:3, :3]
+                if ob.kind == "box":
+                    px = np.clip(x, -ob.dim, ob.dim)
+                else:
+                    rxy = np.hypot(x[:, 0], x[:, 1])
+                    scale = np.where(rxy <= ob.dim[0], 1.0, ob.dim[0] / np.maximum(rxy, 1e-300))
+                    px = np.column_stack([x[:, 0] * scale, x[:, 1] * scale, np.clip(x[:, 2], -ob.dim[1], ob.dim[1])])
+                gap = np.linalg.norm(x - px, axis=1) - rho
             else:
                 gap = np.linalg.norm(c - ob.centre, axis=1) - rho - ob.radius
             keep = np.flatnonzero(gap < ob.sensing_radius)
@@ -356,7 +373,7 @@ class ObstacleAvoidance:
         A, Ob = self._candidates(state, which)
         tau = np.zeros(self.nv)
         if len(A) == 0:
-            return tau, ObstacleInfo(math.inf, None, 0.0, 0, 0)
+            return tau, ObstacleInfo(math.inf, 0.0, 0, 0)
         H = self.bodies.world_placements(state, A)
         req, res = self._req, self._res
         d, pa, n = np.empty(len(A)), np.empty((len(A), 3)), np.empty((len(A), 3))
@@ -384,8 +401,8 @@ class ObstacleAvoidance:
             f = (g * c * d)[act, None] * n[act]
             tau = self.bodies.wrench_forces(state, A[act], pa[act], f)
         m = int(np.argmin(d))
-        return tau, ObstacleInfo(float(d[m]), self.pair_name(A[m], Ob[m]), float((g * V).sum()), len(A),
-                                 int(act.sum()))
+        return tau, ObstacleInfo(float(d[m]), float((g * V).sum()), len(A), int(act.sum()), (int(A[m]), int(Ob[m])),
+                                 self.pair_name)
 
     def potential(self, state: JointState) -> float:
         """Σ κ_o V_bo (pairs beyond R_o contribute 0)."""

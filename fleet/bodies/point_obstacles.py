@@ -60,7 +60,7 @@ class PointObstacleAvoidance:
         from .avoidance import _potential_and_coefficient
 
         tau = np.zeros(int(self._v[-1]))
-        best, closest, pot, cand, act = math.inf, None, 0.0, 0, 0
+        best, pair, pot, cand, act = math.inf, None, 0.0, 0, 0
         for i, f in self.points:
             rb, q = self.robots[i], qs[i]
             p = np.asarray(rb.frame_position(q, f), dtype=float)
@@ -69,7 +69,7 @@ class PointObstacleAvoidance:
                 cand += 1
                 d, n = self._pair(p, o)
                 if d < best:
-                    best, closest = d, (i, f"point:{f}", ob.name)
+                    best, pair = d, (i, f, o)
                 if d >= ob.sensing_radius:
                     continue
                 act += 1
@@ -78,7 +78,10 @@ class PointObstacleAvoidance:
                 pot += ob.gain * float(V[0])
                 J = np.asarray(rb.frame_jacobian(q, f)) if J is None else J
                 tau[self._v[i]:self._v[i + 1]] += ob.gain * float(c[0]) * d * (n @ J)
-        return tau, ObstacleInfo(best, closest, pot, cand, act)
+        return tau, ObstacleInfo(best, pot, cand, act, pair, self._name)
+
+    def _name(self, i: int, f: str, o: int) -> tuple[int, str, str]:
+        return i, f"point:{f}", self.obstacles[o].name
 
     def distances(self, qs) -> np.ndarray:
         """Distances (P, O) [m] of every point to every obstacle (the check's path: frame positions and coal)."""

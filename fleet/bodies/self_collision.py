@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import coal
@@ -107,14 +107,19 @@ def self_pairs(bodies, robots, srdf: str = "auto") -> tuple[np.ndarray, np.ndarr
 
 @dataclass(frozen=True)
 class SelfInfo:
-    """What one evaluation saw: smallest distance [m] (inf if no pair passed the broad phase), its pair as
-    (agent index, body a, body b), Σ κ V, candidates and active pairs."""
+    """What one evaluation saw: smallest distance [m] (inf if no pair passed the broad phase), Σ κ V,
+    candidates and active pairs; :attr:`closest` names the pair (agent index, body a, body b), or None."""
 
     min_distance: float
-    closest: tuple[int, str, str] | None
     potential: float
     candidates: int
     active: int
+    pair: tuple[int, int] | None = None  # global body indices of the closest pair
+    namer: object = field(default=None, repr=False, compare=False)
+
+    @property
+    def closest(self) -> tuple[int, str, str] | None:
+        return None if self.pair is None or self.namer is None else self.namer(*self.pair)
 
 
 class SelfAvoidance:
@@ -162,20 +167,22 @@ class SelfAvoidance:
         return f"agent '{self.bodies.names[i]}' bodies '{na}' and '{nb}'"
 
     def forces(self, state: JointState) -> tuple[np.ndarray, SelfInfo]:
-        """κ Σ ∂V_ab/∂q (Σ nv_i,) over the self pairs and a :class:`SelfInfo`, from a shared joint state."""
+        """κ Σ ∂V_ab/∂q (Σ nv_i,) over the self pairs and a :class:`SelfInfo`, from a shared joint state.
+
+        The compiled path returns its own buffer (overwritten by the next call): copy to keep it."""
         cp = self.bodies.compiled
         if cp is None:
             return self.forces_coal(state)
         if len(self.I) == 0:
-            return np.zeros(cp.nv), SelfInfo(math.inf, None, 0.0, 0, 0)
+            return np.zeros(cp.nv), SelfInfo(math.inf, 0.0, 0, 0)
         st = self._stats
         capsule_forces(state.rotation, state.origin, cp.slot, cp.ends, cp.cen, cp.rho, cp.rad, self.I, self.J,
                        self._thr, self._R, self._r, self._g, state.jacobian, cp.support, cp.cols, self._tau,
                        self._dist, self._wit, st)
         m = int(st[ARGMIN])
-        closest = self.pair_name(self.I[m], self.J[m]) if m >= 0 else None
-        return self._tau.copy(), SelfInfo(float(st[MIN_D]), closest, float(st[POTENTIAL]), int(st[CANDIDATES]),
-                                          int(st[ACTIVE]))
+        pair = (int(self.I[m]), int(self.J[m])) if m >= 0 else None
+        return self._tau, SelfInfo(float(st[MIN_D]), float(st[POTENTIAL]), int(st[CANDIDATES]), int(st[ACTIVE]),
+                                   pair, self.pair_name)
 
     def forces_coal(self, state: JointState) -> tuple[np.ndarray, SelfInfo]:
         """:meth:`forces` through coal on every pair within the broad phase (the oracle of the compiled path)."""
@@ -187,7 +194,7 @@ class SelfAvoidance:
         keep = gap < self.R
         A, B = self.I[keep], self.J[keep]
         if len(A) == 0:
-            return np.zeros(nv), SelfInfo(math.inf, None, 0.0, 0, 0)
+            return np.zeros(nv), SelfInfo(math.inf, 0.0, 0, 0)
         Ha, Hb = ba.world_placements(state, A), ba.world_placements(state, B)
         d, pa, pb, n = np.empty(len(A)), np.empty((len(A), 3)), np.empty((len(A), 3)), np.empty((len(A), 3))
         req, res = self._req, self._res
@@ -209,8 +216,8 @@ class SelfAvoidance:
             tau = ba.wrench_forces(state, np.concatenate([A[act], B[act]]), np.concatenate([pa[act], pb[act]]),
                                    np.concatenate([f, -f]))
         m = int(np.argmin(d))
-        return tau, SelfInfo(float(d[m]), self.pair_name(A[m], B[m]), float(self.gain * V.sum()), len(A),
-                             int(act.sum()))
+        return tau, SelfInfo(float(d[m]), float(self.gain * V.sum()), len(A), int(act.sum()),
+                             (int(A[m]), int(B[m])), self.pair_name)
 
     def distances(self, qs) -> np.ndarray:
         """Distances (K,) [m] of every self pair by the independent path (Pinocchio geometry placements,
