@@ -107,7 +107,7 @@ def convex_closest(kind, dim, a, b, s_out, p_out):
 
 @_jit
 def box_closest(h, a, b, s_out, p_out):
-    """Closest points of segment [a, b] and the box [-h, h] (its frame): exact, piece by piece.
+    r"""Closest points of segment [a, b] and the box [-h, h] (its frame): exact, piece by piece.
 
     Between consecutive parameters where :math:`e(t) = a + t(b - a)` crosses a face plane
     :math:`x_k = \pm h_k`, each axis is below, inside or above its slab throughout, so
