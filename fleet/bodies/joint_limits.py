@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ..mathematics.avoidance_kernel import coefficient, force_distance, potential
 from ..robot import Robot
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
@@ -37,8 +38,8 @@ _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False
 def limit_forces(q_flat, q_index, v_column, limit, side, R, r, kappa, tau, out):
     """Σ κ ∂V/∂q into ``tau`` (zeroed here) for every limit; ``out`` (3,): min s, its index, Σ κ V; returns active.
 
-    s = side (q − limit); within R: V = ((s² − R²)/(s² − r²))², ∂V/∂q = side · c(s²) · s (c of (2));
-    s ≤ r gives V = inf and a NaN force.
+    s = side (q − limit); within R: V = ((s² − R²)/(s² − r²))², ∂V/∂q = side · c(s²) · s (c of (2),
+    :mod:`fleet.mathematics.avoidance_kernel`); s ≤ r gives V = inf and the clamped force back inside.
     """
     tau[:] = 0.0
     R2, r2 = R * R, r * r
@@ -50,16 +51,9 @@ def limit_forces(q_flat, q_index, v_column, limit, side, R, r, kappa, tau, out):
         if s >= R:
             continue
         act += 1
-        s2 = s * s if s > r else 0.0
-        if s2 <= r2:
-            V, c = math.inf, math.nan
-        else:
-            qd = s2 - r2
-            ratio = (s2 - R2) / qd
-            V = ratio * ratio
-            c = 4.0 * (R2 - r2) * (s2 - R2) / (qd * qd * qd)
-        pot += kappa * V
-        tau[v_column[k]] += kappa * c * s * side[k]
+        s2 = s * s if s > r else 0.0  # past the limit (s < 0) is inside r as well
+        pot += kappa * potential(s2, R2, r2)
+        tau[v_column[k]] += kappa * coefficient(s2, R2, r2) * force_distance(s, r) * side[k]
     out[0], out[1], out[2] = best, arg, pot
     return act
 

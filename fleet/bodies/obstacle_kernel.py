@@ -27,8 +27,9 @@ the body gets the world force :math:`f = \kappa\,c(d^2)\,d\,n` at :math:`p_b`
 :math:`\tau \mathrel{+}= (f, p_b \times f)^T J` on the columns that move the body,
 which is :math:`\kappa\,\partial V/\partial q = \kappa\,(dV/dd)\,n^T J_{p_b}`: the
 obstacle does not move. ``MESH`` obstacles are skipped here (distance +inf) and
-go through coal (:mod:`fleet.bodies.obstacles`). A pair at :math:`d \le r` gives
-V = +inf and NaN forces.
+go through coal (:mod:`fleet.bodies.obstacles`). V and c are
+:mod:`fleet.mathematics.avoidance_kernel`'s: a pair at :math:`d \le r` gets V = +inf and
+the clamped, finite force pushing the body away.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ import math
 import numba
 import numpy as np
 
+from ..mathematics.avoidance_kernel import coefficient, force_distance, potential
 from .capsule_kernel import segment_closest
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
@@ -285,16 +287,9 @@ def obstacle_forces(Rot, Tr, slot, ends, cen, rho, rad, bodies, kind, oR, op, di
             if d >= R:
                 continue
             act += 1
-            d2 = d * d if d > rr else 0.0
+            d2 = d * d if d > rr else 0.0  # a body inside the obstacle (d < 0) is inside r as well
             R2, r2 = R * R, rr * rr
-            if d2 <= r2:
-                V, cf = math.inf, math.nan
-            else:
-                q = d2 - r2
-                ratio = (d2 - R2) / q
-                V = ratio * ratio
-                cf = 4.0 * (R2 - r2) * (d2 - R2) / (q * q * q)
-            pot += kap * V
-            f = kap * cf * d
+            pot += kap * potential(d2, R2, r2)
+            f = kap * coefficient(d2, R2, r2) * force_distance(d, rr)  # κ dV/dd, clamped inside r: away
             _apply(J, support, cols, bd, wit[p, 0], f * nx, f * ny, f * nz, tau)
     stats[MIN_D], stats[ARGMIN], stats[POTENTIAL], stats[CANDIDATES], stats[ACTIVE] = best, arg, pot, cand, act

@@ -33,6 +33,7 @@ import coal
 import numpy as np
 
 from ..errors import RobotError
+from ..mathematics.avoidance import force_distance
 from .capsule_path import CapsulePath
 from .checks import GeometryPlacements
 from .info import JointState
@@ -398,7 +399,7 @@ class ObstacleAvoidance:
         V, c = _potential_and_coefficient(d, R, r)
         act = d < R
         if act.any():
-            f = (g * c * d)[act, None] * n[act]
+            f = (g * c * force_distance(d, r))[act, None] * n[act]
             tau = self.bodies.wrench_forces(state, A[act], pa[act], f)
         m = int(np.argmin(d))
         return tau, ObstacleInfo(float(d[m]), float((g * V).sum()), len(A), int(act.sum()), (int(A[m]), int(Ob[m])),

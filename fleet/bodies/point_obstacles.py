@@ -21,6 +21,7 @@ from collections.abc import Sequence
 import coal
 import numpy as np
 
+from ..mathematics.avoidance import force_distance
 from .obstacles import GJK_TOLERANCE, ObstacleInfo
 
 _POINT = coal.Sphere(0.0)
@@ -77,7 +78,8 @@ class PointObstacleAvoidance:
                                                   np.array([ob.avoidance_radius]))
                 pot += ob.gain * float(V[0])
                 J = np.asarray(rb.frame_jacobian(q, f)) if J is None else J
-                tau[self._v[i]:self._v[i + 1]] += ob.gain * float(c[0]) * d * (n @ J)
+                dV = float(c[0]) * float(force_distance(d, ob.avoidance_radius))  # dV/dd, clamped inside r
+                tau[self._v[i]:self._v[i + 1]] += ob.gain * dV * (n @ J)
         return tau, ObstacleInfo(best, pot, cand, act, pair, self._name)
 
     def _name(self, i: int, f: str, o: int) -> tuple[int, str, str]:

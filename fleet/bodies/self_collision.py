@@ -29,6 +29,7 @@ import coal
 import numpy as np
 
 from ..errors import RobotError
+from ..mathematics.avoidance import force_distance
 from ..robot import Robot
 from .capsule_kernel import ACTIVE, ARGMIN, CANDIDATES, MIN_D, POTENTIAL, capsule_forces
 from .checks import GeometryPlacements
@@ -212,7 +213,7 @@ class SelfAvoidance:
         act = d < self.R
         tau = np.zeros(nv)
         if act.any():
-            f = (self.gain * cf * d)[act, None] * n[act]
+            f = (self.gain * cf * force_distance(d, self.r))[act, None] * n[act]
             tau = ba.wrench_forces(state, np.concatenate([A[act], B[act]]), np.concatenate([pa[act], pb[act]]),
                                    np.concatenate([f, -f]))
         m = int(np.argmin(d))
