@@ -357,6 +357,7 @@ def test_scene_for_system_uses_avoidance_points():
         m=3,
         target=np.zeros(3),
         point_owner=np.array([0, 1, 1, 2]),
+        bodies=None,  # no body or cell barriers (FleetSystem.bodies)
     )
     vis, rec = recording_visualizer()
     scene = scene_for_system(system, vis)
@@ -446,3 +447,25 @@ def test_camera_distance_keeps_every_sphere_inside_the_frustum(rng):
         # signed distance of each centre to both side planes of the frustum
         margin = depth * np.sin(half) - np.abs(rel @ axis) * np.cos(half)
         assert np.all(margin >= radii - 1e-9)
+
+
+def test_obstacles_are_drawn_in_the_scene():
+    """Every obstacle kind becomes one node under cell/ with its world placement."""
+    from fleet.viewer.obstacles import draw_obstacles
+
+    H = np.eye(4)
+    H[:3, 3] = [0.1, 0.2, 0.3]
+    specs = [{"name": "table", "kind": "box", "H": H.tolist(), "dim": [1.0, 1.0, 0.025]},
+             {"name": "ball", "kind": "sphere", "H": H.tolist(), "dim": [0.1, 0.0, 0.0]},
+             {"name": "post", "kind": "cylinder", "H": H.tolist(), "dim": [0.05, 0.2, 0.0]},
+             {"name": "rail", "kind": "capsule", "H": H.tolist(), "dim": [0.05, 0.2, 0.0]},
+             {"name": "floor", "kind": "halfspace", "H": np.eye(4).tolist(), "dim": [0.0, 0.0, 0.0]},
+             {"name": "fix/hull", "kind": "mesh", "H": H.tolist(), "dim": [0.0, 0.0, 0.0],
+              "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]}]
+    vis, rec = recording_visualizer()
+    draw_obstacles(vis, specs)
+    msgs = [umsgpack.unpackb(c) for c in rec.commands]
+    objects = {m["path"] for m in msgs if m.get("type") == "set_object"}
+    assert objects == {f"/meshcat/cell/{n}" for n in ("table", "ball", "post", "rail", "floor", "fix_hull")}
+    moved = {m["path"]: np.array(m["matrix"]).reshape(4, 4).T for m in msgs if m.get("type") == "set_transform"}
+    np.testing.assert_allclose(moved["/meshcat/cell/table"][:3, 3], [0.1, 0.2, 0.3])
