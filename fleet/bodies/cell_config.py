@@ -109,14 +109,14 @@ def build_cell(sc, agents: Sequence, bodies: BodyAvoidance | None) -> CellBarrie
                              include=[_has_bodies(rb, shape, link) for rb in robots], inter_robot=False)
     q0 = [np.asarray(a.q0) for a in agents]
     obstacles = None
-    if cfg.obstacles:
+    if cfg.obstacles and base is not None:
         obs = build_obstacles(sc)
         bare = [[a.frame, *a.extra_frames] if not base.sets[i].bodies else [] for i, a in enumerate(agents)]
         points = PointObstacleAvoidance(robots, names, bare, obs) if any(bare) else None
         obstacles = ObstacleAvoidance(base, obs, points)
         _check_obstacles(sc, obstacles, q0)
     self_term = None
-    if sc_cfg is not None:
+    if sc_cfg is not None and base is not None:
         R, r, g = _defaults(sc, "self_collision", sc_cfg)
         srdf = sc_cfg.srdf if sc_cfg.srdf in ("auto", "none") else _resolve(sc, sc_cfg.srdf)
         try:
@@ -137,7 +137,7 @@ def _check_obstacles(sc, oa: ObstacleAvoidance, q0) -> None:
     if D.size == 0:
         return
     margin = D - oa.r[None, :]
-    m, o = np.unravel_index(int(np.argmin(margin)), margin.shape)
+    m, o = (int(x) for x in np.unravel_index(int(np.argmin(margin)), margin.shape))
     if margin[m, o] > 0:
         return
     d = float(margin[m, o] + oa.r[o])
@@ -205,7 +205,7 @@ def describe_cell(cell: CellBarriers) -> list[str]:
                                                                                     else ""))
     if cell.joint_limits is not None:
         jl = cell.joint_limits
-        per = {}
+        per: dict[str, set[str]] = {}
         for b in jl.limits:
             per.setdefault(jl.names[b.agent], set()).add(b.joint)
         for name in jl.names:

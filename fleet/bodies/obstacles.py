@@ -27,6 +27,7 @@ primitive obstacles, coal for meshes and convex-hull stand-ins;
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import coal
@@ -240,7 +241,7 @@ class ObstacleInfo:
     candidates: int
     active: int
     pair: tuple | None = None
-    namer: object = field(default=None, repr=False, compare=False)
+    namer: Callable[..., tuple[int, str, str]] | None = field(default=None, repr=False, compare=False)
 
     @property
     def closest(self) -> tuple[int, str, str] | None:

@@ -115,7 +115,7 @@ class PairTable:
         a, b = (self._agent(k, n) for n in ov.agents)
         if a == b:
             raise ScenarioError(f"a body pair needs two different agents, got {list(ov.agents)!r} "
-                                "(self-collision is out of scope)", key=f"bodies.pairs[{k}].agents")
+                                "(a robot's own links: [self_collision])", key=f"bodies.pairs[{k}].agents")
         ba, bb = ov.bodies if ov.bodies is not None else (None, None)
         rows, cols = self._body_range(k, a, ba), self._body_range(k, b, bb)
         for M, v in ((self.R, ov.sensing_radius), (self.r, ov.avoidance_radius), (self.gain, ov.gain)):

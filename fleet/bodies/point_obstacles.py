@@ -78,7 +78,7 @@ class PointObstacleAvoidance:
                                                   np.array([ob.avoidance_radius]))
                 pot += ob.gain * float(V[0])
                 J = np.asarray(rb.frame_jacobian(q, f)) if J is None else J
-                dV = float(c[0]) * float(force_distance(d, ob.avoidance_radius))  # dV/dd, clamped inside r
+                dV = float(c[0]) * float(force_distance(np.array(d), ob.avoidance_radius))  # dV/dd, clamped inside r
                 tau[self._v[i]:self._v[i + 1]] += ob.gain * dV * (n @ J)
         return tau, ObstacleInfo(best, pot, cand, act, pair, self._name)
 

@@ -16,8 +16,8 @@ joint at one origin) has nothing to stand in for its body: :func:`robot_bodies`
 raises. Locked joints are handled as in :meth:`fleet.Robot.visual_model`
 (``buildReducedModel`` moves the bodies onto the remaining joints).
 
-Self-collision (two bodies of one robot) is out of scope: only bodies of
-different robots are ever paired.
+The inter-robot pairs (:mod:`fleet.bodies.pairs`) join bodies of different robots only;
+two bodies of one robot are the self-collision pairs of :mod:`fleet.bodies.self_collision`.
 """
 
 from __future__ import annotations

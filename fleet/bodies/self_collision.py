@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -116,7 +117,7 @@ class SelfInfo:
     candidates: int
     active: int
     pair: tuple[int, int] | None = None  # global body indices of the closest pair
-    namer: object = field(default=None, repr=False, compare=False)
+    namer: Callable[[int, int], tuple[int, str, str]] | None = field(default=None, repr=False, compare=False)
 
     @property
     def closest(self) -> tuple[int, str, str] | None:
