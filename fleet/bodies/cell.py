@@ -49,8 +49,7 @@ class CellBarriers:
         else:
             off = np.cumsum([0] + list(joint_limits.nv_per_agent))
         self._offsets = [(int(a), int(b)) for a, b in zip(off[:-1], off[1:], strict=True)]
-        self._body_terms = [(n, t) for n, t in (("obstacles", obstacles), ("self", self_collision)) if t is not None]
-        self._tau = np.zeros(self._offsets[-1][1] if self._offsets else 0)
+        self._nv = self._offsets[-1][1] if self._offsets else 0
 
     @property
     def terms(self) -> dict:
@@ -64,39 +63,42 @@ class CellBarriers:
         (its ``potential`` is the sum over every class)."""
         total = 0.0
         info = _NO_PAIR
-        tau = self._tau
-        tau[:] = 0.0
+        tau = None
         if self.bodies is not None:
             ba = self.bodies
             state = ba.joint_state(qs)
+            if self.inter_robot and ba.compiled is not None:  # a fresh array: the buffer the others add to
+                tau, _, _, (A, B), st = ba.compiled.evaluate(qs, state)
+                info = _body_info(ba, st, A, B)
+            elif self.inter_robot:
+                f, info = ba.generalized_forces_coal(qs)
+                tau = np.concatenate(f)
+            else:
+                tau = np.zeros(self._nv)
             if self.inter_robot:
-                if ba.compiled is not None:
-                    t, _, _, (A, B), st = ba.compiled.evaluate(qs, state)
-                    np.add(tau, t, out=tau)
-                    info = _body_info(ba, st, A, B)
-                else:
-                    f, info = ba.generalized_forces_coal(qs)
-                    for (a, b), fi in zip(self._offsets, f, strict=True):
-                        tau[a:b] += fi
                 self.last["bodies"] = info
                 total += info.potential
-            for name, term in self._body_terms:
-                t, ti = term.forces(state)
-                np.add(tau, t, out=tau)
-                self.last[name] = ti
+            if self.obstacles is not None:
+                _, ti = self.obstacles.forces(state, tau)
+                self.last["obstacles"] = ti
                 total += ti.potential
+            if self.self_collision is not None:
+                t, ti = self.self_collision.forces(state)
+                np.add(tau, t, out=tau)
+                self.last["self"] = ti
+                total += ti.potential
+        if tau is None:
+            tau = np.zeros(self._nv)
         if self.obstacles is not None and self.obstacles.points is not None:  # agents without bodies: their points
             t, ti = self.obstacles.points.forces(qs)
             np.add(tau, t, out=tau)
             self.last["obstacle_points"] = ti
             total += ti.potential
         if self.joint_limits is not None:
-            t, ti = self.joint_limits.forces_flat(np.concatenate(qs))
-            np.add(tau, t, out=tau)
+            _, ti = self.joint_limits.forces_flat(np.concatenate(qs), tau)
             self.last["joint_limits"] = ti
             total += ti.potential
-        out = tau.copy()
-        forces = [out[a:b] for a, b in self._offsets]
+        forces = [tau[a:b] for a, b in self._offsets]
         return forces, BodyInfo(info.min_distance, info.closest, total, info.candidates, info.active)
 
     def potential(self, qs: Sequence[np.ndarray]) -> float:

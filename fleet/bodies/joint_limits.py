@@ -36,12 +36,11 @@ _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False
 
 @_jit
 def limit_forces(q_flat, q_index, v_column, limit, side, R, r, kappa, tau, out):
-    """Σ κ ∂V/∂q into ``tau`` (zeroed here) for every limit; ``out`` (3,): min s, its index, Σ κ V; returns active.
+    """Σ κ ∂V/∂q *added* to ``tau`` for every limit; ``out`` (3,): min s, its index, Σ κ V; returns active.
 
     s = side (q − limit); within R: V = ((s² − R²)/(s² − r²))², ∂V/∂q = side · c(s²) · s (c of (2),
     :mod:`fleet.mathematics.avoidance_kernel`); s ≤ r gives V = inf and the clamped force back inside.
     """
-    tau[:] = 0.0
     R2, r2 = R * R, r * r
     best, arg, pot, act = math.inf, -1, 0.0, 0
     for k in range(q_index.shape[0]):
@@ -133,17 +132,19 @@ class JointLimitBarrier:
         """s (L,) [rad or m] of every limit at the stacked configuration (Σ nq_i,)."""
         return self.side * (q_flat[self.q_index] - self.limit)
 
-    def forces_flat(self, q_flat: np.ndarray) -> tuple[np.ndarray, JointLimitInfo]:
-        """κ Σ ∂V/∂q (Σ nv_i,) and a :class:`JointLimitInfo` at the stacked configuration (Σ nq_i,)."""
-        tau = np.zeros(self.nv)
+    def forces_flat(self, q_flat: np.ndarray, out: np.ndarray | None = None) -> tuple[np.ndarray, JointLimitInfo]:
+        """κ Σ ∂V/∂q (Σ nv_i,) and a :class:`JointLimitInfo` at the stacked configuration (Σ nq_i,).
+
+        With ``out`` (Σ nv_i,) the forces are added to it and it is returned (the cell's one buffer)."""
+        tau = np.zeros(self.nv) if out is None else out
         if len(self.limits) == 0:
             return tau, JointLimitInfo(math.inf, None, 0.0, 0)
-        out = self._out
+        st = self._out
         act = limit_forces(q_flat, self.q_index, self.v_column, self.limit, self.side, self.R, self.r, self.gain,
-                           tau, out)
-        b = self.limits[int(out[1])]
-        return tau, JointLimitInfo(float(out[0]), (b.agent, b.joint, "lower" if b.side > 0 else "upper"),
-                                   float(out[2]), int(act))
+                           tau, st)
+        b = self.limits[int(st[1])]
+        return tau, JointLimitInfo(float(st[0]), (b.agent, b.joint, "lower" if b.side > 0 else "upper"),
+                                   float(st[2]), int(act))
 
     def describe(self, k: int) -> str:
         b = self.limits[k]

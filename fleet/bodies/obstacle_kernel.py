@@ -225,14 +225,14 @@ def obstacle_forces(Rot, Tr, slot, ends, cen, rho, rad, bodies, kind, oR, op, di
         ocen, orho: bounding-sphere centres (O, 3) and radii (O,) (halfspace: unused).
         Rp, rp, gp: R, r, κ per obstacle (O,).
         J, support, cols: stacked world joint Jacobians (6, nv), (B, nv) bool, (B, 2) column ranges.
-        tau: output (nv,) Σ κ ∂V/∂q (zeroed here); dist: output (M * O,), +inf for dropped pairs and meshes;
+        tau: (nv,) Σ κ ∂V/∂q is *added* to it (zero it first for the term alone);
+        dist: output (M * O,), +inf for dropped pairs and meshes;
         wit: output (M * O, 3, 3) body witness, obstacle witness, normal (obstacle → body); stats: output (5,).
     """
     n_obs = kind.shape[0]
     e0, e1, c = np.empty(3), np.empty(3), np.empty(3)
     sb, so = np.empty(3), np.empty(3)
     tmp = np.empty((4, 3))
-    tau[:] = 0.0
     best, arg, pot, cand, act = math.inf, -1, 0.0, 0, 0
     for m in range(bodies.shape[0]):
         bd = bodies[m]

@@ -315,14 +315,20 @@ class ObstacleAvoidance:
         return f"agent '{self.bodies.names[agent]}' {what} and obstacle '{obs}'"
 
     # ---------------------------------------------------------------- forces
-    def forces(self, state: JointState) -> tuple[np.ndarray, ObstacleInfo]:
+    def forces(self, state: JointState, out: np.ndarray | None = None) -> tuple[np.ndarray, ObstacleInfo]:
         """Σ κ_o ∂V_bo/∂q (Σ nv_i,) and an :class:`ObstacleInfo`, from a shared joint state.
 
-        The compiled path returns its own buffer (overwritten by the next call): copy to keep it."""
+        With ``out`` (Σ nv_i,) the forces are added to it and it is returned (the cell's one buffer)."""
         if not self.compiled:
-            return self.forces_coal(state)
+            tau_c, info_c = self.forces_coal(state)
+            if out is None:
+                return tau_c, info_c
+            out += tau_c
+            return out, info_c
         cp = self.bodies.compiled
-        tau, dist, wit, st = self._tau, self._dist, self._wit, self._stats
+        if out is None:
+            out = np.zeros(cp.nv)
+        tau, dist, wit, st = out, self._dist, self._wit, self._stats
         obstacle_forces(state.rotation, state.origin, cp.slot, cp.ends, cp.cen, cp.rho, cp.rad, self.moving,
                         self.kind, self.oR, self.op, self.dim, self.ocen, self.orho, self.R, self.r, self.gain,
                         state.jacobian, cp.support, cp.cols, tau, dist, wit, st)
@@ -332,7 +338,6 @@ class ObstacleAvoidance:
         pair = (int(self.moving[arg // n_obs]), arg % n_obs) if arg >= 0 else None
         namer = self.pair_name
         if len(self._mesh):
-            tau = tau.copy()
             t2, info = self._coal(state, self._mesh)
             tau += t2
             if info.min_distance < best:
