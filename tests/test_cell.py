@@ -247,3 +247,16 @@ def test_agents_without_bodies_avoid_obstacles_with_their_points():
     D = np.array([oa.distances([q[k] for q in res.agent_arrays["q"]]) for k in range(len(res.t))])
     assert D.min() > 3.0 and D[:, 1:].min() < 15.0  # a point entered the sensing ring and stayed beyond r_obs
     assert res.summary["min_obstacle_distance"]["value"] == pytest.approx(float(D.min()), abs=1e-9)
+
+
+def test_fleet_check_lists_the_pairs_that_take_part(capsys):
+    from fleet.cli.main import main
+
+    assert main(["check", str(DEMOS / "cell_fixture.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "cell: obstacle 'fixture/block_0': box" in out and "cell: obstacle 'fixture/post_0': cylinder" in out
+    assert "obstacle pairs of 'a1': 7 moving bodies (shoulder_link_0," in out  # base_link_0 does not move
+    assert "base_link_0," not in out.split("obstacle pairs of 'a1'")[1].splitlines()[0]
+    line = next(s for s in out.splitlines() if "self-collision pairs of 'a1'" in s)
+    assert "upper_arm_link_0-wrist_1_link_0" in line and "forearm_link_0-wrist_2_link_0" not in line  # SRDF
+    assert "joint limits of 'a2': 6 bounded joints" in out

@@ -187,28 +187,33 @@ def describe_cell(cell: CellBarriers) -> list[str]:
         for o in oa.obstacles:
             lines.append(f"obstacle '{o.name}': {o.kind}, R = {o.sensing_radius:g} m, r = {o.avoidance_radius:g} m, "
                          f"gain {o.gain:g}")
-        per_agent = np.bincount(oa.bodies.pairs.owner[oa.moving], minlength=oa.bodies.N) if len(oa.moving) else \
-            np.zeros(oa.bodies.N, int)
         pts = oa.points.points if oa.points is not None else []
-        for i, n in enumerate(per_agent.tolist()):
+        for i, agent in enumerate(oa.bodies.names):
+            moving = [oa.bodies.pairs.name(int(b))[1] for b in oa.moving if oa.bodies.pairs.owner[b] == i]
             frames = [f for j, f in pts if j == i]
-            what = (f"{n} moving bodies x {len(oa.obstacles)} obstacles" if n else
-                    f"no bodies: its points {', '.join(frames)} x {len(oa.obstacles)} obstacles" if frames else
-                    "no moving bodies (takes no part)")
-            lines.append(f"obstacle pairs of '{oa.bodies.names[i]}': {what}")
+            what = (f"{len(moving)} moving bodies ({', '.join(moving)}) x {len(oa.obstacles)} obstacles" if moving
+                    else f"no bodies: its points {', '.join(frames)} x {len(oa.obstacles)} obstacles" if frames
+                    else "no moving bodies (takes no part)")
+            lines.append(f"obstacle pairs of '{agent}': {what}")
     if cell.self_collision is not None:
         sa = cell.self_collision
         lines += [f"self-collision: {d}" for d in sa.description]
+        by_agent: dict[int, list[str]] = {}
+        for a, b in zip(sa.I.tolist(), sa.J.tolist(), strict=True):
+            i, na, nb = sa.pair_name(a, b)
+            by_agent.setdefault(i, []).append(f"{na}-{nb}")
+        for i, pairs in by_agent.items():
+            lines.append(f"self-collision pairs of '{sa.bodies.names[i]}': {', '.join(pairs)}")
         if sa.left_out:
             lines.append(f"self-collision: {len(sa.left_out)} pairs within r_self = {sa.r:g} m at t = 0 left out: "
-                         + ", ".join(f"{a}-{b}" for _, a, b in sa.left_out[:6]) + (" ..." if len(sa.left_out) > 6
-                                                                                    else ""))
+                         + ", ".join(f"{a}-{b}" for _, a, b in sa.left_out))
     if cell.joint_limits is not None:
         jl = cell.joint_limits
         per: dict[str, set[str]] = {}
         for b in jl.limits:
             per.setdefault(jl.names[b.agent], set()).add(b.joint)
         for name in jl.names:
-            lines.append(f"joint limits of '{name}': {len(per.get(name, ()))} bounded joints, clearance "
-                         f"{jl.clearance:g}, barrier within {jl.R:g}")
+            joints = sorted(per.get(name, ()))
+            lines.append(f"joint limits of '{name}': {len(joints)} bounded joints ({', '.join(joints) or 'none'}), "
+                         f"clearance {jl.clearance:g}, barrier within {jl.R:g}")
     return lines
