@@ -260,3 +260,22 @@ def test_fleet_check_lists_the_pairs_that_take_part(capsys):
     line = next(s for s in out.splitlines() if "self-collision pairs of 'a1'" in s)
     assert "upper_arm_link_0-wrist_1_link_0" in line and "forearm_link_0-wrist_2_link_0" not in line  # SRDF
     assert "joint limits of 'a2': 6 bounded joints" in out
+
+
+def test_mesh_obstacle_is_its_convex_hull_and_its_gradient_holds(ur5_cell):
+    """A mesh obstacle (a UR5 wrist mesh as a fixture): coal on its convex hull, inside the compiled evaluation."""
+    import example_robot_data
+
+    rb, ba, _ = ur5_cell
+    mesh = (example_robot_data.getModelPath("ur_description/urdf/ur5_robot.urdf")
+            + "/ur_description/meshes/ur5/collision/wrist1.stl")
+    ob = make_obstacle("guard", "mesh", mesh=mesh, position=[0.45, 0.1, 0.35], rpy=[0.3, 0.0, 0.2],
+                       sensing_radius=0.3, avoidance_radius=0.005)
+    assert ob.kind == "mesh" and len(ob.spec()["vertices"]) >= 4
+    oa = ObstacleAvoidance(ba, [ob])
+    rng = np.random.default_rng(6)
+    for q in _clear_configs(ba, oa, rng, 4):
+        tau, info = oa.forces(ba.joint_state([q]))
+        assert info.closest[2] == "guard"
+        fd = _fd(lambda x: oa.forces(ba.joint_state([x]))[1].potential, q)
+        np.testing.assert_allclose(tau, fd, rtol=1e-4, atol=1e-7 * max(1.0, np.abs(fd).max()))

@@ -168,3 +168,23 @@ def test_lyapunov_with_every_barrier_never_increases(seed):
         parts.append([cell.last["obstacles"].potential, cell.last["joint_limits"].potential])
     assert np.all(np.max(parts, axis=0) > 0.0)  # the obstacle and joint-limit barriers acted
     assert res.summary["collision_free"] is True
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur5_fleet", "mixed_fleet", "cell_fixture"])
+def test_cell_demos_full_run_keep_every_class_clear(name):
+    """The demos with their tables: every class above its radius at every recorded sample, and the floors of
+    the theory block below what the run measured."""
+    sc, res = _run(DEMOS / f"{name}.toml")
+    assert res.ok, res.summary["error"]
+    s = res.summary
+    assert s["collision_free"] is True
+    for key, floor in (("min_obstacle_distance", "obstacle_floor"), ("min_self_distance", "self_floor")):
+        entry = s[key]
+        if entry is None:
+            continue
+        assert entry["value"] > entry["avoidance_radius"] and entry["samples"] == len(res.t)
+        assert s["theory"][floor] <= entry["value"] + 1e-12
+    jl = s["min_joint_limit_margin"]
+    if jl["clearance"] is not None:
+        assert jl["value"] > jl["clearance"] and s["theory"]["joint_limit_floor"] <= jl["value"] + 1e-12
