@@ -8,7 +8,8 @@ Case ``cell`` of ``fleet bench``: ``demos/mixed_fleet.toml`` (UR5, Panda, Kinova
 initial state and at the recorded state of the run's closest body–table approach, and the
 wall time per evaluation of a run (1 s simulated; ``--quick``: 0.05 s); each run twice, the
 faster kept. Both configurations are measured in the same process, one right after the
-other, so the ratio is fair under the machine's load.
+other. The budget is judged on the CPU time at the closest approach (``ratio_eval_close``):
+the runs' wall time swings by ±30 % on the shared machine.
 
 Run: ``python -m fleet.bench.cell [--quick]``.
 """
@@ -60,7 +61,9 @@ def bench_demo_cell(quick: bool = False, demo: str = "mixed_fleet") -> dict:
                     "run_us_per_evaluation": 1e6 * s["wall_time_s"] / max(s["evaluations"], 1)}
     for m in ("eval_initial_us", "eval_close_us", "run_us_per_evaluation"):
         row[f"ratio_{m.removesuffix('_us')}"] = row["on"][m] / row["bodies_only"][m]
-    row["met"] = row["ratio_run_us_per_evaluation"] <= CELL_RATIO_TARGET
+    # the budget is judged on the CPU time of one evaluation (best of 9 tight loops) at the closest approach:
+    # a run's wall time per evaluation swings by ±30 % on the shared machine (0.76 to 1.29 measured in a row)
+    row["met"] = row["ratio_eval_close"] <= CELL_RATIO_TARGET
     return row
 
 
@@ -70,8 +73,8 @@ def format_cell_row(r: dict) -> str:
             f"{off['eval_initial_us']:.1f} us (x{r['ratio_eval_initial']:.2f}), at closest table approach "
             f"{on['eval_close_us']:.1f} / {off['eval_close_us']:.1f} us (x{r['ratio_eval_close']:.2f}), in a "
             f"{r['sim_time_s']:g} s run {on['run_us_per_evaluation']:.1f} / {off['run_us_per_evaluation']:.1f} us "
-            f"(x{r['ratio_run_us_per_evaluation']:.2f}; budget x{CELL_RATIO_TARGET:g}: "
-            f"{'met' if r['met'] else 'NOT MET'})")
+            f"(x{r['ratio_run_us_per_evaluation']:.2f}, wall: noisy); budget x{CELL_RATIO_TARGET:g} at the closest "
+            f"approach: {'met' if r['met'] else 'NOT MET'}")
 
 
 def run_cell_case(quick: bool, targets: list) -> dict:
@@ -79,7 +82,7 @@ def run_cell_case(quick: bool, targets: list) -> dict:
     row = bench_demo_cell(quick)
     print(format_cell_row(row), flush=True)
     targets.append({"target": f"mixed_fleet with its cell <= {CELL_RATIO_TARGET:g}x its cost with only [bodies]",
-                    "value": row["ratio_run_us_per_evaluation"], "met": row["met"]})
+                    "value": row["ratio_eval_close"], "met": row["met"]})
     return {"cell": row}
 
 
