@@ -279,3 +279,38 @@ def test_mesh_obstacle_is_its_convex_hull_and_its_gradient_holds(ur5_cell):
         assert info.closest[2] == "guard"
         fd = _fd(lambda x: oa.forces(ba.joint_state([x]))[1].potential, q)
         np.testing.assert_allclose(tau, fd, rtol=1e-4, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+def test_fused_cell_call_equals_the_terms_one_by_one():
+    """Two UR5s with inter-robot, obstacle, self and joint-limit barriers: the one compiled call
+    (fleet.bodies.cell_kernel) gives the sum of the terms evaluated separately, and the same infos."""
+    from fleet.robot.placement import Placement
+
+    rbs = [fleet.Robot.load("ur5", base=Placement.from_rpy([0.4, 0.0, 0.0], [0.0, 0.0, np.pi])),
+           fleet.Robot.load("ur5", base=Placement.from_rpy([-0.4, 0.0, 0.0], [0.0, 0.0, 0.0]))]
+    ba = BodyAvoidance(rbs, ["a", "b"], sensing_radius=0.3, avoidance_radius=0.005)
+    oa = ObstacleAvoidance(ba, [make_obstacle("table", "box", position=[0, 0, -0.3], size=[2, 2, 0.1],
+                                              sensing_radius=0.4, avoidance_radius=0.005)])
+    sa = SelfAvoidance(ba, rbs, sensing_radius=0.25, avoidance_radius=0.005)
+    jl = JointLimitBarrier(rbs, ["a", "b"], margin=3.0, clearance=0.02)
+    cell = CellBarriers(ba, obstacles=oa, self_collision=sa, joint_limits=jl)
+    assert cell._fused is not None
+    rng = np.random.default_rng(7)
+    done = 0
+    while done < 4:
+        qs = [Q_UR5 + rng.uniform(-0.8, 0.8, 6) for _ in rbs]
+        forces, info = cell.generalized_forces(qs)
+        if not all(np.isfinite(f).all() for f in forces) or not info.potential < np.inf:
+            continue
+        done += 1
+        st = ba.joint_state(qs)
+        fb, ib = ba.compiled.generalized_forces(qs, st)
+        to, io = oa.forces(st)
+        ts, is_ = sa.forces(st)
+        tj, ij = jl.forces_flat(np.concatenate(qs))
+        want = np.concatenate(fb) + to + ts + tj
+        np.testing.assert_allclose(np.concatenate(forces), want, rtol=1e-12, atol=1e-12)
+        assert info.potential == pytest.approx(ib.potential + io.potential + is_.potential + ij.potential, rel=1e-12)
+        last = cell.last
+        assert last["bodies"] == ib and last["self"].closest == is_.closest and last["obstacles"].active == io.active
+        assert last["joint_limits"].min_distance == ij.min_distance and last["joint_limits"].active == ij.active

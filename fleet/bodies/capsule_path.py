@@ -117,13 +117,16 @@ class CapsulePath:
 
     def generalized_forces(self, qs, state: JointState | None = None):
         """As :meth:`BodyAvoidance.generalized_forces` (per-agent forces (nv_i,) and a ``BodyInfo``)."""
-        from .info import BodyInfo  # (a function-level import kept from before; no cycle)
-
         tau, _, _, (A, B), st = self.evaluate(qs, state)
         forces = [tau[lo:hi] for lo, hi in self._offsets]
+        return forces, self.info(st, A, B)
+
+    def info(self, st, A, B):
+        """The ``BodyInfo`` of an :meth:`evaluate`'s stats (5,) and pairs (A, B)."""
+        from .info import BodyInfo  # (a function-level import kept from before; no cycle)
+
         if st[CANDIDATES] == 0:
-            return forces, BodyInfo(math.inf, None, 0.0, 0, 0)
+            return BodyInfo(math.inf, None, 0.0, 0, 0)
         m = int(st[ARGMIN])
-        info = BodyInfo(float(st[MIN_D]), (*self._names[A[m]], *self._names[B[m]]), float(st[POTENTIAL]),
+        return BodyInfo(float(st[MIN_D]), (*self._names[A[m]], *self._names[B[m]]), float(st[POTENTIAL]),
                         int(st[CANDIDATES]), int(st[ACTIVE]))
-        return forces, info

@@ -21,9 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .info import BodyInfo
-
-_NO_PAIR = BodyInfo(float("inf"), None, 0.0, 0, 0)
+from .info import NO_PAIR, BodyInfo
 
 
 class CellBarriers:
@@ -34,8 +32,8 @@ class CellBarriers:
         obstacles, self_collision, joint_limits: the other terms, or None.
         inter_robot: whether the inter-robot body pairs take part (``[bodies]`` on).
 
-    Attributes:
-        last: the last evaluation's info per class (``"bodies"``, ``"obstacles"``, ``"self"``, ``"joint_limits"``).
+    With capsule and sphere stand-ins every class runs in one compiled call
+    (:class:`fleet.bodies.cell_kernel.FusedCell`), otherwise term by term (coal for convex hulls).
     """
 
     def __init__(self, bodies=None, *, obstacles=None, self_collision=None, joint_limits=None,
@@ -43,13 +41,26 @@ class CellBarriers:
         self.bodies, self.obstacles, self.self_collision, self.joint_limits = (
             bodies, obstacles, self_collision, joint_limits)
         self.inter_robot = inter_robot and bodies is not None
-        self.last: dict = {}
         if bodies is not None:
             off = bodies._v_offsets
         else:
             off = np.cumsum([0] + list(joint_limits.nv_per_agent))
         self._offsets = [(int(a), int(b)) for a, b in zip(off[:-1], off[1:], strict=True)]
         self._nv = self._offsets[-1][1] if self._offsets else 0
+        self._last: dict = {}
+        self._fused = None
+        if bodies is not None and bodies.compiled is not None:  # capsules: every class in one compiled call
+            from .cell_kernel import FusedCell
+
+            self._fused = FusedCell(self)
+
+    @property
+    def last(self) -> dict:
+        """The last evaluation's info per class (``"bodies"``, ``"obstacles"``, ``"self"``, ``"joint_limits"``,
+        ``"obstacle_points"``), built when read (valid until the next evaluation)."""
+        if self._fused is not None:
+            return self._fused.infos()
+        return self._last
 
     @property
     def terms(self) -> dict:
@@ -61,42 +72,44 @@ class CellBarriers:
     def generalized_forces(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
         """Per agent Σ over every class of κ ∂V/∂q_i (nv_i,), and the inter-robot :class:`BodyInfo`
         (its ``potential`` is the sum over every class)."""
+        if self._fused is not None:
+            return self._fused(qs)
         total = 0.0
-        info = _NO_PAIR
+        info = NO_PAIR
         tau = None
         if self.bodies is not None:
             ba = self.bodies
             state = ba.joint_state(qs)
             if self.inter_robot and ba.compiled is not None:  # a fresh array: the buffer the others add to
                 tau, _, _, (A, B), st = ba.compiled.evaluate(qs, state)
-                info = _body_info(ba, st, A, B)
+                info = ba.compiled.info(st, A, B)
             elif self.inter_robot:
                 f, info = ba.generalized_forces_coal(qs)
                 tau = np.concatenate(f)
             else:
                 tau = np.zeros(self._nv)
             if self.inter_robot:
-                self.last["bodies"] = info
+                self._last["bodies"] = info
                 total += info.potential
             if self.obstacles is not None:
                 _, ti = self.obstacles.forces(state, tau)
-                self.last["obstacles"] = ti
+                self._last["obstacles"] = ti
                 total += ti.potential
             if self.self_collision is not None:
                 t, ti = self.self_collision.forces(state)
                 np.add(tau, t, out=tau)
-                self.last["self"] = ti
+                self._last["self"] = ti
                 total += ti.potential
         if tau is None:
             tau = np.zeros(self._nv)
         if self.obstacles is not None and self.obstacles.points is not None:  # agents without bodies: their points
             t, ti = self.obstacles.points.forces(qs)
             np.add(tau, t, out=tau)
-            self.last["obstacle_points"] = ti
+            self._last["obstacle_points"] = ti
             total += ti.potential
         if self.joint_limits is not None:
             _, ti = self.joint_limits.forces_flat(np.concatenate(qs), tau)
-            self.last["joint_limits"] = ti
+            self._last["joint_limits"] = ti
             total += ti.potential
         forces = [tau[a:b] for a, b in self._offsets]
         return forces, BodyInfo(info.min_distance, info.closest, total, info.candidates, info.active)
@@ -105,13 +118,3 @@ class CellBarriers:
         """Σ over every class of κ V (the cell's part of V_col)."""
         return self.generalized_forces(qs)[1].potential
 
-
-def _body_info(ba, st, A, B) -> BodyInfo:
-    """The inter-robot :class:`BodyInfo` from the compiled kernel's stats (as ``CapsulePath.generalized_forces``)."""
-    from .capsule_kernel import ACTIVE, ARGMIN, CANDIDATES, MIN_D, POTENTIAL
-
-    if st[CANDIDATES] == 0:
-        return _NO_PAIR
-    m = int(st[ARGMIN])
-    (ia, na), (ib, nb) = ba.pairs.name(int(A[m])), ba.pairs.name(int(B[m]))
-    return BodyInfo(float(st[MIN_D]), (ia, na, ib, nb), float(st[POTENTIAL]), int(st[CANDIDATES]), int(st[ACTIVE]))

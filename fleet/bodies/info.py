@@ -32,6 +32,10 @@ class BodyInfo:
     active: int
 
 
+#: The info of an evaluation without any pair near enough to look at.
+NO_PAIR = BodyInfo(float("inf"), None, 0.0, 0, 0)
+
+
 class JointState(NamedTuple):
     """One kinematics pass over the fleet, shared by every barrier of an evaluation.
 

@@ -1,0 +1,159 @@
+r"""The cell's compiled barriers in one call: inter-robot pairs, self pairs, obstacles, joint limits.
+
+:func:`cell_forces` runs, on one joint state (:class:`~fleet.bodies.info.JointState`), the
+kernels of the classes one after the other — :func:`fleet.bodies.capsule_kernel.capsule_forces`
+on the inter-robot pairs and again on the self pairs,
+:func:`fleet.bodies.obstacle_kernel.obstacle_forces` on every (moving body, obstacle),
+:func:`fleet.bodies.joint_limits.limit_forces` on every finite limit — and sums their
+generalised forces into ``tau``. It is the same mathematics as calling each term
+(every equation stays in its kernel); one dispatch from Python instead of four is what it
+saves (:class:`~fleet.bodies.cell.CellBarriers` uses it when every body is a capsule or a
+sphere). Empty pair, obstacle or limit arrays switch a class off.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pinocchio as pin
+
+from .capsule_kernel import ACTIVE, ARGMIN, CANDIDATES, MIN_D, POTENTIAL, capsule_forces
+from .info import NO_PAIR, BodyInfo
+from .joint_limits import JointLimitInfo, limit_forces
+from .obstacle_kernel import obstacle_forces
+from .obstacles import ObstacleInfo
+from .self_collision import SelfInfo
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+
+
+@_jit
+def cell_forces(Rot, Tr, J, slot, ends, cen, rho, rad, support, cols,
+                bI, bJ, bthr, bR, br, bg, btau, bdist, bwit, bstats,
+                sI, sJ, sthr, sR, sr, sg, stau, sdist, swit, sstats,
+                moving, kind, oR, op, dim, ocen, orho, oRs, ors, og, odist, owit, ostats,
+                q_flat, q_index, v_column, limit, side, jR, jr, jk, jout, tau):  # pragma: no cover - compiled
+    """Every class's forces summed into ``tau`` (zeroed here); each class's outputs as its own kernel's.
+
+    Returns the number of limits within their barrier (``limit_forces``)."""
+    capsule_forces(Rot, Tr, slot, ends, cen, rho, rad, bI, bJ, bthr, bR, br, bg, J, support, cols, btau, bdist, bwit,
+                   bstats)
+    capsule_forces(Rot, Tr, slot, ends, cen, rho, rad, sI, sJ, sthr, sR, sr, sg, J, support, cols, stau, sdist, swit,
+                   sstats)
+    for c in range(tau.shape[0]):
+        tau[c] = btau[c] + stau[c]
+    obstacle_forces(Rot, Tr, slot, ends, cen, rho, rad, moving, kind, oR, op, dim, ocen, orho, oRs, ors, og, J,
+                    support, cols, tau, odist, owit, ostats)
+    return limit_forces(q_flat, q_index, v_column, limit, side, jR, jr, jk, tau, jout)
+
+
+class FusedCell:
+    """:meth:`CellBarriers.generalized_forces <fleet.bodies.cell.CellBarriers.generalized_forces>` through
+    :func:`cell_forces`: one kinematics pass, one compiled call, then coal for mesh obstacles and the
+    points of agents without bodies. Set up once from the terms' own arrays."""
+
+    def __init__(self, cell):
+        self.cell = cell
+        ba = cell.bodies
+        cp = ba.compiled
+        self.cp, nv = cp, cp.nv
+        e_i, e_f = np.zeros(0, np.int64), np.zeros(0)
+        if cell.inter_robot:
+            self.b = (cp.I, cp.J, cp.thr, cp.R, cp.r, cp.g)
+        else:
+            self.b = (e_i, e_i, e_f, e_f, e_f, e_f)
+        K = len(self.b[0])
+        self.b_out = (np.empty(nv), np.empty(K), np.empty((K, 3, 3)), np.zeros(5))
+        sa = cell.self_collision
+        if sa is not None and len(sa.I):
+            self.s = (sa.I, sa.J, sa._thr, sa._R, sa._r, sa._g)
+        else:
+            self.s = (e_i, e_i, e_f, e_f, e_f, e_f)
+        K = len(self.s[0])
+        self.s_out = (np.zeros(nv), np.empty(K), np.empty((K, 3, 3)), np.zeros(5))
+        oa = cell.obstacles
+        if oa is not None:
+            self.o = (oa.moving, oa.kind, oa.oR, oa.op, oa.dim, oa.ocen, oa.orho, oa.R, oa.r, oa.gain)
+            self.o_out = (oa._dist, oa._wit, oa._stats)
+        else:
+            self.o = (e_i, e_i, np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), e_f, e_f,
+                      e_f, e_f)
+            self.o_out = (e_f, np.zeros((0, 3, 3)), np.zeros(5))
+        jl = cell.joint_limits
+        if jl is not None and jl.limits:
+            self.j = (jl.q_index, jl.v_column, jl.limit, jl.side, jl.R, jl.r, jl.gain)
+        else:
+            self.j = (e_i, e_i, e_f, e_f, 1.0, 0.5, 0.0)
+        self.j_out = np.zeros(3)
+        self.nv = nv
+        self._act, self._coal = 0, {}
+        self([pin.neutral(k.model) for k in ba.kinematics])  # compile (or load from Numba's cache) now
+
+    def __call__(self, qs):
+        cell, cp = self.cell, self.cp
+        st = cp.joint_state(qs)
+        tau = np.empty(self.nv)
+        q_flat = np.concatenate(qs) if self.j[0].shape[0] else np.zeros(0)
+        self._act = cell_forces(st.rotation, st.origin, st.jacobian, cp.slot, cp.ends, cp.cen, cp.rho, cp.rad,
+                                cp.support, cp.cols, *self.b, *self.b_out, *self.s, *self.s_out, *self.o, *self.o_out,
+                                q_flat, *self.j, self.j_out, tau)
+        total = self.b_out[3][POTENTIAL] + self.s_out[3][POTENTIAL] + self.o_out[2][POTENTIAL] + self.j_out[2]
+        self._coal = {}
+        oa = cell.obstacles
+        if oa is not None and len(oa._mesh):  # meshes through coal, on the same joint state
+            t2, mi = oa._coal(st, oa._mesh)
+            tau += t2
+            self._coal["mesh"] = mi
+            total += mi.potential
+        if oa is not None and oa.points is not None:  # agents without bodies: their points
+            t3, pi = oa.points.forces(qs)
+            tau += t3
+            self._coal["obstacle_points"] = pi
+            total += pi.potential
+        info = cp.info(self.b_out[3], self.b[0], self.b[1]) if cell.inter_robot else NO_PAIR
+        forces = [tau[a:b] for a, b in cell._offsets]
+        return forces, BodyInfo(info.min_distance, info.closest, float(total), info.candidates, info.active)
+
+    def infos(self) -> dict:
+        """Each class's info of the last call, from the kernels' stats (see ``CellBarriers.last``)."""
+        cell, cp = self.cell, self.cp
+        last: dict = {}
+        act = int(self._act)
+        if cell.inter_robot:
+            info = cp.info(self.b_out[3], self.b[0], self.b[1])
+            last["bodies"] = info
+        sa = cell.self_collision
+        if sa is not None:
+            s = self.s_out[3]
+            m = int(s[ARGMIN]) if len(self.s[0]) else -1
+            pair = (int(self.s[0][m]), int(self.s[1][m])) if m >= 0 else None
+            last["self"] = SelfInfo(float(s[MIN_D]) if m >= 0 else float("inf"), float(s[POTENTIAL]),
+                                    int(s[CANDIDATES]), int(s[ACTIVE]), pair, sa.pair_name)
+        oa = cell.obstacles
+        if oa is not None:
+            o = self.o_out[2]
+            arg, n_obs = int(o[ARGMIN]), len(oa.obstacles)
+            pair = (int(oa.moving[arg // n_obs]), arg % n_obs) if arg >= 0 else None
+            oi = ObstacleInfo(float(o[MIN_D]), float(o[POTENTIAL]), int(o[CANDIDATES]), int(o[ACTIVE]), pair,
+                              oa.pair_name)
+            mi = self._coal.get("mesh")
+            if mi is not None:
+                if mi.min_distance < oi.min_distance:
+                    oi = ObstacleInfo(mi.min_distance, oi.potential + mi.potential, oi.candidates + mi.candidates,
+                                      oi.active + mi.active, mi.pair, oa.pair_name)
+                else:
+                    oi = ObstacleInfo(oi.min_distance, oi.potential + mi.potential, oi.candidates + mi.candidates,
+                                      oi.active + mi.active, oi.pair, oa.pair_name)
+            last["obstacles"] = oi
+            if "obstacle_points" in self._coal:
+                last["obstacle_points"] = self._coal["obstacle_points"]
+        jl = cell.joint_limits
+        if jl is not None:
+            j = self.j_out
+            if jl.limits:
+                b = jl.limits[int(j[1])]
+                last["joint_limits"] = JointLimitInfo(float(j[0]), (b.agent, b.joint, "lower" if b.side > 0 else
+                                                                    "upper"), float(j[2]), act)
+            else:
+                last["joint_limits"] = JointLimitInfo(float("inf"), None, 0.0, 0)
+        return last
