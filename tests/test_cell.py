@@ -314,3 +314,20 @@ def test_fused_cell_call_equals_the_terms_one_by_one():
         last = cell.last
         assert last["bodies"] == ib and last["self"].closest == is_.closest and last["obstacles"].active == io.active
         assert last["joint_limits"].min_distance == ij.min_distance and last["joint_limits"].active == ij.active
+
+
+def test_self_pairs_in_contact_at_the_start_are_left_out():
+    """The Panda with its fingers free: finger capsules overlap at q0 and are left out (listed), every
+    remaining pair starts beyond r_self."""
+    from fleet.bodies.cell_config import _leave_out_initial_contacts
+
+    rb = fleet.Robot.load("panda")
+    ba = BodyAvoidance([rb], ["p"], sensing_radius=0.05, avoidance_radius=0.01, inter_robot=False)
+    sa = SelfAvoidance(ba, [rb], sensing_radius=0.05, avoidance_radius=0.01)
+    q0 = pin.neutral(rb.model)
+    before = len(sa.I)
+    d0 = sa.distances([q0])
+    _leave_out_initial_contacts(sa, [q0])
+    assert len(sa.left_out) == int((d0 <= sa.r).sum()) > 0 and len(sa.I) == before - len(sa.left_out)
+    assert sa.distances([q0]).min() > sa.r
+    assert all(i == 0 for i, _, _ in sa.left_out)
