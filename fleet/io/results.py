@@ -22,6 +22,10 @@ Arrays in ``trajectory.npz`` (T samples, N agents, P avoidance points, m = 2 or 
 - ``min_body_distance`` (T,) [m], only with body avoidance: the closest enabled body pair of
   different robots at each sample (all pairs, :func:`fleet.bodies.checks.body_summary`), and
   ``closest_bodies`` (T, 2, 3) [m], that pair's witness points (the replay highlights them).
+- ``min_obstacle_distance`` (T,) [m] with ``[[obstacles]]``, ``min_self_distance`` (T,) [m] with
+  ``[self_collision]``: the closest body–obstacle and own-link pair per sample; and always
+  ``min_joint_limit_margin`` (T,) [rad or m], the smallest distance of a bounded joint to a limit
+  (:mod:`fleet.bodies.cell_checks`, docs/cell.md).
 - ``target`` (m,), ``offsets`` (N, m), ``edges`` (E, 2).
 """
 
