@@ -199,6 +199,11 @@ def test_fleet_check_refuses_a_joint_start_within_clearance():
     ('{name = "b", shape = "halfspace", normal = [0, 0, 0]}', "non-zero"),
     ('{name = "b", shape = "cone", radius = 0.1}', "shape"),
     ('{name = "b", shape = "sphere", radius = 0.1, sensing_radius = 0.01, avoidance_radius = 0.02}', "smaller"),
+    ('{name = "b", shape = "mesh", mesh = "nope.stl"}', "does not exist"),
+    ('{name = "b", urdf = "nope.urdf"}', "could not be loaded"),
+    ('{name = "b", shape = "box", urdf = "cell/fixture.urdf", size = [1, 1, 1]}', "either shape"),
+    ('{name = "b", shape = "sphere", radius = 0.1, position = [3, 3, 3]}, {name = "b", shape = "sphere", '
+     'radius = 0.1, position = [4, 4, 4]}', "unique"),
 ])
 def test_bad_obstacles_are_refused(entry, needle):
     with pytest.raises(ScenarioError) as exc:
@@ -331,3 +336,9 @@ def test_self_pairs_in_contact_at_the_start_are_left_out():
     assert len(sa.left_out) == int((d0 <= sa.r).sum()) > 0 and len(sa.I) == before - len(sa.left_out)
     assert sa.distances([q0]).min() > sa.r
     assert all(i == 0 for i, _, _ in sa.left_out)
+
+
+def test_missing_srdf_is_refused():
+    with pytest.raises(ScenarioError) as exc:
+        build_system(load_scenario(DEMOS / "cell_fixture.toml", ['self_collision.srdf="nope.srdf"']))
+    assert "self_collision.srdf" in str(exc.value) and "does not exist" in str(exc.value)

@@ -113,10 +113,16 @@ def rpy_matrix(rpy) -> np.ndarray:
 
 
 def _hull(mesh_path: str, name: str) -> coal.ConvexBase:
+    from pathlib import Path
+
+    if not Path(mesh_path).is_file():
+        raise RobotError(f"obstacle '{name}': mesh file '{mesh_path}' does not exist (paths are relative to the "
+                         "scenario file)")
     try:
         mesh = coal.MeshLoader().load(str(mesh_path), np.ones(3))
-    except Exception as exc:  # coal raises plain RuntimeError / ValueError on unreadable files
-        raise RobotError(f"obstacle '{name}': cannot read mesh '{mesh_path}': {exc}") from None
+    except (RuntimeError, ValueError) as exc:  # coal's multi-line loader report: keep its message line
+        lines = [ln for ln in str(exc).splitlines() if ln.startswith("message:")] or str(exc).splitlines()[:1]
+        raise RobotError(f"obstacle '{name}': cannot read mesh '{mesh_path}': {' '.join(lines)}") from None
     if mesh.num_vertices < 4:
         raise RobotError(f"obstacle '{name}': a mesh of {mesh.num_vertices} vertices has no convex hull")
     mesh.buildConvexHull(False, "Qt")
