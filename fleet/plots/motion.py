@@ -153,7 +153,7 @@ def _distances(ctx: _Context) -> Figure:
     envelope = _cross_agent_min(x, np.arange(ctx.N))
     cell = any(ctx.run.summary.get(k) for k in ("min_obstacle_distance", "min_self_distance")) or (
         (ctx.run.summary.get("min_joint_limit_margin") or {}).get("clearance") is not None)
-    fig, axes = ctx.figure(title, nrows=2 if cell else 1, size=(SIZE[0], SIZE[1] * 1.7) if cell else SIZE)
+    fig, axes = ctx.figure(title, nrows=2 if cell else 1, size=(SIZE[0] * 1.25, SIZE[1] * 1.7) if cell else SIZE)
     ax = axes[0, 0]
     handles = []
     if len(pairs) <= MAX_PAIRS:
@@ -248,7 +248,7 @@ def _cell_panel(ax: Axes, ctx: _Context) -> None:
     ax.set_xlim(ctx.t[0], ctx.t[-1] if ctx.t[-1] > ctx.t[0] else ctx.t[0] + 1.0)
     ax.set(xlabel="time t [s]", ylabel=f"distance [{ctx.lu}]", title="the cell: obstacles, own links, joint limits")
     _grid(ax)
-    ax.legend(handles=out, fontsize="small", loc="upper left", bbox_to_anchor=(1.12, 1.0))
+    ax.legend(handles=out, fontsize="x-small", loc="upper left", bbox_to_anchor=(1.14, 1.0))
 
 
 def _mark_minimum(ax: Axes, ctx: _Context, x: np.ndarray, envelope: np.ndarray, handles: list):
