@@ -7,6 +7,7 @@ Exit codes: 0 success, 2 invalid input (one message on stderr, no traceback),
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -93,7 +94,7 @@ created). Exit 1 if a case fails.
 cases: {listed}
 
 examples:
-  fleet bench --quick                       # smoke test, a few seconds
+  fleet bench --quick                       # smoke test, 10-30 s, runs/bench_quick.json
   fleet bench --case ur5_4 --case pm_64/sie --json runs/bench_ur5.json
 """
 
@@ -123,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
     run.add_argument("--replay", action="store_true", help="also write DIR/replay.html (Meshcat)")
     run.add_argument("--replay-max-mb", type=_positive_float, default=None, metavar="MB",
-                     help="size cap of replay.html in MB (default 20); frames are subsampled to fit")
+                     help="size cap of replay.html in MB (default 20); frames are subsampled to fit, and meshes "
+                          "decimated when they alone take more than 60 %% of it")
     run.add_argument("--view", action="store_true", help="live Meshcat viewer on 127.0.0.1 while running")
     run.add_argument("--view-rate", type=_positive_float, default=None, metavar="HZ",
                      help="frames per second sent to the live viewer (default 20)")
@@ -139,8 +141,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("robots", help="list loadable robots", formatter_class=raw,
                    description="Every robot name a scenario's 'robot' key accepts: the URDFs of robots/ and the "
-                   "fixed-base arms of example-robot-data, with nq, nv, the number of frames and the frame "
-                   "tracked by default (task space, no 'frame' key). Any .urdf path works too.")
+                   "fixed-base robots of example-robot-data, with their kind (fixed-base arm, dual-arm torso, hand, "
+                   "mobile manipulator...), nq, nv, the number of frames and the frame tracked by default (task "
+                   "space, no 'frame' key); then notes (a name example-robot-data maps to another robot's URDF), "
+                   "the fixed-base robots fleet refuses and why, and the floating-base ones it does not "
+                   "support. Any .urdf path works too.")
 
     plot = sub.add_parser("plot", help="redraw the figures of a saved run",
                           description="Redraw RUN_DIR/figures/*.png from RUN_DIR/summary.json and trajectory.npz.")
@@ -156,15 +161,19 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", help="html file (default RUN_DIR/replay.html)")
     rep.add_argument("--force", action="store_true", help="overwrite an existing replay")
     rep.add_argument("--max-mb", type=_positive_float, default=20.0, metavar="MB",
-                     help="size cap of the file in MB (default 20); frames are subsampled to fit")
+                     help="size cap of the file in MB (default 20); frames are subsampled to fit, and meshes "
+                          "decimated when they alone take more than 60 %% of it")
 
     bench = sub.add_parser("bench", help="measure speed against the bare Pinocchio cost", description=_bench_help(),
                            formatter_class=raw)
-    bench.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
+    bench.add_argument("--quick", action="store_true",
+                       help="a smoke test (about 10-30 s): one case of each kind, short runs; its report goes "
+                            "to runs/bench_quick.json")
     bench.add_argument("--case", action="append", default=[], metavar="NAME[/rk4|/sie]",
                        help="run only this case (repeatable); the cases are listed above")
-    bench.add_argument("--json", default="runs/bench.json", metavar="FILE",
-                       help="where to write the JSON report (default runs/bench.json)")
+    bench.add_argument("--json", default=None, metavar="FILE",
+                       help="where to write the JSON report (default runs/bench.json; with --quick "
+                            "runs/bench_quick.json)")
 
     sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask (docs/sweeps.md)",
                         description=SWEEP_HELP, formatter_class=raw)
@@ -205,6 +214,39 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except BrokenPipeError:
         return 1
+    except MemoryError:
+        print(f"fleet: error: out of memory{_memory_limit_hint()}", file=sys.stderr)
+        return 1
+    except (ImportError, OSError) as exc:
+        if not _while_importing(exc):
+            raise
+        print(f"fleet: error: a library could not be loaded ({type(exc).__name__}: {_first_line(exc)})"
+              f"{_memory_limit_hint()}", file=sys.stderr)
+        return 1
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:200] if text else ""
+
+
+def _while_importing(exc: BaseException) -> bool:
+    """Whether ``exc`` is a library that could not load: an ImportError, or the OSError of a
+    ``dlopen`` (``ctypes.CDLL``, as llvmlite loads itself: no errno, a shared object named)."""
+    if isinstance(exc, ImportError):
+        return True
+    return getattr(exc, "errno", None) is None and ("shared object" in str(exc) or ".so" in str(exc))
+
+
+def _memory_limit_hint() -> str:
+    """'; the address-space limit ...' when ``ulimit -v`` caps this process (the usual cause), else ''."""
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY:
+        return ""
+    return (f"; this process is limited to {soft / 2**20:.0f} MiB of address space (ulimit -v "
+            f"{soft // 1024}): raise the limit, e.g. 'ulimit -v unlimited'")
 
 
 def _positive_float(text: str) -> float:
@@ -233,9 +275,11 @@ def _dispatch(args) -> int:
 
         return run_command(args)
     if cmd == "plot":
+        from ..io.dirlock import locked_run
         from ..plots import plot_run
 
-        files = plot_run(args.run_dir, formats=("png", "svg") if args.svg else ("png",))
+        with locked_run(args.run_dir):  # not while a 'fleet run --force' rewrites it
+            files = plot_run(args.run_dir, formats=("png", "svg") if args.svg else ("png",))
         for f in files:
             print(f)
         return 0
@@ -252,11 +296,17 @@ def _dispatch(args) -> int:
                 "or --out FILE to write another one"
             )
         from ..io.atomic import check_output_dir
+        from ..io.dirlock import locked_run
 
         if Path(args.run_dir).is_dir():  # (a missing run is reported by replay_from_run)
             check_output_dir(out.parent)  # exit 2 before the replay is built
-        info = replay_from_run(args.run_dir, out, max_bytes=int(args.max_mb * 1e6))
-        print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)")
+        inside = Path(os.path.abspath(out)).parent == Path(os.path.abspath(args.run_dir))
+        with locked_run(args.run_dir, writes_into=inside):  # not while a 'fleet run --force' rewrites it
+            info = replay_from_run(args.run_dir, out, max_bytes=int(args.max_mb * 1e6))
+        from ..viewer.replay import shrink_note
+
+        note = shrink_note(info)
+        print(f"{out} ({info['frames']} frames, {info['bytes'] / 1e6:.1f} MB)" + (f"; {note}" if note else ""))
         return 0
     if cmd == "bench":
         from ..bench.command import bench_command
@@ -264,21 +314,18 @@ def _dispatch(args) -> int:
         return bench_command(args)
     if cmd == "sweep":
         from ..sweep import sweep_command
+        from .outdir import refuse_nested
+
+        refuse_nested(Path(args.out))  # a sweep inside a run (or another sweep) would be deleted by its --force
 
         return sweep_command(args)
     raise FleetError(f"unknown command {cmd!r}")  # pragma: no cover - argparse rejects it first
 
 
 def _robots() -> int:
-    from ..robot.listing import list_robots
+    from ..robot.listing import listing_lines
 
-    rows = list_robots()
-    w = max(len(r["name"]) for r in rows)
-    f = max(len("default frame"), *(len(r.get("default_frame", "")) for r in rows))
-    print(f"{'name':<{w}}  {'nq':>3} {'nv':>3} {'frames':>6}  {'default frame':<{f}}  source")
-    for r in rows:
-        print(f"{r['name']:<{w}}  {r['nq']:>3} {r['nv']:>3} {r['frames']:>6}  {r.get('default_frame', '?'):<{f}}  "
-              f"{r['origin']}")
+    print("\n".join(listing_lines()))
     return 0
 
 
@@ -303,6 +350,10 @@ def _check(args) -> int:
 
         for line in describe_cell(extra["cell"]):
             print(f"  cell: {line}")
+    from ..io.guarantees import sampled_lines, sampled_theory
+
+    for line in sampled_lines({"sampled": sampled_theory(sc, system, extra["observers"])}):
+        print("  " + line.strip())
     return 0
 
 

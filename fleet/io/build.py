@@ -22,6 +22,7 @@ from ..mathematics.observers import AdvancedObserver, SimpleObserver
 from ..plant.spec import PlantSpec
 from ..robot.model_error import plant_robot
 from ..robot.robot import Robot
+from .derived import check_derived
 from .fleet_spec import (
     agent_disturbance,
     base_placement,
@@ -29,6 +30,7 @@ from .fleet_spec import (
     check_formation,
     fleet_spec_and_disturbances,
 )
+from .resources import memory_budget
 from .scenario import Scenario
 
 __all__ = ["base_placement", "build_fleet_spec", "build_plant_spec", "build_system"]
@@ -84,6 +86,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     _check_stiffness(sc, spec.agents, spec.gains)
     system = FleetSystem(spec, plant_spec)
     _check_memory(sc, system)
+    check_derived(sc, system, info["observers"])  # V_col(0), V̄, M(q0), ... finite, or the key that overflowed
     return system, info
 
 
@@ -149,6 +152,7 @@ def _check_stiffness(sc: Scenario, agents, gains: ControlGains) -> None:
         return
     limit, h = STIFFNESS_LIMIT[sim.integrator], sim.dt
     cache: dict = {}
+    stiff: dict[str, list] = {}  # key -> [(i, agent, what, gain, λ, λ_min(M))] of every agent too stiff on it
     for i, a in enumerate(agents):
         over = sc.cfg.agents[i].observer
         okey = f"agents[{i}].observer" if over is not None else "observer"
@@ -160,18 +164,33 @@ def _check_stiffness(sc: Scenario, agents, gains: ControlGains) -> None:
             lam_L = float(np.max(np.abs(np.linalg.eigvals(np.asarray(a.observer.L)))))
             modes.append((f"{okey}.L", "the advanced observer gain L", lam_L, lam_L))
         for key, what, gain, lam in modes:
-            if h * lam <= limit:
-                continue
-            fix = f"use a gain <= {gain * limit / (h * lam):.3g}, simulation.dt <= {limit / lam:.3g} s"
-            if not key.endswith(".L"):
-                fix += f", armature >= {max(gain * h / limit - lam_M, 0.0) * 1.01:.3g} on agents[{i}].armature"
-            raise sc.error(
-                key,
-                f"{what} = {gain:g} is too stiff for agent '{a.name}' ({a.robot.name}) at simulation.dt = {h:g} s: "
-                f"h·λ = {h * lam:.3g} > {limit:.3g} (the stability limit of the fixed step with a 10 % margin; "
-                f"λ = {'gain' if key.endswith('.L') else 'gain / λ_min(M)'}, λ_min(M) = {lam_M:.3g} sampled at "
-                f"65 configurations); {fix}",
-            )
+            if h * lam > limit:
+                stiff.setdefault(key, []).append((i, a, what, gain, lam, lam_M))
+    if stiff:
+        key, rows = next(iter(stiff.items()))
+        raise sc.error(key, _stiffness_message(key, rows, h, limit, [k for k in stiff if k != key], stiff))
+
+
+def _stiffness_message(key: str, rows: list, h: float, limit: float, others: list[str], stiff: dict) -> str:
+    """One line naming every agent too stiff on ``key``, with the fixes for all of them at once."""
+    what, gain = rows[0][2], rows[0][3]
+    who = ", ".join(f"'{a.name}' ({a.robot.name})" for _, a, *_ in rows)
+    plural = "agents" if len(rows) > 1 else "agent"
+    lams = ", ".join(f"{h * lam:.3g}" for *_, lam, _ in rows)
+    lam_Ms = ", ".join(f"{lam_M:.3g}" for *_, lam_M in rows)
+    fix = (f"use a gain <= {min(g * limit / (h * lam) for *_, g, lam, _ in rows):.3g}, "
+           f"simulation.dt <= {min(limit / lam for *_, lam, _ in rows):.3g} s")
+    if not key.endswith(".L"):
+        need = [f"armature >= {max(g * h / limit - lam_M, 0.0) * 1.01:.3g} on agents[{i}].armature"
+                for i, _, _, g, _, lam_M in rows]
+        fix += ", " + (need[0] if len(need) == 1 else ", ".join(need[:-1]) + " and " + need[-1])
+    also = "".join(f"; also too stiff: {k} ({', '.join(repr(r[1].name) for r in stiff[k])})" for k in others)
+    return (
+        f"{what} = {gain:g} is too stiff for {plural} {who} at simulation.dt = {h:g} s: "
+        f"h·λ = {lams} > {limit:.3g} (the stability limit of the fixed step with a 10 % margin; "
+        f"λ = {'gain' if key.endswith('.L') else 'gain / λ_min(M)'}, λ_min(M) = {lam_Ms} sampled at "
+        f"65 configurations); {fix}{also}"
+    )
 
 
 def _check_memory(sc: Scenario, system: FleetSystem) -> None:
@@ -196,9 +215,12 @@ def _refuse_big_record(sc: Scenario, N: int, nv_total: int, nq_total: int, P: in
     samples = sim.duration / sim.record_dt + 2  # a float: 1e308 / 0.01 is inf, not an error
     per_sample = 8 * (5 * nv_total + 2 * nq_total + 3 * P * 2 + 4 * N)
     need = samples * per_sample
-    if need > MAX_RECORD_BYTES:
+    budget = memory_budget()
+    limit, why = (MAX_RECORD_BYTES, "the limit") if MAX_RECORD_BYTES <= budget else (
+        budget, "half the memory this process may still use: available memory and ulimit -v")
+    if need > limit:
         raise sc.error(
             "simulation.record_dt",
             f"recording {samples:.4g} samples of {N} agents needs about {need / 1e9:.4g} GB "
-            f"(limit {MAX_RECORD_BYTES / 1e9:.0f} GB); raise record_dt or shorten the duration",
+            f"({why}: {limit / 1e9:.3g} GB); raise record_dt or shorten the duration",
         )

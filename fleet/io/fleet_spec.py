@@ -22,9 +22,13 @@ from ..mathematics.observers import AdvancedObserver, NoObserver, SimpleObserver
 from ..plant import disturbances as dist
 from ..robot.placement import Placement
 from ..robot.robot import Robot
+from .derived import check_disturbance, check_gains
 from .fleet_size import check_robot_memory
+from .joint_limits import check_q0_limits
 from .scenario import Scenario
 from .schema import ObserverCfg
+
+MAX_MAGNITUDE = 1e150  # entries of a vector key: their squares (norms, energies) must stay finite
 
 
 def build_fleet_spec(sc: Scenario) -> tuple[FleetSpec, dict]:
@@ -41,6 +45,9 @@ def _vec(sc: Scenario, key: str, value, n: int, what: str) -> np.ndarray:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
         raise sc.error(key, f"{what} must have {n} entries, got {np.asarray(value).tolist()!r}")
+    if not np.all(np.abs(arr) <= MAX_MAGNITUDE):  # (the schema has refused nan and inf)
+        raise sc.error(key, f"{what} = {arr.tolist()} is out of range: every entry must be at most "
+                       f"{MAX_MAGNITUDE:.0e} in magnitude (norms and energies square it)")
     return arr
 
 
@@ -90,6 +97,7 @@ def _disturbance(sc: Scenario, key: str, terms, nv: int) -> dist.Disturbance:
             raise
         except FleetError as exc:
             raise sc.error(tk, str(exc)) from None
+        check_disturbance(sc, tk, parts[-1])
     if not parts:
         return dist.Zero(nv)
     return parts[0] if len(parts) == 1 else dist.Sum(tuple(parts))
@@ -231,6 +239,7 @@ def fleet_spec_and_disturbances(sc: Scenario) -> tuple[FleetSpec, list[dist.Dist
         q0 = rb.neutral() if a.q0 is None else _vec(sc, f"{key}.q0", a.q0, rb.nq, "q0")
         if rb.nq != rb.nv:
             q0 = _normalized(sc, f"{key}.q0", rb, q0)
+        check_q0_limits(sc, f"{key}.q0", a.name, rb, q0, a.q0 is not None)  # fleet.io.joint_limits
         v0 = np.zeros(rb.nv) if a.v0 is None else _vec(sc, f"{key}.v0", a.v0, rb.nv, "v0")
         offset = np.zeros(m) if a.offset is None else _vec(sc, f"{key}.offset", a.offset, m, "offset")
         d_hat0 = np.zeros(rb.nv) if a.d_hat0 is None else _vec(sc, f"{key}.d_hat0", a.d_hat0, rb.nv, "d_hat0")
@@ -257,6 +266,7 @@ def fleet_spec_and_disturbances(sc: Scenario) -> tuple[FleetSpec, list[dist.Dist
         torque_limits=cfg.control.torque_limits,
     )
     formation = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain)
+    check_gains(sc, graph, gains.k, target, agents, formation)  # the law's constants finite
     bodies = None
     if sc.cfg.bodies is not None and sc.cfg.bodies.enabled:  # coal and the bodies: only when asked for
         from ..bodies.config import build_body_avoidance

@@ -1,8 +1,9 @@
 """The run against the theory's bounds: ‖ξ(t)‖ against the ultimate bound, V_col(t) against V̄.
 
 Top: ‖ξ(t)‖ = √(‖Z‖² + ‖Ẋ‖²) (joint space; Z = X − goal) and the formation error ‖S Z‖,
-with the ultimate bound √(c₂/c₁)·ν_ε of Theorems 1-2 (summary ``theory.ultimate_bound``)
-and the bound ``theory.state_bound`` that V_col ≤ V̄ gives for all t. Bottom: V_col(t) of
+with the ultimate bound √(c₂/c₁)·ν_ε of Theorems 1-2 (summary ``theory.ultimate_bound``),
+the bound ``theory.state_bound`` that V_col ≤ V̄ gives for all t, and the certified late bounds
+(``theory.certified``: ‖SZ‖, and the master error ‖x_1 − x*‖ drawn with its bound). Bottom: V_col(t) of
 (18) against V̄ = V_col(0) + W (``theory.V_col_bound``). Log axes: the a-priori bounds
 are typically orders of magnitude above the run (docs/guarantees.md).
 """
@@ -59,10 +60,18 @@ def _state_panel(ctx: _Context, ax: Axes, th: dict) -> None:
     ok = "guaranteed" if th.get("ultimate_bound_guaranteed") else "NOT guaranteed"
     _hline(ax, th.get("ultimate_bound"), "red", "-", f"ultimate bound ({ok})")
     _hline(ax, th.get("state_bound"), "darkorange", "-.", r"bound for all t, from $V_{col}$")
+    cert = th.get("certified") or {}
+    _hline(ax, cert.get("formation_error"), "C2", ":", r"certified late bound on $\|SZ\|$")
+    x = ctx.array("x")
+    if cert.get("master_error") is not None and x is not None:
+        x1 = np.linalg.norm(x[:, 0] - ctx.array("target"), axis=1)
+        ax.plot(t[::s], x1[::s], color="C4", lw=1.0, label=r"master error $\|x_1 - x^*\|$")
+        _hline(ax, cert["master_error"], "C4", ":", r"certified late bound on $\|x_1 - x^*\|$")
     ax.set_yscale("log")
     top = np.nanmax(xi) if np.any(np.isfinite(xi)) else np.nan
     if np.isfinite(top) and top > 0:  # ξ(0) = 0 (start at the goal) would stretch the log axis
-        ax.set_ylim(bottom=1e-2 * top)
+        low = (cert.get("measured") or {}).get("master_error_late_max") or 1e-3 * top
+        ax.set_ylim(bottom=min(1e-3 * top, 0.3 * low))
     ax.set_ylabel(f"[{ctx.lu}, {ctx.lu}/s]")
     _grid(ax, minor=True)
     ax.legend(fontsize="small", loc="best")

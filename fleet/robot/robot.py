@@ -33,6 +33,7 @@ from ..errors import RobotError
 from . import catalog
 from .fast_paths import FastPaths
 from .inertia_check import check_mass_matrix, check_urdf_inertials, inertial_warning
+from .locking import frame_index, reduced_model
 from .placement import IDENTITY, Placement
 from .urdf_file import check_dof, read_urdf
 
@@ -149,6 +150,18 @@ def armature_vector(armature, model: pin.Model, name: str) -> np.ndarray:
     return a
 
 
+_VISUALS: dict[tuple, pin.GeometryModel] = {}  # (URDF, size, mtime, locked joints) -> visual model
+
+
+def _visual_key(urdf: Path, locked: tuple[str, ...]) -> tuple | None:
+    """Cache key of a robot's visual model: the URDF file as it is now (None when it cannot be read)."""
+    try:
+        st = Path(urdf).stat()
+    except OSError:
+        return None
+    return (str(urdf), st.st_size, st.st_mtime_ns, tuple(locked))
+
+
 class Robot(FastPaths):
     """One fixed-base robot: a Pinocchio model, its base placement and helpers.
 
@@ -208,6 +221,9 @@ class Robot(FastPaths):
                 unknown locked joint, no movable joint left, bad armature.
         """
         src = catalog.resolve(name_or_path)
+        if src.alias_of is not None:
+            _warn_once(f"robot '{src.name}' is an alias of '{src.alias_of}' in example-robot-data: "
+                       f"both names load {src.urdf.name}")
         model = _build_model(src)
         if isinstance(locked_joints, str):
             raise RobotError(
@@ -215,7 +231,7 @@ class Robot(FastPaths):
             )
         locked = tuple(dict.fromkeys(locked_joints))
         if locked:
-            model = cls._lock(model, locked, src)
+            model = reduced_model(model, locked, src.name)
         if model.nv == 0:
             raise RobotError(
                 f"robot '{src.name}' ({src.urdf}) has no movable joint"
@@ -225,16 +241,6 @@ class Robot(FastPaths):
             model.armature = armature_vector(armature, model, src.name)
         check_mass_matrix(model, src.name, str(src.urdf))
         return cls(model, src, IDENTITY if base is None else base, locked)
-
-    @staticmethod
-    def _lock(model: pin.Model, names: Sequence[str], src) -> pin.Model:
-        ids = []
-        for n in names:
-            if not model.existJointName(n):
-                known = ", ".join(model.names[j] for j in range(1, model.njoints))
-                raise RobotError(f"robot '{src.name}' has no joint '{n}' to lock; joints: {known}")
-            ids.append(model.getJointId(n))
-        return pin.buildReducedModel(model, ids, pin.neutral(model))
 
     def with_base(self, base: Placement) -> Robot:
         """The same robot (locked joints, armature) placed elsewhere, with its own buffers."""
@@ -316,7 +322,7 @@ class Robot(FastPaths):
                 f"robot '{self.name}' has no frame {frame!r}; "
                 f"frames: {', '.join(self._frame_names)}"
             )
-        return self._model.getFrameId(frame)
+        return frame_index(self._model, frame)  # a link before a joint of the same name
 
     # -------------------------------------------------------------- validation
     def _vec(self, a, n: int, what: str) -> np.ndarray:
@@ -572,6 +578,10 @@ class Robot(FastPaths):
     def visual_model(self) -> pin.GeometryModel:
         """The URDF's visual geometry, loaded once; unusable meshes are spheres (:mod:`fleet.robot.meshes`)."""
         if self._visual is None:
+            key = _visual_key(self.source.urdf, self.locked_joints)
+            if key in _VISUALS:  # another copy of this robot loaded it: its meshes are read once
+                self._visual = _VISUALS[key].copy()
+                return self._visual
             from .meshes import drawable_urdf, warn_meshes
 
             full = pin.buildModelFromUrdf(str(self.source.urdf))
@@ -581,7 +591,9 @@ class Robot(FastPaths):
                 raise RobotError(f"the visuals of '{self.source.urdf}' cannot be read: {exc}") from None
 
             def build(urdf_text: str) -> pin.GeometryModel:
-                with warnings.catch_warnings():  # pin warns about its own package-dir overload
+                from .mesh_files import quiet_stdout  # (the mesh loader's own prints)
+
+                with warnings.catch_warnings(), quiet_stdout():  # pin warns about its own package-dir overload
                     warnings.simplefilter("ignore", UserWarning)
                     return pin.buildGeomFromUrdfString(
                         full, urdf_text, pin.GeometryType.VISUAL, None, list(self.source.package_dirs)
@@ -594,8 +606,11 @@ class Robot(FastPaths):
                 vis = build(text)
             warn_meshes(self.name, problems)
             if self.locked_joints:
-                ids = [full.getJointId(n) for n in self.locked_joints]
-                _, vis = pin.buildReducedModel(full, vis, ids, pin.neutral(full))
+                _, vis = reduced_model(full, self.locked_joints, self.name, vis)
+            if key is not None:
+                if len(_VISUALS) >= 16:
+                    _VISUALS.pop(next(iter(_VISUALS)))
+                _VISUALS[key] = vis.copy()
             self._visual = vis
         return self._visual
 

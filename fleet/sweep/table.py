@@ -29,13 +29,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import sys
 from pathlib import Path
 
 from ..errors import RunDirectoryError
 from ..io.atomic import atomic_write, atomic_write_text, check_output_dir, write_failure
 from ..io.dirlock import visible_entries
+from ..io.nofollow import refuse_links, remove_entry
 from ..io.results import jsonable
 
 MANIFEST, LOG, CSV, PARQUET, RUNS, FIGURE = (
@@ -97,12 +97,9 @@ class SweepDir:
         if visible_entries(p):
             if force:
                 for name in OURS:
-                    c = p / name
-                    if c.is_dir():
-                        shutil.rmtree(c)
-                    else:
-                        c.unlink(missing_ok=True)
+                    remove_entry(p / name)  # a link: the link only, never what it points to
             else:
+                refuse_links(p, OURS, "sweep directory")
                 _check_same(p, definition)
         (p / RUNS).mkdir(parents=True, exist_ok=True)
         d = cls(p)
@@ -173,7 +170,7 @@ class SweepDir:
             )
         line = (json.dumps(jsonable(row), default=str) + "\n").encode("utf-8")
         try:
-            fd = os.open(self.log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            fd = os.open(self.log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
             try:
                 written = os.write(fd, line)
                 if written != len(line):
@@ -245,11 +242,25 @@ def _check_same(p: Path, definition: dict) -> None:
         ) from exc
     diff = [k for k, v in definition.items() if old.get(k) != v]
     if diff:
-        what = ", ".join("scenario file content" if k == "scenario_sha256" else k for k in diff)
+        what = ", ".join("scenario file content" if k == "scenario_sha256" else
+                         _changed_files(old.get(k), definition[k]) if k == "input_files" else k for k in diff)
         raise RunDirectoryError(
             f"--out '{p}' holds a different sweep (differs in: {what}); choose a new directory, "
             "or pass --force to delete its results and start over"
         )
+
+
+def _changed_files(old, new: dict) -> str:
+    """Which robot files (URDFs, meshes) differ from the ones the sweep started with."""
+    if not isinstance(old, dict):
+        return ("robot files (the sweep recorded none: an older fleet made it, so its rows may be of "
+                "other models)")
+    changed = sorted(p for p in set(old) | set(new) if old.get(p) != new.get(p))
+    shown = ", ".join(f"'{p}' ({'new' if p not in old else 'gone' if p not in new else 'changed'})"
+                      for p in changed[:5])
+    more = f" and {len(changed) - 5} more" if len(changed) > 5 else ""
+    return (f"robot files: {shown}{more}; the finished rows were run with the old files and would be mixed "
+            "with new ones in one table")
 
 
 def _parse_row(line: bytes) -> dict | None:
