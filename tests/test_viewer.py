@@ -357,6 +357,7 @@ def test_scene_for_system_uses_avoidance_points():
         m=3,
         target=np.zeros(3),
         point_owner=np.array([0, 1, 1, 2]),
+        bodies=None,  # no body or cell barriers (FleetSystem.bodies)
     )
     vis, rec = recording_visualizer()
     scene = scene_for_system(system, vis)
@@ -515,3 +516,25 @@ def test_replay_over_its_cap_decimates_the_meshes_and_says_so(tmp_path):
     # the page still draws every visual of every robot
     drawn = [p for p in objects(commands(out.read_text())) if "/robot/" in p]
     assert len(drawn) == len([p for p in objects(commands((tmp_path / "full.html").read_text())) if "/robot/" in p])
+
+
+def test_obstacles_are_drawn_in_the_scene():
+    """Every obstacle kind becomes one node under cell/ with its world placement."""
+    from fleet.viewer.obstacles import draw_obstacles
+
+    H = np.eye(4)
+    H[:3, 3] = [0.1, 0.2, 0.3]
+    specs = [{"name": "table", "kind": "box", "H": H.tolist(), "dim": [1.0, 1.0, 0.025]},
+             {"name": "ball", "kind": "sphere", "H": H.tolist(), "dim": [0.1, 0.0, 0.0]},
+             {"name": "post", "kind": "cylinder", "H": H.tolist(), "dim": [0.05, 0.2, 0.0]},
+             {"name": "rail", "kind": "capsule", "H": H.tolist(), "dim": [0.05, 0.2, 0.0]},
+             {"name": "floor", "kind": "halfspace", "H": np.eye(4).tolist(), "dim": [0.0, 0.0, 0.0]},
+             {"name": "fix/hull", "kind": "mesh", "H": H.tolist(), "dim": [0.0, 0.0, 0.0],
+              "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]}]
+    vis, rec = recording_visualizer()
+    draw_obstacles(vis, specs)
+    msgs = [umsgpack.unpackb(c) for c in rec.commands]
+    objects = {m["path"] for m in msgs if m.get("type") == "set_object"}
+    assert objects == {f"/meshcat/cell/{n}" for n in ("table", "ball", "post", "rail", "floor", "fix_hull")}
+    moved = {m["path"]: np.array(m["matrix"]).reshape(4, 4).T for m in msgs if m.get("type") == "set_transform"}
+    np.testing.assert_allclose(moved["/meshcat/cell/table"][:3, 3], [0.1, 0.2, 0.3])
