@@ -441,3 +441,9 @@ def test_the_terminal_shows_every_distance_class_beside_its_radius(tmp_path, cap
     assert f"points {s['min_distance']:.4g} m vs r = 0.1" in line
     assert f"bodies {body['value']:.4g} m vs r_body = 0.01" in line
     assert all(name in line for name in (*body["agents"], *body["bodies"]))
+    obstacle, limit = s.get("min_obstacle_distance"), s.get("min_joint_limit_margin")
+    if obstacle and obstacle.get("agent"):  # the demo's table (a cell obstacle)
+        assert f"obstacles {obstacle['value']:.4g} m vs r = {obstacle['avoidance_radius']:g}" in line
+        assert obstacle["obstacle"] in line
+    if limit and limit.get("agent"):
+        assert f"joint limits {limit['value']:.4g} from a limit" in line and limit["joint"] in line

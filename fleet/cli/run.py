@@ -156,7 +156,9 @@ def _keep_viewer(scene) -> None:
 
 
 def distance_classes(s: dict) -> list[str]:
-    """Each distance class of a summary (points, bodies) as its smallest distance beside its radius."""
+    """Each distance class of a summary beside its radius: points (r), bodies (r_body), obstacles,
+    own links (their r), and the joints' margin to their limits (the clearance, or 0 without
+    ``[joint_limits]``); a class the run does not have is left out."""
     unit = s.get("length_unit", "m")
     out = [f"points {s['min_distance']:.4g} {unit} vs r = {s['avoidance_radius']:g}"]
     body = s.get("min_body_distance")
@@ -167,6 +169,20 @@ def distance_classes(s: dict) -> list[str]:
                        f"({a} {ba} - {b} {bb}, t = {body['time']:.3g} s)")
         else:
             out.append("bodies: no pair checked")
+    obstacle = s.get("min_obstacle_distance")
+    if obstacle and obstacle.get("agent"):
+        out.append(f"obstacles {obstacle['value']:.4g} m vs r = {obstacle['avoidance_radius']:g} "
+                   f"({obstacle['agent']} {obstacle['body']} - {obstacle['obstacle']}, t = {obstacle['time']:.3g} s)")
+    own = s.get("min_self_distance")
+    if own and own.get("agent"):
+        a, b = own["bodies"]
+        out.append(f"own links {own['value']:.4g} m vs r = {own['avoidance_radius']:g} "
+                   f"({own['agent']} {a} - {b}, t = {own['time']:.3g} s)")
+    limit = s.get("min_joint_limit_margin")
+    if limit and limit.get("agent"):
+        floor = limit["clearance"] if limit.get("clearance") is not None else 0.0
+        out.append(f"joint limits {limit['value']:.4g} from a limit vs clearance = {floor:g} "
+                   f"({limit['agent']} {limit['joint']} {limit['limit']}, t = {limit['time']:.3g} s)")
     return out
 
 
