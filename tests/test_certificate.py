@@ -239,3 +239,41 @@ def test_observer_error_against_a_zero_bound_uses_a_tolerance_that_names_itself(
     assert "EXCEEDS" not in out
     if max(s["observer_error_late_max"]) > 0:
         assert "ok (within tolerance 1e-09)" in out
+
+
+def test_a_point_of_the_advanced_demos_limit_set_with_a_large_formation_error():
+    """A witness that sup over 𝒜 of ‖SZ‖ is ≥ 43.2 for the paper's advanced demo (found by a longer
+    best-first run of the branch-and-bound): a near-collinear chain, not an equilibrium, with every
+    ‖∇_iΦ‖ ≤ B_i = 10/7, checked here from the definitions. So 2.3× the measured 18.8 is what any
+    bound on 𝒜 gives, and the certified 45-47 is within ~8 % of sup 𝒜."""
+    k, R, r, B = 10.0, 15.0, 10.0, 10.0 / 7.0
+    y = np.array([[0.0, 0.0], [20.9682360, 0.0], [-10.5107575, 0.0323915315], [10.4580923, -0.0137046524]])
+    edges = [(0, 1), (1, 2), (2, 3)]
+
+    def grad_without_master(X):
+        G = np.zeros_like(X)
+        for i, j in edges:
+            G[i] += k * (X[i] - X[j])
+            G[j] -= k * (X[i] - X[j])
+        for i in range(4):
+            for j in range(i + 1, 4):
+                d = X[i] - X[j]
+                D = float(d @ d)
+                if D < R * R:
+                    c = 4 * (R * R - r * r) * (D - R * R) / (D - r * r) ** 3
+                    G[i] += c * d
+                    G[j] -= c * d
+        return G
+
+    m = -grad_without_master(y)[0] / k  # x_1 − x*: the master's own force balanced
+    X = y + m  # x* = 0
+    G = grad_without_master(X)
+    G[0] += k * X[0]
+    assert np.all(np.linalg.norm(G, axis=1) <= B)
+    SZ = math.sqrt(float(X[0] @ X[0]) + sum(float((X[i] - X[j]) @ (X[i] - X[j])) for i, j in edges))
+    assert SZ > 43.2 and np.linalg.norm(X[0]) <= 4 * B / k
+    V = [((R * R - D) / (D - r * r)) ** 2 for i in range(4) for j in range(i + 1, 4)
+         if (D := float((X[i] - X[j]) @ (X[i] - X[j]))) < R * R]
+    assert 0.5 * k * SZ**2 + sum(V) <= 1.75e5  # Φ ≤ V̄
+    p, _ = _paper_like_problem(np.full(4, B))
+    assert limit_set_bound(p, max_boxes=2000).formation >= SZ  # the certificate cannot be below it
