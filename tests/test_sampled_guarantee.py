@@ -16,7 +16,7 @@ from fleet.mathematics.sampled_guarantee import SampledData, max_period, power
 
 def _data(**kw) -> SampledData:
     base = dict(v_bar=10.0, duration=5.0, N=3, b=2.0, k=1.0, kappa=1.0, R=3.0, r=1.0, lam_max=3.0,
-                sigma_min=1.0, k_C=0.0, e_bar=np.full(3, 0.1), rho=np.full(3, 0.1), omega=np.zeros(3),
+                sigma_min=1.0, rho=np.full(3, 0.1), omega=np.zeros(3),
                 d_sup=np.full(3, 0.5), z_max=5.0)
     base.update(kw)
     return SampledData(**base)

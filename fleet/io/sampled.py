@@ -30,8 +30,8 @@ def sampled_constants(sc, system, infos, covers, v_bar: float, lam_min: float, l
     omega = np.array([_rate_of_change(a, i) for a, i in zip(system.agents, infos, strict=True)])
     return SampledData(
         v_bar=v_bar, duration=float(sc.cfg.simulation.duration), N=system.N, b=system.gains.b, k=system.gains.k,
-        kappa=system.kappa, R=system.R, r=system.r, lam_max=lam_max, sigma_min=mb.sigma_min, k_C=mb.k_C,
-        e_bar=np.array([float(c.e_bound) for c in covers]), rho=np.array([float(a.robust_gain) for a in system.agents]),
+        kappa=system.kappa, R=system.R, r=system.r, lam_max=lam_max, sigma_min=mb.sigma_min,
+        rho=np.array([float(a.robust_gain) for a in system.agents]),
         omega=omega, d_sup=np.array([float(a.disturbance.sup_norm()) for a in system.agents]),
         z_max=theory.formation_radius(2.0 * v_bar, system.gains.k, lam_min),
     )

@@ -47,8 +47,6 @@ class SampledData:
     r: float
     lam_max: float
     sigma_min: float
-    k_C: float
-    e_bar: np.ndarray  # ē_i, shape (N,)
     rho: np.ndarray  # ρ_i
     omega: np.ndarray  # ω_i [N/s]: rate of d (pulses: J/T)
     d_sup: np.ndarray  # sup‖d_i‖ (d̂_k ≤ d_sup + ρ)
@@ -99,7 +97,6 @@ class SampledGuarantee:
     max_period_s: float | None
     level: float
     floor: float
-    power_at_zero: float
     reason: str
 
 
@@ -110,12 +107,12 @@ def max_period(s: SampledData) -> SampledGuarantee:
     floor = distance_floor(level, s.R, s.r, s.kappa)
     p0 = power(s, 0.0, level)
     if p0 >= budget:  # not reached with P(0) = 0; kept for a budget of 0 (V_bar = 0)
-        return SampledGuarantee(None, level, floor, p0, f"no energy budget: (V1 - V_bar)/T = {budget:.4g} W")
+        return SampledGuarantee(None, level, floor, f"no energy budget: (V1 - V_bar)/T = {budget:.4g} W")
     lo, hi = 0.0, 1.0
     while power(s, hi, level) <= budget and hi < 1e6:
         lo, hi = hi, 2.0 * hi
     for _ in range(200):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if power(s, mid, level) <= budget else (lo, mid)
-    return SampledGuarantee(lo, level, floor, p0, f"V_col <= V_bar + T P(h) <= 2 V_bar on [0, {s.duration:g}] s, "
+    return SampledGuarantee(lo, level, floor, f"V_col <= V_bar + T P(h) <= 2 V_bar on [0, {s.duration:g}] s, "
                             f"so every distance >= d_V(2 V_bar) = {floor:.6g}")
