@@ -277,3 +277,21 @@ def test_a_point_of_the_advanced_demos_limit_set_with_a_large_formation_error():
     assert 0.5 * k * SZ**2 + sum(V) <= 1.75e5  # Φ ≤ V̄
     p, _ = _paper_like_problem(np.full(4, B))
     assert limit_set_bound(p, max_boxes=2000).formation >= SZ  # the certificate cannot be below it
+
+
+@pytest.mark.parametrize("name", ["two_link_arm", "planar_point_mass"])
+def test_certified_sigma_min_is_below_the_mass_matrix_eigenvalues(name):
+    from fleet.mathematics.model_bounds import certified_sigma_min
+
+    rb = fleet.Robot.load(name)
+    sig = certified_sigma_min(rb)
+    rng = np.random.default_rng(5)
+    eig = np.linalg.eigvalsh(np.array([rb.mass_matrix(rb.random_configuration(rng)) for _ in range(300)]))[:, 0]
+    assert sig is not None and 0 < sig <= eig.min()
+    assert sig >= 0.5 * eig.min()  # the bisection stops within 20 % of a centre value (not trivially small)
+
+
+def test_certified_sigma_min_gives_up_on_a_six_joint_arm():
+    from fleet.mathematics.model_bounds import certified_sigma_min
+
+    assert certified_sigma_min(fleet.Robot.load("ur5"), max_evaluations=200) is None

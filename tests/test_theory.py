@@ -250,10 +250,12 @@ def test_arms_in_joint_space_sampled_control_neighbours_only_and_no_gravity_comp
     res = fleet.simulate(scenario(raw))
     s, th = res.summary, res.summary["theory"]
     failing = {c["name"] for c in th["conditions"] if not c["holds"]}
-    assert failing == {"continuous_control", "gravity_compensated", "all_pairs_avoid", "mass_bounds_exact"}
+    # the two-link arm's σ_min, σ_max and k_C are certified for every q (fleet/mathematics/model_bounds.py)
+    assert failing == {"continuous_control", "gravity_compensated", "all_pairs_avoid"}
     assert s["guarantees_hold"] is False and "200 Hz" in _cond(s, "continuous_control")["reason"]
     mb = th["mass_bounds"]
-    assert not mb["exact"] and mb["k_C"] > 0 and 0 < mb["sigma_min"] < mb["sigma_max"]
+    assert not mb["exact"] and mb["certified"] and mb["k_C"] > 0 and 0 < mb["sigma_min"] < mb["sigma_max"]
+    assert mb["sigma_min_certified"] <= mb["sigma_min_sampled"] and mb["k_C_certified"] >= mb["k_C_sampled"]
     # the sampled bounds do bound M along the run
     M = [fleet.Robot.load("two_link_arm").mass_matrix(q) for q in res.agent_arrays["q"][0][::10]]
     eig = np.linalg.eigvalsh(np.array(M))

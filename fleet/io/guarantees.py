@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mathematics import theory
-from ..mathematics.model_bounds import certified_sigma_max, coriolis_bound
+from ..mathematics.model_bounds import certified_sigma_max, certified_sigma_min, coriolis_bound
 from .certified import certified_block
 from .sampled import sampled_block
 
@@ -153,8 +153,8 @@ def sample_mass(agents, recorded_q: list[np.ndarray] | None) -> MassSample:
     return MassSample(lo, hi, kc, grav, constant and kc == 0.0, count)
 
 
-def mass_bounds(ms: MassSample, sigma_certified: float | None = None,
-                kc_certified: float | None = None) -> theory.MassBounds | None:
+def mass_bounds(ms: MassSample, sigma_certified: float | None = None, kc_certified: float | None = None,
+                sigma_min_certified: float | None = None) -> theory.MassBounds | None:
     """Bounds for :func:`theory.ultimate_bound` (None if some sampled M is not positive definite).
 
     ``sigma_certified``, ``kc_certified``: σ̄ and k_C that hold for every q
@@ -168,13 +168,30 @@ def mass_bounds(ms: MassSample, sigma_certified: float | None = None,
                                  f"exact: M(q) constant and C = 0 at all {ms.count} sampled configurations")
     top = ms.sigma_max * MASS_MARGIN if sigma_certified is None else max(sigma_certified, ms.sigma_max)
     kc = ms.k_C * MASS_MARGIN if kc_certified is None else max(kc_certified, ms.k_C)
-    which = [n for n, v in (("sigma_max", sigma_certified), ("k_C", kc_certified)) if v is not None]
+    bottom = ms.sigma_min / MASS_MARGIN if sigma_min_certified is None else min(sigma_min_certified, ms.sigma_min)
+    pairs = (("sigma_min", sigma_min_certified), ("sigma_max", sigma_certified), ("k_C", kc_certified))
+    which = [n for n, v in pairs if v is not None]
+    if len(which) == 3:
+        return theory.MassBounds(bottom, top, kc, False, "certified for every q: sigma_min (Lipschitz bisection), "
+                                 "sigma_max (tr M), k_C (dM/dq bounds)", certified=True)
     return theory.MassBounds(
-        ms.sigma_min / MASS_MARGIN, top, kc, False,
-        (f"{' and '.join(which)} certified for every q; sigma_min " if which else "") +
+        bottom, top, kc, False,
+        (f"{', '.join(which)} certified for every q; the rest " if which else "") +
         f"sampled: {ms.count} configurations (recorded, q0, {RANDOM_CONFIGURATIONS} random per agent), "
         f"{MASS_MARGIN:g}x margin: an estimate, not a proof",
     )
+
+
+def fleet_sigma_min_certified(agents) -> float | None:
+    """min_i of the certified σ_min,i (None if some agent's is not certified)."""
+    by_robot: dict = {}  # one search per distinct robot model (name, URDF, locked joints)
+    for a in agents:
+        key = (a.robot.name, str(a.robot.source.urdf), tuple(a.robot.locked_joints))
+        if key not in by_robot:
+            by_robot[key] = certified_sigma_min(a.robot, max_evaluations=1000)
+    vals = list(by_robot.values())
+    known = [v for v in vals if v is not None]
+    return min(known) if len(known) == len(vals) and known else None
 
 
 def fleet_kc_certified(agents) -> float | None:
@@ -300,7 +317,8 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     eta = _paper_eta(infos)
     ms = sample_mass(system.agents, agent_arrays.get("q") if T else None)
     sig_cert = fleet_sigma_certified(system.agents)
-    mb = mass_bounds(ms, sig_cert, fleet_kc_certified(system.agents))
+    sig_min_cert = None if ms.constant else fleet_sigma_min_certified(system.agents)
+    mb = mass_bounds(ms, sig_cert, fleet_kc_certified(system.agents), sig_min_cert)
     sampled = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
     sampled["observer_errors_within_rho"] = _errors_within_rho(system, arrays) if "e_norm" in arrays else False
     conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
@@ -319,7 +337,7 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
                    task_space_note="g, the avoidance-term bound, nu and the observer total bound add "
                    "Cartesian forces [N] to joint torques [N m]: not reported in task space")
     out["body_floor"] = _body_floor(sc, v_bar)
-    out.update(_ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar))
+    out.update(_ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar, sig_min_cert))
     guaranteed = all(c.holds for c in conds if AVOID in c.needed_for)
     out["sampled"] = sampled
     xi = _joint_state(system, arrays, agent_arrays) if T else None
@@ -356,7 +374,7 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
                            f"r_bar = {r_bar:.4g} ({which}): g holds only if so", (ULTIMATE,)))
     conds.append(Condition("joint_space", system.joint_space, "x_i = q_i" if system.joint_space else
                            "task space: J^T grad = 0 can hold away from the formation", (ULTIMATE,)))
-    conds.append(Condition("mass_bounds_exact", bool(mb and mb.exact), mb.source if mb else
+    conds.append(Condition("mass_bounds_exact", bool(mb and (mb.exact or mb.certified)), mb.source if mb else
                            "some sampled M(q) is not positive definite", (ULTIMATE,)))
     return conds
 
@@ -389,13 +407,15 @@ def _plant_is_nominal(system) -> Condition:
                      "and the bounds eta / c*omega cover d only")
 
 
-def _ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar) -> dict:
+def _ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar, sig_min_cert=None) -> dict:
     N, b, k = system.N, system.gains.b, system.gains.k
     e_bounds = [c.e_bound for c in covers]
     out: dict = {"mass_bounds": None if mb is None else {
         "sigma_min": mb.sigma_min, "sigma_max": mb.sigma_max, "k_C": mb.k_C, "exact": mb.exact, "source": mb.source,
         "sigma_max_certified": fleet_sigma_certified(system.agents), "sigma_max_sampled": ms.sigma_max,
-        "sigma_min_sampled": ms.sigma_min, "k_C_sampled": ms.k_C, "k_C_certified": fleet_kc_certified(system.agents)}}
+        "sigma_min_sampled": ms.sigma_min, "k_C_sampled": ms.k_C, "k_C_certified": fleet_kc_certified(system.agents),
+        "sigma_min_certified": sig_min_cert,
+        "certified": mb.certified}}
     z_max = theory.formation_radius(v_bar, k, lam_min)
     out["formation_radius"] = z_max
     if mb is None or any(e is None for e in e_bounds) or not system.joint_space:

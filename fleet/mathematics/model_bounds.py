@@ -96,7 +96,13 @@ def _chain_lengths(model: pin.Model, body: int, kinds, travel) -> tuple[list[int
 
 
 def coriolis_bound(model: pin.Model) -> float | None:
-    r"""k_C with ‖C(q, q̇)‖ ≤ k_C‖q̇‖ for every q (None for unsupported joints).
+    """k_C of :func:`mass_derivative_bounds`: (3/2)√(Σ_k T_k²) (None for unsupported joints)."""
+    T = mass_derivative_bounds(model)
+    return None if T is None else float(1.5 * np.sqrt(np.sum(T**2)))
+
+
+def mass_derivative_bounds(model: pin.Model) -> np.ndarray | None:
+    r"""T_k ≥ ‖∂M/∂q_k‖_F for every q, shape (nv,), and through it k_C with ‖C(q, q̇)‖ ≤ k_C‖q̇‖.
 
     With T_k ≥ ‖∂M/∂q_k‖_F and c_ijk = ½(∂_kM_ij + ∂_jM_ik − ∂_iM_jk),
     √(Σ_k ‖C(q, e_k)‖_F²) ≤ (3/2)√(Σ_k T_k²) (each of the three terms is a rearrangement of the
@@ -138,4 +144,53 @@ def coriolis_bound(model: pin.Model) -> float | None:
                     dv2 += 1.0
             di = 2.0 * lam if kinds[k] == "revolute" else 0.0
             T[k] += 2.0 * m * np.sqrt(dv2) * jv + 2.0 * lam * np.sqrt(dw2) * jw + di * jw * jw
-    return float(1.5 * np.sqrt(np.sum(T[1:] ** 2)))
+    return T[1:]
+
+
+def certified_sigma_min(robot, max_evaluations: int = 4000) -> float | None:
+    r"""σ_min ≤ λ_min(M(q)) for every q within the joint limits, or None when not proved.
+
+    M does not depend on the first joint (moving the whole chain about or along its axis is a
+    rigid motion), so the search is over q_2..q_n. On a box with centre q_c and half-widths w,
+    Weyl's inequality and ‖∂M/∂q_k‖ ≤ T_k (:func:`mass_derivative_bounds`) give
+    λ_min(M(q)) ≥ λ_min(M(q_c)) − Σ_k T_k w_k. Boxes are bisected, lowest bound first, until the
+    bound is within 20 % of the lowest centre value, or ``max_evaluations`` (None then, unless
+    the armature alone gives min_j armature_j > 0). Exact for all-prismatic chains. Joints
+    without finite limits range over [−π, π]; nq ≠ nv (continuous joints) is not covered.
+    """
+    model = robot.model
+    kinds = [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
+    armature = float(np.min(model.armature)) if model.nv else 0.0
+    if kinds and all(k == "prismatic" for k in kinds):
+        return float(np.linalg.eigvalsh(robot.mass_matrix(pin.neutral(model)))[0])
+    T = mass_derivative_bounds(model)
+    if T is None or model.nq != model.nv:
+        return armature if armature > 0 else None
+    lo = np.where(np.isfinite(model.lowerPositionLimit), model.lowerPositionLimit, -np.pi)[1:]
+    hi = np.where(np.isfinite(model.upperPositionLimit), model.upperPositionLimit, np.pi)[1:]
+    q0 = pin.neutral(model)
+
+    def bound(a, b):
+        q = q0.copy()
+        q[1:] = 0.5 * (a + b)
+        lam = float(np.linalg.eigvalsh(robot.mass_matrix(q))[0])
+        return lam - float(np.sum(T[1:] * 0.5 * (b - a))), lam
+
+    boxes = [(*bound(lo, hi), lo, hi)]
+    evals = 1
+    while evals < max_evaluations:
+        boxes.sort(key=lambda x: x[0])
+        low, centre, a, b = boxes[0]
+        best_centre = min(x[1] for x in boxes)
+        if low >= 0.8 * best_centre:
+            return max(low, armature)
+        boxes.pop(0)
+        if not len(a):
+            return max(low, armature)
+        j = int(np.argmax((b - a) * T[1:]))
+        mid = 0.5 * (a[j] + b[j])
+        b1, a2 = b.copy(), a.copy()
+        b1[j], a2[j] = mid, mid
+        boxes += [(*bound(a, b1), a, b1), (*bound(a2, b), a2, b)]
+        evals += 2
+    return armature if armature > 0 else None

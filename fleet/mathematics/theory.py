@@ -138,6 +138,7 @@ class MassBounds:
         k_C: k_C ≥ 0 with ‖C(q, q̇)‖ ≤ k_C ‖q̇‖.
         exact: True when the bounds are exact (M constant), False when sampled.
         source: one line saying how they were obtained.
+        certified: True when all three hold for every configuration (proved, not sampled).
     """
 
     sigma_min: float
@@ -145,6 +146,7 @@ class MassBounds:
     k_C: float
     exact: bool
     source: str
+    certified: bool = False
 
     def __post_init__(self) -> None:
         if not (0 < self.sigma_min <= self.sigma_max < math.inf and 0 <= self.k_C < math.inf):
