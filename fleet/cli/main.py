@@ -81,7 +81,7 @@ def _bench_help() -> str:
             continue
     from ..bench.ticks import TICK_CASES  # (numpy only)
 
-    names += [*TICK_CASES, "bodies", "ur5_fleet_bodies"]  # and fleet.bench.bodies.BODY_CASES
+    names += [*TICK_CASES, "bodies", "ur5_fleet_bodies", "cell"]  # and fleet.bench.bodies.BODY_CASES, .cell
     listed = ", ".join(names)
     return f"""\
 Time every case of benchmarks/cases.toml with each integrator (rk4 'NAME/rk4',
@@ -345,6 +345,11 @@ def _check(args) -> int:
     if extra.get("bodies") is not None:  # body avoidance: what stands in for each robot's bodies
         for line in dict.fromkeys(s.description for s in extra["bodies"].sets):
             print(f"  bodies: {line}")
+    if extra.get("cell") is not None:  # obstacles, self-collision, joint limits: the pairs that take part
+        from ..bodies.cell_config import describe_cell
+
+        for line in describe_cell(extra["cell"]):
+            print(f"  cell: {line}")
     from ..io.guarantees import sampled_lines, sampled_theory
 
     for line in sampled_lines({"sampled": sampled_theory(sc, system, extra["observers"])}):

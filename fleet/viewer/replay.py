@@ -64,6 +64,7 @@ def write_replay(
     repetitions: int = 1_000_000,
     overwrite: bool = False,
     closest_bodies=None,
+    obstacles: Sequence[dict] = (),
 ) -> dict:
     """Write a looping, self-contained ``replay.html`` of a fleet trajectory.
 
@@ -110,7 +111,7 @@ def write_replay(
         vis, rec = recording_visualizer()
         scene = FleetScene(robots, names, R=R, r=r, edges=edges, target=target, vis=vis, owners=owners,
                            frames=frames, planar=planar, trace=trace, trace_window=window,
-                           show_radii=show_radii, mesh_detail=detail)
+                           show_radii=show_radii, mesh_detail=detail, obstacles=obstacles)
         pts = scene.world_points(qs, points)  # (T, P, 3)
         if pts.shape[0] != len(t) or not np.all(np.isfinite(pts)):
             raise FleetError(
@@ -338,6 +339,7 @@ def replay_from_run(
     if n == 0:
         raise RunDirectoryError(f"'{run_dir}' holds no finite sample to replay")
     options.setdefault("show_radii", world)
+    options.setdefault("obstacles", s.get("obstacles") or [])  # the cell's obstacles (docs/cell.md)
     closest = run.arrays.get("closest_bodies")  # body avoidance: highlight the closest pair
     if closest is not None and len(closest) >= n:
         options.setdefault("closest_bodies", closest[:n])
