@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers import point_mass_fleet, scenario
+from helpers import DEMOS, point_mass_fleet, scenario
 
 import fleet
 from fleet.mathematics import certificate as cert
@@ -295,3 +295,12 @@ def test_certified_sigma_min_gives_up_on_a_six_joint_arm():
     from fleet.mathematics.model_bounds import certified_sigma_min
 
     assert certified_sigma_min(fleet.Robot.load("ur5"), max_evaluations=200) is None
+
+
+def test_cell_barriers_are_named_and_exclude_the_certificate():
+    from fleet.io.certified import cell_barriers
+
+    sc = fleet.load_scenario(DEMOS / "cell_fixture.toml")
+    names = cell_barriers(sc.cfg)
+    assert names and set(names) <= {"obstacles", "self_collision", "joint_limits"}
+    assert cell_barriers(fleet.load_scenario(DEMOS / "paper_simple_do.toml").cfg) == []

@@ -40,7 +40,17 @@ def error_budget(agent, info: dict, cover) -> tuple[float, str] | None:
     return rho + float(cover.e_bound), f"rho + limsup ||e|| = {rho:.4g} + {float(cover.e_bound):.4g}"
 
 
-def _why_not(system, has_bodies: bool, rate: float = 0.0) -> str | None:
+def cell_barriers(cfg) -> list[str]:
+    """The cell's barrier classes in V_col (obstacles, own links, joint limits; docs/cell.md)."""
+    out = ["obstacles"] if cfg.obstacles else []
+    if cfg.self_collision is not None and cfg.self_collision.enabled:
+        out.append("self_collision")
+    if cfg.joint_limits is not None and cfg.joint_limits.enabled:
+        out.append("joint_limits")
+    return out
+
+
+def _why_not(system, has_bodies: bool, rate: float = 0.0, cell: list[str] | None = None) -> str | None:
     if rate > 0:
         return "sampled control: the limit-set argument is for the continuous-time law"
     if not system.joint_space:
@@ -49,6 +59,8 @@ def _why_not(system, has_bodies: bool, rate: float = 0.0) -> str | None:
         return "extra avoidance points: their gradients do not cancel in pairs"
     if has_bodies:
         return "body barriers: their joint-space gradients do not cancel in pairs"
+    if cell:
+        return f"cell barriers ({', '.join(cell)}): their gradients do not cancel in pairs"
     return None
 
 
@@ -72,7 +84,7 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
                  "measured": {"master_error_late_max": m_master, "formation_error_late_max": m_form,
                               "xi_norm_late_max": m_xi}}
     has_bodies = sc.cfg.bodies is not None and sc.cfg.bodies.enabled
-    why = _why_not(system, has_bodies, float(sc.cfg.simulation.control_rate))
+    why = _why_not(system, has_bodies, float(sc.cfg.simulation.control_rate), cell_barriers(sc.cfg))
     budgets = [error_budget(a, i, c) for a, i, c in zip(system.agents, infos, covers, strict=True)]
     if why is None and any(b is None for b in budgets):
         why = "no bound on some observer error"

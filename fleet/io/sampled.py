@@ -14,6 +14,7 @@ import numpy as np
 
 from ..mathematics import theory
 from ..mathematics.sampled_guarantee import SampledData, max_period, power
+from .certified import cell_barriers
 
 
 def _rate_of_change(agent, info: dict) -> float:
@@ -52,6 +53,11 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     rate = float(sc.cfg.simulation.control_rate)
     out: dict = {"max_period_s": None, "control_rate": rate, "control_period_s": 1.0 / rate if rate > 0 else 0.0,
                  "meets": None, "latency_included": False}
+    cell = cell_barriers(sc.cfg)
+    if cell or (sc.cfg.bodies is not None and sc.cfg.bodies.enabled):
+        out["condition"] = (f"none: {', '.join(cell) or 'bodies'} barriers in V_col (their curvature is not in "
+                            "the bound)")
+        return out
     if _latency_ticks(sc.cfg) > 0:
         out["condition"] = "none: measurement or torque delays (the bound covers the hold, not latency)"
         return out
