@@ -53,16 +53,16 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     rate = float(sc.cfg.simulation.control_rate)
     out: dict = {"max_period_s": None, "control_rate": rate, "control_period_s": 1.0 / rate if rate > 0 else 0.0,
                  "meets": None, "latency_included": False}
-    cell = cell_barriers(sc.cfg)
-    if cell or (sc.cfg.bodies is not None and sc.cfg.bodies.enabled):
-        out["condition"] = (f"none: {', '.join(cell) or 'bodies'} barriers in V_col (their curvature is not in "
-                            "the bound)")
-        return out
     if _latency_ticks(sc.cfg) > 0:
         out["condition"] = "none: measurement or torque delays (the bound covers the hold, not latency)"
         return out
     if not system.joint_space:
         out["condition"] = "none: task space (the bound needs the arms' kinematic curvature)"
+        return out
+    cell = cell_barriers(sc.cfg)
+    if cell or (sc.cfg.bodies is not None and sc.cfg.bodies.enabled):
+        out["condition"] = (f"none: {', '.join(cell) or 'bodies'} barriers in V_col (their curvature is not in "
+                            "the bound)")
         return out
     if mb is None or any(c.e_bound is None for c in covers):
         out["condition"] = "none: no mass bounds or no bound on some observer error"
