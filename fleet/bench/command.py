@@ -10,7 +10,7 @@ from pathlib import Path
 from ..errors import FleetError
 from .bodies import BODY_CASES, run_body_cases
 from .simulation import HEADER, check_targets, format_row, load_cases, machine, repository, run_case, select
-from .ticks import TICK_CASES, check_tick_targets, format_tick_row, run_tick_case
+from .ticks import TICK_CASES, TICK_HEADER, check_tick_targets, format_tick_row, run_tick_case
 
 
 def bench_command(args) -> int:
@@ -32,8 +32,9 @@ def bench_command(args) -> int:
     targets = check_targets(rows, args.quick)
     tick_rows = []
     if ticks:
-        print("controller ticks (FleetController, one call; floor: aba + computeRNEADerivatives + frame "
-              "Jacobian per agent)")
+        print("controller ticks (FleetController, each tick timed; floor: aba + computeRNEADerivatives + frame "
+              "Jacobian per agent; ratio = median / floor)")
+        print(TICK_HEADER)
     for name in ticks:
         tick_rows.append(run_tick_case(name, repository, args.quick))
         print(format_tick_row(tick_rows[-1]), flush=True)

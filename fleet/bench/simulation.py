@@ -27,6 +27,7 @@ import platform
 import subprocess
 import time
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -249,16 +250,13 @@ def tight_loop(call, n: int, repeats: int = 9) -> tuple[float, float]:
     return wall, cpu
 
 
-def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
-    """Time of the fixed Pinocchio calls of one evaluation of the dynamics, summed over agents.
+def floor_calls(system, y: np.ndarray) -> list[tuple[str, int, Callable[[], object]]]:
+    """The fixed Pinocchio calls of one evaluation of the dynamics: ``(name, count, call)`` per distinct call.
 
     Per agent: ``aba``, plus ``computeRNEADerivatives`` of a zero-gravity copy
     of the model for the advanced observer, plus ``computeFrameJacobian`` of
     the tracked frame in task space, at the agent's (q, q̇) in ``y``. Agents
-    with equal models, observers and frames are timed once.
-
-    Returns:
-        ``{"wall": s, "cpu": s, "calls": {name: µs per call}}`` per evaluation.
+    with equal models, observers and frames share one call, counted ``count`` times.
     """
     qs, vs, _ = system.split(y)
     groups: list[tuple[int, int]] = []  # (representative agent, count)
@@ -271,8 +269,7 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
                 break
         else:
             groups.append((i, 1))
-    wall, cpu = 0.0, 0.0
-    calls: dict[str, float] = {}
+    out = []
     rng = np.random.default_rng(0)
     for j, count in groups:
         a = system.agents[j]
@@ -283,17 +280,48 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
         data0 = zero_g.createData()
         q, v = np.array(qs[j]), np.array(vs[j])
         tau, zero = rng.normal(size=a.nv), np.zeros(a.nv)
-        timed = [("aba", partial(pin.aba, model, data, q, v, tau))]
+        out.append((f"{a.robot.name}:aba", count, partial(pin.aba, model, data, q, v, tau)))
         if a.observer.kind == "advanced":
-            timed.append(("computeRNEADerivatives", partial(pin.computeRNEADerivatives, zero_g, data0, q, zero, v)))
+            out.append((f"{a.robot.name}:computeRNEADerivatives", count,
+                        partial(pin.computeRNEADerivatives, zero_g, data0, q, zero, v)))
         if not system.joint_space:
             fid, lwa = system.fids[j][0], pin.LOCAL_WORLD_ALIGNED
-            timed.append(("computeFrameJacobian", partial(pin.computeFrameJacobian, model, data, q, fid, lwa)))
-        for name, call in timed:
-            w_call, c_call = tight_loop(call, n)
-            wall, cpu = wall + count * w_call, cpu + count * c_call
-            calls[f"{a.robot.name}:{name}"] = 1e6 * w_call
+            out.append((f"{a.robot.name}:computeFrameJacobian", count,
+                        partial(pin.computeFrameJacobian, model, data, q, fid, lwa)))
+    return out
+
+
+def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
+    """Time of the fixed Pinocchio calls of one evaluation of the dynamics (:func:`floor_calls`), summed over agents,
+    each call timed in a tight loop (:func:`tight_loop`).
+
+    Returns:
+        ``{"wall": s, "cpu": s, "calls": {name: µs per call}}`` per evaluation.
+    """
+    wall, cpu = 0.0, 0.0
+    calls: dict[str, float] = {}
+    for name, count, call in floor_calls(system, y):
+        w_call, c_call = tight_loop(call, n)
+        wall, cpu = wall + count * w_call, cpu + count * c_call
+        calls[name] = 1e6 * w_call
     return {"wall": wall, "cpu": cpu, "calls": calls}
+
+
+def floor_latencies(system, y: np.ndarray, samples: int) -> np.ndarray:
+    """Wall time [s] of each of ``samples`` consecutive evaluations of the floor's calls (every agent's),
+    timed one by one like the controller's ticks: what the machine's own jitter does to fixed work."""
+    calls = [call for _, count, call in floor_calls(system, y) for _ in range(count)]
+    clock = time.perf_counter_ns
+    for _ in range(200):
+        for call in calls:
+            call()
+    lat = np.empty(samples, dtype=np.int64)
+    for k in range(samples):
+        t0 = clock()
+        for call in calls:
+            call()
+        lat[k] = clock() - t0
+    return 1e-9 * lat
 
 
 # -------------------------------------------------------------------- runs

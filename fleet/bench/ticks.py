@@ -3,33 +3,47 @@ r"""``fleet bench`` controller-tick cases: the latency of one :class:`~fleet.con
 A tick is what a real-time loop calls at every control period: ``tau =
 controller(t, q_list, v_list)`` — measurement in, the observers advanced over
 the last period, law (14), torques out. Each case builds the controller of a
-fleet, resets it, and times ``TICKS`` ticks at 50 different measured states
-(cycled), best of ``REPEATS`` loops, in wall-clock and thread CPU time, with
-BLAS threading left at its default. It is compared with the same floor as the
-simulator's cases (:func:`fleet.bench.simulation.floor_per_evaluation`: per agent one
-``aba``, one ``computeRNEADerivatives`` and one frame Jacobian, timed in tight
-loops in the same process): ratio = tick / floor.
+fleet, resets it, and times ``LATENCY_TICKS`` (10⁵) consecutive ticks at 50
+different measured states (cycled), each tick on its own
+(``time.perf_counter_ns`` before and after the call, about 0.1 µs of the
+number), as a real-time loop sees them: the **median**, the **99th
+percentile** and the **maximum** latency, and the mean CPU time (thread time
+of the whole loop / ticks), with BLAS threading left at its default and
+Python's garbage collector as it is. The median is compared with the same
+floor as the simulator's cases (:func:`fleet.bench.simulation.floor_per_evaluation`:
+per agent one ``aba``, one ``computeRNEADerivatives`` and one frame Jacobian,
+timed in tight loops in the same process, before and after the ticks, the
+faster): ratio = median tick / floor. The machine's own jitter is measured
+beside it: the floor's calls, timed one by one the same way
+(:func:`fleet.bench.simulation.floor_latencies`, 2·10⁴ samples), give the 99th
+percentile / median that fixed work of that length has here (``floor_p99_over_median``).
 
 Cases: ``tick_ur5_fleet`` (``demos/ur5_fleet.toml``: 3 UR5s, two avoidance
 points each, its body avoidance off: the floor has no body term),
 ``tick_ur5_fleet_bodies`` (the same with the demo's ``[bodies]`` table on: no
 target, its cost is body avoidance's own budget), ``tick_ur5_16`` and
-``tick_ur5_64`` (the ``ur5_circle`` fleets of the simulator's cases). Targets:
-the demo's ratio ≤ 2.5; 64 UR5s within 1 ms (an aim).
+``tick_ur5_64`` (the ``ur5_circle`` fleets of the simulator's cases). Targets
+(issue 18): the demo's median tick ≤ 1.8 × the floor without its bodies and
+≤ 2.0 × with them, the 99th percentile within 1.5 × the median; 64 UR5s within
+1 ms (an aim). ``--quick`` times 2000 ticks (no targets).
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 
 import numpy as np
 
 TICK_CASES = ("tick_ur5_fleet", "tick_ur5_fleet_bodies", "tick_ur5_16", "tick_ur5_64")
-TICK_RATIO_TARGET = 2.5  # tick / floor for demos/ur5_fleet.toml
+#: median tick / floor for demos/ur5_fleet.toml, without and with its [bodies] table (issue 18)
+TICK_RATIO_TARGET = {"tick_ur5_fleet": 1.8, "tick_ur5_fleet_bodies": 2.0}
+TICK_P99_TARGET = 1.5  # 99th percentile / median, the same two cases
 TICK_64_AIM_S = 1e-3  # [s] one tick of 64 UR5s
-REPEATS = 5
+LATENCY_TICKS = 100_000  # ticks timed one by one per case (issue 18: at least 10⁵)
+QUICK_TICKS = 2000
+JITTER_SAMPLES = 20_000  # the floor's calls timed one by one: the machine's jitter on fixed work
+WARM_TICKS = 500  # untimed ticks first (caches, branch predictors, the allocator's pools)
 
 
 def _scenario(name: str, repository: Callable):
@@ -46,7 +60,7 @@ def _scenario(name: str, repository: Callable):
 def run_tick_case(name: str, repository: Callable, quick: bool = False) -> dict:
     """Time one controller tick of case ``name`` (module docstring); returns a result row."""
     from ..controller.controller import FleetController
-    from .simulation import floor_per_evaluation
+    from .simulation import floor_latencies, floor_per_evaluation
 
     sc = _scenario(name, repository)
     ctrl = FleetController.from_scenario(sc)
@@ -58,45 +72,82 @@ def run_tick_case(name: str, repository: Callable, quick: bool = False) -> dict:
         qs = [a.robot.integrate(q, 0.02 * rng.normal(size=a.nv)) for a, q in zip(system.agents, q0, strict=True)]
         states.append((qs, [0.1 * rng.normal(size=a.nv) for a in system.agents]))
     ctrl.reset(*states[0])
-    ticks = 200 if quick else max(500, 20000 // system.N)
-    wall, cpu, t = math.inf, math.inf, 0.0
-    for _ in range(2 if quick else REPEATS):
-        w0, c0 = time.perf_counter(), time.thread_time()
-        for k in range(ticks):
-            t += 1e-3
-            ctrl(t, *states[k % 50])
-        w1, c1 = time.perf_counter(), time.thread_time()
-        wall, cpu = min(wall, (w1 - w0) / ticks), min(cpu, (c1 - c0) / ticks)
     y = np.concatenate([*states[0][0], *states[0][1], np.zeros(system.nv_total)])
-    floor = floor_per_evaluation(system, y)
+    floors = [floor_per_evaluation(system, y)]
+    lat, cpu = tick_latencies(ctrl, states, QUICK_TICKS if quick else LATENCY_TICKS)
+    floors.append(floor_per_evaluation(system, y))
+    fixed = floor_latencies(system, y, QUICK_TICKS if quick else JITTER_SAMPLES)
+    f50, f99 = (float(x) for x in np.percentile(fixed, [50.0, 99.0]))
+    floor = {"wall": min(f["wall"] for f in floors), "cpu": min(f["cpu"] for f in floors),
+             "calls": min(floors, key=lambda f: f["wall"])["calls"]}
+    median, p99, worst = (float(x) for x in np.percentile(lat, [50.0, 99.0, 100.0]))
+    wall = median
     return {
         "case": name,
         "name": name,
         "agents": system.N,
         "status": "completed",
-        "ticks": ticks,
-        "tick_us": 1e6 * wall,
+        "ticks": len(lat),
+        "tick_us": 1e6 * median,
+        "tick_p99_us": 1e6 * p99,
+        "tick_max_us": 1e6 * worst,
+        "tick_mean_us": 1e6 * float(lat.mean()),
+        "p99_over_median": p99 / median,
         "tick_cpu_us": 1e6 * cpu,
         "floor_us": 1e6 * floor["wall"],
         "floor_cpu_us": 1e6 * floor["cpu"],
         "overhead_ratio": wall / floor["wall"],
         "cpu_overhead_ratio": cpu / floor["cpu"],
         "floor_calls_us": floor["calls"],
+        "floor_median_us": 1e6 * f50,
+        "floor_p99_us": 1e6 * f99,
+        "floor_p99_over_median": f99 / f50,
     }
 
 
+def tick_latencies(ctrl, states: list, ticks: int, t: float = 0.0) -> tuple[np.ndarray, float]:
+    """(latency of each of ``ticks`` consecutive ticks [s] (ticks,), mean thread CPU time per tick [s]).
+
+    Control ticks 1 ms apart in controller time from t [s] on (the controller reset at or before t)
+    at the measured ``states`` (cycled), after ``WARM_TICKS`` untimed ones; each tick timed on its
+    own with ``time.perf_counter_ns``.
+    """
+    clock, n_states = time.perf_counter_ns, len(states)
+    for k in range(WARM_TICKS):
+        t += 1e-3
+        ctrl(t, *states[k % n_states])
+    lat = np.empty(ticks, dtype=np.int64)
+    c0 = time.thread_time()
+    for k in range(ticks):
+        t += 1e-3
+        q, v = states[k % n_states]
+        t0 = clock()
+        ctrl(t, q, v)
+        lat[k] = clock() - t0
+    cpu = (time.thread_time() - c0) / ticks
+    return 1e-9 * lat, cpu
+
+
+TICK_HEADER = (f"{'tick case':<22} {'N':>4} {'ticks':>7} {'median µs':>10} {'p99 µs':>8} {'max µs':>8} "
+               f"{'p99/med':>7} {'CPU µs':>7} {'floor µs':>9} {'ratio':>6} {'floor p99/med':>13}")
+
+
 def format_tick_row(r: dict) -> str:
-    return (f"{r['name']:<16} {r['agents']:>4} agents  tick {r['tick_us']:9.1f} µs (CPU {r['tick_cpu_us']:8.1f})"
-            f"  floor {r['floor_us']:8.1f} µs  ratio {r['overhead_ratio']:5.2f} (CPU {r['cpu_overhead_ratio']:4.2f})")
+    return (f"{r['name']:<22} {r['agents']:>4} {r['ticks']:>7} {r['tick_us']:>10.1f} {r['tick_p99_us']:>8.1f} "
+            f"{r['tick_max_us']:>8.1f} {r['p99_over_median']:>7.2f} {r['tick_cpu_us']:>7.1f} {r['floor_us']:>9.1f} "
+            f"{r['overhead_ratio']:>6.2f} {r['floor_p99_over_median']:>13.2f}")
 
 
 def check_tick_targets(rows: list[dict]) -> list[dict]:
     """The controller targets the rows speak to."""
     out = []
     for r in rows:
-        if r["case"] == "tick_ur5_fleet":
-            out.append({"target": f"tick_ur5_fleet: tick / floor <= {TICK_RATIO_TARGET}",
-                        "value": r["overhead_ratio"], "met": r["overhead_ratio"] <= TICK_RATIO_TARGET})
+        if r["case"] in TICK_RATIO_TARGET:
+            limit = TICK_RATIO_TARGET[r["case"]]
+            out.append({"target": f"{r['case']}: median tick / floor <= {limit}",
+                        "value": r["overhead_ratio"], "met": r["overhead_ratio"] <= limit})
+            out.append({"target": f"{r['case']}: p99 tick / median <= {TICK_P99_TARGET}",
+                        "value": r["p99_over_median"], "met": r["p99_over_median"] <= TICK_P99_TARGET})
         if r["case"] == "tick_ur5_64":
             out.append({"target": "tick_ur5_64: one tick within 1 ms (aim)", "value": r["tick_us"] * 1e-6,
                         "met": r["tick_us"] * 1e-6 <= TICK_64_AIM_S})
