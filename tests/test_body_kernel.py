@@ -66,8 +66,9 @@ def test_kernel_matches_coal_on_random_cells(cell):
     seen_active = 0
     for _ in range(25):
         qs = _random_qs(robots, rng)
-        tau, dist, wit, (A, B), stats = ba.compiled.evaluate(qs)
-        tau, dist, wit = tau.copy(), dist.copy(), wit.copy()
+        ba.generalized_forces(qs)  # the compiled path on the body avoidance's own kinematics pass
+        c = ba.compiled
+        tau, dist, wit, (A, B) = c.tau.copy(), c.dist.copy(), c.witnesses.copy(), c.pairs
         passed = np.isfinite(dist)
         if passed.any():
             R, t, _ = ba._frames(qs)

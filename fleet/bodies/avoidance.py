@@ -122,19 +122,45 @@ class BodyAvoidance:
         world = int(start[-1])
         self._slot = np.concatenate([np.where(k.slot >= 0, k.slot + s0, world)
                                      for k, s0 in zip(self.kinematics, start, strict=False)]).astype(np.intp)
-        self._local = np.concatenate([k.local for k in self.kinematics])
-        self._joint = np.concatenate([[b.joint for b in s.bodies] for s in self.sets]).astype(np.intp)
+        self.local = np.concatenate([k.local for k in self.kinematics])
+        self.joint = np.concatenate([[b.joint for b in s.bodies] for s in self.sets]).astype(np.intp)
         # per body: the columns of the stacked velocity (Σ nv_i) that move it
-        self._v_offsets = np.cumsum([0] + [k.nv for k in self.kinematics])
-        self._support = np.zeros((len(self._joint), int(self._v_offsets[-1])))
-        for b, (i, j) in enumerate(zip(owner.tolist(), self._joint.tolist(), strict=True)):
-            lo, hi = self._v_offsets[i], self._v_offsets[i + 1]
+        self.v_offsets = np.cumsum([0] + [k.nv for k in self.kinematics])
+        self._support = np.zeros((len(self.joint), int(self.v_offsets[-1])))
+        for b, (i, j) in enumerate(zip(owner.tolist(), self.joint.tolist(), strict=True)):
+            lo, hi = self.v_offsets[i], self.v_offsets[i + 1]
             self._support[b, lo:hi] = self.kinematics[i].support[j]
-        self._centre = np.concatenate([k.centre for k in self.kinematics])
+        self.centre = np.concatenate([k.centre for k in self.kinematics])
         self._rotation_views = [v for k in self.kinematics for v in k.rotation_views] + [np.eye(3)]
         self._translation_views = [v for k in self.kinematics for v in k.translation_views] + [np.zeros(3)]
-        # capsule and sphere stand-ins: the compiled path (fleet.bodies.capsule_path); convex hulls: coal
-        self.compiled: CapsulePath | None = CapsulePath(self) if compiled_shapes(self.shapes) else None
+        for name in ("local", "joint", "centre", "v_offsets"):
+            getattr(self, name).flags.writeable = False
+        # capsule and sphere stand-ins: the compiled path (fleet.bodies.capsule_path) on a kinematics pass of
+        # its own (fleet.robot.world_kinematics) for standalone calls; convex hulls: coal
+        self.compiled: CapsulePath | None = None
+        if compiled_shapes(self.shapes):
+            from ..robot.world_kinematics import FleetKinematics
+
+            self._q = [np.array(rb.neutral()) for rb in robots]
+            self._v = [np.zeros(rb.nv) for rb in robots]
+            self._pass = FleetKinematics(robots, self._q, self._v, joints=self.joints())
+            self.compiled = CapsulePath(self, self._pass)
+
+    def joints(self) -> list[list[int]]:
+        """Per agent the ids of the moving joints that carry its bodies (what a kinematics pass must place)."""
+        return [[int(j) for j in k.joints] for k in self.kinematics]
+
+    def bind(self, kinematics, tau: np.ndarray | None = None) -> CapsulePath:
+        """The compiled path reading another :class:`~fleet.robot.world_kinematics.FleetKinematics` pass (a
+        controller's, run at each evaluation before :meth:`CapsulePath.evaluate`); it covers these agents in
+        order and at least :meth:`joints`. ``tau`` (Σ nv,) receives the forces.
+
+        Raises:
+            ValueError: stand-ins that are not all capsules or spheres (they take the coal path).
+        """
+        if self.compiled is None:
+            raise ValueError("only capsule and sphere stand-ins have a compiled path to bind")
+        return CapsulePath(self, kinematics, tau)
 
     @property
     def N(self) -> int:
@@ -155,12 +181,12 @@ class BodyAvoidance:
         R = np.array(self._rotation_views)
         t = np.array(self._translation_views)
         slot = self._slot
-        return R, t, (R[slot] @ self._centre[:, :, None])[:, :, 0] + t[slot]
+        return R, t, (R[slot] @ self.centre[:, :, None])[:, :, 0] + t[slot]
 
     def _transforms(self, R: np.ndarray, t: np.ndarray, bodies: np.ndarray) -> dict[int, coal.Transform3s]:
         """coal transforms of the world shape frames of some bodies (global indices)."""
         Rj, tj = R[self._slot[bodies]], t[self._slot[bodies]]
-        L = self._local[bodies]
+        L = self.local[bodies]
         Rb = Rj @ L[:, :3, :3]
         tb = (Rj @ L[:, :3, 3, None])[:, :, 0] + tj
         return {b: coal.Transform3s(Rb[k], tb[k]) for k, b in enumerate(bodies.tolist())}
@@ -217,7 +243,11 @@ class BodyAvoidance:
             qs: per-agent configurations, shapes (nq_i,).
         """
         if self.compiled is not None:
-            return self.compiled.generalized_forces(qs)
+            for dst, src in zip(self._q, qs, strict=True):
+                np.copyto(dst, src)
+            self._pass.run()
+            self.compiled.evaluate()
+            return self.compiled.forces(), self.compiled.info()
         return self.generalized_forces_coal(qs)
 
     def generalized_forces_coal(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
@@ -235,7 +265,7 @@ class BodyAvoidance:
             f = (kappa * c * d)[act, None] * n[act]  # κ dV/dd n: ∂(κV)/∂q_i = fᵀ J_a, ∂(κV)/∂q_j = -fᵀ J_b
             tau = self._accumulate(qs, np.concatenate([A[act], B[act]]), np.concatenate([pa[act], pb[act]]),
                                    np.concatenate([f, -f]))
-            off = self._v_offsets
+            off = self.v_offsets
             forces = [tau[off[i] : off[i + 1]] for i in range(len(self.kinematics))]
         m = int(np.argmin(d))
         info = BodyInfo(float(d[m]), self._pair_name(int(A[m]), int(B[m])), float((kappa * V).sum()),

@@ -1,12 +1,13 @@
 r"""The compiled path of :class:`~fleet.bodies.avoidance.BodyAvoidance` for capsule and sphere stand-ins.
 
-Per evaluation: one ``pinocchio.computeJointJacobians`` per agent with bodies (it
-places the joints, ``oMi``, and fills the world joint Jacobians ``J``, both read
-through numpy views set up once), two gathers of those views, and one call of
-:func:`fleet.bodies.capsule_kernel.capsule_forces` (placements, broad phase,
-segment-segment distances, witness points, forces through the point Jacobians).
-Convex-hull stand-ins (``shape = "convex"``) keep the coal path: their distances
-need GJK/EPA, which is coal's job.
+Per evaluation: one call of :func:`fleet.bodies.capsule_kernel.capsule_forces`
+(placements, broad phase, segment-segment distances, witness points, forces through
+the point Jacobians) on the world joint placements and joint Jacobians of a
+:class:`fleet.robot.world_kinematics.FleetKinematics` pass — the controller's own
+(:meth:`BodyAvoidance.bind`: the placements and Jacobians its RNEA-derivatives pass
+already computed are read, not recomputed) or the body avoidance's own (standalone
+calls). Nothing is allocated per evaluation. Convex-hull stand-ins (``shape =
+"convex"``) keep the coal path: their distances need GJK/EPA, which is coal's job.
 
 The broad phase tests every enabled pair's bounding spheres inside the kernel (a few
 ns per pair: the narrow phase and the forces, ~100 ns per pair, only for the pairs
@@ -22,11 +23,12 @@ from typing import TYPE_CHECKING
 
 import coal
 import numpy as np
-import pinocchio as pin
 
 from .capsule_kernel import ACTIVE, ARGMIN, CANDIDATES, MIN_D, POTENTIAL, capsule_forces
+from .info import BodyInfo
 
 if TYPE_CHECKING:
+    from ..robot.world_kinematics import FleetKinematics
     from .avoidance import BodyAvoidance
 
 
@@ -39,23 +41,35 @@ class CapsulePath:
     """Compiled generalised forces of a :class:`BodyAvoidance` whose stand-ins are all capsules or spheres.
 
     Args:
-        ba: the body avoidance (its kinematics, pair table and body arrays are shared, not copied).
+        ba: the body avoidance (its pair table and public body arrays are read, not copied).
+        kinematics: the pass whose placements and joint Jacobians are read; it must cover ``ba``'s agents
+            in order and every joint that carries a body (:meth:`BodyAvoidance.joints`).
+        tau: the (Σ nv,) output of the forces (default: an array of this object's own).
+
+    Attributes:
+        tau: Σ κ ∂V/∂q of the last :meth:`evaluate`, agents side by side (agent i from ``ba.v_offsets[i]``).
+        dist, witnesses: per enabled pair its distance [m] (+inf where the broad phase dropped it) and its
+            witness points p_a, p_b and normal n (b → a), (K,) and (K, 3, 3).
+        stats: (5,) the kernel's summary (:data:`~fleet.bodies.capsule_kernel.MIN_D` ...).
     """
 
-    def __init__(self, ba: BodyAvoidance):
-        self.ba = ba
+    def __init__(self, ba: BodyAvoidance, kinematics: FleetKinematics, tau: np.ndarray | None = None):
+        self.ba, self.kin = ba, kinematics
         B = len(ba.shapes)
         half = np.array([float(s.halfLength) if isinstance(s, coal.Capsule) else 0.0 for s in ba.shapes])
         self.rad = np.array([float(s.radius) for s in ba.shapes])
-        L = ba._local.reshape(B, 4, 4)
+        L = ba.local.reshape(B, 4, 4)
         self.ends = np.ascontiguousarray(np.stack([L[:, :3, 3] - half[:, None] * L[:, :3, 2],
                                                    L[:, :3, 3] + half[:, None] * L[:, :3, 2]], axis=1).reshape(B, 2, 3))
-        self.slot = np.ascontiguousarray(ba._slot, dtype=np.int64)
-        self.cen = np.ascontiguousarray(ba._centre.reshape(B, 3))
-        self.rho = np.ascontiguousarray(ba.radii, dtype=float)
-        self.support = np.ascontiguousarray(ba._support != 0.0)  # (B, nv)
-        off = np.asarray(ba._v_offsets, dtype=np.int64)
         owner = ba.pairs.owner
+        self.slot = np.array([kinematics.slot(int(i), int(j)) for i, j in zip(owner, ba.joint, strict=True)],
+                             dtype=np.int64)
+        self.cen = np.ascontiguousarray(ba.centre.reshape(B, 3))
+        self.rho = np.ascontiguousarray(ba.radii, dtype=float)
+        self.support = np.ascontiguousarray(kinematics.support[self.slot])  # (B, Σ nv)
+        off = np.asarray(ba.v_offsets, dtype=np.int64)
+        if not np.array_equal(off, kinematics.v_offsets):
+            raise ValueError("the kinematics pass does not cover the body avoidance's agents in order")
         self.cols = np.ascontiguousarray(np.stack([off[owner], off[owner + 1]], axis=1).reshape(B, 2), dtype=np.int64)
         P = ba.pairs
         # every enabled pair's bounding spheres are tested in the kernel (a few ns per pair); measured faster
@@ -64,60 +78,50 @@ class CapsulePath:
         self.I, self.J = P.I.astype(np.int64), P.J.astype(np.int64)
         self.R, self.r, self.g = (np.ascontiguousarray(M[P.I, P.J], dtype=float) for M in (P.R, P.r, P.gain))
         self.thr = self.R + self.rho[self.I] + self.rho[self.J]
-        for k in ba.kinematics:  # data.J is a view into Pinocchio's buffer: make sure it is sized
-            pin.computeJointJacobians(k.model, k.data, pin.neutral(k.model))
-        self._J_views = [k.data.J for k in ba.kinematics]
-        self.nv = int(ba._v_offsets[-1])
+        self.nv = int(off[-1])
+        self.tau = np.zeros(self.nv) if tau is None else tau
+        if self.tau.shape != (self.nv,):
+            raise ValueError(f"tau must have shape ({self.nv},), got {self.tau.shape}")
+        self.dist = np.empty(len(self.I))
+        self.witnesses = np.empty((len(self.I), 3, 3))
         self.stats = np.zeros(5)
         self._names = [ba.pairs.name(b) for b in range(B)]
-        self._offsets = [(int(lo), int(hi)) for lo, hi in zip(ba._v_offsets[:-1], ba._v_offsets[1:], strict=True)]
-        self._warm_up()
+        self._offsets = [(int(lo), int(hi)) for lo, hi in zip(off[:-1], off[1:], strict=True)]
+        self._args = (self.slot, self.ends, self.cen, self.rho, self.rad)
+        self.evaluate()  # compile (or load from Numba's cache) the kernel now
 
-    def _warm_up(self) -> None:
-        """Compile (or load from Numba's cache) the kernel now, with the argument types of the evaluations."""
-        self.evaluate([pin.neutral(k.model) for k in self.ba.kinematics])
-
-    def _pairs(self, Rot: np.ndarray, Tr: np.ndarray):
+    def _pairs(self):
         if self.brute:
             return self.I, self.J, self.thr, self.R, self.r, self.g
-        ba = self.ba
-        slot = ba._slot
-        centres = (Rot[slot] @ ba._centre[:, :, None])[:, :, 0] + Tr[slot]
+        ba, kin = self.ba, self.kin
+        Rot, Tr = kin.rotations, kin.origins
+        centres = (Rot[self.slot] @ self.cen[:, :, None])[:, :, 0] + Tr[self.slot]
         A, B = ba.pairs.candidates(centres)
         P = ba.pairs
         R = P.R[A, B]
         return (A.astype(np.int64), B.astype(np.int64), R + self.rho[A] + self.rho[B], R, P.r[A, B],
                 P.gain[A, B])
 
-    def evaluate(self, qs):
-        """Kinematics and one kernel call: (tau (nv,), dist (K,), witnesses (K, 3, 3), pairs (A, B), stats (5,)).
+    def evaluate(self) -> None:
+        """One kernel call on the kinematics' current pass: ``tau``, ``dist``, ``witnesses``, ``stats``."""
+        kin = self.kin
+        A, B, thr, R, r, g = self._pairs()
+        if len(A) != len(self.dist):
+            self.dist, self.witnesses = np.empty(len(A)), np.empty((len(A), 3, 3))
+        self.pairs = (A, B)
+        capsule_forces(kin.rotations, kin.origins, *self._args, A, B, thr, R, r, g, kin.jacobians,
+                       self.support, self.cols, self.tau, self.dist, self.witnesses, self.stats)
 
-        ``dist`` is +inf for pairs the broad phase dropped; ``witnesses[k]`` holds p_a, p_b and n (b → a).
-        """
-        ba = self.ba
-        for k, q in zip(ba.kinematics, qs, strict=True):
-            if len(k.joints):
-                pin.computeJointJacobians(k.model, k.data, q)
-        Rot = np.concatenate(ba._rotation_views).reshape(-1, 3, 3)  # concatenate: the cheapest gather of views
-        Tr = np.concatenate(ba._translation_views).reshape(-1, 3)
-        A, B, thr, R, r, g = self._pairs(Rot, Tr)
-        J = np.concatenate(self._J_views, axis=1)
-        tau = np.empty(self.nv)
-        dist = np.empty(len(A))
-        wit = np.empty((len(A), 3, 3))
-        capsule_forces(Rot, Tr, self.slot, self.ends, self.cen, self.rho, self.rad, A, B, thr, R, r, g, J,
-                       self.support, self.cols, tau, dist, wit, self.stats)
-        return tau, dist, wit, (A, B), self.stats
-
-    def generalized_forces(self, qs):
-        """As :meth:`BodyAvoidance.generalized_forces` (per-agent forces (nv_i,) and a ``BodyInfo``)."""
-        from .info import BodyInfo  # (a function-level import kept from before; no cycle)
-
-        tau, _, _, (A, B), st = self.evaluate(qs)
-        forces = [tau[lo:hi] for lo, hi in self._offsets]
+    def info(self) -> BodyInfo:
+        """What the last :meth:`evaluate` saw."""
+        st = self.stats
         if st[CANDIDATES] == 0:
-            return forces, BodyInfo(math.inf, None, 0.0, 0, 0)
+            return BodyInfo(math.inf, None, 0.0, 0, 0)
         m = int(st[ARGMIN])
-        info = BodyInfo(float(st[MIN_D]), (*self._names[A[m]], *self._names[B[m]]), float(st[POTENTIAL]),
+        A, B = self.pairs
+        return BodyInfo(float(st[MIN_D]), (*self._names[A[m]], *self._names[B[m]]), float(st[POTENTIAL]),
                         int(st[CANDIDATES]), int(st[ACTIVE]))
-        return forces, info
+
+    def forces(self) -> list[np.ndarray]:
+        """Per agent its (nv_i,) slice of ``tau`` (copies)."""
+        return [self.tau[lo:hi].copy() for lo, hi in self._offsets]

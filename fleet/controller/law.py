@@ -96,7 +96,6 @@ class FleetLaw:
         self.J6 = np.zeros((P, 6, n))
         self.saturated = np.zeros(N, dtype=np.int64)
         self.bodies = bodies
-        self.body_info = None  # the last evaluation's fleet.bodies.BodyInfo
         self._gains(gains, formation, laplacian)
         self._observers()
         self._jobs()
@@ -153,9 +152,38 @@ class FleetLaw:
         self.kind = np.array(codes, dtype=np.int64)
 
     def _jobs(self) -> None:
-        """Per agent one closure making the agent's nominal Pinocchio calls (see the module docstring)."""
+        """The kinematics pass (:class:`~fleet.robot.world_kinematics.FleetKinematics`: M, ∂(M q̇)/∂q, the
+        frames and the bodies' joints, one Pinocchio call per agent and one gather), the other nominal calls
+        per agent (see the module docstring) and the body avoidance bound to the pass."""
+        from ..robot.world_kinematics import FleetKinematics
+
         self._measure_jobs = [job for i, a in enumerate(self.agents) if (job := _agent_job(self, i, a)) is not None]
         self._point_jobs = [] if self.joint_space else [_points_job(self, i, a) for i, a in enumerate(self.agents)]
+        mass = [self.kind[i] == kernels.ADVANCED and not a.robot.constant_mass for i, a in enumerate(self.agents)]
+        bodies = self.bodies if self.bodies is not None and self.bodies.compiled is not None else None
+        joints = bodies.joints() if bodies is not None else None
+        frames = None if self.joint_space else [a.frame_ids for a in self.agents]
+        self.kinematics = FleetKinematics([a.robot for a in self.agents], self.qs, self.vs, joints=joints, mass=mass,
+                                          frames=frames, MK=self.MK, points=self.Pb, point_jacobians=self.J6)
+        self._kin_run = self.kinematics.run if any(self.kinematics.active) else None
+        self._body_path = None
+        self._body_rows = None
+        if bodies is not None:  # the compiled body path reads the pass; its forces land in EXT's rows
+            flat = self.EXT.reshape(-1) if self.uniform else None
+            self._body_path = bodies.bind(self.kinematics, tau=flat)
+            if flat is None:
+                tau = self._body_path.tau
+                self._body_rows = [(self.EXT[i, : a.nv], tau[lo : lo + a.nv])
+                                   for i, (a, lo) in enumerate(zip(self.agents, bodies.v_offsets, strict=False))]
+        self._coal_bodies = self.bodies if self.bodies is not None and bodies is None else None
+        self._coal_info = None
+
+    @property
+    def body_info(self):
+        """The last evaluation's :class:`fleet.bodies.BodyInfo` (None without body avoidance)."""
+        if self._body_path is not None:
+            return self._body_path.info()
+        return self._coal_info
 
     def _warm_up(self) -> None:
         """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations."""
@@ -197,10 +225,17 @@ class FleetLaw:
     def measure(self) -> None:
         """The nominal Pinocchio quantities at the loaded (q, q̇): M, ∂(M q̇)/∂q, C q̇ + g, g, points
         (and the body-avoidance forces, when enabled)."""
+        if self._kin_run is not None:
+            self._kin_run()
         for job in self._measure_jobs:
             job()
-        if self.bodies is not None:
-            forces, self.body_info = self.bodies.generalized_forces(self.qs)
+        if self._body_path is not None:
+            self._body_path.evaluate()
+            if self._body_rows is not None:
+                for dst, src in self._body_rows:
+                    np.copyto(dst, src)
+        elif self._coal_bodies is not None:
+            forces, self._coal_info = self._coal_bodies.generalized_forces(self.qs)
             for i, f in enumerate(forces):
                 self.EXT[i, : len(f)] = f
 
@@ -251,11 +286,11 @@ def _agent_job(law: FleetLaw, i: int, a):
     C q̇ = K q̇ − ½ Kᵀ q̇, and C = 0 for constant M), g (gravity compensation, and the advanced
     observer), the avoidance points (task space).
     """
-    rb, k = a.robot, a.nv
+    rb, k = a.robot, a.nv  # M, ∂(M q̇)/∂q and the frames: the kinematics pass (FleetLaw._jobs)
     advanced = law.kind[i] == kernels.ADVANCED
     observed = law.kind[i] != kernels.NONE
     constant, gfree = rb.constant_mass, rb.gravity_free
-    M_out, K_out = law.M[i, :k, :k], law.K[i, :k, :k]
+    M_out = law.M[i, :k, :k]
     if observed and constant:
         M_out[...] = rb.mass_matrix(a.q0)  # constant M: once; then ∂(M q̇)/∂q = 0 and C = 0
     need_K = advanced and not constant
@@ -263,18 +298,13 @@ def _agent_job(law: FleetLaw, i: int, a):
     law.nlek[i] = advanced and not gfree or need_K
     need_nle = observed and not advanced and not (constant and gfree)
     need_g = (law.gravity or advanced) and not gfree
-    frames = () if law.joint_space else tuple(
-        (f, law.Pb[p], law.J6[p, :, :k])
-        for f, p in zip(a.frame_ids, range(law.point_index[i], law.point_index[i + 1]), strict=True))
-    if not (need_K or need_M or need_nle or need_g or frames):
+    if not (need_M or need_nle or need_g):
         return None
     return rb.terms_job(
         law.qs[i], law.vs[i],
-        mass=(M_out, K_out) if need_K else None,
         M=M_out if need_M else None,
         nle=law.NLE[i, :k] if need_nle else None,
         gravity=law.G[i, :k] if need_g else None,
-        frames=frames,
     )
 
 

@@ -127,6 +127,55 @@ class FastPaths:
 
         return job
 
+    def world_pass(self, q: np.ndarray, v: np.ndarray, *, mass: bool) -> tuple[Callable, dict]:
+        r"""The one kinematics pass of an evaluation at the caller's (q, q̇), and the ``Data`` members it refreshes.
+
+        ``mass``: one ``computeRNEADerivatives`` of the zero-gravity model at zero velocity and acceleration
+        q̇ (M(q), :math:`\partial(M(q)\dot q)/\partial q`, and the forward kinematics with the joint
+        Jacobians on the way); else one ``computeJointJacobians``. Both on the model with the base built in,
+        so that the joint placements ``oMi`` and the joint Jacobians ``J`` (6, nv: column k the world twist
+        (v_O, ω) of joint k's unit motion, v_O at the world origin) are world quantities. For (cos, sin)
+        joints (nq ≠ nv) the mass terms come from the base-frame model and the kinematics from a
+        ``computeJointJacobians`` of the world model.
+
+        Returns ``(job, views)``: ``views`` holds numpy views of the ``Data`` members the job overwrites in
+        place — ``"J"`` (6, nv), ``"M"`` and ``"dM"`` (nv, nv, with ``mass``), ``"rotation"`` and
+        ``"translation"`` (per joint 0..njoints-1: (3, 3) and (3, 1)). They are for
+        :class:`fleet.robot.world_kinematics.FleetKinematics` only, which copies them out right after
+        the job and checks when it is built that they follow the ``Data``; nothing else may keep them.
+        """
+        model0w, data0w = self._world_zero_gravity()  # type: ignore[attr-defined]
+        nq_eq_nv = model0w.nq == model0w.nv
+        zero = np.zeros(model0w.nv)
+        rnead, joint_J = pin.computeRNEADerivatives, pin.computeJointJacobians
+        if mass and nq_eq_nv:
+            def job() -> None:
+                rnead(model0w, data0w, q, zero, v)
+        elif mass:
+            model0, data0 = self._model0, self._data0
+
+            def job() -> None:
+                rnead(model0, data0, q, zero, v)
+                joint_J(model0w, data0w, q)
+        else:
+            def job() -> None:
+                joint_J(model0w, data0w, q)
+        job()  # sizes every member before the views are taken
+        views: dict = {
+            "J": data0w.J,
+            "rotation": [data0w.oMi[j].rotation for j in range(model0w.njoints)],
+            "translation": [data0w.oMi[j].translation[:, None] for j in range(model0w.njoints)],
+        }
+        if mass:
+            mdata = data0w if nq_eq_nv else self._data0
+            views["M"], views["dM"] = mdata.M, mdata.dtau_dq
+        return job, views
+
+    def world_model(self) -> pin.Model:
+        """The zero-gravity model with the base built into its root joints (world placements and Jacobians).
+        Do not mutate."""
+        return self._world_zero_gravity()[0]  # type: ignore[attr-defined]
+
     def point_jacobian(self, q: np.ndarray, fid: int) -> tuple[np.ndarray, np.ndarray]:
         """(world position (3,), world-aligned linear Jacobian (3, nv)) of frame id ``fid`` (unchecked q)."""
         J = pin.computeFrameJacobian(self._model, self._data, q, fid, pin.LOCAL_WORLD_ALIGNED)
