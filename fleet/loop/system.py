@@ -23,7 +23,7 @@ writes it, and is the oracle of this fast evaluation.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,6 +127,7 @@ class FleetSystem:
         self.b = gains.b
         self.eps = gains.boundary_layer
         self._law = None  # fleet.controller.law.FleetLaw, built on first use
+        self._ends: list[int] | None = None  # record(): the agents' ends in the flat vectors (set on first use)
         self._plant: Plant | None = None
         self._rates = None
 
@@ -282,27 +283,23 @@ class FleetSystem:
 
         return rates
 
-    def record(self, y, points, TAU, D, DH, ACC) -> dict:
-        """The record dict of an evaluation (see :meth:`rates`); ``_flat``: Σnv vectors of τ, d, d̂."""
+    def record(self, y, points, TAU, D, DH, ACC) -> EvaluationRecord:
+        """The record of an evaluation (see :meth:`rates`); ``_flat``: Σnv vectors of τ, d, d̂, d_lumped."""
         tau_f, d_f, dh_f = self.flatten(TAU), self.flatten(D), self.flatten(DH)
-        ends = [sl.stop for sl in self.v_slices][:-1]
-        if self.plant.has_model_error:
+        if self._ends is None:  # once: the agents' ends in the flat vectors, and whether the plant differs
+            self._ends = [sl.stop for sl in self.v_slices][:-1]
+            self._ends_index = np.array([0, *self._ends], dtype=np.intp)
+            self._model_error = self.plant.has_model_error
+        ends = self._ends
+        if self._model_error:
             qs, vs, _ = self.split(y)
             taus, accs = np.split(tau_f, ends), np.split(self.flatten(ACC), ends)
             lumped_f = np.concatenate(self.plant.lumped(qs, vs, taus, accs))
         else:
             lumped_f = d_f
         e = lumped_f - dh_f
-        e_norm = np.sqrt(np.add.reduceat(e * e, np.array([0, *ends], dtype=np.intp)))
-        return {
-            "points": np.array(points, dtype=float),
-            "tau": np.split(tau_f, ends),
-            "d": np.split(d_f, ends),
-            "d_lumped": np.split(lumped_f, ends),
-            "d_hat": np.split(dh_f, ends),
-            "e_norm": e_norm,
-            "_flat": (tau_f, d_f, dh_f, lumped_f),
-        }
+        e_norm = np.sqrt(np.add.reduceat(e * e, self._ends_index))
+        return EvaluationRecord(np.array(points, dtype=float), (tau_f, d_f, dh_f, lumped_f), e_norm, ends)
 
     # ------------------------------------------------------------- kinematics
     def kinematics(self, qs):
@@ -352,3 +349,30 @@ class FleetSystem:
         """Smallest distance between avoidance points of different agents."""
         d, _, _ = avoidance.min_pair_distance(points, owner=self.point_owner)
         return float(d)
+
+
+class EvaluationRecord(Mapping):
+    """What :meth:`FleetSystem.rates` records of one evaluation, as a read-only mapping.
+
+    Keys: ``points`` (P, m); ``tau``, ``d``, ``d_lumped``, ``d_hat``: per-agent lists of (nv_i,) arrays;
+    ``e_norm`` (N,) = ||d_lumped_i − d̂_i||; ``_flat``: (τ, d, d̂, d_lumped) as (Σ nv,) vectors. The
+    per-agent lists are split from the flat vectors when first read (the recorder stores the flat ones:
+    splitting 4 × 1024 agents at every sample cost more than the rest of a point-mass run).
+    """
+
+    _LISTS = {"tau": 0, "d": 1, "d_hat": 2, "d_lumped": 3}
+
+    def __init__(self, points: np.ndarray, flat: tuple, e_norm: np.ndarray, ends: list[int]):
+        self._items: dict = {"points": points, "e_norm": e_norm, "_flat": flat}
+        self._ends = ends
+
+    def __getitem__(self, key: str):
+        if key not in self._items and key in self._LISTS:
+            self._items[key] = np.split(self._items["_flat"][self._LISTS[key]], self._ends)
+        return self._items[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(("points", "tau", "d", "d_lumped", "d_hat", "e_norm", "_flat"))
+
+    def __len__(self) -> int:
+        return 7

@@ -1,0 +1,79 @@
+"""Where one controller tick of ``demos/ur5_fleet.toml`` goes: each step of ``FleetController.__call__``
+timed on its own in a tight loop (thread CPU time, best of 7 loops of 5000 calls), against the floor.
+
+Run: ``PYTHONPATH=. python benchmarks/tick_breakdown.py [--bodies]`` (prints a Markdown table).
+The steps are called exactly as the tick calls them, at the same measured state; the sum of the steps
+is compared with a whole tick timed the same way (the rest is the glue of ``__call__``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from fleet.bench.simulation import floor_per_evaluation, repository
+from fleet.bench.ticks import _scenario
+from fleet.controller.controller import FleetController
+
+
+def cpu_us(call, n: int = 5000, repeats: int = 7) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        c0 = time.thread_time()
+        for _ in range(n):
+            call()
+        best = min(best, (time.thread_time() - c0) / n)
+    return 1e6 * best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bodies", action="store_true", help="the demo with its [bodies] table")
+    args = ap.parse_args()
+    name = "tick_ur5_fleet_bodies" if args.bodies else "tick_ur5_fleet"
+    ctrl = FleetController.from_scenario(_scenario(name, repository))
+    system, law = ctrl.system, ctrl.law
+    q0, v0 = ctrl.initial_state
+    rng = np.random.default_rng(0)
+    q = [a.robot.integrate(x, 0.02 * rng.normal(size=a.nv)) for a, x in zip(system.agents, q0, strict=True)]
+    v = [0.1 * rng.normal(size=a.nv) for a in system.agents]
+    ctrl.reset(q, v)
+    t = [0.0]
+
+    def tick():
+        t[0] += 1e-3
+        ctrl(t[0], q, v)
+
+    steps = [("load the measurement (FleetController._load)", lambda: ctrl._load(q, v)),
+             ("observers, first half (tick_prepare)", lambda: law.tick_prepare(1e-3))]
+    kin = law.kinematics
+    steps.append((f"kinematics pass: {len(kin._jobs)} × computeRNEADerivatives", lambda: [j() for j in kin._jobs]))
+    steps.append(("kinematics gather (one compiled call)", kin.gather))
+    steps.append((f"other nominal terms: {len(law._measure_jobs)} × g(q) (computeGeneralizedGravity + copy)",
+                  lambda: [j() for j in law._measure_jobs]))
+    if law._body_path is not None:
+        steps.append(("body avoidance (one compiled call)", law._body_path.evaluate))
+    steps += [("observers, second half (tick_finish)", law.tick_finish),
+              ("pair search (PairSearch.pairs)", lambda: law.pairs.pairs(law.points)),
+              ("law (14) (torques, incl. the pair search)", law.torques),
+              ("torques out (FleetController._rows)", lambda: ctrl._rows(law.TAU))]
+    rows = [(label, cpu_us(call)) for label, call in steps]
+    whole = cpu_us(tick)
+    y = np.concatenate([*q, *v, np.zeros(system.nv_total)])
+    floor = floor_per_evaluation(system, y)
+    print(f"| step ({name}) | µs (CPU) |\n|---|---:|")
+    total = 0.0
+    for label, us in rows:
+        if "incl. the pair search" not in label:
+            total += us
+        print(f"| {label} | {us:.2f} |")
+    print(f"| sum of the steps (the pair search counted once) | {total - rows[-3][1] + rows[-3][1]:.2f} |")
+    print(f"| **one tick** | **{whole:.2f}** |")
+    print(f"| floor (3 × aba + computeRNEADerivatives + frame Jacobian) | {1e6 * floor['cpu']:.2f} |")
+    print(f"| tick / floor | {whole / (1e6 * floor['cpu']):.2f} |")
+
+
+if __name__ == "__main__":
+    main()
