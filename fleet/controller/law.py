@@ -163,8 +163,10 @@ class FleetLaw:
         bodies = self.bodies if self.bodies is not None and self.bodies.compiled is not None else None
         joints = bodies.joints() if bodies is not None else None
         frames = None if self.joint_space else [a.frame_ids for a in self.agents]
+        gravity = [_needs_gravity(self, i, a) for i, a in enumerate(self.agents)]
         self.kinematics = FleetKinematics([a.robot for a in self.agents], self.qs, self.vs, joints=joints, mass=mass,
-                                          frames=frames, MK=self.MK, points=self.Pb, point_jacobians=self.J6)
+                                          frames=frames, gravity=gravity, MK=self.MK, points=self.Pb,
+                                          point_jacobians=self.J6, G=self.G)
         self._kin_run = self.kinematics.run if any(self.kinematics.active) else None
         self._body_path = None
         self._body_rows = None
@@ -281,10 +283,10 @@ class FleetLaw:
 def _agent_job(law: FleetLaw, i: int, a):
     """The closure of agent i's nominal Pinocchio calls (:meth:`fleet.robot.Robot.terms_job`), or None.
 
-    Which terms: M and ∂(M q̇)/∂q (advanced observer; M once for constant-M robots), M alone (simple
-    observer), C q̇ + g (the simple observer's; the advanced observer's comes from K and g in the kernel,
-    C q̇ = K q̇ − ½ Kᵀ q̇, and C = 0 for constant M), g (gravity compensation, and the advanced
-    observer), the avoidance points (task space).
+    Which terms: M alone (simple observer; M once for constant-M robots) and C q̇ + g (the simple
+    observer's; the advanced observer's comes from K and g in the kernel, C q̇ = K q̇ − ½ Kᵀ q̇, and C = 0
+    for constant M). M and ∂(M q̇)/∂q of the advanced observer, g (gravity compensation, and the advanced
+    observer) and the avoidance points come from the kinematics pass (:meth:`FleetLaw._jobs`).
     """
     rb, k = a.robot, a.nv  # M, ∂(M q̇)/∂q and the frames: the kinematics pass (FleetLaw._jobs)
     advanced = law.kind[i] == kernels.ADVANCED
@@ -297,15 +299,14 @@ def _agent_job(law: FleetLaw, i: int, a):
     need_M = observed and not constant and not advanced
     law.nlek[i] = advanced and not gfree or need_K
     need_nle = observed and not advanced and not (constant and gfree)
-    need_g = (law.gravity or advanced) and not gfree
-    if not (need_M or need_nle or need_g):
+    if not (need_M or need_nle):
         return None
-    return rb.terms_job(
-        law.qs[i], law.vs[i],
-        M=M_out if need_M else None,
-        nle=law.NLE[i, :k] if need_nle else None,
-        gravity=law.G[i, :k] if need_g else None,
-    )
+    return rb.terms_job(law.qs[i], law.vs[i], M=M_out if need_M else None, nle=law.NLE[i, :k] if need_nle else None)
+
+
+def _needs_gravity(law: FleetLaw, i: int, a) -> bool:
+    """Whether agent i's g(q) is computed (gravity compensation, and the advanced observer's C q̇ + g)."""
+    return bool((law.gravity or law.kind[i] == kernels.ADVANCED) and not a.robot.gravity_free)
 
 
 def _points_job(law: FleetLaw, i: int, a):

@@ -29,7 +29,19 @@ in **one compiled call** (:func:`gather`), into arrays this object owns:
              \end{bmatrix} \ \text{(c moving joint j; 0 elsewhere)},
 
   which is what ``updateFramePlacement`` and ``getFrameJacobian(...,
-  LOCAL_WORLD_ALIGNED)`` return.
+  LOCAL_WORLD_ALIGNED)`` return;
+- the generalised gravity into the caller's ``G`` (N, n) rows, from the same
+  placements: with :math:`m_b` and :math:`{}^j c_b` the mass and centre of mass of
+  the body of joint j, :math:`c_b = R_j\,{}^j c_b + o_j` and :math:`\vec g` the
+  gravity in the world,
+
+  .. math::  g(q) = -\sum_b J_{c_b}^T m_b \vec g, \qquad
+             g_c = -\sum_{b:\ c \text{ moves } b} \big(m_b \vec g \cdot J_v[:, c]
+             + (c_b \times m_b \vec g) \cdot J_\omega[:, c]\big),
+
+  the gradient of the potential energy :math:`-\sum_b m_b \vec g \cdot c_b`
+  (``computeGeneralizedGravity`` is the oracle, ``tests/test_world_kinematics.py``),
+  so that g(q) costs no Pinocchio call of its own.
 
 The copies read numpy views of the ``Data`` members (taken once, kept inside this
 module, read only right after the pass that refreshed them); every number that
@@ -53,8 +65,8 @@ _VIEW = types.Array(types.float64, 2, "A")
 
 
 @_jit
-def gather(views, agents, slots, frames, frame_t, frame_support, rotations, origins, jacobians, MK, points,
-           point_jacobians):  # pragma: no cover - compiled
+def gather(views, agents, slots, frames, frame_t, frame_support, bodies, body_mass, body_lever, gravity_world,
+           rotations, origins, jacobians, MK, points, point_jacobians, support, G):  # pragma: no cover - compiled
     r"""Copy one pass's results out of the robots' ``Data`` (see the module docstring).
 
     Args:
@@ -64,6 +76,9 @@ def gather(views, agents, slots, frames, frame_t, frame_support, rotations, orig
         slots: (S, 3) int64 per slot: view of R (3, 3), view of o (3, 1), agent.
         frames: (P, 3) int64 per tracked frame: its row in ``points``, its joint's slot, agent.
         frame_t: (P, 3) ``{}^j t_f``; frame_support: (P, n) int64, 1 where column c moves the frame.
+        bodies: (Bg, 2) int64 per body of the gravity terms: its joint's slot, agent; body_mass (Bg,) [kg],
+            body_lever (Bg, 3) its centre of mass in its joint frame; gravity_world (N, 3) [m/s²].
+        support: (S + 1, Σ nv) bool; G: (N, n) the gravity torques' rows (written for agents with bodies).
     """
     n = MK.shape[2]
     for a in range(agents.shape[0]):
@@ -103,6 +118,24 @@ def gather(views, agents, slots, frames, frame_t, frame_support, rotations, orig
             else:
                 for r in range(6):
                     point_jacobians[p, r, c] = 0.0
+    for a in range(agents.shape[0]):  # the agents whose g(q) is asked for: zero their rows first
+        if agents[a, 6]:
+            for c in range(n):
+                G[agents[a, 5], c] = 0.0
+    for b in range(bodies.shape[0]):
+        s, a = bodies[b, 0], bodies[b, 1]
+        m = body_mass[b]
+        lx, ly, lz = body_lever[b, 0], body_lever[b, 1], body_lever[b, 2]
+        px = rotations[s, 0, 0] * lx + rotations[s, 0, 1] * ly + rotations[s, 0, 2] * lz + origins[s, 0]
+        py = rotations[s, 1, 0] * lx + rotations[s, 1, 1] * ly + rotations[s, 1, 2] * lz + origins[s, 1]
+        pz = rotations[s, 2, 0] * lx + rotations[s, 2, 1] * ly + rotations[s, 2, 2] * lz + origins[s, 2]
+        fx, fy, fz = m * gravity_world[a, 0], m * gravity_world[a, 1], m * gravity_world[a, 2]
+        mx, my, mz = py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx  # p × m g
+        c0, k, i = agents[a, 3], agents[a, 4], agents[a, 5]
+        for c in range(k):
+            if support[s, c0 + c]:
+                G[i, c] -= (fx * jacobians[0, c0 + c] + fy * jacobians[1, c0 + c] + fz * jacobians[2, c0 + c]
+                            + mx * jacobians[3, c0 + c] + my * jacobians[4, c0 + c] + mz * jacobians[5, c0 + c])
 
 
 def _support(model: pin.Model, joint: int) -> np.ndarray:
@@ -135,8 +168,9 @@ class FleetKinematics:
 
     def __init__(self, robots: Sequence, qs: Sequence[np.ndarray], vs: Sequence[np.ndarray], *,
                  joints: Sequence[Sequence[int]] | None = None, mass: Sequence[bool] | None = None,
-                 frames: Sequence[Sequence[int]] | None = None, MK: np.ndarray | None = None,
-                 points: np.ndarray | None = None, point_jacobians: np.ndarray | None = None):
+                 frames: Sequence[Sequence[int]] | None = None, gravity: Sequence[bool] | None = None,
+                 MK: np.ndarray | None = None, points: np.ndarray | None = None,
+                 point_jacobians: np.ndarray | None = None, G: np.ndarray | None = None):
         self.robots = tuple(robots)
         self._qs, self._vs = list(qs), list(vs)
         N = len(self.robots)
@@ -144,6 +178,11 @@ class FleetKinematics:
         frames = [()] * N if frames is None else [tuple(int(f) for f in fs) for fs in frames]
         wanted = [set() for _ in range(N)] if joints is None else [{int(j) for j in js if j > 0} for js in joints]
         self.models = [rb.world_model() for rb in self.robots]
+        gravity = [False] * N if gravity is None else [bool(g) for g in gravity]
+        heavy = [[j for j in range(1, m.njoints) if m.inertias[j].mass > 0.0] for m in self.models]
+        for i in range(N):
+            if gravity[i]:
+                wanted[i].update(heavy[i])
         for i, fs in enumerate(frames):
             wanted[i].update(int(self.models[i].frames[f].parentJoint) for f in fs)
             wanted[i].discard(0)
@@ -154,6 +193,7 @@ class FleetKinematics:
         P = sum(len(fs) for fs in frames)
         self.points = np.zeros((P, 3)) if points is None else points
         self.point_jacobians = np.zeros((P, 6, n)) if point_jacobians is None else point_jacobians
+        self.G = np.zeros((N, n)) if G is None else G
         self._slot: dict[tuple[int, int], int] = {}
         slot_list: list[tuple[int, int]] = []
         for i in range(N):
@@ -170,14 +210,15 @@ class FleetKinematics:
         for s, (i, j) in enumerate(slot_list):
             self.support[s, self.v_offsets[i] : self.v_offsets[i + 1]] = _support(self.models[i], j)
         # an agent with nothing to place (no mass terms, frames or joints) gets no pass: its columns stay 0
-        self.active = [bool(mass[i] or frames[i] or wanted[i]) for i in range(N)]
+        self.active = [bool(mass[i] or frames[i] or wanted[i] or gravity[i]) for i in range(N)]
+        self._gravity = gravity
         self._jobs, self._views = [], []
         for i, rb in enumerate(self.robots):
             job, views = rb.world_pass(qs[i], vs[i], mass=mass[i]) if self.active[i] else (None, None)
             if job is not None:
                 self._jobs.append(job)
             self._views.append(views)
-        self._agents = np.zeros((N, 6), dtype=np.int64)
+        self._agents = np.zeros((N, 7), dtype=np.int64)
         self._slots = np.zeros((S, 3), dtype=np.int64)
         self._slot_list, self._mass = slot_list, mass
         fr, ft, fsup = [], [], []
@@ -197,6 +238,21 @@ class FleetKinematics:
         self._frames = np.array(fr, dtype=np.int64).reshape(-1, 3)
         self._frame_t = np.array(ft, dtype=float).reshape(-1, 3)
         self._frame_support = np.array(fsup, dtype=np.int64).reshape(-1, n)
+        # g(q) = -Σ_b m_b J_{c_b}ᵀ g_world over the bodies' centres of mass c_b (see gather)
+        gb, gm, gl, gw = [], [], [], np.zeros((N, 3))
+        for i in range(N):
+            if not gravity[i]:
+                continue
+            base = np.array(self.robots[i].model.gravity.linear)  # gravity in the base frame
+            gw[i] = np.array(self.robots[i].base.rotation) @ base
+            for j in heavy[i]:
+                gb.append((self._slot[(i, j)], i))
+                gm.append(float(self.models[i].inertias[j].mass))
+                gl.append(np.array(self.models[i].inertias[j].lever))
+        self._bodies = np.array(gb, dtype=np.int64).reshape(-1, 2)
+        self._body_mass = np.array(gm, dtype=float)
+        self._body_lever = np.array(gl, dtype=float).reshape(-1, 3)
+        self._gravity_world = gw
         self._list = self._view_list(self._views)
         self.live = True
         self.live = self.check()
@@ -206,8 +262,9 @@ class FleetKinematics:
         out = typed.List.empty_list(_VIEW)
         for i, vw in enumerate(views):
             if vw is None:
-                self._agents[i] = (-1, -1, -1, self.v_offsets[i], 0, i)
+                self._agents[i] = (-1, -1, -1, self.v_offsets[i], 0, i, 0)
                 continue
+            self._agents[i, 6] = self._gravity[i]
             self._agents[i, 0] = len(out)
             out.append(vw["J"])
             if self._mass[i]:
@@ -239,8 +296,9 @@ class FleetKinematics:
         if not self.live:  # the views did not follow the Data: take them afresh (the pass runs again)
             self._list = self._view_list([rb.world_pass(q, v, mass=m)[1] if act else None for rb, q, v, m, act in
                                           zip(self.robots, self._qs, self._vs, self._mass, self.active, strict=True)])
-        gather(self._list, self._agents, self._slots, self._frames, self._frame_t, self._frame_support,
-               self.rotations, self.origins, self.jacobians, self.MK, self.points, self.point_jacobians)
+        gather(self._list, self._agents, self._slots, self._frames, self._frame_t, self._frame_support, self._bodies,
+               self._body_mass, self._body_lever, self._gravity_world, self.rotations, self.origins, self.jacobians,
+               self.MK, self.points, self.point_jacobians, self.support, self.G)
 
     def check(self, rng: np.random.Generator | None = None) -> bool:
         """Whether the gathered arrays equal independent Pinocchio calls (to 1e-12) at two configurations.
@@ -283,6 +341,8 @@ class FleetKinematics:
                     k = m.nv
                     ok &= _close(self.points[p], pin.updateFramePlacement(m, d, f).translation)
                     ok &= _close(self.point_jacobians[p, :, :k], pin.getFrameJacobian(m, d, f, lwa))
+            if self._gravity[i]:
+                ok &= _close(self.G[i, : m.nv], self.robots[i].gravity(q))
             if self._mass[i]:
                 k = m.nv
                 rb = self.robots[i]
