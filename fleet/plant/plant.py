@@ -61,24 +61,23 @@ class _ConstantMassBatch:
     No joint rotates, so M is constant, C = 0 and g is constant (every body only translates; the
     potential energy is linear in q; :attr:`fleet.robot.Robot.constant_mass`): then
     :math:`\ddot q = M^{-1}(\tau + d - f - g)` for every agent of the run at once,
-    ``ACC = (TD − g) M⁻ᵀ``, with M⁻¹ and g computed once. ``tests/test_fastpath.py`` checks
+    ``ACC = (TD − g) M⁻ᵀ`` in one compiled call (:mod:`fleet.plant.constant_mass`), with M⁻¹ and g
+    computed once. ``tests/test_fastpath.py`` checks
     it against Pinocchio's ``aba`` (through the oracle of the closed loop).
     """
 
     def __init__(self, robot: Robot, TD: np.ndarray, ACC: np.ndarray):
+        from .constant_mass import constant_mass_acceleration
+
         q0 = robot.neutral()
         self._minv_t = np.ascontiguousarray(np.linalg.inv(robot.mass_matrix(q0)).T)
-        self._g = robot.gravity(q0)
-        self._gfree = not np.any(self._g)
+        self._g = np.ascontiguousarray(robot.gravity(q0))
         self._TD, self._ACC = TD, ACC
-        self._work = np.zeros_like(TD)
+        self._kernel = constant_mass_acceleration  # (fleet.plant.constant_mass)
+        self._kernel(TD, self._g, self._minv_t, np.zeros_like(ACC))  # compile (or load from the cache) now
 
     def __call__(self) -> None:
-        if self._gfree:
-            np.matmul(self._TD, self._minv_t, out=self._ACC)
-        else:
-            np.subtract(self._TD, self._g, out=self._work)
-            np.matmul(self._work, self._minv_t, out=self._ACC)
+        self._kernel(self._TD, self._g, self._minv_t, self._ACC)
 
 
 class Plant:
