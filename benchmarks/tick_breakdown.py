@@ -50,26 +50,23 @@ def main() -> None:
              ("observers, first half (tick_prepare)", lambda: law.tick_prepare(1e-3))]
     kin = law.kinematics
     steps.append((f"kinematics pass: {len(kin._jobs)} × computeRNEADerivatives", lambda: [j() for j in kin._jobs]))
-    steps.append(("kinematics gather (one compiled call)", kin.gather))
-    steps.append((f"other nominal terms: {len(law._measure_jobs)} × g(q) (computeGeneralizedGravity + copy)",
-                  lambda: [j() for j in law._measure_jobs]))
+    steps.append(("kinematics gather: M, ∂(M q̇)/∂q, frames, placements, J, g(q) (one compiled call)", kin.gather))
+    if law._measure_jobs:
+        steps.append((f"other nominal terms ({len(law._measure_jobs)} Pinocchio jobs)",
+                      lambda: [j() for j in law._measure_jobs]))
     if law._body_path is not None:
         steps.append(("body avoidance (one compiled call)", law._body_path.evaluate))
     steps += [("observers, second half (tick_finish)", law.tick_finish),
-              ("pair search (PairSearch.pairs)", lambda: law.pairs.pairs(law.points)),
-              ("law (14) (torques, incl. the pair search)", law.torques),
+              ("law (14): pair search and kernel (torques)", law.torques),
               ("torques out (FleetController._rows)", lambda: ctrl._rows(law.TAU))]
     rows = [(label, cpu_us(call)) for label, call in steps]
     whole = cpu_us(tick)
     y = np.concatenate([*q, *v, np.zeros(system.nv_total)])
     floor = floor_per_evaluation(system, y)
     print(f"| step ({name}) | µs (CPU) |\n|---|---:|")
-    total = 0.0
     for label, us in rows:
-        if "incl. the pair search" not in label:
-            total += us
         print(f"| {label} | {us:.2f} |")
-    print(f"| sum of the steps (the pair search counted once) | {total - rows[-3][1] + rows[-3][1]:.2f} |")
+    print(f"| sum of the steps | {sum(us for _, us in rows):.2f} |")
     print(f"| **one tick** | **{whole:.2f}** |")
     print(f"| floor (3 × aba + computeRNEADerivatives + frame Jacobian) | {1e6 * floor['cpu']:.2f} |")
     print(f"| tick / floor | {whole / (1e6 * floor['cpu']):.2f} |")
