@@ -307,23 +307,6 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
     return {"wall": wall, "cpu": cpu, "calls": calls}
 
 
-def floor_latencies(system, y: np.ndarray, samples: int) -> np.ndarray:
-    """Wall time [s] of each of ``samples`` consecutive evaluations of the floor's calls (every agent's),
-    timed one by one like the controller's ticks: what the machine's own jitter does to fixed work."""
-    calls = [call for _, count, call in floor_calls(system, y) for _ in range(count)]
-    clock = time.perf_counter_ns
-    for _ in range(200):
-        for call in calls:
-            call()
-    lat = np.empty(samples, dtype=np.int64)
-    for k in range(samples):
-        t0 = clock()
-        for call in calls:
-            call()
-        lat[k] = clock() - t0
-    return 1e-9 * lat
-
-
 # -------------------------------------------------------------------- runs
 #: Runs whose loop takes less than this [s] are repeated (``REPEATS`` times in
 #: all) and the fastest is kept: on a shared machine single short runs vary by

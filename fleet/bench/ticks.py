@@ -7,16 +7,16 @@ fleet, resets it, and times ``LATENCY_TICKS`` (10⁵) consecutive ticks at 50
 different measured states (cycled), each tick on its own
 (``time.perf_counter_ns`` before and after the call, about 0.1 µs of the
 number), as a real-time loop sees them: the **median**, the **99th
-percentile** and the **maximum** latency, and the mean CPU time (thread time
-of the whole loop / ticks), with BLAS threading left at its default and
-Python's garbage collector as it is. The median is compared with the same
-floor as the simulator's cases (:func:`fleet.bench.simulation.floor_per_evaluation`:
-per agent one ``aba``, one ``computeRNEADerivatives`` and one frame Jacobian,
-timed in tight loops in the same process, before and after the ticks, the
-faster): ratio = median tick / floor. The machine's own jitter is measured
-beside it: the floor's calls, timed one by one the same way
-(:func:`fleet.bench.simulation.floor_latencies`, 2·10⁴ samples), give the 99th
-percentile / median that fixed work of that length has here (``floor_p99_over_median``).
+percentile** and the **maximum** latency, and the mean CPU time per tick, with
+BLAS threading left at its default and Python's garbage collector as it is.
+Each tick is followed by one evaluation of the floor's calls (the same as the
+simulator's cases, :func:`fleet.bench.simulation.floor_calls`: per agent one
+``aba``, one ``computeRNEADerivatives`` and one frame Jacobian), timed the same
+way, so that both see the same load of this shared machine: ratio = median tick
+/ median floor sample, and the floor samples' 99th percentile / median is the
+jitter that fixed work of that length has here (``floor_p99_over_median``). The
+floor in tight loops (:func:`fleet.bench.simulation.floor_per_evaluation`, before
+and after the ticks, the faster) is kept beside it (``floor_us``, ``tight_loop_ratio``).
 
 Cases: ``tick_ur5_fleet`` (``demos/ur5_fleet.toml``: 3 UR5s, two avoidance
 points each, its body avoidance off: the floor has no body term),
@@ -42,7 +42,6 @@ TICK_P99_TARGET = 1.5  # 99th percentile / median, the same two cases
 TICK_64_AIM_S = 1e-3  # [s] one tick of 64 UR5s
 LATENCY_TICKS = 100_000  # ticks timed one by one per case (issue 18: at least 10⁵)
 QUICK_TICKS = 2000
-JITTER_SAMPLES = 20_000  # the floor's calls timed one by one: the machine's jitter on fixed work
 WARM_TICKS = 500  # untimed ticks first (caches, branch predictors, the allocator's pools)
 
 
@@ -60,7 +59,7 @@ def _scenario(name: str, repository: Callable):
 def run_tick_case(name: str, repository: Callable, quick: bool = False) -> dict:
     """Time one controller tick of case ``name`` (module docstring); returns a result row."""
     from ..controller.controller import FleetController
-    from .simulation import floor_latencies, floor_per_evaluation
+    from .simulation import floor_calls, floor_per_evaluation
 
     sc = _scenario(name, repository)
     ctrl = FleetController.from_scenario(sc)
@@ -74,14 +73,13 @@ def run_tick_case(name: str, repository: Callable, quick: bool = False) -> dict:
     ctrl.reset(*states[0])
     y = np.concatenate([*states[0][0], *states[0][1], np.zeros(system.nv_total)])
     floors = [floor_per_evaluation(system, y)]
-    lat, cpu = tick_latencies(ctrl, states, QUICK_TICKS if quick else LATENCY_TICKS)
+    calls = [call for _, count, call in floor_calls(system, y) for _ in range(count)]
+    lat, cpu, fixed = tick_latencies(ctrl, states, QUICK_TICKS if quick else LATENCY_TICKS, floor=calls)
     floors.append(floor_per_evaluation(system, y))
-    fixed = floor_latencies(system, y, QUICK_TICKS if quick else JITTER_SAMPLES)
     f50, f99 = (float(x) for x in np.percentile(fixed, [50.0, 99.0]))
     floor = {"wall": min(f["wall"] for f in floors), "cpu": min(f["cpu"] for f in floors),
              "calls": min(floors, key=lambda f: f["wall"])["calls"]}
     median, p99, worst = (float(x) for x in np.percentile(lat, [50.0, 99.0, 100.0]))
-    wall = median
     return {
         "case": name,
         "name": name,
@@ -96,7 +94,8 @@ def run_tick_case(name: str, repository: Callable, quick: bool = False) -> dict:
         "tick_cpu_us": 1e6 * cpu,
         "floor_us": 1e6 * floor["wall"],
         "floor_cpu_us": 1e6 * floor["cpu"],
-        "overhead_ratio": wall / floor["wall"],
+        "overhead_ratio": median / f50,  # both medians of interleaved samples
+        "tight_loop_ratio": median / floor["wall"],
         "cpu_overhead_ratio": cpu / floor["cpu"],
         "floor_calls_us": floor["calls"],
         "floor_median_us": 1e6 * f50,
@@ -105,37 +104,51 @@ def run_tick_case(name: str, repository: Callable, quick: bool = False) -> dict:
     }
 
 
-def tick_latencies(ctrl, states: list, ticks: int, t: float = 0.0) -> tuple[np.ndarray, float]:
-    """(latency of each of ``ticks`` consecutive ticks [s] (ticks,), mean thread CPU time per tick [s]).
+def tick_latencies(ctrl, states: list, ticks: int, t: float = 0.0,
+                   floor: list | None = None) -> tuple[np.ndarray, float, np.ndarray]:
+    """(latency of each of ``ticks`` consecutive ticks [s] (ticks,), mean CPU time per tick [s], floor samples [s]).
 
     Control ticks 1 ms apart in controller time from t [s] on (the controller reset at or before t)
     at the measured ``states`` (cycled), after ``WARM_TICKS`` untimed ones; each tick timed on its
-    own with ``time.perf_counter_ns``.
+    own with ``time.perf_counter_ns``. With ``floor`` (the calls of one floor evaluation,
+    :func:`fleet.bench.simulation.floor_calls`), each tick is followed by one floor evaluation timed
+    the same way: both samples then see the same load of the machine (the CPU time is the ticks' alone).
     """
     clock, n_states = time.perf_counter_ns, len(states)
+    calls = floor or []
     for k in range(WARM_TICKS):
         t += 1e-3
         ctrl(t, *states[k % n_states])
+        for call in calls:
+            call()
     lat = np.empty(ticks, dtype=np.int64)
-    c0 = time.thread_time()
+    ref = np.empty(ticks if calls else 0, dtype=np.int64)
+    cpu, thread_time = 0.0, time.thread_time
     for k in range(ticks):
         t += 1e-3
         q, v = states[k % n_states]
+        c0 = thread_time()
         t0 = clock()
         ctrl(t, q, v)
-        lat[k] = clock() - t0
-    cpu = (time.thread_time() - c0) / ticks
-    return 1e-9 * lat, cpu
+        t1 = clock()
+        cpu += thread_time() - c0
+        lat[k] = t1 - t0
+        if calls:
+            t0 = clock()
+            for call in calls:
+                call()
+            ref[k] = clock() - t0
+    return 1e-9 * lat, cpu / ticks, 1e-9 * ref
 
 
 TICK_HEADER = (f"{'tick case':<22} {'N':>4} {'ticks':>7} {'median µs':>10} {'p99 µs':>8} {'max µs':>8} "
-               f"{'p99/med':>7} {'CPU µs':>7} {'floor µs':>9} {'ratio':>6} {'floor p99/med':>13}")
+               f"{'p99/med':>7} {'CPU µs':>7} {'floor med':>9} {'ratio':>6} {'floor p99/med':>13}")
 
 
 def format_tick_row(r: dict) -> str:
     return (f"{r['name']:<22} {r['agents']:>4} {r['ticks']:>7} {r['tick_us']:>10.1f} {r['tick_p99_us']:>8.1f} "
-            f"{r['tick_max_us']:>8.1f} {r['p99_over_median']:>7.2f} {r['tick_cpu_us']:>7.1f} {r['floor_us']:>9.1f} "
-            f"{r['overhead_ratio']:>6.2f} {r['floor_p99_over_median']:>13.2f}")
+            f"{r['tick_max_us']:>8.1f} {r['p99_over_median']:>7.2f} {r['tick_cpu_us']:>7.1f} "
+            f"{r['floor_median_us']:>9.1f} {r['overhead_ratio']:>6.2f} {r['floor_p99_over_median']:>13.2f}")
 
 
 def check_tick_targets(rows: list[dict]) -> list[dict]:
