@@ -18,8 +18,9 @@ coal oracle too (``coal_us``).
 :func:`bench_demo_bodies` is the issue's budget, case ``ur5_fleet_bodies`` of ``fleet bench``:
 ``demos/ur5_fleet.toml`` with its ``[bodies]`` table on and off, one evaluation of the
 closed loop (``FleetSystem.rates``) timed in a tight loop at the initial state and at the
-state of closest body approach of a run, and the wall time per evaluation of a run
-(0.5 s simulated; ``--quick``: 0.05 s); ``ratio`` = on / off (budget: 3).
+state of closest body approach of a run, and the CPU time per evaluation of a whole run
+(the demo's duration, CPU time; ``--quick``: 0.05 s); ``ratio`` = on / off (issue 21's budget: 1.2,
+per evaluation and per whole run).
 
 Run: ``python -m fleet.bench.bodies [--quick]``; ``fleet bench`` runs both (rows under
 ``"bodies"`` and ``"ur5_fleet_bodies"`` of its JSON).
@@ -122,8 +123,9 @@ def format_row(r: dict) -> str:
             f"ratio {r['ratio']:5.1f}")
 
 
-#: The issue's budget: the demo with body avoidance at most this many times its cost without.
-BODIES_RATIO_TARGET = 3.0
+#: Issue 21's budget: the demo with body avoidance at most this many times its cost without, per evaluation
+#: (at the state of closest body approach) and per whole run.
+BODIES_RATIO_TARGET = 1.2
 
 
 def bench_demo_bodies(quick: bool = False, demo: str = "ur5_fleet") -> dict:
@@ -144,6 +146,8 @@ def bench_demo_bodies(quick: bool = False, demo: str = "ur5_fleet") -> dict:
     n = 200 if quick else 2000
     common = [f"simulation.duration={duration!r}"]
     scs = {"on": load_scenario(path, common), "off": load_scenario(path, [*common, "bodies.enabled=false"])}
+    whole = [] if not quick else common  # the whole run: the demo's own duration
+    runs = {"on": load_scenario(path, whole), "off": load_scenario(path, [*whole, "bodies.enabled=false"])}
     if scs["on"].cfg.bodies is None:
         raise ValueError(f"{path} has no [bodies] table")
     run_on = simulate(scs["on"])
@@ -152,6 +156,12 @@ def bench_demo_bodies(quick: bool = False, demo: str = "ur5_fleet") -> dict:
     row: dict = {"case": f"{demo}_bodies", "demo": str(path.name), "sim_time_s": duration,
                  "min_body_distance": entry["value"], "closest": [entry["agents"], entry["bodies"]],
                  "closest_time_s": entry["time"]}
+    whole_runs: dict = {}
+    for _ in range(3):  # on and off alternately, the fastest of each: both see the machine's load alike
+        for key in ("on", "off"):
+            run = simulate(runs[key])
+            if key not in whole_runs or run.cpu_time_s < whole_runs[key].cpu_time_s:
+                whole_runs[key] = run
     for key, sc in scs.items():
         system, _ = build_system(sc)
         y0 = system.initial_state()
@@ -163,15 +173,13 @@ def bench_demo_bodies(quick: bool = False, demo: str = "ur5_fleet") -> dict:
         _, cpu1 = tight_loop(lambda rates=rates, y=y_close: rates(0.0, y), n)
         if key == "on":
             row["active_close"] = system.law.body_info.active if system.law.body_info else 0
-        run = run_on if key == "on" else simulate(sc)
-        if key == "on":  # a second run: the first paid for start-up (compilation cache, imports)
-            run = min(run, simulate(sc), key=lambda r: r.summary["wall_time_s"])
-        s = run.summary
+        run = whole_runs[key]
         row[key] = {"eval_initial_us": 1e6 * cpu0, "eval_close_us": 1e6 * cpu1,
-                    "run_us_per_evaluation": 1e6 * s["wall_time_s"] / max(s["evaluations"], 1)}
+                    "run_us_per_evaluation": 1e6 * run.cpu_time_s / max(run.summary["evaluations"], 1),
+                    "run_sim_time_s": run.summary["sim_time_s"], "run_cpu_time_s": run.cpu_time_s}
     for m in ("eval_initial_us", "eval_close_us", "run_us_per_evaluation"):
         row[f"ratio_{m.removesuffix('_us')}"] = row["on"][m] / row["off"][m]
-    row["met"] = row["ratio_run_us_per_evaluation"] <= BODIES_RATIO_TARGET
+    row["met"] = max(row["ratio_eval_close"], row["ratio_run_us_per_evaluation"]) <= BODIES_RATIO_TARGET
     return row
 
 
@@ -180,7 +188,8 @@ def format_demo_row(r: dict) -> str:
     return (f"{r['case']}: per evaluation, bodies on / off: at y0 {on['eval_initial_us']:.1f} / "
             f"{off['eval_initial_us']:.1f} us (x{r['ratio_eval_initial']:.2f}), at closest approach "
             f"({r['active_close']} active pairs) {on['eval_close_us']:.1f} / {off['eval_close_us']:.1f} us "
-            f"(x{r['ratio_eval_close']:.2f}), in a {r['sim_time_s']:g} s run {on['run_us_per_evaluation']:.1f} / "
+            f"(x{r['ratio_eval_close']:.2f}), in the {on['run_sim_time_s']:g} s run "
+            f"{on['run_us_per_evaluation']:.1f} / "
             f"{off['run_us_per_evaluation']:.1f} us (x{r['ratio_run_us_per_evaluation']:.2f}; budget "
             f"x{BODIES_RATIO_TARGET:g}: {'met' if r['met'] else 'NOT MET'}); min body distance "
             f"{r['min_body_distance']:.4g} m")
@@ -206,8 +215,10 @@ def run_body_cases(names, quick: bool, targets: list) -> dict:
     if "ur5_fleet_bodies" in names:
         row = out["ur5_fleet_bodies"] = bench_demo_bodies(quick)
         print(format_demo_row(row), flush=True)
-        targets.append({"target": f"ur5_fleet with body avoidance <= {BODIES_RATIO_TARGET:g}x its cost without",
-                        "value": row["ratio_run_us_per_evaluation"], "met": row["met"]})
+        for what, key in (("per evaluation (closest approach)", "ratio_eval_close"),
+                          ("per whole run (CPU)", "ratio_run_us_per_evaluation")):
+            targets.append({"target": f"ur5_fleet with body avoidance <= {BODIES_RATIO_TARGET:g}x its cost "
+                                      f"without, {what}", "value": row[key], "met": row[key] <= BODIES_RATIO_TARGET})
     return out
 
 
