@@ -16,6 +16,7 @@ import numpy as np
 from fleet.bench.simulation import floor_per_evaluation, repository
 from fleet.bench.ticks import _scenario
 from fleet.controller.controller import FleetController
+from fleet.io.build import build_system
 
 
 def cpu_us(call, n: int = 5000, repeats: int = 7) -> float:
@@ -33,8 +34,9 @@ def main() -> None:
     ap.add_argument("--bodies", action="store_true", help="the demo with its [bodies] table")
     args = ap.parse_args()
     name = "tick_ur5_fleet_bodies" if args.bodies else "tick_ur5_fleet"
-    ctrl = FleetController.from_scenario(_scenario(name, repository))
-    system, law = ctrl.system, ctrl.law
+    sc = _scenario(name, repository)
+    ctrl = FleetController.from_scenario(sc)
+    system, law = build_system(sc)[0], ctrl.law  # the closed loop: for the floor's calls only
     q0, v0 = ctrl.initial_state
     rng = np.random.default_rng(0)
     q = [a.robot.integrate(x, 0.02 * rng.normal(size=a.nv)) for a, x in zip(system.agents, q0, strict=True)]
@@ -58,7 +60,7 @@ def main() -> None:
         steps.append(("body avoidance (one compiled call)", law._body_path.evaluate))
     steps += [("observers, second half (tick_finish)", law.tick_finish),
               ("law (14): pair search and kernel (torques)", law.torques),
-              ("torques out (FleetController._rows)", lambda: ctrl._rows(law.TAU))]
+              ("torques out (Layout.rows)", lambda: ctrl.spec.layout.rows(law.tau))]
     rows = [(label, cpu_us(call)) for label, call in steps]
     whole = cpu_us(tick)
     y = np.concatenate([*q, *v, np.zeros(system.nv_total)])

@@ -68,7 +68,7 @@ def test_kernel_matches_coal_on_random_cells(cell):
         qs = _random_qs(robots, rng)
         ba.generalized_forces(qs)  # the compiled path on the body avoidance's own kinematics pass
         c = ba.compiled
-        tau, dist, wit, (A, B) = c.tau.copy(), c.dist.copy(), c.witnesses.copy(), c.pairs
+        dist, wit, (A, B) = c.dist.copy(), c.witnesses.copy(), c.pairs
         passed = np.isfinite(dist)
         if passed.any():
             R, t, _ = ba._frames(qs)

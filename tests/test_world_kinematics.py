@@ -117,7 +117,7 @@ def test_body_path_bound_to_the_controllers_pass_equals_its_own():
     from fleet.controller.controller import FleetController
 
     ctrl = FleetController.from_scenario("demos/ur5_fleet.toml")
-    law, ba = ctrl.law, ctrl.system.bodies
+    law, ba = ctrl.law, ctrl.spec.bodies
     assert law._body_path is not None and law._body_path.kin is law.kinematics
     rng = np.random.default_rng(7)
     q0, v0 = ctrl.initial_state
@@ -126,7 +126,7 @@ def test_body_path_bound_to_the_controllers_pass_equals_its_own():
         qs = [q + 0.6 * rng.standard_normal(q.shape) for q in q0]
         ctrl.reset(qs, v0)
         want, info = ba.generalized_forces(qs)
-        got = [law.EXT[i, : len(f)] for i, f in enumerate(want)]
+        got = [law._EXT[i, : len(f)] for i, f in enumerate(want)]
         for g, w in zip(got, want, strict=True):
             np.testing.assert_array_equal(g, w)
         assert law.body_info == info
