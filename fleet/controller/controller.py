@@ -53,6 +53,7 @@ class FleetController:
                              f"{type(spec).__name__}")
         self.spec = spec
         self.law = FleetLaw(spec)
+        self._shapes = ([(a.nq,) for a in spec.agents], [(a.nv,) for a in spec.agents])
         self._t: float | None = None
         self._sent = False
         self._ready = False
@@ -113,7 +114,7 @@ class FleetController:
             law.tick_finish()
         law.torques()
         self._t, self._sent = t, True
-        return self.spec.layout.rows(law.tau)
+        return law.tau_rows()
 
     @property
     def d_hat(self) -> list[np.ndarray]:
@@ -133,6 +134,16 @@ class FleetController:
         agents = self.spec.agents
         if len(q) != len(agents) or len(v) != len(agents):
             raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
+        try:  # arrays of the right shapes (what a real-time loop passes) go straight in
+            fast = [x.shape for x in q] == self._shapes[0] and [x.shape for x in v] == self._shapes[1]
+        except AttributeError:  # lists and other sequences: converted and checked below
+            fast = False
+        if fast:
+            try:
+                self.law.load_agents(q, v)
+                return
+            except TypeError:  # not real numbers (numpy refuses the cast before copying): the checks below
+                pass
         qs, vs = [], []
         for i, a in enumerate(agents):
             qi, vi = q[i], v[i]

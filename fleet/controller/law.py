@@ -73,6 +73,7 @@ class FleetLaw:
             self._V, self._DL = np.zeros((N, n)), np.zeros((N, n))
         self._qs = lay.split_q(self._qflat)
         self._vs = [self._V[i, :k] for i, k in enumerate(lay.nv)]
+        self._vflat = self._V.reshape(-1)  # a view (uniform rows: q̇ of every agent, in order)
         self._OUT = np.zeros((4, N, n))
         self._DH, self._TAU, self._P = self._OUT[0], self._OUT[1], self._OUT[3]
         self._DR = np.zeros((N, n))
@@ -264,12 +265,20 @@ class FleetLaw:
 
     def load_agents(self, q: Sequence[np.ndarray], v: Sequence[np.ndarray]) -> None:
         """Copy per-agent measured q_i (nq_i,) and q̇_i (nv_i,) into the input buffers (shapes checked by the caller)."""
+        if self.uniform:  # the rows are the flat buffers: two copies
+            np.concatenate(q, out=self._qflat)
+            np.concatenate(v, out=self._vflat)
+            return
         padded = not self.uniform
         for i, a in enumerate(self.agents):
             self._qs[i][...] = q[i]
             self._vs[i][...] = v[i]
             if padded and a.nq == a.nv:
                 self._Q[i, : a.nv] = q[i]
+
+    def tau_rows(self) -> list[np.ndarray]:
+        """τ of the last :meth:`torques` per agent, (nv_i,) each, in one fresh copy (:meth:`Layout.rows`)."""
+        return self.layout.rows(self._TAU)
 
     def set_delta(self, delta: np.ndarray) -> None:
         """Set the observer states δ (N, n) and d̂ = δ + p at the loaded measurement."""

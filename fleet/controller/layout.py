@@ -82,7 +82,7 @@ class Layout:
 
     def rows(self, A: np.ndarray) -> list[np.ndarray]:
         """Per agent its (nv_i,) part of (N, n) rows, copied once (the caller owns the arrays)."""
-        B = np.array(A, dtype=float)
+        B = A.copy()
         return list(B) if self.uniform else [B[i, :k] for i, k in enumerate(self.nv)]
 
     def flatten(self, A: np.ndarray) -> np.ndarray:
