@@ -15,8 +15,8 @@ from fleet.errors import FleetError
 from fleet.io.build import build_system
 from fleet.mathematics.avoidance import min_pair_distance
 
-#: the issue's target for the UR5 fleets, and the guard: 50 % above it
-UR5_RATIO_GUARD = 1.5 * bench.UR5_RATIO_TARGET
+#: the guard of the UR5 fleets' overhead ratio (CPU time, a short run)
+UR5_RATIO_GUARD = 3.0  # a regression guard (1.5 × issue 6's target 2.0), not issue 21's target (fleet bench)
 
 
 def test_cases_file_lists_every_case_of_the_issue():

@@ -44,10 +44,10 @@ from ..robot.robot import Robot
 INTEGRATOR_TAGS = {"rk4": "rk4", "semi_implicit_euler": "sie"}
 FLEETS = ("ur5_circle", "point_mass_grid")
 
-#: Targets of issue #6 (2-core development machine).
-UR5_RATIO_TARGET = 2.0
-PAPER_ADVANCED_WALL_TARGET = {"semi_implicit_euler": 0.6, "rk4": 2.5}  # [s] for 20 s simulated
-PM_1024_WALL_TARGET = 60.0  # [s] for 10 s simulated, semi-implicit Euler
+#: Targets of issue #21 (2-core development machine; issue 6's were 2.0, 2.5 / 0.6 s and 60 s).
+UR5_RATIO_TARGET = 1.5
+PAPER_ADVANCED_WALL_TARGET = {"semi_implicit_euler": 0.3, "rk4": 0.8}  # [s] for 20 s simulated
+PM_1024_WALL_TARGET = 4.0  # [s] for 10 s simulated, semi-implicit Euler
 
 UR5_Q0 = (0.0, -1.9, 1.9, -1.57, -1.57, 0.0)  # [rad] tool 0.35 m in front of the base, 0.41 m up
 
@@ -372,16 +372,17 @@ def check_targets(rows: list[dict], quick: bool) -> list[dict]:
     for r in rows:
         if r["case"].startswith("ur5_"):
             out.append({"target": f"{r['name']}: overhead ratio <= {UR5_RATIO_TARGET}",
-                        "value": r["overhead_ratio"], "met": r["overhead_ratio"] <= UR5_RATIO_TARGET})
+                        "value": r["overhead_ratio"], "met": r["overhead_ratio"] <= UR5_RATIO_TARGET,
+                        "cpu_ratio": r["cpu_overhead_ratio"]})
         if quick:
             continue
         if r["case"] == "paper_advanced" and abs(r["sim_time_s"] - 20.0) < 1e-9:
             limit = PAPER_ADVANCED_WALL_TARGET[r["integrator"]]
-            out.append({"target": f"{r['name']}: 20 s in < {limit} s wall", "value": r["wall_time_s"],
-                        "met": r["wall_time_s"] < limit})
+            out.append({"target": f"{r['name']}: 20 s in <= {limit} s wall", "value": r["wall_time_s"],
+                        "met": r["wall_time_s"] <= limit, "cpu_s": r["cpu_time_s"]})
         if r["case"] == "pm_1024" and r["integrator"] == "semi_implicit_euler" and abs(r["sim_time_s"] - 10.0) < 1e-9:
-            out.append({"target": f"{r['name']}: 10 s in < {PM_1024_WALL_TARGET} s wall", "value": r["wall_time_s"],
-                        "met": r["wall_time_s"] < PM_1024_WALL_TARGET})
+            out.append({"target": f"{r['name']}: 10 s in <= {PM_1024_WALL_TARGET} s wall", "value": r["wall_time_s"],
+                        "met": r["wall_time_s"] <= PM_1024_WALL_TARGET, "cpu_s": r["cpu_time_s"]})
     return out
 
 
