@@ -269,7 +269,7 @@ def floor_calls(system, y: np.ndarray) -> list[tuple[str, int, Callable[[], obje
                 break
         else:
             groups.append((i, 1))
-    out = []
+    out: list[tuple[str, int, Callable[[], object]]] = []
     rng = np.random.default_rng(0)
     for j, count in groups:
         a = system.agents[j]

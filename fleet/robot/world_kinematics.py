@@ -157,13 +157,18 @@ class FleetKinematics:
         joints: per agent the joint ids whose world placements are wanted (besides the frames' joints).
         mass: per agent whether the pass computes M and ∂(M q̇)/∂q (into ``MK[row]``).
         frames: per agent its tracked frame ids (their rows in ``points``: in order, agent by agent).
-        MK: (N, 2n, n) the caller's mass-term rows (needed with ``mass``).
-        points, point_jacobians: (P, 3) and (P, 6, n) the caller's frame outputs (needed with ``frames``).
+        gravity: per agent whether g(q) is computed (into ``G[row]``; every joint with mass gets a slot).
+        MK: (N, 2n, n) the caller's mass-term rows (default: arrays of this object's own, as for the next).
+        points, point_jacobians: (P, 3) and (P, 6, n) the caller's frame outputs.
+        G: (N, n) the caller's gravity rows.
 
     Attributes:
         rotations, origins, jacobians: see the module docstring (this object's own arrays).
+        world_slot: the last slot (identity, zero origin): what is fixed to a base.
         v_offsets: (N + 1,) first column of each agent in ``jacobians``.
         support: (S + 1, Σ nv) bool, the columns that move each slot's joint (none for the world slot).
+        active: per agent whether it has a pass (an agent with nothing to place makes no call).
+        live: whether the views follow the ``Data`` (:meth:`check` at construction).
     """
 
     def __init__(self, robots: Sequence, qs: Sequence[np.ndarray], vs: Sequence[np.ndarray], *,
@@ -212,7 +217,8 @@ class FleetKinematics:
         # an agent with nothing to place (no mass terms, frames or joints) gets no pass: its columns stay 0
         self.active = [bool(mass[i] or frames[i] or wanted[i] or gravity[i]) for i in range(N)]
         self._gravity = gravity
-        self._jobs, self._views = [], []
+        self._jobs: list = []
+        self._views: list[dict | None] = []
         for i, rb in enumerate(self.robots):
             job, views = rb.world_pass(qs[i], vs[i], mass=mass[i]) if self.active[i] else (None, None)
             if job is not None:
@@ -228,7 +234,7 @@ class FleetKinematics:
             for f in fs:
                 frame = self.models[i].frames[f]
                 j = int(frame.parentJoint)
-                fr.append((p, self._slot[(i, j)], i))
+                fr.append((p, self.slot(i, j), i))  # a frame on the base: the world slot
                 ft.append(np.array(frame.placement.translation))
                 sup = np.zeros(n, dtype=np.int64)
                 sup[: nvs[i]] = _support(self.models[i], j)
@@ -257,7 +263,7 @@ class FleetKinematics:
         self.live = True
         self.live = self.check()
 
-    def _view_list(self, views: list[dict]):
+    def _view_list(self, views: list[dict | None]):
         """The typed list of views :func:`gather` reads, and the index tables into it."""
         out = typed.List.empty_list(_VIEW)
         for i, vw in enumerate(views):
@@ -276,9 +282,12 @@ class FleetKinematics:
                 self._agents[i, 1:3] = -1
             self._agents[i, 3], self._agents[i, 4], self._agents[i, 5] = self.v_offsets[i], vw["J"].shape[1], i
         for s, (i, j) in enumerate(self._slot_list):
+            vi = views[i]
+            if vi is None:  # a slot belongs to an agent with something to place: it has views
+                raise ValueError(f"agent {i} has a joint slot but no kinematics pass")
             self._slots[s] = (len(out), len(out) + 1, i)
-            out.append(views[i]["rotation"][j])
-            out.append(views[i]["translation"][j])
+            out.append(vi["rotation"][j])
+            out.append(vi["translation"][j])
         return out
 
     def slot(self, agent: int, joint: int) -> int:
