@@ -373,16 +373,16 @@ def check_targets(rows: list[dict], quick: bool) -> list[dict]:
         if r["case"].startswith("ur5_"):
             out.append({"target": f"{r['name']}: overhead ratio <= {UR5_RATIO_TARGET}",
                         "value": r["overhead_ratio"], "met": r["overhead_ratio"] <= UR5_RATIO_TARGET,
-                        "cpu_ratio": r["cpu_overhead_ratio"]})
+                        "cpu_ratio": r.get("cpu_overhead_ratio", math.nan)})
         if quick:
             continue
         if r["case"] == "paper_advanced" and abs(r["sim_time_s"] - 20.0) < 1e-9:
             limit = PAPER_ADVANCED_WALL_TARGET[r["integrator"]]
             out.append({"target": f"{r['name']}: 20 s in <= {limit} s wall", "value": r["wall_time_s"],
-                        "met": r["wall_time_s"] <= limit, "cpu_s": r["cpu_time_s"]})
+                        "met": r["wall_time_s"] <= limit, "cpu_s": r.get("cpu_time_s", math.nan)})
         if r["case"] == "pm_1024" and r["integrator"] == "semi_implicit_euler" and abs(r["sim_time_s"] - 10.0) < 1e-9:
             out.append({"target": f"{r['name']}: 10 s in <= {PM_1024_WALL_TARGET} s wall", "value": r["wall_time_s"],
-                        "met": r["wall_time_s"] <= PM_1024_WALL_TARGET, "cpu_s": r["cpu_time_s"]})
+                        "met": r["wall_time_s"] <= PM_1024_WALL_TARGET, "cpu_s": r.get("cpu_time_s", math.nan)})
     return out
 
 

@@ -88,6 +88,10 @@ class CapsulePath:
         self._names = [ba.pairs.name(b) for b in range(B)]
         self._offsets = [(int(lo), int(hi)) for lo, hi in zip(off[:-1], off[1:], strict=True)]
         self._args = (self.slot, self.ends, self.cen, self.rho, self.rad)
+        self.pairs = (self.I, self.J)
+        kin = kinematics  # brute force: every argument of the kernel is fixed, bound once
+        self._brute_call = (kin.rotations, kin.origins, *self._args, self.I, self.J, self.thr, self.R, self.r, self.g,
+                            kin.jacobians, self.support, self.cols, self.tau, self.dist, self.witnesses, self.stats)
         self.evaluate()  # compile (or load from Numba's cache) the kernel now
 
     def _pairs(self):
@@ -104,6 +108,9 @@ class CapsulePath:
 
     def evaluate(self) -> None:
         """One kernel call on the kinematics' current pass: ``tau``, ``dist``, ``witnesses``, ``stats``."""
+        if self.brute:
+            capsule_forces(*self._brute_call)
+            return
         kin = self.kin
         A, B, thr, R, r, g = self._pairs()
         if len(A) != len(self.dist):

@@ -233,7 +233,18 @@ class FleetLaw:
         self._coal_info = None
 
     def _warm_up(self) -> None:
-        """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations."""
+        """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations.
+
+        The kernels' arguments that never change (the law's own buffers) are bound once here, in order.
+        """
+        self._args_control = (
+            (self._V, self._Q, self._DL, self._MK, self._kind, self._coef, self._L, self._points),
+            (self._tracked, *self._lk, self._C0, self._owner, self._J6, self._G, self._lim),
+            (self._EXT, self._OUT, self._AV, self._FX, self._NLE, self._nlek, self.nv, self._DR))
+        self._args_prepare = ((self._V, self._MK, self._NLE, self._DH, self._P, self._TAU, self._kind, self.nv,
+                               self._coef, self._L), (self._AM, self._RHS, self._BM, self._POLD))
+        self._args_finish = (self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM,
+                             self._RHS, self._BM, self._POLD, self._DL, self._DH, self._P)
         none = np.zeros(0, dtype=np.int64)
         self._control(none, none, np.zeros_like(self._saturated))
         kernels.observer_rate(self._V, self._MK, self._NLE, self._DH, self._TAU, self._kind, self.nv, self._coef,
@@ -244,11 +255,8 @@ class FleetLaw:
         self._OUT[...], self._DL[...] = saved
 
     def _control(self, pi, pj, saturated, rate: bool = False) -> float:
-        return kernels.control(
-            self._V, self._Q, self._DL, self._MK, self._kind, self._coef, self._L, self._points, pi, pj,
-            self._tracked, *self._lk, self._C0, self._owner, self._J6, self._G, self._lim, saturated,
-            self._EXT, self._OUT, self._AV, self._FX, self._NLE, self._nlek, self.nv, self._DR, *self._par[rate],
-        )
+        head, mid, tail = self._args_control  # (V, Q, DL, MK, kind, coef, L, points), (tracked, ..., lim), (EXT, ...)
+        return kernels.control(*head, pi, pj, *mid, saturated, *tail, *self._par[rate])
 
     # ------------------------------------------------------------- evaluation
     def load(self, q: np.ndarray, V: np.ndarray | None = None, DL: np.ndarray | None = None) -> None:
@@ -345,16 +353,13 @@ class FleetLaw:
     def tick_prepare(self, h: float) -> None:
         """First half of the observers' update over a control tick of h [s] (:func:`~.kernels.observer_prepare`):
         call with the tick's measurement, model terms and commanded ``TAU`` still loaded."""
-        kernels.observer_prepare(self._V, self._MK, self._NLE, self._DH, self._P, self._TAU, self._kind, self.nv,
-                                 self._coef,
-                                 self._L, float(h), self._AM, self._RHS, self._BM, self._POLD)
+        head, tail = self._args_prepare  # (V, MK, NLE, DH, P, TAU, kind, nv, coef, L), (AM, RHS, BM, POLD)
+        kernels.observer_prepare(*head, float(h), *tail)
 
     def tick_finish(self) -> None:
         """Second half (:func:`fleet.controller.kernels.observer_finish`): call after loading and :meth:`measure` of the
         next measurement; writes δ⁺ into ``DL``."""
-        kernels.observer_finish(self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM,
-                                self._RHS,
-                                self._BM, self._POLD, self._DL, self._DH, self._P)
+        kernels.observer_finish(*self._args_finish)  # (V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, P)
 
     def delta_step(self, h: float) -> None:
         """Advance ``DL`` over a tick of h [s] with the loaded measurement and ``TAU`` held throughout (Δp = 0)."""

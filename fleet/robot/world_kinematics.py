@@ -260,6 +260,9 @@ class FleetKinematics:
         self._body_lever = np.array(gl, dtype=float).reshape(-1, 3)
         self._gravity_world = gw
         self._list = self._view_list(self._views)
+        self._args = (self._list, self._agents, self._slots, self._frames, self._frame_t, self._frame_support,
+                      self._bodies, self._body_mass, self._body_lever, self._gravity_world, self.rotations,
+                      self.origins, self.jacobians, self.MK, self.points, self.point_jacobians, self.support, self.G)
         self.live = True
         self.live = self.check()
 
@@ -305,9 +308,8 @@ class FleetKinematics:
         if not self.live:  # the views did not follow the Data: take them afresh (the pass runs again)
             self._list = self._view_list([rb.world_pass(q, v, mass=m)[1] if act else None for rb, q, v, m, act in
                                           zip(self.robots, self._qs, self._vs, self._mass, self.active, strict=True)])
-        gather(self._list, self._agents, self._slots, self._frames, self._frame_t, self._frame_support, self._bodies,
-               self._body_mass, self._body_lever, self._gravity_world, self.rotations, self.origins, self.jacobians,
-               self.MK, self.points, self.point_jacobians, self.support, self.G)
+            self._args = (self._list, *self._args[1:])
+        gather(*self._args)
 
     def check(self, rng: np.random.Generator | None = None) -> bool:
         """Whether the gathered arrays equal independent Pinocchio calls (to 1e-12) at two configurations.
