@@ -1,0 +1,76 @@
+r"""``theory.sampled``: the largest control period for which the zero-order-hold controller still
+avoids collisions over the run (:mod:`fleet.mathematics.sampled_guarantee`), and whether the
+scenario's ``simulation.control_rate`` meets it.
+
+Joint space with constant M only (point masses, prismatic chains: the bound has no Coriolis
+or Ṁ terms; the task-space Hessian needs the arm's second kinematic derivatives, not bounded
+here). Latency is not in the condition: this branch has no measurement chain
+(``delay_ticks`` / ``torque_delay_ticks``), so the period is the only sampling parameter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mathematics import theory
+from ..mathematics.sampled_guarantee import SampledData, max_period, power
+
+
+def _rate_of_change(agent, info: dict) -> float:
+    """ω_i: sup‖ḋ_i‖ for smooth d, J/T (largest jump over the shortest time between jumps) for pulses."""
+    d = agent.disturbance
+    if d.is_continuous:
+        return float(d.sup_rate())
+    T = d.min_jump_interval()
+    return float(d.sup_rate()) + (d.max_jump() / T if T > 0 and np.isfinite(T) else np.inf)
+
+
+def sampled_constants(sc, system, infos, covers, v_bar: float, lam_min: float, lam_max: float, mb) -> SampledData:
+    """The fleet constants of :class:`SampledData` (ω_i from the disturbance model)."""
+    omega = np.array([_rate_of_change(a, i) for a, i in zip(system.agents, infos, strict=True)])
+    return SampledData(
+        v_bar=v_bar, duration=float(sc.cfg.simulation.duration), N=system.N, b=system.gains.b, k=system.gains.k,
+        kappa=system.kappa, R=system.R, r=system.r, lam_max=lam_max, sigma_min=mb.sigma_min, k_C=mb.k_C,
+        e_bar=np.array([float(c.e_bound) for c in covers]), rho=np.array([float(a.robust_gain) for a in system.agents]),
+        omega=omega, d_sup=np.array([float(a.disturbance.sup_norm()) for a in system.agents]),
+        z_max=theory.formation_radius(2.0 * v_bar, system.gains.k, lam_min),
+    )
+
+
+def _latency_ticks(cfg) -> int:
+    """Measurement and torque delays [ticks] if the scenario schema has them (the measurement chain of
+    the deployable-controller issue: ``delay_ticks``, ``torque_delay_ticks``), else 0."""
+    total = 0
+    for section in (getattr(cfg, "simulation", None), getattr(cfg, "sensing", None)):
+        for key in ("delay_ticks", "torque_delay_ticks"):
+            total += int(getattr(section, key, 0) or 0) if section is not None else 0
+    return total
+
+
+def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, lam_max: float, mb) -> dict:
+    """The ``theory.sampled`` dict: max_period_s, its condition and the scenario's period against it."""
+    rate = float(sc.cfg.simulation.control_rate)
+    out: dict = {"max_period_s": None, "control_rate": rate, "control_period_s": 1.0 / rate if rate > 0 else 0.0,
+                 "meets": None, "latency_included": False}
+    if _latency_ticks(sc.cfg) > 0:
+        out["condition"] = "none: measurement or torque delays (the bound covers the hold, not latency)"
+        return out
+    if not system.joint_space:
+        out["condition"] = "none: task space (the bound needs the arms' kinematic curvature)"
+        return out
+    if mb is None or any(c.e_bound is None for c in covers):
+        out["condition"] = "none: no mass bounds or no bound on some observer error"
+        return out
+    if not mb.exact:
+        out["condition"] = "none: M(q) not constant (the bound is for point masses and prismatic chains)"
+        return out
+    data = sampled_constants(sc, system, infos, covers, v_bar, lam_min, lam_max, mb)
+    g = max_period(data)
+    if rate > 0:  # P(h) at the scenario's period: V_col(t) <= V_bar + t P(h) while V_col <= level
+        out["power_at_control_period"] = power(data, 1.0 / rate, g.level)
+    out.update(max_period_s=g.max_period_s, level=g.level, floor=g.floor,
+               condition=g.reason + "; assumes ||e_i|| <= rho_i at the ticks for the controller's discrete observer "
+               "update (not analysed); no latency (no measurement chain here)")
+    if g.max_period_s is not None:
+        out["meets"] = bool(rate > 0 and 1.0 / rate <= g.max_period_s) or rate == 0
+    return out
