@@ -112,11 +112,12 @@ def test_agents_with_nothing_to_place_make_no_call():
 
 
 def test_body_path_bound_to_the_controllers_pass_equals_its_own():
-    """demos/ur5_fleet.toml: the law's body forces (read from its kinematics pass) against the body
-    avoidance's standalone path at configurations where body pairs are within R_body."""
+    """demos/ur5_fleet.toml without its table obstacle (body avoidance alone): the law's body forces (read
+    from its kinematics pass) against the body avoidance's standalone path where body pairs are within R_body."""
     from fleet.controller.controller import FleetController
+    from fleet.io.scenario import load_scenario
 
-    ctrl = FleetController.from_scenario("demos/ur5_fleet.toml")
+    ctrl = FleetController.from_scenario(load_scenario("demos/ur5_fleet.toml", ["obstacles=[]"]))
     law, ba = ctrl.law, ctrl.spec.bodies
     assert law._body_path is not None and law._body_path.kin is law.kinematics
     rng = np.random.default_rng(7)

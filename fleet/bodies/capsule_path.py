@@ -25,7 +25,7 @@ import coal
 import numpy as np
 
 from .capsule_kernel import ACTIVE, ARGMIN, CANDIDATES, MIN_D, POTENTIAL, capsule_forces
-from .info import BodyInfo
+from .info import BodyInfo, JointState
 
 if TYPE_CHECKING:
     from ..robot.world_kinematics import FleetKinematics
@@ -106,8 +106,18 @@ class CapsulePath:
         return (A.astype(np.int64), B.astype(np.int64), R + self.rho[A] + self.rho[B], R, P.r[A, B],
                 P.gain[A, B])
 
-    def evaluate(self) -> None:
-        """One kernel call on the kinematics' current pass: ``tau``, ``dist``, ``witnesses``, ``stats``."""
+    def evaluate(self, qs=None, state: JointState | None = None):
+        """One kernel call on the kinematics' current pass: ``tau``, ``dist``, ``witnesses``, ``stats``.
+
+        With ``qs`` (per-agent configurations; the body avoidance's own pass only): that pass first (unless
+        ``state``, a :meth:`joint_state` of these qs, is given), and the call returns copies
+        ``(tau (nv,), dist (K,), witnesses (K, 3, 3), pairs (A, B), stats (5,))`` (the cell's barriers).
+        """
+        if qs is not None:
+            if state is None:
+                self.joint_state(qs)
+            self.evaluate()
+            return self.tau.copy(), self.dist.copy(), self.witnesses.copy(), self.pairs, self.stats.copy()
         if self.brute:
             capsule_forces(*self._brute_call)
             return
@@ -119,13 +129,30 @@ class CapsulePath:
         capsule_forces(kin.rotations, kin.origins, *self._args, A, B, thr, R, r, g, kin.jacobians,
                        self.support, self.cols, self.tau, self.dist, self.witnesses, self.stats)
 
-    def info(self) -> BodyInfo:
-        """What the last :meth:`evaluate` saw."""
-        st = self.stats
+    def joint_state(self, qs) -> JointState:
+        """The body avoidance's own kinematics pass at qs: joint placements and world joint Jacobians (what
+        every barrier of the cell reads; slots numbered like ``BodyAvoidance._slot``). The arrays are the
+        pass's own, overwritten by the next pass."""
+        ba = self.ba
+        if self.kin is not ba.own_pass:
+            raise ValueError("joint_state runs the body avoidance's own pass; this path reads another one")
+        ba.load_configurations(qs)
+        self.kin.run()
+        return JointState(self.kin.rotations, self.kin.origins, self.kin.jacobians)
+
+    def generalized_forces(self, qs, state: JointState | None = None):
+        """As :meth:`BodyAvoidance.generalized_forces` (per-agent forces (nv_i,) and a ``BodyInfo``)."""
+        self.evaluate(qs, state)
+        return self.forces(), self.info()
+
+    def info(self, st=None, A=None, B=None) -> BodyInfo:
+        """What the last :meth:`evaluate` saw (or the ``BodyInfo`` of given stats (5,) and pairs (A, B))."""
+        st = self.stats if st is None else st
         if st[CANDIDATES] == 0:
             return BodyInfo(math.inf, None, 0.0, 0, 0)
         m = int(st[ARGMIN])
-        A, B = self.pairs
+        if A is None or B is None:
+            A, B = self.pairs
         return BodyInfo(float(st[MIN_D]), (*self._names[A[m]], *self._names[B[m]]), float(st[POTENTIAL]),
                         int(st[CANDIDATES]), int(st[ACTIVE]))
 

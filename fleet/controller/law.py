@@ -212,7 +212,12 @@ class FleetLaw:
         self._measure_jobs = [job for i, a in enumerate(self.agents) if (job := self._agent_job(i, a)) is not None]
         self._point_jobs = [] if self._joint_space else [self._points_job(i, a) for i, a in enumerate(self.agents)]
         mass = [self._kind[i] == kernels.ADVANCED and not a.robot.constant_mass for i, a in enumerate(self.agents)]
-        bodies = self.bodies if self.bodies is not None and self.bodies.compiled is not None else None
+        bodies = None  # body avoidance alone with capsules: its compiled path reads the law's pass
+        if self.bodies is not None:
+            from ..bodies.avoidance import BodyAvoidance
+
+            if isinstance(self.bodies, BodyAvoidance) and self.bodies.compiled is not None:
+                bodies = self.bodies
         joints = bodies.joints() if bodies is not None else None
         frames = None if self._joint_space else [a.frame_ids for a in self.agents]
         gravity = [self._needs_gravity(i, a) for i, a in enumerate(self.agents)]

@@ -28,6 +28,7 @@ from .layout import Layout
 
 if TYPE_CHECKING:
     from ..bodies.avoidance import BodyAvoidance
+    from ..bodies.cell import CellBarriers
 
 
 @dataclass(frozen=True)
@@ -110,7 +111,8 @@ class FleetSpec:
         graph: the communication graph.
         gains: the gains of (14).
         formation: the formation and avoidance radii.
-        bodies: body avoidance (:class:`fleet.bodies.BodyAvoidance`) or None.
+        bodies: body avoidance (:class:`fleet.bodies.BodyAvoidance`), the cell's barriers composed with it
+            (:class:`fleet.bodies.cell.CellBarriers`: obstacles, own links, joint limits), or None.
         layout: the agents' :class:`~fleet.controller.layout.Layout` (computed here, once).
         laplacian: graph Laplacian 𝓛, (N, N), read-only.
         allowed: (N, N) bool mask of the pairs that avoid each other (``avoid = "neighbors"``), or None.
@@ -120,7 +122,7 @@ class FleetSpec:
     graph: CommunicationGraph
     gains: ControlGains
     formation: FormationSpec
-    bodies: BodyAvoidance | None = None
+    bodies: BodyAvoidance | CellBarriers | None = None
     layout: Layout = field(init=False)
     laplacian: np.ndarray = field(init=False)
     allowed: np.ndarray | None = field(init=False)
