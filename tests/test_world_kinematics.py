@@ -133,3 +133,22 @@ def test_body_path_bound_to_the_controllers_pass_equals_its_own():
         assert law.body_info == info
         active += info.active
     assert active > 0  # some configurations had forces
+
+
+def test_cell_barriers_read_the_controllers_pass():
+    """demos/ur5_fleet.toml with its table obstacle (the cell's barriers): the law hands its own kinematics
+    pass, slots mapped, to the fused cell kernel; the forces equal the cell's standalone evaluation."""
+    from fleet.controller.controller import FleetController
+
+    ctrl = FleetController.from_scenario("demos/ur5_fleet.toml")
+    law, cell = ctrl.law, ctrl.spec.bodies
+    assert law._cell_state is not None and law._body_path is None
+    rng = np.random.default_rng(11)
+    q0, v0 = ctrl.initial_state
+    for _ in range(10):
+        qs = [q + 0.6 * rng.standard_normal(q.shape) for q in q0]
+        ctrl.reset(qs, v0)
+        want, info = cell.generalized_forces(qs)
+        for i, w in enumerate(want):
+            np.testing.assert_array_equal(law._EXT[i, : len(w)], w)
+        assert law.body_info == info

@@ -19,9 +19,9 @@ floor in tight loops (:func:`fleet.bench.simulation.floor_per_evaluation`, befor
 and after the ticks, the faster) is kept beside it (``floor_us``, ``tight_loop_ratio``).
 
 Cases: ``tick_ur5_fleet`` (``demos/ur5_fleet.toml``: 3 UR5s, two avoidance
-points each, its body avoidance off: the floor has no body term),
-``tick_ur5_fleet_bodies`` (the same with the demo's ``[bodies]`` table on: no
-target, its cost is body avoidance's own budget), ``tick_ur5_16`` and
+points each, its body avoidance and its table obstacle off: the floor has no
+barrier term), ``tick_ur5_fleet_bodies`` (the same with the demo's ``[bodies]``
+table on), ``tick_ur5_16`` and
 ``tick_ur5_64`` (the ``ur5_circle`` fleets of the simulator's cases). Targets
 (issue 18): the demo's median tick ≤ 1.8 × the floor without its bodies and
 ≤ 2.0 × with them, the 99th percentile within 1.5 × the median; 64 UR5s within
@@ -51,7 +51,8 @@ def _scenario(name: str, repository: Callable):
 
     if name.startswith("tick_ur5_fleet"):  # the demo; its [bodies] table off unless the case says bodies
         on = "true" if name.endswith("_bodies") else "false"
-        return load_scenario(repository() / "demos" / "ur5_fleet.toml", [f"bodies.enabled={on}"])
+        # the demo's table obstacle (the cell, issue 19) off: the law and its body avoidance alone
+        return load_scenario(repository() / "demos" / "ur5_fleet.toml", [f"bodies.enabled={on}", "obstacles=[]"])
     n = int(name.rsplit("_", 1)[1])
     return validate(ur5_circle(n, duration=1.0, dt=1e-3, record_dt=0.01, integrator="rk4"), source=name)
 

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .info import NO_PAIR, BodyInfo
+from .info import NO_PAIR, BodyInfo, JointState
 
 
 class CellBarriers:
@@ -69,17 +69,22 @@ class CellBarriers:
                "self": self.self_collision, "joint_limits": self.joint_limits}
         return {k: v for k, v in out.items() if v is not None}
 
-    def generalized_forces(self, qs: Sequence[np.ndarray]) -> tuple[list[np.ndarray], BodyInfo]:
+    def generalized_forces(self, qs: Sequence[np.ndarray], state: JointState | None = None
+                           ) -> tuple[list[np.ndarray], BodyInfo]:
         """Per agent Σ over every class of κ ∂V/∂q_i (nv_i,), and the inter-robot :class:`BodyInfo`
-        (its ``potential`` is the sum over every class)."""
+        (its ``potential`` is the sum over every class).
+
+        ``state``: the joint state of these qs from a controller's kinematics pass (slots numbered as
+        :meth:`BodyAvoidance.joint_state`'s); without it the bodies' own pass runs.
+        """
         if self._fused is not None:
-            return self._fused(qs)
+            return self._fused(qs, state)
         total = 0.0
         info = NO_PAIR
         tau = None
         if self.bodies is not None:
             ba = self.bodies
-            state = ba.joint_state(qs)
+            state = ba.joint_state(qs) if state is None else state
             if self.inter_robot and ba.compiled is not None:  # a fresh array: the buffer the others add to
                 tau, _, _, (A, B), st = ba.compiled.evaluate(qs, state)
                 info = ba.compiled.info(st, A, B)

@@ -89,9 +89,9 @@ class FusedCell:
         self._act, self._coal = 0, {}
         self([pin.neutral(k.model) for k in ba.kinematics])  # compile (or load from Numba's cache) now
 
-    def __call__(self, qs):
+    def __call__(self, qs, state=None):
         cell, cp = self.cell, self.cp
-        st = cp.joint_state(qs)
+        st = cp.joint_state(qs) if state is None else state  # a controller's pass (slots as BodyAvoidance's)
         tau = np.empty(self.nv)
         q_flat = np.concatenate(qs) if self.j[0].shape[0] else np.zeros(0)
         self._act = cell_forces(st.rotation, st.origin, st.jacobian, cp.slot, cp.ends, cp.cen, cp.rho, cp.rad,

@@ -213,12 +213,18 @@ class FleetLaw:
         self._point_jobs = [] if self._joint_space else [self._points_job(i, a) for i, a in enumerate(self.agents)]
         mass = [self._kind[i] == kernels.ADVANCED and not a.robot.constant_mass for i, a in enumerate(self.agents)]
         bodies = None  # body avoidance alone with capsules: its compiled path reads the law's pass
+        cell_bodies = None  # the cell's barriers on capsule bodies: they read the law's pass through a slot map
         if self.bodies is not None:
             from ..bodies.avoidance import BodyAvoidance
+            from ..bodies.cell import CellBarriers
 
             if isinstance(self.bodies, BodyAvoidance) and self.bodies.compiled is not None:
                 bodies = self.bodies
-        joints = bodies.joints() if bodies is not None else None
+            elif (isinstance(self.bodies, CellBarriers) and self.bodies.bodies is not None
+                  and self.bodies.bodies.compiled is not None):
+                cell_bodies = self.bodies.bodies
+        reads = bodies or cell_bodies
+        joints = reads.joints() if reads is not None else None
         frames = None if self._joint_space else [a.frame_ids for a in self.agents]
         gravity = [self._needs_gravity(i, a) for i, a in enumerate(self.agents)]
         self.kinematics = FleetKinematics([a.robot for a in self.agents], self._qs, self._vs, joints=joints,
@@ -236,6 +242,15 @@ class FleetLaw:
                                    for i, (a, lo) in enumerate(zip(self.agents, bodies.v_offsets, strict=False))]
         self._coal_bodies = self.bodies if self.bodies is not None and bodies is None else None
         self._coal_info = None
+        self._cell_state = None
+        self._cell_barriers = self.bodies
+        if cell_bodies is not None:  # the cell's joint state: the pass's rows in the bodies' slot order
+            from ..bodies.info import JointState
+
+            kin = self.kinematics
+            remap = [kin.slot(i, j) for i, js in enumerate(cell_bodies.joints()) for j in js] + [kin.world_slot]
+            self._cell_map = np.array(remap, dtype=np.intp)
+            self._cell_state = JointState(kin.rotations[self._cell_map], kin.origins[self._cell_map], kin.jacobians)
 
     def _warm_up(self) -> None:
         """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations.
@@ -334,6 +349,13 @@ class FleetLaw:
             if self._body_rows is not None:
                 for dst, src in self._body_rows:
                     np.copyto(dst, src)
+        elif self._cell_state is not None:
+            st, kin = self._cell_state, self.kinematics
+            np.take(kin.rotations, self._cell_map, axis=0, out=st.rotation)
+            np.take(kin.origins, self._cell_map, axis=0, out=st.origin)
+            forces, self._coal_info = self._cell_barriers.generalized_forces(self._qs, st)
+            for i, f in enumerate(forces):
+                self._EXT[i, : len(f)] = f
         elif self._coal_bodies is not None:
             forces, self._coal_info = self._coal_bodies.generalized_forces(self._qs)
             for i, f in enumerate(forces):
