@@ -100,7 +100,7 @@ def test_halfspace_distance_is_the_lowest_capsule_point():
     d = oa.distances([Q_UR5])[:, 0]
     for m, b in enumerate(oa.moving):
         ends = H[b, :3, :3] @ cp.ends[b].T  # ends are in the joint frame: place them through the body frame
-        z = [(ba.world_placements(ba.joint_state([Q_UR5]), np.array([b]))[0] @ np.linalg.inv(ba._local[b])
+        z = [(ba.world_placements(ba.joint_state([Q_UR5]), np.array([b]))[0] @ np.linalg.inv(ba.local[b])
               @ np.r_[e, 1.0])[2] for e in cp.ends[b]]
         assert d[m] == pytest.approx(min(z) - cp.rad[b] + 0.2, abs=1e-9), ends
 

@@ -189,9 +189,9 @@ class SelfAvoidance:
     def forces_coal(self, state: JointState) -> tuple[np.ndarray, SelfInfo]:
         """:meth:`forces` through coal on every pair within the broad phase (the oracle of the compiled path)."""
         ba = self.bodies
-        nv = int(ba._v_offsets[-1])
+        nv = int(ba.v_offsets[-1])
         slot = ba._slot
-        c = (state.rotation[slot] @ ba._centre[:, :, None])[:, :, 0] + state.origin[slot]
+        c = (state.rotation[slot] @ ba.centre[:, :, None])[:, :, 0] + state.origin[slot]
         gap = np.linalg.norm(c[self.I] - c[self.J], axis=1) - ba.radii[self.I] - ba.radii[self.J]
         keep = gap < self.R
         A, B = self.I[keep], self.J[keep]

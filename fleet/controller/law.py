@@ -73,6 +73,7 @@ class FleetLaw:
             self._V, self._DL = np.zeros((N, n)), np.zeros((N, n))
         self._qs = lay.split_q(self._qflat)
         self._vs = [self._V[i, :k] for i, k in enumerate(lay.nv)]
+        self._vflat = self._V.reshape(-1)  # a view (uniform rows: q̇ of every agent, in order)
         self._OUT = np.zeros((4, N, n))
         self._DH, self._TAU, self._P = self._OUT[0], self._OUT[1], self._OUT[3]
         self._DR = np.zeros((N, n))
@@ -90,7 +91,6 @@ class FleetLaw:
         self._J6 = np.zeros((lay.P, 6, n))
         self._saturated = np.zeros(N, dtype=np.int64)
         self.bodies = spec.bodies
-        self._body_info = None  # the last evaluation's fleet.bodies.BodyInfo
         self._gains(gains, formation, spec.laplacian)
         self._observers()
         self._jobs()
@@ -139,7 +139,9 @@ class FleetLaw:
     @property
     def body_info(self):
         """The last evaluation's :class:`fleet.bodies.BodyInfo` (None without body avoidance)."""
-        return self._body_info
+        if self._body_path is not None:
+            return self._body_path.info()
+        return self._coal_info
 
     def terms(self) -> dict[str, np.ndarray]:
         """Read-only views of the nominal terms of the last :meth:`measure`: ``M``, ``K`` = ∂(M q̇)/∂q
@@ -202,12 +204,67 @@ class FleetLaw:
         self._kind = np.array(codes, dtype=np.int64)
 
     def _jobs(self) -> None:
-        """Per agent one closure making the agent's nominal Pinocchio calls (see the module docstring)."""
+        """The kinematics pass (:class:`~fleet.robot.world_kinematics.FleetKinematics`: M, ∂(M q̇)/∂q, g(q),
+        the frames and the bodies' joints, one Pinocchio call per agent and one gather), the other nominal
+        calls per agent (see the module docstring) and the body avoidance bound to the pass."""
+        from ..robot.world_kinematics import FleetKinematics
+
         self._measure_jobs = [job for i, a in enumerate(self.agents) if (job := self._agent_job(i, a)) is not None]
         self._point_jobs = [] if self._joint_space else [self._points_job(i, a) for i, a in enumerate(self.agents)]
+        mass = [self._kind[i] == kernels.ADVANCED and not a.robot.constant_mass for i, a in enumerate(self.agents)]
+        bodies = None  # body avoidance alone with capsules: its compiled path reads the law's pass
+        cell_bodies = None  # the cell's barriers on capsule bodies: they read the law's pass through a slot map
+        if self.bodies is not None:
+            from ..bodies.avoidance import BodyAvoidance
+            from ..bodies.cell import CellBarriers
+
+            if isinstance(self.bodies, BodyAvoidance) and self.bodies.compiled is not None:
+                bodies = self.bodies
+            elif (isinstance(self.bodies, CellBarriers) and self.bodies.bodies is not None
+                  and self.bodies.bodies.compiled is not None):
+                cell_bodies = self.bodies.bodies
+        reads = bodies or cell_bodies
+        joints = reads.joints() if reads is not None else None
+        frames = None if self._joint_space else [a.frame_ids for a in self.agents]
+        gravity = [self._needs_gravity(i, a) for i, a in enumerate(self.agents)]
+        self.kinematics = FleetKinematics([a.robot for a in self.agents], self._qs, self._vs, joints=joints,
+                                          mass=mass, frames=frames, gravity=gravity, MK=self._MK, points=self._Pb,
+                                          point_jacobians=self._J6, G=self._G)
+        self._kin_run = self.kinematics.run if any(self.kinematics.active) else None
+        self._body_path = None
+        self._body_rows = None
+        if bodies is not None:  # the compiled body path reads the pass; its forces land in EXT's rows
+            flat = self._EXT.reshape(-1) if self.uniform else None
+            self._body_path = bodies.bind(self.kinematics, tau=flat)
+            if flat is None:
+                tau = self._body_path.tau
+                self._body_rows = [(self._EXT[i, : a.nv], tau[lo : lo + a.nv])
+                                   for i, (a, lo) in enumerate(zip(self.agents, bodies.v_offsets, strict=False))]
+        self._coal_bodies = self.bodies if self.bodies is not None and bodies is None else None
+        self._coal_info = None
+        self._cell_state = None
+        self._cell_barriers = self.bodies
+        if cell_bodies is not None:  # the cell's joint state: the pass's rows in the bodies' slot order
+            from ..bodies.info import JointState
+
+            kin = self.kinematics
+            remap = [kin.slot(i, j) for i, js in enumerate(cell_bodies.joints()) for j in js] + [kin.world_slot]
+            self._cell_map = np.array(remap, dtype=np.intp)
+            self._cell_state = JointState(kin.rotations[self._cell_map], kin.origins[self._cell_map], kin.jacobians)
 
     def _warm_up(self) -> None:
-        """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations."""
+        """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations.
+
+        The kernels' arguments that never change (the law's own buffers) are bound once here, in order.
+        """
+        self._args_control = (
+            (self._V, self._Q, self._DL, self._MK, self._kind, self._coef, self._L, self._points),
+            (self._tracked, *self._lk, self._C0, self._owner, self._J6, self._G, self._lim),
+            (self._EXT, self._OUT, self._AV, self._FX, self._NLE, self._nlek, self.nv, self._DR))
+        self._args_prepare = ((self._V, self._MK, self._NLE, self._DH, self._P, self._TAU, self._kind, self.nv,
+                               self._coef, self._L), (self._AM, self._RHS, self._BM, self._POLD))
+        self._args_finish = (self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM,
+                             self._RHS, self._BM, self._POLD, self._DL, self._DH, self._P)
         none = np.zeros(0, dtype=np.int64)
         self._control(none, none, np.zeros_like(self._saturated))
         kernels.observer_rate(self._V, self._MK, self._NLE, self._DH, self._TAU, self._kind, self.nv, self._coef,
@@ -218,11 +275,8 @@ class FleetLaw:
         self._OUT[...], self._DL[...] = saved
 
     def _control(self, pi, pj, saturated, rate: bool = False) -> float:
-        return kernels.control(
-            self._V, self._Q, self._DL, self._MK, self._kind, self._coef, self._L, self._points, pi, pj,
-            self._tracked, *self._lk, self._C0, self._owner, self._J6, self._G, self._lim, saturated,
-            self._EXT, self._OUT, self._AV, self._FX, self._NLE, self._nlek, self.nv, self._DR, *self._par[rate],
-        )
+        head, mid, tail = self._args_control  # (V, Q, DL, MK, kind, coef, L, points), (tracked, ..., lim), (EXT, ...)
+        return kernels.control(*head, pi, pj, *mid, saturated, *tail, *self._par[rate])
 
     # ------------------------------------------------------------- evaluation
     def load(self, q: np.ndarray, V: np.ndarray | None = None, DL: np.ndarray | None = None) -> None:
@@ -239,12 +293,20 @@ class FleetLaw:
 
     def load_agents(self, q: Sequence[np.ndarray], v: Sequence[np.ndarray]) -> None:
         """Copy per-agent measured q_i (nq_i,) and q̇_i (nv_i,) into the input buffers (shapes checked by the caller)."""
+        if self.uniform:  # the rows are the flat buffers: two copies
+            np.concatenate(q, out=self._qflat)
+            np.concatenate(v, out=self._vflat)
+            return
         padded = not self.uniform
         for i, a in enumerate(self.agents):
             self._qs[i][...] = q[i]
             self._vs[i][...] = v[i]
             if padded and a.nq == a.nv:
                 self._Q[i, : a.nv] = q[i]
+
+    def tau_rows(self) -> list[np.ndarray]:
+        """τ of the last :meth:`torques` per agent, (nv_i,) each, in one fresh copy (:meth:`Layout.rows`)."""
+        return self.layout.rows(self._TAU)
 
     def set_delta(self, delta: np.ndarray) -> None:
         """Set the observer states δ (N, n) and d̂ = δ + p at the loaded measurement."""
@@ -278,10 +340,24 @@ class FleetLaw:
     def measure(self) -> None:
         """The nominal Pinocchio quantities at the loaded (q, q̇): M, ∂(M q̇)/∂q, C q̇ + g, g, points
         (and the body-avoidance forces, when enabled)."""
+        if self._kin_run is not None:
+            self._kin_run()
         for job in self._measure_jobs:
             job()
-        if self.bodies is not None:
-            forces, self._body_info = self.bodies.generalized_forces(self._qs)
+        if self._body_path is not None:
+            self._body_path.evaluate()
+            if self._body_rows is not None:
+                for dst, src in self._body_rows:
+                    np.copyto(dst, src)
+        elif self._cell_state is not None:
+            st, kin = self._cell_state, self.kinematics
+            np.take(kin.rotations, self._cell_map, axis=0, out=st.rotation)
+            np.take(kin.origins, self._cell_map, axis=0, out=st.origin)
+            forces, self._coal_info = self._cell_barriers.generalized_forces(self._qs, st)
+            for i, f in enumerate(forces):
+                self._EXT[i, : len(f)] = f
+        elif self._coal_bodies is not None:
+            forces, self._coal_info = self._coal_bodies.generalized_forces(self._qs)
             for i, f in enumerate(forces):
                 self._EXT[i, : len(f)] = f
 
@@ -304,16 +380,13 @@ class FleetLaw:
     def tick_prepare(self, h: float) -> None:
         """First half of the observers' update over a control tick of h [s] (:func:`~.kernels.observer_prepare`):
         call with the tick's measurement, model terms and commanded ``TAU`` still loaded."""
-        kernels.observer_prepare(self._V, self._MK, self._NLE, self._DH, self._P, self._TAU, self._kind, self.nv,
-                                 self._coef,
-                                 self._L, float(h), self._AM, self._RHS, self._BM, self._POLD)
+        head, tail = self._args_prepare  # (V, MK, NLE, DH, P, TAU, kind, nv, coef, L), (AM, RHS, BM, POLD)
+        kernels.observer_prepare(*head, float(h), *tail)
 
     def tick_finish(self) -> None:
         """Second half (:func:`fleet.controller.kernels.observer_finish`): call after loading and :meth:`measure` of the
         next measurement; writes δ⁺ into ``DL``."""
-        kernels.observer_finish(self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM,
-                                self._RHS,
-                                self._BM, self._POLD, self._DL, self._DH, self._P)
+        kernels.observer_finish(*self._args_finish)  # (V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, P)
 
     def delta_step(self, h: float) -> None:
         """Advance ``DL`` over a tick of h [s] with the loaded measurement and ``TAU`` held throughout (Δp = 0)."""
@@ -323,37 +396,30 @@ class FleetLaw:
     def _agent_job(self, i: int, a):
         """The closure of agent i's nominal Pinocchio calls (:meth:`fleet.robot.Robot.terms_job`), or None.
 
-        Which terms: M and ∂(M q̇)/∂q (advanced observer; M once for constant-M robots), M alone (simple
-        observer), C q̇ + g (the simple observer's; the advanced observer's comes from K and g in the kernel,
-        C q̇ = K q̇ − ½ Kᵀ q̇, and C = 0 for constant M), g (gravity compensation, and the advanced
-        observer), the avoidance points (task space).
+        Which terms: M alone (simple observer; M once for constant-M robots) and C q̇ + g (the simple
+        observer's; the advanced observer's comes from K and g in the kernel, C q̇ = K q̇ − ½ Kᵀ q̇, and C = 0
+        for constant M). M and ∂(M q̇)/∂q of the advanced observer, g (gravity compensation, and the advanced
+        observer) and the avoidance points come from the kinematics pass (:meth:`_jobs`).
         """
         rb, k = a.robot, a.nv
         advanced = self._kind[i] == kernels.ADVANCED
         observed = self._kind[i] != kernels.NONE
         constant, gfree = rb.constant_mass, rb.gravity_free
-        M_out, K_out = self._M[i, :k, :k], self._K[i, :k, :k]
+        M_out = self._M[i, :k, :k]
         if observed and constant:
             M_out[...] = rb.mass_matrix(a.q0)  # constant M: once; then ∂(M q̇)/∂q = 0 and C = 0
         need_K = advanced and not constant
         need_M = observed and not constant and not advanced
         self._nlek[i] = advanced and not gfree or need_K
         need_nle = observed and not advanced and not (constant and gfree)
-        need_g = (self._gravity or advanced) and not gfree
-        frames = () if self._joint_space else tuple(
-            (f, self._Pb[p], self._J6[p, :, :k])
-            for f, p in zip(a.frame_ids, range(self._point_index[i], self._point_index[i + 1]), strict=True))
-        if not (need_K or need_M or need_nle or need_g or frames):
+        if not (need_M or need_nle):
             return None
-        return rb.terms_job(
-            self._qs[i], self._vs[i],
-            mass=(M_out, K_out) if need_K else None,
-            M=M_out if need_M else None,
-            nle=self._NLE[i, :k] if need_nle else None,
-            gravity=self._G[i, :k] if need_g else None,
-            frames=frames,
-        )
+        return rb.terms_job(self._qs[i], self._vs[i], M=M_out if need_M else None,
+                            nle=self._NLE[i, :k] if need_nle else None)
 
+    def _needs_gravity(self, i: int, a) -> bool:
+        """Whether agent i's g(q) is computed (gravity compensation, and the advanced observer's C q̇ + g)."""
+        return bool((self._gravity or self._kind[i] == kernels.ADVANCED) and not a.robot.gravity_free)
 
     def _points_job(self, i: int, a):
         """A closure writing the world positions of agent i's avoidance points into ``self._Pb``."""
