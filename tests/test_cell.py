@@ -342,3 +342,12 @@ def test_missing_srdf_is_refused():
     with pytest.raises(ScenarioError) as exc:
         build_system(load_scenario(DEMOS / "cell_fixture.toml", ['self_collision.srdf="nope.srdf"']))
     assert "self_collision.srdf" in str(exc.value) and "does not exist" in str(exc.value)
+
+
+def test_joint_limits_without_a_bodies_table_build_and_keep_the_start_potential_finite():
+    """[joint_limits] alone (no [bodies]): fleet check's start checks read the cell's potential."""
+    sc = load_scenario(DEMOS / "paper_simple_do.toml", ["joint_limits={clearance = 0.05, margin = 0.5}"])
+    system, _ = build_system(sc)
+    q0 = [np.asarray(a.q0) for a in system.agents]
+    pot = float(system.bodies.potential(q0))
+    assert np.isfinite(pot) and pot == 0.0  # the corners of the square (±50) are far inside ±100

@@ -204,6 +204,14 @@ def _largest_term(sc, terms: dict[str, float], why: str) -> ScenarioError:
 
 def _check_bodies(sc, system, qs) -> float:
     b = sc.cfg.bodies
+    if b is None:  # only the cell's barriers (obstacles, own links, joint limits): their keys checked by the cell
+        with np.errstate(all="ignore"):
+            pot = float(system.bodies.potential(qs))
+        if not _finite(pot):
+            raise sc.error("joint_limits" if sc.cfg.joint_limits is not None else "obstacles",
+                           f"the cell's barrier potential at the start is not finite ({pot}); "
+                           "start farther from the obstacles and joint limits")
+        return pot
     R, r = np.float64(b.sensing_radius), np.float64(b.avoidance_radius)
     with np.errstate(all="ignore"):
         ok = _finite(R * R - r * r) and _finite((R * R - r * r) ** 2)
