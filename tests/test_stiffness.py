@@ -48,12 +48,13 @@ def test_stiff_simple_observer_is_refused_by_fleet_check_with_the_fixes(tmp_path
 
 
 def test_the_unchecked_stiff_run_would_diverge_and_the_message_names_the_observer(monkeypatch):
-    """Without the check the same run blows up within a few steps, and the error says it is the observer."""
+    """Without the check the same run blows up well before its 0.3 s end (after about 0.12 s since the
+    merge of the speed branch, 0.1 s before), and the error says it is the observer."""
     import fleet.io.build as build
 
     monkeypatch.setattr(build, "_check_stiffness", lambda *a, **k: None)
     res = simulate(scenario(_three_link()))
-    assert res.status == "diverged" and res.summary["sim_time_s"] < 0.1
+    assert res.status == "diverged" and res.summary["sim_time_s"] < 0.2
     assert "observer" in res.error
 
 
