@@ -24,7 +24,7 @@ def _cond(s: dict, name: str) -> dict:
 def _xi(res) -> np.ndarray:
     """‖ξ(t)‖ written out: ξ = [X − goal; Ẋ] with goal_i = x* + c_i − c_1 (here x* = 0, c = 0)."""
     x, v = res.arrays["x"], np.stack(res.agent_arrays["v"], axis=1)
-    goal = res.arrays["target"] + res.arrays["offsets"] - res.arrays["offsets"][0]
+    goal = res.arrays["target"][:, None] + res.arrays["offsets"] - res.arrays["offsets"][0]
     return np.sqrt(np.sum((x - goal) ** 2, axis=(1, 2)) + np.sum(v**2, axis=(1, 2)))
 
 

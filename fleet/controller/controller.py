@@ -46,6 +46,10 @@ class FleetController:
     def __init__(self, system: FleetSystem):
         self.system = system
         self.law = system.make_law()
+        #: the scenario's moving target (:class:`~fleet.controller.target.TargetPath`) or None; while set,
+        #: every tick moves the target to path(t) (with the feedforward unless ``feedforward`` is False)
+        self.path = system.path
+        self.feedforward = system.feedforward
         self._t: float | None = None
         self._sent = False
         self._ready = False
@@ -77,9 +81,26 @@ class FleetController:
         return [np.array(a.q0) for a in agents], [np.array(a.v0) for a in agents]
 
     # -------------------------------------------------------------- interface
+    def set_target(self, x, velocity=None, acceleration=None) -> None:
+        """Move the master's target between ticks: x* (m,), and its velocity ẋ* and acceleration ẍ* (m,)
+        for the feedforward (:mod:`fleet.controller.target`; None: zero).
+
+        Takes effect at the next tick; the observers keep their state. It replaces the scenario's
+        path (:attr:`path` becomes None): the caller commands the target from then on.
+        """
+        self.path = None
+        self.law.set_target(x, velocity, acceleration, feedforward=self.feedforward)
+
+    @property
+    def target(self) -> np.ndarray:
+        """The master's current target x* (m,) (a copy)."""
+        return self.law.target.copy()
+
     def reset(self, q: Sequence, v: Sequence, t: float = 0.0) -> None:
         """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0)."""
         law = self.law
+        if self.path is not None:
+            law.set_target(*self.path(t), feedforward=self.feedforward)
         self._load(q, v)
         law.DL[...] = 0.0
         law.measure()
@@ -99,6 +120,8 @@ class FleetController:
         if h < 0:
             raise FleetError(f"control ticks must not go back in time (t = {t} after {self._t})")
         law = self.law
+        if self.path is not None:
+            law.set_target(*self.path(t), feedforward=self.feedforward)
         step = h > 0 and self._sent
         if step:  # the observers over [t_k, t]: tick k's measurement, model terms and torque held, p measured
             law.tick_prepare(h)

@@ -121,8 +121,12 @@ class FleetLaw:
         self.lk = (np.ascontiguousarray(lk.indptr, dtype=np.int64), np.ascontiguousarray(lk.indices, dtype=np.int64),
                    np.ascontiguousarray(lk.data))
         C0 = gains.k * (laplacian @ offsets)
+        self._C0_master = C0[0].copy()  # C0[0] without the target term k x* (set_target adds it)
         C0[0] += gains.k * target
         self.C0 = np.ascontiguousarray(C0, dtype=float)
+        self._k = float(gains.k)
+        self.target = target.copy()
+        self._motion: tuple[np.ndarray, np.ndarray] | None = None  # (ẋ*, ẍ*) with the feedforward on
         self.tracked = np.ascontiguousarray(self.point_index[:-1], dtype=np.int64)
         self.lim = np.full((N, n), np.inf)
         for i, a in enumerate(self.agents):
@@ -135,6 +139,7 @@ class FleetLaw:
                                self.bodies is not None, False], dtype=np.int64)  # kernels.ROBUST .. kernels.RATE
         self.coef = np.zeros((3, N))  # s_i, ι_i, ρ_i
         self.coef[2] = rho
+        self._ff = (float(gains.b), rho, float(gains.boundary_layer))
 
     def _observers(self) -> None:
         N, n = self.N, self.n
@@ -175,6 +180,34 @@ class FleetLaw:
             self._AV, self._FX, self.NLE, self.nlek, self.nv, self.DR,
         )
 
+    # ---------------------------------------------------------------- target
+    def set_target(self, x, velocity=None, acceleration=None, feedforward: bool = True) -> None:
+        """Move the master's target x* (m,) [m or rad]; with its velocity ẋ* and acceleration ẍ* (m,), the
+        feedforward of :mod:`fleet.controller.target` enters τ from the next :meth:`measure` (unless
+        ``feedforward`` is False, or both are None or zero). Observers and every other buffer keep their state."""
+        m = self.target.shape[0]
+        x = _target_vector(x, m, "x")
+        xd = _target_vector(velocity, m, "velocity")
+        xdd = _target_vector(acceleration, m, "acceleration")
+        self.target[...] = x
+        self.C0[0] = self._C0_master + self._k * x
+        moving = feedforward and (np.any(xd != 0.0) or np.any(xdd != 0.0))
+        self._motion = (xd, xdd) if moving else None
+
+    def _feedforward(self) -> None:
+        """EXT −= τ_ff of every agent at the loaded measurement (:func:`fleet.controller.target.fleet_feedforward`)."""
+        from .target import fleet_feedforward
+
+        xd, xdd = self._motion  # type: ignore[misc]
+        b, rho, eps = self._ff
+        frames = [None if self.joint_space else a.frame for a in self.agents]
+        ffs = fleet_feedforward([a.robot for a in self.agents], frames, self.qs, self.vs, xd, xdd, b=b, rho=rho,
+                                eps=eps)
+        if self.bodies is None:
+            self.EXT[...] = 0.0
+        for i, f in enumerate(ffs):
+            self.EXT[i, : len(f)] -= f
+
     # ------------------------------------------------------------- evaluation
     def load(self, q: np.ndarray, V: np.ndarray | None = None, DL: np.ndarray | None = None) -> None:
         """Copy measured q (Σ nq,) and, if given, q̇ and δ rows (N, n) into the input buffers."""
@@ -203,6 +236,9 @@ class FleetLaw:
             forces, self.body_info = self.bodies.generalized_forces(self.qs)
             for i, f in enumerate(forces):
                 self.EXT[i, : len(f)] = f
+        self.flags[kernels.EXTERNAL] = self.bodies is not None or self._motion is not None
+        if self._motion is not None:
+            self._feedforward()
 
     def measure_points(self) -> np.ndarray:
         """Only the avoidance points (P, m) at the loaded q (for a plant's distance bookkeeping)."""
@@ -241,6 +277,16 @@ class FleetLaw:
     def p(self) -> np.ndarray:
         """p(q, q̇) of every observer at the loaded, measured state, (N, n) (after :meth:`torques`; a copy)."""
         return self.P.copy()
+
+
+def _target_vector(x, m: int, what: str) -> np.ndarray:
+    """A finite (m,) float array (zeros for None), or a FleetError naming ``what``."""
+    from ..errors import FleetError
+
+    arr = np.zeros(m) if x is None else np.array(x, dtype=float).reshape(-1)
+    if arr.shape != (m,) or not np.all(np.isfinite(arr)):
+        raise FleetError(f"set_target: {what} must be {m} finite numbers (the formation coordinates), got {x!r}")
+    return arr
 
 
 def _agent_job(law: FleetLaw, i: int, a):

@@ -19,9 +19,11 @@ from ..plant import disturbances as dist
 from ..robot.model_error import plant_robot
 from ..robot.placement import Placement
 from ..robot.robot import Robot
+from .engine_check import check_engine
 from .fleet_size import check_robot_memory
 from .scenario import Scenario
 from .schema import ObserverCfg
+from .target_path import target_path
 
 MAX_RECORD_BYTES = 4e9  # refuse runs whose recorded arrays would exceed this
 MAX_STEPS = 1e12  # refuse runs with more integration steps (years of wall time, and int overflow)
@@ -235,7 +237,11 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
                     f"joint space needs nq == nv, robot '{rb.name}' has nq={rb.nq}, nv={rb.nv}; use space = 'task'",
                 )
     m = robots[0].nv if joint else 3
+    check_engine(sc)
+    path = target_path(sc, m, fcfg.space)
     target = _vec(sc, "formation.target", fcfg.target if fcfg.target is not None else np.zeros(m), m, "target")
+    if path is not None:
+        target = path(0.0)[0]
     names = [a.name for a in cfg.agents]
     try:
         if fcfg.edges is not None:
@@ -288,7 +294,8 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         from ..bodies.config import build_body_avoidance
 
         bodies = build_body_avoidance(sc, agents)
-    system = FleetSystem(agents, graph, gains, spec, bodies=bodies)
+    system = FleetSystem(agents, graph, gains, spec, bodies=bodies, path=path,
+                         feedforward=fcfg.path.feedforward if fcfg.path is not None else True)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)
     return system, {"observers": infos, "bodies": bodies}

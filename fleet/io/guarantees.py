@@ -215,7 +215,7 @@ def _joint_state(system, arrays, agent_arrays) -> np.ndarray | None:
     if not system.joint_space or not agent_arrays.get("v"):
         return None
     off = np.array([a.offset for a in system.agents], float)
-    return theory.state_norm(arrays["x"], agent_arrays["v"], system.target, off)
+    return theory.state_norm(arrays["x"], agent_arrays["v"], arrays["target"], off)
 
 
 def _paper_eta(infos: list[dict]) -> float | None:

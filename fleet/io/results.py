@@ -22,7 +22,8 @@ Arrays in ``trajectory.npz`` (T samples, N agents, P avoidance points, m = 2 or 
 - ``min_body_distance`` (T,) [m], only with body avoidance: the closest enabled body pair of
   different robots at each sample (all pairs, :func:`fleet.bodies.checks.body_summary`), and
   ``closest_bodies`` (T, 2, 3) [m], that pair's witness points (the replay highlights them).
-- ``target`` (m,), ``offsets`` (N, m), ``edges`` (E, 2).
+- ``target`` (T, m): the master's target x*(t) per sample (runs before moving targets stored (m,)),
+  ``offsets`` (N, m), ``edges`` (E, 2).
 """
 
 from __future__ import annotations

@@ -54,6 +54,15 @@ class SimulationCfg(Section):
     rtol: PositiveFloat = 1e-8  # scipy integrator only
     atol: PositiveFloat = 1e-8  # scipy integrator only
     method: Literal["DOP853", "RK45", "Radau", "LSODA"] = "DOP853"  # scipy integrator only
+    engine: Literal["pinocchio", "mujoco"] = "pinocchio"  # who integrates the plant (mujoco: fleet[mujoco])
+
+
+class PathCfg(Section):
+    """A moving master target (``[formation.path]``, fleet/controller/target.py)."""
+
+    waypoints: list[Vector] = Field(min_length=2)  # [[t, x1..xm], ...]: t [s] strictly increasing
+    interpolation: Literal["linear", "cubic"] = "linear"
+    feedforward: bool = True  # add the feedforward of the target's velocity and acceleration
 
 
 class FormationCfg(Section):
@@ -66,6 +75,7 @@ class FormationCfg(Section):
     avoid: Literal["all", "neighbors"] = "all"
     avoidance_gain: PositiveFloat = 1.0  # κ scaling every V_ij (1 = the paper)
     r_bar: PositiveFloat | None = None  # r̄ of bound (22); default d_V (fleet/theory.py distance_floor)
+    path: PathCfg | None = None  # the master target moves along waypoints (replaces `target`)
 
 
 class ControlCfg(Section):

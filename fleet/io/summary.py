@@ -92,6 +92,8 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
         "avoid": sc.cfg.formation.avoid,
         "edges": [list(e_) for e_ in system.edges],
         "target": system.target.tolist(),
+        "engine": sc.cfg.simulation.engine,
+        "tracking": tracking_summary(system, arrays),
         "length_unit": sc.cfg.length_unit,
         "gains": {"b": system.gains.b, "k": system.gains.k, "boundary_layer": system.gains.boundary_layer},
         "torque_limits": system.gains.torque_limits,
@@ -107,6 +109,25 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
             "boundedness guarantees of the paper do not hold for this run"
         )
     return summary
+
+
+def tracking_summary(system: FleetSystem, arrays: dict) -> dict | None:
+    """The master's distance to its moving target ‖x_1(t) − x*(t)‖ over the recorded samples [m or rad]
+    (mean, max, final), the path's interpolation and whether the feedforward was on; None for a fixed target."""
+    path = system.path
+    if path is None:
+        return None
+    x, target = np.asarray(arrays["x"]), np.asarray(arrays["target"])
+    err = np.linalg.norm(x[:, 0] - target, axis=1) if len(x) else np.zeros(0)
+    fin = err[np.isfinite(err)]
+    return {
+        "error_mean": float(fin.mean()) if fin.size else math.nan,
+        "error_max": float(fin.max()) if fin.size else math.nan,
+        "error_final": float(fin[-1]) if fin.size else math.nan,
+        "interpolation": path.interpolation,
+        "feedforward": system.feedforward,
+        "path_end_time": path.end_time,
+    }
 
 
 def _joint_limit_violations(system: FleetSystem, agent_arrays: dict) -> list[int]:

@@ -72,8 +72,10 @@ class Recorder:
         }
         pts = self.points[:k]
         x = pts[:, s.point_index[:-1]]
-        V = np.array([s.lyapunov(self.y[j]) for j in range(k)])
-        form = np.array([s.formation_error(pts[j]) for j in range(k)])
+        target = np.array([s.target_at(t) for t in self.t[:k]]).reshape(k, s.m)  # x*(t), (T, m)
+        moving = s.path is not None
+        V = np.array([s.lyapunov(self.y[j], target[j] if moving else None) for j in range(k)])
+        form = np.array([s.formation_error(pts[j], target[j] if moving else None) for j in range(k)])
         dmin = np.array([s.min_distance(pts[j]) for j in range(k)]) if s.N > 1 else np.full(k, np.inf)
         arrays = {
             "t": self.t[:k],
@@ -84,7 +86,7 @@ class Recorder:
             "V_col": V,
             "formation_error": form,
             "min_distance": dmin,
-            "target": s.target.copy(),
+            "target": target,
             "offsets": s.offsets.copy(),
             "edges": np.array(s.edges, dtype=int).reshape(-1, 2),
         }

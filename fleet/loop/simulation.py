@@ -55,8 +55,9 @@ def simulate(
     every = max(1, int(round(sim.record_dt / dt)))
     rec = Recorder(system, steps // every + 1)
     step = STEPPERS[sim.integrator]
-    sampled = sim.control_rate > 0
-    ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sampled else 0
+    mujoco = sim.engine == "mujoco"  # MuJoCo integrates the plant: always sampled (every step at rate 0)
+    sampled = sim.control_rate > 0 or mujoco
+    ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sim.control_rate > 0 else 1
     y = system.initial_state()
     system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
     zeros = np.zeros(3 * system.nv_total)  # k1 @ zeros is 0 when k1 is finite, NaN otherwise
@@ -73,7 +74,13 @@ def simulate(
         ctrl = FleetController(system)
         qs, vs, _ = system.split(y)
         ctrl.reset(qs, vs)
-        plant = SampledPlant(system, ctrl)
+        if mujoco:
+            from .mujoco_loop import MuJoCoSampledPlant
+
+            plant = MuJoCoSampledPlant(system, ctrl, dt, sim.integrator)
+            step = plant.step
+        else:
+            plant = SampledPlant(system, ctrl)
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
     if plant is None:

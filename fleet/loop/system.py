@@ -88,8 +88,12 @@ class FleetSystem:
         gains: ControlGains,
         formation: FormationSpec,
         bodies=None,
+        path=None,
+        feedforward: bool = True,
     ):
         self.agents = tuple(agents)
+        self.path = path  # fleet.controller.target.TargetPath or None: the master's target moves along it
+        self.feedforward = bool(feedforward)  # with a path: add the target's feedforward (fleet.controller.target)
         self.bodies = bodies  # fleet.bodies.BodyAvoidance or None
         self.graph = graph
         self.gains = gains
@@ -263,8 +267,11 @@ class FleetSystem:
         uniform, flat = law.uniform, self._flat
         ACC, DR = plant.ACC, law.DR
         _kernels().warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
+        path, ff = self.path, self.feedforward
 
         def rates(t: float, y: np.ndarray, record: bool = False):
+            if path is not None:
+                law.set_target(*path(t), feedforward=ff)
             load(y)
             measure()
             dmin = torques(True, True)  # τ and δ̇: the controller (τ lands in the plant's TAU)
@@ -331,22 +338,31 @@ class FleetSystem:
             e += 0.5 * float(v @ (a.plant_robot.mass_matrix(q) @ v))
         return e
 
-    def lyapunov(self, y: np.ndarray) -> float:
-        r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + κ Σ_{pairs} V_ij (+ the body pairs' κ_b V)."""
+    def target_at(self, t: float) -> np.ndarray:
+        """The master's target x*(t) (m,): the path's, or the fixed one."""
+        return self.path(t)[0] if self.path is not None else self.target.copy()
+
+    def lyapunov(self, y: np.ndarray, target: np.ndarray | None = None) -> float:
+        r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + κ Σ_{pairs} V_ij (+ the body pairs' κ_b V).
+
+        ``target``: x* to measure the formation term against (default: the fixed target)."""
         qs, _, _ = self.split(y)
         kin = self.kinetic_energy(y)
         points, _ = self.kinematics(qs)
         X = self.tracked(points)
-        form = formation_energy(X, self.target, self.offsets, self.edges, self.gains.k)
+        goal = self.target if target is None else target
+        form = formation_energy(X, goal, self.offsets, self.edges, self.gains.k)
         pot = avoidance.avoidance_potential(
             points, self.R, self.r, owner=self.point_owner, allowed=self.allowed
         )
         body = self.bodies.potential(qs) if self.bodies is not None else 0.0  # Σ κ_b V(d_body)
         return kin + form + self.kappa * float(pot) + body
 
-    def formation_error(self, points: np.ndarray) -> float:
-        """||S X̃ − goal||: 0 when the master sits at x* and every edge keeps its offsets."""
-        return formation_error(self.tracked(points), self.target, self.offsets, self.edges)
+    def formation_error(self, points: np.ndarray, target: np.ndarray | None = None) -> float:
+        """||S X̃ − goal||: 0 when the master sits at x* (default: the fixed target) and every edge keeps its
+        offsets."""
+        goal = self.target if target is None else target
+        return formation_error(self.tracked(points), goal, self.offsets, self.edges)
 
     def min_distance(self, points: np.ndarray) -> float:
         """Smallest distance between avoidance points of different agents."""

@@ -245,12 +245,13 @@ def state_norm(x: np.ndarray, v: list[np.ndarray], target: np.ndarray, offsets: 
     Args:
         x: tracked points x_i = q_i, shape (T, N, m).
         v: per-agent joint velocities, N arrays of shape (T, m).
-        target: x*, shape (m,).
+        target: x*, shape (m,), or x*(t) per sample, shape (T, m).
         offsets: c_i, shape (N, m); z_i = x_i − x* − (c_i − c_1).
     """
     x = np.asarray(x, float)
     off = np.asarray(offsets, float)
-    goal = np.asarray(target, float)[None, :] + off - off[0]
-    z2 = np.sum((x - goal[None]) ** 2, axis=(1, 2))
+    tgt = np.asarray(target, float)
+    goal = (tgt[:, None, :] if tgt.ndim == 2 else tgt[None, None, :]) + (off - off[0])[None]
+    z2 = np.sum((x - goal) ** 2, axis=(1, 2))
     v2 = sum(np.sum(np.asarray(vi, float) ** 2, axis=1) for vi in v)
     return np.sqrt(z2 + v2)

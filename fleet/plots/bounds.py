@@ -33,7 +33,7 @@ def _bounds(ctx: _Context) -> Figure:
 
 def _xi(ctx: _Context) -> np.ndarray | None:
     x, vs = ctx.array("x"), ctx.run.agent_arrays.get("v")
-    target, off = ctx.array("target"), ctx.array("offsets")
+    target, off = ctx.target_series(), ctx.array("offsets")
     if ctx.s.get("formation_space") != "joint" or x is None or not vs or target is None or off is None:
         return None
     return state_norm(x, [np.asarray(a, dtype=float) for a in vs], target, off)

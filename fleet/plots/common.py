@@ -48,6 +48,15 @@ class _Context:
         a[~np.isfinite(a)] = np.nan
         return a
 
+    def target_series(self) -> np.ndarray | None:
+        """The master's target x*(t) per sample, (T, m) (runs before moving targets stored it as (m,))."""
+        a = self.array("target")
+        if a is None or a.size == 0:
+            return None
+        if a.ndim == 1:
+            return np.broadcast_to(a, (len(self.t), a.size))
+        return a
+
     def figure(self, title: str, nrows: int = 1, ncols: int = 1, size=SIZE, **kw):
         fig = Figure(figsize=size, dpi=DPI, layout="constrained")
         axes = fig.subplots(nrows, ncols, squeeze=False, **kw)

@@ -34,9 +34,9 @@ def _formation_error(ctx: _Context) -> Figure:
     _grid(top)
     extra = []
     if x is not None:
-        target = ctx.array("target")
-        if target is not None and target.size == x.shape[2]:
-            bottom.plot(t[::s], np.linalg.norm(x[::s, 0] - target, axis=1), color=MASTER_COLOR,
+        target = ctx.target_series()
+        if target is not None and target.shape == x.shape[::2]:
+            bottom.plot(t[::s], np.linalg.norm(x[::s, 0] - target[::s], axis=1), color=MASTER_COLOR,
                         lw=2.0, ls=":")
             extra.append(Line2D([], [], color=MASTER_COLOR, lw=2.0, ls=":",
                                 label="master to target x*"))

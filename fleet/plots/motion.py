@@ -96,9 +96,11 @@ def _draw_paths(ax: Axes, ctx: _Context, x: np.ndarray, a: int, b: int, idx: lis
                 linewidth=[1.6 if k == 0 else 0.9 for k in owners]))
             for k in owners:
                 ax.plot(x[i, k, a], x[i, k, b], ".", color=ctx.colors[k], alpha=alpha, ms=4)
-    target = ctx.array("target")
-    if target is not None and target.size > max(a, b):
-        ax.plot(target[a], target[b], "X", color="red", ms=10, zorder=5)
+    target = ctx.target_series()
+    if target is not None and target.shape[1] > max(a, b):
+        if np.ptp(target, axis=0).max(initial=0.0) > 0:  # a moving target: its path
+            ax.plot(target[:, a], target[:, b], "-", color="red", lw=1.0, alpha=0.7, zorder=4)
+        ax.plot(target[-1, a], target[-1, b], "X", color="red", ms=10, zorder=5)
     ax.autoscale_view()
 
 

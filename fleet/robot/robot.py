@@ -468,6 +468,15 @@ class Robot(FastPaths):
         )
         return self._R @ J[:3]
 
+    def frame_jacobian_time_variation(self, q, v, frame: str) -> np.ndarray:
+        """J̇(q, q̇) of :meth:`frame_jacobian` (world-aligned, linear rows), shape (3, nv): ẍ = J q̈ + J̇ q̇."""
+        fid = self.frame_id(frame)
+        q, v = self._q(q), self._v(v)
+        pin.computeJointJacobiansTimeVariation(self._model, self._data, q, v)
+        pin.updateFramePlacements(self._model, self._data)
+        Jd = pin.getFrameJacobianTimeVariation(self._model, self._data, fid, pin.LOCAL_WORLD_ALIGNED)
+        return self._R @ Jd[:3]
+
     # ------------------------------------------ unchecked fast paths (simulator)
     # No validation: q (nq,), v/tau (nv,) float64 arrays. Every method returns
     # fresh arrays or writes copies into arrays the caller owns; Pinocchio's data

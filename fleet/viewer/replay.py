@@ -308,7 +308,10 @@ def replay_from_run(
         pts, owners = run.arrays.get("x"), None
     world = pts is not None and pts.shape[-1] in (2, 3)
     if world:
-        frames, target = None, s.get("target", run.arrays.get("target"))
+        target = s.get("target")
+        if target is None and run.arrays.get("target") is not None:
+            target = np.asarray(run.arrays["target"]).reshape(-1, pts.shape[-1])[-1]  # x*(t): where it ends
+        frames = None
     else:
         frames = [a.get("frame") or rb.default_frame for a, rb in zip(agents, robots, strict=True)]
         pts, owners, target = None, None, None
