@@ -8,6 +8,8 @@ Each condition is ``{name, holds, reason, needed_for}`` with ``needed_for`` a su
 - ``observer_error_covered``: ‖e_i(t)‖ ≤ ρ_i for all t a priori, or (advanced observer) the
   transient's injected energy is bounded and counted in V̄;
 - ``no_boundary_layer``: ε = 0, or no recorded sample had 0 < ‖q̇_i‖ < ε;
+- ``fixed_target``: x* does not move; a moving one keeps avoidance only with the feedforward, in joint
+  space and at rest at t = 0 (:mod:`fleet.controller.target`), never the ultimate bounds;
 - ``mass_matrix_positive_definite``: at every sampled configuration;
 - ``all_pairs_avoid``: (18) sums over all pairs;
 - ``run_completed``; ``above_r_bar`` (measured: the run never went below r̄);
@@ -15,7 +17,7 @@ Each condition is ``{name, holds, reason, needed_for}`` with ``needed_for`` a su
 
 The system is read only through its public attributes: ``agents`` (``name``, ``robot``,
 ``observer``, ``robust_gain``, ``disturbance``, ``d_hat0``, ``offset``), ``N``, ``R``, ``r``,
-``kappa``, ``joint_space``, ``target``, ``graph.connection_gram``, ``gains``,
+``kappa``, ``joint_space``, ``target``, ``path``, ``feedforward``, ``graph.connection_gram``, ``gains``,
 ``formation.avoid``, ``saturated``, ``lyapunov`` and ``initial_state``.
 """
 
@@ -279,6 +281,7 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
     conds.insert(1, Condition("observer_error_covered", covered, _cover_reason(system.agents, covers, W)))
     conds.insert(2, _plant_is_nominal(system))
     conds.insert(3, _boundary_layer(system, v_arrays))
+    conds.insert(4, _fixed_target(system))
     above = min_distance >= r_bar
     which = "user" if sc.cfg.formation.r_bar is not None else "d_V"
     conds.append(Condition("above_r_bar", above, f"min distance {min_distance:.4g} {'>=' if above else '<'} "
@@ -288,6 +291,25 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
     conds.append(Condition("mass_bounds_exact", bool(mb and mb.exact), mb.source if mb else
                            "some sampled M(q) is not positive definite", (ULTIMATE,)))
     return conds
+
+
+def _fixed_target(system) -> Condition:
+    """The paper's guarantees are for a fixed x*. A moving one (fleet/controller/target.py) keeps collision
+    avoidance only with the feedforward, in joint space (no pseudo-inverse residual) and with ẋ*(0) = 0 (so that
+    the tracking energy W starts at V_col(0)); the ultimate bounds are never claimed for it."""
+    path = system.path
+    if path is None:
+        return Condition("fixed_target", True, "the master's target x* is fixed")
+    still = not np.any(path(0.0)[1])
+    if system.feedforward and system.joint_space and still:
+        return Condition("fixed_target", False, "x* moves: with the feedforward, W = sum 1/2 s^T M s + Phi(X - x*) "
+                         "+ kappa V_col does not increase (s = q' - q'_d), so avoidance holds; the ultimate bounds "
+                         "are for a fixed target", (ULTIMATE,))
+    why = ("no feedforward: the target's motion feeds k (x_1 - x*) . x*' into V_col" if not system.feedforward else
+           "task space: J J+ != I by the pseudo-inverse damping, a residual enters W" if not system.joint_space else
+           "the target moves at t = 0: W(0) != V_col(0)")
+    return Condition("fixed_target", False, f"x* moves ({why}): neither avoidance nor the ultimate bounds are "
+                     "guaranteed by the theory")
 
 
 def _plant_is_nominal(system) -> Condition:

@@ -13,7 +13,9 @@ directory) and writes one file per figure and format:
 - ``formation_error``: the formation error and each agent's distance to the master;
 - ``lyapunov``: the collision Lyapunov function V_col (18), largest increase marked;
 - ``bounds``: ||xi(t)|| against the ultimate bound and V_col against its bound
-  (:mod:`~fleet.plots.bounds`, docs/guarantees.md).
+  (:mod:`~fleet.plots.bounds`, docs/guarantees.md);
+- ``target``, only when the master's target moves (:mod:`~fleet.plots.target`): x*(t) and the
+  master per coordinate, and the tracking error ||x_1 − x*||.
 
 A figure whose data the run did not record says so instead of failing, so a
 partial run (diverged, interrupted) still gets every file; non-finite samples
@@ -46,6 +48,7 @@ from .common import DPI, FORMATS, _Context
 from .energy import _formation_error, _lyapunov
 from .estimation import _observer_errors
 from .motion import _distances, _trajectories
+from .target import _target, target_moves
 from .torques import _torques
 
 FIGURES = ("trajectories", "distances", "observer_errors", "torques", "formation_error",
@@ -76,7 +79,7 @@ def plot_run(
 
     Returns:
         ``out_dir/<name>.<format>`` for every name of :func:`figure_names`
-        and every format, in that order.
+        and every format, in that order; then ``target.<format>`` when the target moved.
 
     Raises:
         RunDirectoryError: ``run`` is a path that holds no run, or no
@@ -105,8 +108,10 @@ def plot_run(
         "lyapunov": lambda: _lyapunov(ctx),
         "bounds": lambda: _bounds(ctx),
     }
+    if target_moves(ctx):
+        makers["target"] = lambda: _target(ctx)
     written = []
-    for name in FIGURES:
+    for name in makers:
         fig = makers[name]()
         for fmt in fmts:
             path = out / f"{name}.{fmt}"

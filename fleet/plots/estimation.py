@@ -42,8 +42,11 @@ def _observer_errors(ctx: _Context) -> Figure:
     axes[0, 0].set_ylabel(f"||e_i|| = ||d_i − d̂_i|| [{ctx.force_u}]")
     axes[0, 0].set_ylim(bottom=0.0)
     axes[0, 0].set_title("linear scale", fontsize="medium")
-    axes[0, 1].set_yscale("log")
-    axes[0, 1].set_title("log scale", fontsize="medium")
+    if np.any(e > 0) or any(b is not None and b > 0 for b in bounds):  # log needs something positive to draw
+        axes[0, 1].set_yscale("log")
+        axes[0, 1].set_title("log scale", fontsize="medium")
+    else:
+        axes[0, 1].set_title("every error is 0 (no log scale)", fontsize="medium")
     extra = [Line2D([], [], color="grey", ls="--", label=_bound_label(ctx))]
     if ctx.N > 1 and np.allclose(e, e[:, :1], rtol=1e-6, atol=1e-9, equal_nan=True):
         extra.append(Line2D([], [], color="none", label="all agents' errors coincide"))

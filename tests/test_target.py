@@ -1,0 +1,221 @@
+"""The moving target (fleet/controller/target.py): paths, the feedforward's mathematics, set_target, [formation.path]."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import REPO
+
+from fleet.controller.target import TargetPath, desired_joint_motion
+from fleet.errors import FleetError, ScenarioError
+from fleet.io.build import build_system
+from fleet.io.scenario import load_scenario
+from fleet.loop.integrators import STEPPERS
+from fleet.robot.robot import Robot
+
+MASTER = """
+[simulation]
+duration = 1.0
+dt = 0.001
+[formation]
+space = "joint"
+{formation}
+sensing_radius = 0.2
+avoidance_radius = 0.1
+[control]
+b = 4.0
+k = 60.0
+[observer]
+type = "none"
+[[agents]]
+name = "a1"
+robot = "two_link_arm"
+q0 = [0.3, -0.4]
+"""
+
+
+def _scenario(tmp_path, formation: str = 'target = [0.3, -0.4]', extra: str = ""):
+    path = tmp_path / "master.toml"
+    path.write_text(MASTER.format(formation=formation) + extra)
+    return load_scenario(path)
+
+
+# ------------------------------------------------------------------ TargetPath
+def test_linear_path_is_piecewise_linear_and_holds_outside():
+    p = TargetPath([1.0, 3.0, 4.0], [[0.0, 0.0], [2.0, 4.0], [2.0, 5.0]], "linear")
+    x, v, a = p(2.0)
+    np.testing.assert_allclose(x, [1.0, 2.0])
+    np.testing.assert_allclose(v, [1.0, 2.0])
+    np.testing.assert_allclose(a, 0.0)
+    np.testing.assert_allclose(p(3.5)[1], [0.0, 1.0])
+    for t, x_end in ((0.0, [0.0, 0.0]), (9.0, [2.0, 5.0])):  # before the first and after the last: holds
+        x, v, a = p(t)
+        np.testing.assert_allclose(x, x_end)
+        assert not v.any() and not a.any()
+
+
+def test_cubic_path_through_the_waypoints_clamped_and_its_derivatives_are_consistent():
+    rng = np.random.default_rng(4)
+    t = np.cumsum(rng.uniform(0.5, 1.5, 5))
+    pts = rng.normal(size=(5, 3))
+    p = TargetPath(t, pts, "cubic")
+    for k in range(5):
+        np.testing.assert_allclose(p(t[k])[0], pts[k], atol=1e-12)
+    for end in (t[0] + 1e-9, t[-1] - 1e-9):
+        assert np.linalg.norm(p(end)[1]) < 1e-6  # clamped: zero velocity at both ends
+    h = 1e-6
+    for s in np.linspace(t[0] + 0.1, t[-1] - 0.1, 7):
+        x, v, a = p(s)
+        np.testing.assert_allclose((p(s + h)[0] - p(s - h)[0]) / (2 * h), v, atol=1e-6)
+        np.testing.assert_allclose((p(s + h)[1] - p(s - h)[1]) / (2 * h), a, atol=1e-5)
+
+
+@pytest.mark.parametrize(("times", "points", "what"), [
+    ([0.0], [[1.0]], "at least 2 waypoints"),
+    ([0.0, 1.0, 1.0], [[0.0], [1.0], [2.0]], "strictly increasing"),
+    ([-1.0, 1.0], [[0.0], [1.0]], ">= 0"),
+    ([0.0, 1.0], [[0.0], [np.nan]], "finite"),
+])
+def test_bad_paths_are_refused(times, points, what):
+    with pytest.raises(FleetError, match=what):
+        TargetPath(times, points, "linear")
+
+
+# ------------------------------------------------------------ the feedforward
+def test_desired_acceleration_is_the_time_derivative_of_the_desired_velocity():
+    """q̈_d = d/dt (J⁺(q) ẋ*(t)) along a motion q(t), ẋ*(t), by central differences (UR5, task space)."""
+    rb = Robot.load("ur5")
+    rng = np.random.default_rng(0)
+    q0, v = rb.random_configuration(rng), rng.normal(size=6)
+    xd0, xdd = rng.normal(size=3) * 0.1, rng.normal(size=3)
+
+    def qd_at(s):
+        q = q0 + s * v
+        return desired_joint_motion(rb.frame_jacobian(q, "tool0"), rb.frame_jacobian_time_variation(q, v, "tool0"),
+                                    xd0 + s * xdd, xdd)
+
+    h = 1e-6
+    numeric = (qd_at(h)[0] - qd_at(-h)[0]) / (2 * h)
+    np.testing.assert_allclose(qd_at(0.0)[1], numeric, atol=1e-6 * max(1.0, np.abs(numeric).max()))
+    J = rb.frame_jacobian(q0, "tool0")
+    np.testing.assert_allclose(J @ qd_at(0.0)[0], xd0, atol=1e-4)  # J q̇_d = ẋ* up to the damping λ
+
+
+def test_frame_jacobian_time_variation_matches_finite_differences():
+    rb = Robot.load("ur5")
+    rng = np.random.default_rng(1)
+    q, v = rb.random_configuration(rng), rng.normal(size=6)
+    h = 1e-6
+    numeric = (rb.frame_jacobian(q + h * v, "tool0") - rb.frame_jacobian(q - h * v, "tool0")) / (2 * h)
+    np.testing.assert_allclose(rb.frame_jacobian_time_variation(q, v, "tool0"), numeric, atol=1e-8)
+
+
+class _Sine:
+    """x*(t) = c + A sin(ω t) with its exact velocity and acceleration (joint space, two joints)."""
+
+    c, A, w = np.array([0.3, -0.4]), np.array([0.3, 0.2]), 2.0
+
+    def __call__(self, t):
+        s, co = np.sin(self.w * t), np.cos(self.w * t)
+        return self.c + self.A * s, self.A * self.w * co, -self.A * self.w**2 * s
+
+    interpolation = "sine"
+    end_time = np.inf
+
+
+def _track(tmp_path, feedforward: bool, duration: float = 4.0) -> np.ndarray:
+    system, _ = build_system(_scenario(tmp_path))
+    system.path, system.feedforward = _Sine(), feedforward
+    rates, y, dt = system.prepare(), system.initial_state(), 2e-3
+    err = []
+    for n in range(int(duration / dt)):
+        t = n * dt
+        k1, _ = rates(t, y)
+        err.append(np.linalg.norm(y[:2] - system.path(t)[0]))
+        y = STEPPERS["rk4"](system, t, y, dt, k1)
+    return np.array(err)
+
+
+def test_feedforward_makes_the_tracking_error_of_a_sinusoid_decay_to_zero(tmp_path):
+    """A master alone in joint space, no disturbance: with the feedforward the error obeys the PD+ dynamics
+    M q̃̈ + (C + b) q̃̇ + k q̃ = 0 and decays; without it the master lags by about b ẋ*/k for ever."""
+    with_ff, without = _track(tmp_path, True), _track(tmp_path, False)
+    second = int(1.0 / 2e-3)
+    assert with_ff[:second].max() > 0.03  # the target ran away from the start at 0.6 rad/s
+    assert with_ff[-second:].max() < 5e-3 * with_ff[:second].max()  # decayed to ~0 (0.14 mrad)
+    assert with_ff[-second:].max() < np.median(with_ff[-2 * second : -second])  # still decaying
+    assert without[-second:].max() > 0.03  # no feedforward: a lasting lag of ~0.05 rad
+
+
+# ------------------------------------------------------------------ set_target
+def test_set_target_moves_the_target_and_keeps_the_observers(tmp_path):
+    from fleet import FleetController
+
+    sc = load_scenario(REPO / "demos" / "paper_advanced_do.toml", ["simulation.control_rate=100.0"])
+    ctrl = FleetController.from_scenario(sc)
+    q0, v0 = ctrl.initial_state
+    ctrl.reset(q0, v0)
+    tau0 = ctrl(0.0, q0, v0)
+    ctrl(0.01, q0, v0)
+    delta = ctrl.law.DL.copy()
+    ctrl.set_target([5.0, -3.0])
+    np.testing.assert_array_equal(ctrl.law.DL, delta)  # observers keep their state
+    np.testing.assert_allclose(ctrl.target, [5.0, -3.0])
+    tau = ctrl(0.02, q0, v0)
+    ctrl2 = FleetController.from_scenario(sc)
+    ctrl2.reset(q0, v0)
+    ctrl2(0.0, q0, v0)
+    ctrl2(0.01, q0, v0)
+    tau_fixed = ctrl2(0.02, q0, v0)
+    k = sc.cfg.control.k
+    shift = k * (np.array([5.0, -3.0]) - np.array(sc.cfg.formation.target or [0.0, 0.0]))
+    np.testing.assert_allclose(tau[0] - tau_fixed[0], shift, atol=1e-9)  # -k (x - x*) moved by k Δx*
+    np.testing.assert_allclose(tau[1], tau_fixed[1], atol=1e-12)  # followers do not see x* directly
+    assert tau0[0].shape == (2,)
+    with pytest.raises(FleetError, match="velocity must be 2 finite numbers"):
+        ctrl.set_target([0.0, 0.0], velocity=[1.0, np.nan])
+
+
+# --------------------------------------------------------------- [formation.path]
+PATH = """[formation.path]
+interpolation = "{interp}"
+waypoints = {wp}
+"""
+
+
+@pytest.mark.parametrize(("wp", "key", "what"), [
+    ("[[0.0, 0.3, -0.4], [1.0, 0.4]]", "formation.path.waypoints[1]", r"\[t, q1..q2\]"),
+    ("[[0.0, 0.3, -0.4], [0.0, 0.4, -0.4]]", "formation.path.waypoints", "strictly increasing"),
+    ("[[0.0, 0.3, -0.4]]", "formation.path.waypoints", "at least 2"),
+])
+def test_bad_formation_paths_name_the_key(tmp_path, wp, key, what):
+    with pytest.raises(ScenarioError, match=what) as info:
+        build_system(_scenario(tmp_path, formation="", extra=PATH.format(interp="linear", wp=wp)))
+    assert info.value.key == key
+
+
+def test_target_and_path_together_are_refused(tmp_path):
+    text = PATH.format(interp="cubic", wp="[[0.0, 0.3, -0.4], [1.0, 0.4, -0.4]]")
+    with pytest.raises(ScenarioError, match="not both"):
+        build_system(_scenario(tmp_path, extra=text))
+
+
+def test_a_run_along_a_path_records_the_target_and_draws_it(tmp_path):
+    from fleet.loop.simulation import simulate
+    from fleet.plots import plot_run
+
+    wp = "[[0.0, 0.3, -0.4], [0.2, 0.3, -0.4], [0.8, 0.5, -0.2]]"
+    sc = _scenario(tmp_path, formation="", extra=PATH.format(interp="cubic", wp=wp))
+    res = simulate(sc)
+    path = TargetPath([0.0, 0.2, 0.8], [[0.3, -0.4], [0.3, -0.4], [0.5, -0.2]], "cubic")
+    t = res.arrays["t"]
+    assert res.arrays["target"].shape == (len(t), 2)
+    np.testing.assert_allclose(res.arrays["target"], path.sample(t), atol=1e-12)
+    tr = res.summary["tracking"]
+    assert tr["feedforward"] and tr["interpolation"] == "cubic"
+    err = np.linalg.norm(res.arrays["x"][:, 0] - res.arrays["target"], axis=1)
+    assert tr["error_mean"] == pytest.approx(err.mean()) and tr["error_max"] == pytest.approx(err.max())
+    fixed = next(c for c in res.summary["theory"]["conditions"] if c["name"] == "fixed_target")
+    assert not fixed["holds"] and fixed["needed_for"] == ["ultimate_bound"]
+    written = plot_run(res, tmp_path / "figures")
+    assert tmp_path / "figures" / "target.png" in written
