@@ -1,21 +1,18 @@
-"""FleetController driving MuJoCo models of the same URDFs: the controller on a plant it did not model.
+"""FleetController driving MuJoCo models of the same URDFs, written out as a cell's loop would be.
 
 Needs the optional extra:  pip install -e ".[mujoco]"
 Run:                       python demos/mujoco_plant.py [SCENARIO] [--rate HZ]
 
-Each agent's URDF is compiled by MuJoCo (visuals and collisions stripped, no
-contacts), so MuJoCo integrates its own rigid-body dynamics; the scenario's
-external disturbances are applied to it as generalised forces. At every control
-tick the script measures MuJoCo's qpos/qvel, asks `fleet.FleetController` for
-torques (zero-order hold) and steps MuJoCo. It then compares the tracked points
-with fleet's own sampled-data run of the same scenario and prints the largest
-gap [m].
+The same run is one line of the command line, `fleet run SCENARIO --out DIR --set
+simulation.engine=mujoco` (docs/scenarios.md); this script shows the loop behind it with the
+package's MuJoCo plant (fleet.plant.mujoco_plant): measure qpos/qvel, ask the controller for
+torques, hold them over the control period while MuJoCo steps. It then prints the largest gap [m]
+between the tracked points and fleet's own (Pinocchio) sampled run of the same scenario.
 """
 
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from pathlib import Path
 
@@ -24,58 +21,32 @@ import numpy as np
 import fleet
 from fleet.io.scenario import load_scenario
 from fleet.loop.simulation import simulate
-
-COMPILER = '<mujoco><compiler discardvisual="true" fusestatic="false" balanceinertia="false"/></mujoco>'
-
-
-def mujoco_model(urdf: Path, dt: float):
-    """A MuJoCo model of a URDF (no visuals, no collisions, RK4 at dt [s])."""
-    import mujoco
-
-    text = urdf.read_text()
-    text = re.sub(r"<visual.*?</visual>|<collision.*?</collision>", "", text, flags=re.S)
-    text = re.sub(r"(<robot[^>]*>)", r"\1" + COMPILER, text, count=1)
-    model = mujoco.MjModel.from_xml_string(text)
-    model.opt.timestep = dt
-    model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
-    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-    return model
+from fleet.plant.mujoco_plant import MuJoCoPlant
 
 
 def run(scenario_path: str, rate: float) -> dict:
     """Drive MuJoCo with FleetController; returns the tracked points of both runs and the gap [m]."""
-    import mujoco
-
     sc = load_scenario(scenario_path, [f"simulation.control_rate={rate!r}"])
     ctrl = fleet.FleetController.from_scenario(sc)
     agents = ctrl.system.agents
-    if any(a.nq != a.nv for a in agents):
-        raise SystemExit("this example handles robots with nq == nv only")
-    dt = sc.cfg.simulation.dt
-    models = [mujoco_model(a.robot.source.urdf, dt) for a in agents]
-    datas = [mujoco.MjData(m) for m in models]
-    for a, m, d in zip(agents, models, datas, strict=True):  # same joints, same order as Pinocchio's
-        names = [m.joint(j).name for j in range(m.njnt)]
-        if tuple(names) != a.robot.joint_names:
-            raise SystemExit(f"joint order differs for {a.name}: {names} vs {a.robot.joint_names}")
-        d.qpos[:], d.qvel[:] = a.q0, a.v0
-        mujoco.mj_forward(m, d)
-    ctrl.reset([d.qpos.copy() for d in datas], [d.qvel.copy() for d in datas])
-    steps = int(round(sc.cfg.simulation.duration / dt))
-    every = max(1, int(round(1.0 / (rate * dt))))
-    record = max(1, int(round(sc.cfg.simulation.record_dt / dt)))
+    sim = sc.cfg.simulation
+    plant = MuJoCoPlant([a.plant_robot for a in agents], [a.disturbance for a in agents],
+                        [a.friction for a in agents], sim.dt, sim.integrator)
+    q, v = ctrl.initial_state
+    plant.reset(q, v)
+    ctrl.reset(q, v)
+    steps, every = int(round(sim.duration / sim.dt)), max(1, int(round(1.0 / (rate * sim.dt))))
+    record = max(1, int(round(sim.record_dt / sim.dt)))
     points, taus = [], None
     for n in range(steps + 1):
-        t = n * dt
+        t = n * sim.dt
+        q, v = plant.state()
         if n % every == 0:
-            taus = ctrl(t, [d.qpos.copy() for d in datas], [d.qvel.copy() for d in datas])
+            taus = ctrl(t, q, v)  # the controller sees measured q, q̇ only
         if n % record == 0:
-            points.append([a.robot.frame_position(d.qpos, a.frame) for a, d in zip(agents, datas, strict=True)])
-        if n == steps:
-            break
-        for a, m, d, tau in zip(agents, models, datas, taus, strict=True):
-            d.qfrc_applied[:] = tau + a.disturbance(t)
-            mujoco.mj_step(m, d)
+            points.append([a.robot.frame_position(qi, a.frame) for a, qi in zip(agents, q, strict=True)])
+        if n < steps:
+            plant.step(t, taus)
     ours = simulate(sc)
     x_mj, x_fleet = np.array(points), ours.arrays["x"]
     T = min(len(x_mj), len(x_fleet))

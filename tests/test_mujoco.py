@@ -1,29 +1,149 @@
-"""FleetController on a plant it did not model: demos/mujoco_plant.py drives MuJoCo models of the URDFs."""
+"""simulation.engine = "mujoco" (fleet/plant/mujoco_plant.py): MuJoCo's dynamics equal Pinocchio's, the two engines
+run the same scenario to the same result, refusals name their key, and MuJoCo leaves no file in the cwd."""
 
 from __future__ import annotations
 
 import importlib.util
+import json
+import subprocess
+import sys
+import warnings
 
 import numpy as np
 import pytest
 from helpers import REPO
 
-pytest.importorskip("mujoco")
+from fleet.errors import ScenarioError, SimulationError
+from fleet.io.build import build_system
+from fleet.io.scenario import load_scenario
+from fleet.loop.simulation import simulate
+from fleet.plant import disturbances as dist
+from fleet.robot.placement import Placement
+from fleet.robot.robot import Robot
+
+mujoco = pytest.importorskip("mujoco")
+from fleet.plant.mujoco_plant import MuJoCoPlant, MuJoCoWarning  # noqa: E402
+
+SHORT = ["simulation.duration=0.5", "simulation.control_rate=1000.0"]
 
 
-def _demo():
-    spec = importlib.util.spec_from_file_location("mujoco_plant", REPO / "demos" / "mujoco_plant.py")
+@pytest.mark.parametrize(("name", "locked"), [("ur5", ()), ("two_link_arm", ()),
+                                              ("panda", ("panda_finger_joint1", "panda_finger_joint2"))])
+def test_mujoco_dynamics_equal_pinocchios(name, locked):
+    """M(q) and q̈ under τ at a random state, with a rotated base, armature and locked joints (to ~1e-12)."""
+    rb = Robot.load(name, base=Placement.from_rpy([0.5, 0.1, 0.0], [0.3, 0.2, 2.0]), locked_joints=locked,
+                    armature=0.05)
+    plant = MuJoCoPlant([rb], [dist.Zero(rb.nv)], [None], 1e-3)
+    rng = np.random.default_rng(2)
+    q, v, tau = rb.random_configuration(rng), rng.normal(size=rb.nv), rng.normal(size=rb.nv)
+    plant.reset([q], [v])
+    qs, vs = plant.state()
+    np.testing.assert_allclose(qs[0], q, atol=1e-12)
+    np.testing.assert_allclose(vs[0], v, atol=0)
+    acc = plant.acceleration(0.0, [tau])[0]
+    ref = rb.forward_dynamics(q, v, tau)
+    np.testing.assert_allclose(acc, ref, atol=1e-10 * max(1.0, np.abs(ref).max()))
+
+
+@pytest.mark.parametrize("demo", ["two_link_fleet", "ur5_fleet"])
+def test_the_two_engines_agree_on_the_arm_demos(demo, tmp_path, monkeypatch):
+    """The same scenario and controller, 0.5 s sampled at 1 kHz: tracked points within 3 mm, and no MUJOCO_LOG.TXT."""
+    monkeypatch.chdir(tmp_path)
+    path = REPO / "demos" / f"{demo}.toml"
+    pin_run = simulate(load_scenario(path, SHORT))
+    mj_run = simulate(load_scenario(path, [*SHORT, "simulation.engine=mujoco"]))
+    assert pin_run.ok and mj_run.ok
+    assert mj_run.summary["engine"] == "mujoco" and pin_run.summary["engine"] == "pinocchio"
+    x_pin, x_mj = pin_run.arrays["x"], mj_run.arrays["x"]
+    assert x_pin.shape == x_mj.shape
+    moved = float(np.linalg.norm(x_pin[-1] - x_pin[0], axis=1).max())
+    assert moved > 0.05  # the tools really moved [m]
+    gap = float(np.linalg.norm(x_pin - x_mj, axis=2).max())
+    assert gap < 3e-3, gap
+    for key in ("tau", "d", "d_hat"):  # the same result arrays, filled
+        assert all(np.all(np.isfinite(a)) for a in mj_run.agent_arrays[key])
+    assert list(tmp_path.iterdir()) == []  # MuJoCo wrote nothing into the working directory
+
+
+def test_a_diverging_mujoco_step_stops_the_run_and_leaves_no_log(tmp_path, monkeypatch):
+    """A huge torque: MuJoCo's bad-QACC warning becomes a SimulationError and a Python warning, no file."""
+    monkeypatch.chdir(tmp_path)
+    rb = Robot.load("two_link_arm")
+    plant = MuJoCoPlant([rb], [dist.Zero(rb.nv)], [None], 1e-3)
+    plant.reset([rb.neutral()], [np.zeros(rb.nv)])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(SimulationError, match="MuJoCo found a non-finite"):
+            plant.step(0.0, [np.full(rb.nv, 1e300)])
+    assert any(issubclass(w.category, MuJoCoWarning) for w in caught)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_viscous_friction_is_mujocos_joint_damping():
+    """plant.friction.viscous: q̈ = M⁻¹(τ − F_v q̇ − C q̇ − g), as the Pinocchio plant has it."""
+    from fleet.plant.plant import Friction
+
+    rb = Robot.load("two_link_arm")
+    fv = np.array([0.7, 0.3])
+    plant = MuJoCoPlant([rb], [dist.Zero(2)], [Friction(fv, np.zeros(2))], 1e-3)
+    q, v, tau = np.array([0.4, -0.3]), np.array([1.0, -2.0]), np.array([0.1, 0.2])
+    plant.reset([q], [v])
+    # MuJoCo's damping is a passive force: in qfrc_passive, and in the acceleration
+    np.testing.assert_allclose(plant.acceleration(0.0, [tau])[0], rb.forward_dynamics(q, v, tau - fv * v),
+                               atol=1e-10)
+
+
+@pytest.mark.parametrize(("override", "key"), [
+    ('agents[0].plant={payload={frame="ee", mass=0.5}}', "agents[0].plant.payload"),
+    ("agents[0].plant={mass_scale=1.1}", "agents[0].plant.mass_scale"),
+    ("agents[0].plant={friction={coulomb=0.2}}", "agents[0].plant.friction.coulomb"),
+    ("simulation.integrator=scipy", "simulation.integrator"),
+])
+def test_what_mujoco_cannot_express_is_refused_by_key(override, key):
+    sc = load_scenario(REPO / "demos" / "two_link_fleet.toml", ["simulation.engine=mujoco", override])
+    with pytest.raises(ScenarioError) as info:
+        build_system(sc)
+    assert info.value.key == key
+    assert "mujoco" in str(info.value)
+
+
+def test_check_without_mujoco_installed_exits_2_with_the_fix(tmp_path):
+    """A python in which `import mujoco` fails: `fleet check` says how to install the extra, exit 2, no traceback."""
+    shim = tmp_path / "shim"
+    shim.mkdir()
+    (shim / "mujoco.py").write_text("raise ImportError('No module named mujoco (test shim)')\n")
+    env = {"PYTHONPATH": f"{shim}:{REPO}", "PATH": "/usr/bin:/bin"}
+    proc = subprocess.run([sys.executable, "-m", "fleet", "check", str(REPO / "demos" / "two_link_fleet.toml"),
+                           "--set", "simulation.engine=mujoco"], capture_output=True, text=True, env=env,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "simulation.engine" in proc.stderr and "pip install 'fleet[mujoco]'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_fleet_run_on_mujoco_writes_the_same_files(tmp_path):
+    """`fleet run --set simulation.engine=mujoco`: summary, trajectory and every figure, as on Pinocchio."""
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "fleet", "run", str(REPO / "demos" / "two_link_fleet.toml"),
+                           "--out", str(out), "--set", "simulation.engine=mujoco", "--set", "simulation.duration=0.3"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=300,
+                          env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["engine"] == "mujoco" and summary["collision_free"]
+    assert (out / "trajectory.npz").exists() and len(list((out / "figures").glob("*.png"))) >= 7
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_the_example_script_drives_mujoco_with_the_controller(tmp_path):
+    text = (REPO / "demos" / "two_link_fleet.toml").read_text().replace("duration = 8.0", "duration = 0.3")
+    path = tmp_path / "short.toml"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("mujoco_plant_demo", REPO / "demos" / "mujoco_plant.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod
-
-
-def test_mujoco_plant_follows_fleets_own_run_within_millimetres(tmp_path):
-    text = (REPO / "demos" / "ur5_fleet.toml").read_text().replace("duration = 8.0", "duration = 1.0")
-    path = tmp_path / "ur5_short.toml"
-    path.write_text(text)
-    out = _demo().run(str(path), 1000.0)
+    out = mod.run(str(path), 1000.0)
     assert out["mujoco"].shape == out["fleet"].shape
-    moved = float(np.linalg.norm(out["fleet"][-1] - out["fleet"][0], axis=1).max())
-    assert moved > 0.05  # the tools really moved [m]
-    assert out["gap"] < 3e-3, out["gap"]  # MuJoCo's dynamics and fleet's agree to a few mm
+    assert out["gap"] < 1e-3, out["gap"]

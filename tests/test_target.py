@@ -1,4 +1,4 @@
-"""The moving target (fleet/controller/target.py): paths, the feedforward's mathematics, set_target, [formation.path]."""
+"""The moving target (fleet/controller/target.py): paths, the feedforward, set_target, [formation.path]."""
 
 from __future__ import annotations
 

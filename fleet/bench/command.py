@@ -1,5 +1,6 @@
 """``fleet bench``: the simulation cases (:mod:`~fleet.bench.simulation`), the controller ticks
-(:mod:`~fleet.bench.ticks`) and body avoidance (:mod:`~fleet.bench.bodies`), printed and written as JSON."""
+(:mod:`~fleet.bench.ticks`), body avoidance (:mod:`~fleet.bench.bodies`) and a moving target
+(:mod:`~fleet.bench.tracking`), printed and written as JSON."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from ..errors import FleetError
 from .bodies import BODY_CASES, run_body_cases
 from .simulation import HEADER, check_targets, format_row, load_cases, machine, repository, run_case, select
 from .ticks import TICK_CASES, check_tick_targets, format_tick_row, run_tick_case
+from .tracking import TRACKING_CASES, run_tracking_cases
 
 
 def bench_command(args) -> int:
@@ -18,7 +20,8 @@ def bench_command(args) -> int:
     names = list(args.case)
     ticks = [n for n in names if n in TICK_CASES] if names else list(TICK_CASES)
     body_cases = [n for n in names if n in BODY_CASES] if names else list(BODY_CASES)
-    sim_names = [n for n in names if n not in TICK_CASES and n not in BODY_CASES]
+    tracking = [n for n in names if n in TRACKING_CASES] if names else list(TRACKING_CASES)
+    sim_names = [n for n in names if n not in TICK_CASES and n not in BODY_CASES and n not in TRACKING_CASES]
     runs = select(load_cases(), sim_names) if sim_names or not names else []
     out = Path(args.json)
     if out.is_dir():
@@ -40,6 +43,7 @@ def bench_command(args) -> int:
     if not args.quick:
         targets += check_tick_targets(tick_rows)
     body_rows = run_body_cases(body_cases, args.quick, targets)  # body avoidance (fleet.bench.bodies)
+    body_rows.update(run_tracking_cases(tracking, repository, args.quick, targets))  # fleet.bench.tracking
     for t in targets:
         print(f"{'met' if t['met'] else 'NOT MET':>7}  {t['target']} (measured {t['value']:.3g})")
     report = {"machine": machine(), "quick": bool(args.quick), "cases": rows, "controller_ticks": tick_rows,

@@ -80,7 +80,7 @@ def _bench_help() -> str:
             continue
     from ..bench.ticks import TICK_CASES  # (numpy only)
 
-    names += [*TICK_CASES, "bodies", "ur5_fleet_bodies"]  # and fleet.bench.bodies.BODY_CASES
+    names += [*TICK_CASES, "bodies", "ur5_fleet_bodies", "ur5_circle_tracking"]  # BODY_CASES, TRACKING_CASES
     listed = ", ".join(names)
     return f"""\
 Time every case of benchmarks/cases.toml with each integrator (rk4 'NAME/rk4',

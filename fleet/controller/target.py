@@ -152,12 +152,15 @@ def desired_joint_motion(J: np.ndarray, Jdot: np.ndarray, xd: np.ndarray, xdd: n
                          damping: float = PINV_DAMPING) -> tuple[np.ndarray, np.ndarray]:
     r"""(q̇_d, q̈_d) = (J⁺ẋ*, J⁺ẍ* + J̇⁺ẋ*) for a point Jacobian J (m, nv) and its time derivative J̇ (m, nv).
 
-    J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ with λ = ``damping``; J̇⁺ its exact time derivative (module docstring).
+    J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ with λ = ``damping``; J̇⁺ its exact time derivative (module docstring). With
+    A = (JJᵀ + λ²I)⁻¹ and y = A ẋ* (matrix-vector products only):
+    q̇_d = Jᵀy, q̈_d = Jᵀ A (ẍ* − J̇ q̇_d − J J̇ᵀ y) + J̇ᵀ y.
     """
     A = np.linalg.inv(J @ J.T + damping * damping * np.eye(J.shape[0]))
-    Jp = J.T @ A
-    Jp_dot = Jdot.T @ A - Jp @ (Jdot @ J.T + J @ Jdot.T) @ A
-    return Jp @ xd, Jp @ xdd + Jp_dot @ xd
+    y = A @ xd
+    qd = J.T @ y
+    jty = Jdot.T @ y
+    return qd, J.T @ (A @ (xdd - Jdot @ qd - J @ jty)) + jty
 
 
 def _unit(v: np.ndarray, eps: float) -> np.ndarray:
