@@ -147,3 +147,19 @@ def test_the_example_script_drives_mujoco_with_the_controller(tmp_path):
     out = mod.run(str(path), 1000.0)
     assert out["mujoco"].shape == out["fleet"].shape
     assert out["gap"] < 1e-3, out["gap"]
+
+
+def test_a_moving_target_on_mujoco_as_on_pinocchio(tmp_path, monkeypatch):
+    """[formation.path] with the feedforward: the same target record and tracking on both engines."""
+    from test_target import MASTER, PATH
+
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "master.toml"
+    wp = "[[0.0, 0.3, -0.4], [0.1, 0.3, -0.4], [0.9, 0.6, -0.1]]"
+    path.write_text(MASTER.format(formation="") + PATH.format(interp="cubic", wp=wp))
+    runs = [simulate(load_scenario(path, ["simulation.control_rate=1000.0", f"simulation.engine={e}"]))
+            for e in ("pinocchio", "mujoco")]
+    np.testing.assert_array_equal(runs[0].arrays["target"], runs[1].arrays["target"])
+    assert np.abs(runs[0].arrays["x"] - runs[1].arrays["x"]).max() < 1e-6
+    assert runs[1].summary["tracking"]["error_final"] < 5e-3
+    assert list(tmp_path.iterdir()) == [path]

@@ -219,3 +219,37 @@ def test_a_run_along_a_path_records_the_target_and_draws_it(tmp_path):
     assert not fixed["holds"] and fixed["needed_for"] == ["ultimate_bound"]
     written = plot_run(res, tmp_path / "figures")
     assert tmp_path / "figures" / "target.png" in written
+
+
+def test_the_controllers_feedforward_is_m_qdd_plus_c_qd_plus_b_qd(tmp_path):
+    """set_target with ẋ*, ẍ* (joint space, ρ = 0): τ − τ(fixed target) = M(q) ẍ* + C(q, q̇) ẋ* + b ẋ* exactly."""
+    from fleet import FleetController
+
+    sc = load_scenario(_scenario(tmp_path).source, ["simulation.control_rate=1000.0"])
+    rb = Robot.load("two_link_arm")
+    q, v = np.array([0.2, 0.5]), np.array([0.7, -0.4])
+    xd, xdd = np.array([0.3, -0.2]), np.array([1.5, 0.8])
+    taus = []
+    for vel, acc in ((None, None), (xd, xdd)):
+        ctrl = FleetController.from_scenario(sc)
+        ctrl.reset([q], [v])
+        ctrl.set_target([0.1, 0.1], velocity=vel, acceleration=acc)
+        taus.append(ctrl(0.0, [q], [v])[0])
+    expected = rb.mass_matrix(q) @ xdd + rb.coriolis_matrix(q, v) @ xd + sc.cfg.control.b * xd
+    np.testing.assert_allclose(taus[1] - taus[0], expected, atol=1e-12)
+
+
+def test_a_sampled_run_along_a_path_tracks_like_the_continuous_one(tmp_path):
+    """The FleetController follows [formation.path] tick by tick: at 500 Hz within 1 mrad of the continuous run."""
+    from fleet.loop.simulation import simulate
+
+    wp = "[[0.0, 0.3, -0.4], [0.1, 0.3, -0.4], [0.9, 0.6, -0.1]]"
+    sc = _scenario(tmp_path, formation="", extra=PATH.format(interp="cubic", wp=wp))
+    cont = simulate(sc)
+    samp = simulate(load_scenario(sc.source, ["simulation.control_rate=500.0"]))
+    np.testing.assert_allclose(samp.arrays["target"], cont.arrays["target"], atol=1e-12)
+    gap = np.abs(samp.arrays["x"] - cont.arrays["x"]).max()
+    assert gap < 1e-3, gap
+    assert samp.summary["tracking"]["error_max"] < 0.5 * simulate(
+        load_scenario(sc.source, ["simulation.control_rate=500.0", "formation.path.feedforward=false"])
+    ).summary["tracking"]["error_max"]

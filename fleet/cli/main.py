@@ -298,6 +298,13 @@ def _check(args) -> int:
     if extra.get("bodies") is not None:  # body avoidance: what stands in for each robot's bodies
         for line in dict.fromkeys(s.description for s in extra["bodies"].sets):
             print(f"  bodies: {line}")
+    if system.path is not None:
+        p = system.path
+        print(f"  target: moves through {len(p.times)} waypoints ({p.interpolation}) from t = {p.times[0]:g} "
+              f"to {p.end_time:g} s, feedforward {'on' if system.feedforward else 'off'}")
+    if sc.cfg.simulation.engine != "pinocchio":
+        rate = sc.cfg.simulation.control_rate or 1.0 / sc.cfg.simulation.dt
+        print(f"  engine: {sc.cfg.simulation.engine} integrates the plant; the controller ticks at {rate:g} Hz")
     return 0
 
 
