@@ -201,8 +201,8 @@ class FleetLaw:
         xd, xdd = self._motion  # type: ignore[misc]
         b, rho, eps = self._ff
         frames = [None if self.joint_space else a.frame for a in self.agents]
-        ffs = fleet_feedforward([a.robot for a in self.agents], frames, self.qs, self.vs, xd, xdd, b=b, rho=rho,
-                                eps=eps)
+        ffs = fleet_feedforward([a.robot for a in self.agents], frames, self.qs, self.vs, xd, xdd, b=b,
+                                rho=rho.tolist(), eps=eps)
         if self.bodies is None:
             self.EXT[...] = 0.0
         for i, f in enumerate(ffs):

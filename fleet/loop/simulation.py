@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,10 @@ from ..io.summary import make_summary
 from .integrators import EVALS_PER_STEP, STEPPERS
 from .recording import Recorder, SimulationResult
 from .system import FleetSystem
+
+if TYPE_CHECKING:
+    from .mujoco_loop import MuJoCoSampledPlant
+    from .sampled import SampledPlant
 
 
 @np.errstate(over="ignore", invalid="ignore")  # a diverging run is reported once, not by warnings
@@ -66,10 +71,9 @@ def simulate(
     evaluations = 0
     wall0, cpu0 = time.perf_counter(), time.thread_time()
     done = 0
-    plant = None
+    plant: SampledPlant | MuJoCoSampledPlant | None = None
     if sampled:
         from ..controller.controller import FleetController
-        from .sampled import SampledPlant
 
         ctrl = FleetController(system)
         qs, vs, _ = system.split(y)
@@ -78,8 +82,10 @@ def simulate(
             from .mujoco_loop import MuJoCoSampledPlant
 
             plant = MuJoCoSampledPlant(system, ctrl, dt, sim.integrator)
-            step = plant.step
+            step = plant.step  # type: ignore[assignment]  # MuJoCo steps itself (same signature)
         else:
+            from .sampled import SampledPlant
+
             plant = SampledPlant(system, ctrl)
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1

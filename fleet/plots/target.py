@@ -23,6 +23,8 @@ def target_moves(ctx: _Context) -> bool:
 def _target(ctx: _Context) -> Figure:
     """One panel per coordinate (target dashed red, master solid black), then ‖x_1 − x*‖."""
     target, x = ctx.target_series(), ctx.array("x")
+    if target is None:  # only drawn when target_moves(ctx)
+        raise ValueError("the run recorded no target")
     m = target.shape[1]
     title = "Master and its moving target"
     fig, axes = ctx.figure(title, m + 1, 1, sharex=True, size=(8.0, 1.7 * (m + 1) + 0.8))

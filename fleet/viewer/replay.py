@@ -307,7 +307,7 @@ def replay_from_run(
     if pts is None or owners is None:
         pts, owners = run.arrays.get("x"), None
     world = pts is not None and pts.shape[-1] in (2, 3)
-    if world:
+    if world and pts is not None:
         target = s.get("target")
         if target is None and run.arrays.get("target") is not None:
             target = np.asarray(run.arrays["target"]).reshape(-1, pts.shape[-1])[-1]  # x*(t): where it ends
