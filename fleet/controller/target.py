@@ -181,13 +181,13 @@ def feedforward(robot, frame: str | None, q: np.ndarray, v: np.ndarray, xd: np.n
         b: the joint damping of (14). rho, eps: its robust gain ρ_i and boundary layer ε.
         damping: λ of the pseudo-inverse [m].
     """
+    q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+    J, Jdot, M, C = robot.tracking_terms(q, v, None if frame is None else robot.frame_id(frame))
     if frame is None:
         qd, qdd = np.asarray(xd, dtype=float), np.asarray(xdd, dtype=float)
     else:
-        J = robot.frame_jacobian(q, frame)
-        Jdot = robot.frame_jacobian_time_variation(q, v, frame)
         qd, qdd = desired_joint_motion(J, Jdot, xd, xdd, damping)
-    tau = robot.mass_matrix(q) @ qdd + robot.coriolis_matrix(q, v) @ qd + b * qd
+    tau = M @ qdd + C @ qd + b * qd
     if rho > 0.0:
         tau += rho * (_unit(v, eps) - _unit(v - qd, eps))
     return tau

@@ -485,6 +485,20 @@ class Robot(FastPaths):
     def _aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return pin.aba(self._model, self._data, q, v, tau)  # a new array, not data.ddq
 
+    def tracking_terms(self, q: np.ndarray, v: np.ndarray, fid: int | None):
+        """Unchecked: (J, J̇, M, C) at (q, q̇) for the feedforward of a moving target (fleet.controller.target), copies:
+        the world-aligned linear Jacobian of frame ``fid`` and its time derivative (3, nv) from one
+        ``computeJointJacobiansTimeVariation`` (None, None without a frame), M(q) and C(q, q̇) (nv, nv)."""
+        model, data = self._model, self._data
+        J = Jd = None
+        if fid is not None:
+            pin.computeJointJacobiansTimeVariation(model, data, q, v)
+            pin.updateFramePlacement(model, data, fid)
+            J = self._R @ pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            Jd = self._R @ pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+        C = np.array(pin.computeCoriolisMatrix(model, data, q, v))
+        return J, Jd, np.array(pin.crba(model, data, q)), C
+
     def _nle(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return np.array(pin.nonLinearEffects(self._model, self._data, q, v))
 
