@@ -45,7 +45,8 @@ def test_mujoco_dynamics_equal_pinocchios(name, locked):
     np.testing.assert_allclose(acc, ref, atol=1e-10 * max(1.0, np.abs(ref).max()))
 
 
-@pytest.mark.parametrize("demo", ["two_link_fleet", "ur5_fleet", "mixed_fleet"])  # mixed: nq != nv, locked joints
+@pytest.mark.parametrize("demo", ["two_link_fleet", "ur5_fleet",
+                                  pytest.param("mixed_fleet", marks=pytest.mark.slow)])  # mixed: nq != nv, locked
 def test_the_two_engines_agree_on_the_arm_demos(demo, tmp_path, monkeypatch):
     """The same scenario and controller, 0.5 s sampled at 1 kHz: tracked points within 3 mm, and no MUJOCO_LOG.TXT."""
     monkeypatch.chdir(tmp_path)

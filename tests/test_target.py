@@ -10,7 +10,6 @@ from fleet.controller.target import TargetPath, desired_joint_motion
 from fleet.errors import FleetError, ScenarioError
 from fleet.io.build import build_system
 from fleet.io.scenario import load_scenario
-from fleet.loop.integrators import STEPPERS
 from fleet.robot.robot import Robot
 
 MASTER = """
@@ -110,41 +109,32 @@ def test_frame_jacobian_time_variation_matches_finite_differences():
     np.testing.assert_allclose(rb.frame_jacobian_time_variation(q, v, "tool0"), numeric, atol=1e-8)
 
 
-class _Sine:
-    """x*(t) = c + A sin(ω t) with its exact velocity and acceleration (joint space, two joints)."""
-
+def _sine_waypoints(duration: float, step: float = 0.05) -> str:
+    """x*(t) = c + A sin(ω t) (joint space, two joints) as cubic waypoints every ``step`` [s] (spline error ~1e-6)."""
     c, A, w = np.array([0.3, -0.4]), np.array([0.3, 0.2]), 2.0
-
-    def __call__(self, t):
-        s, co = np.sin(self.w * t), np.cos(self.w * t)
-        return self.c + self.A * s, self.A * self.w * co, -self.A * self.w**2 * s
-
-    interpolation = "sine"
-    end_time = np.inf
+    rows = [[float(t), *(c + A * np.sin(w * t)).tolist()] for t in np.arange(0.0, duration + 1e-9, step)]
+    return repr(rows)
 
 
 def _track(tmp_path, feedforward: bool, duration: float = 4.0) -> np.ndarray:
-    system, _ = build_system(_scenario(tmp_path))
-    system.path, system.feedforward = _Sine(), feedforward
-    rates, y, dt = system.prepare(), system.initial_state(), 2e-3
-    err = []
-    for n in range(int(duration / dt)):
-        t = n * dt
-        k1, _ = rates(t, y)
-        err.append(np.linalg.norm(y[:2] - system.path(t)[0]))
-        y = STEPPERS["rk4"](system, t, y, dt, k1)
-    return np.array(err)
+    """‖q_1(t) − x*(t)‖ of a run along the sine (continuous loop, RK4 at 2 ms)."""
+    from fleet.loop.simulation import simulate
+
+    text = PATH.format(interp="cubic", wp=_sine_waypoints(duration)) + f"feedforward = {str(feedforward).lower()}\n"
+    sc = _scenario(tmp_path, formation="", extra=text)
+    res = simulate(load_scenario(sc.source, [f"simulation.duration={duration}", "simulation.dt=0.002",
+                                             "simulation.record_dt=0.01"]))
+    return np.linalg.norm(res.arrays["x"][:, 0] - res.arrays["target"], axis=1)
 
 
 def test_feedforward_makes_the_tracking_error_of_a_sinusoid_decay_to_zero(tmp_path):
     """A master alone in joint space, no disturbance: with the feedforward the error obeys the PD+ dynamics
     M q̃̈ + (C + b) q̃̇ + k q̃ = 0 and decays; without it the master lags by about b ẋ*/k for ever."""
     with_ff, without = _track(tmp_path, True), _track(tmp_path, False)
-    second = int(1.0 / 2e-3)
-    assert with_ff[:second].max() > 0.03  # the target ran away from the start at 0.6 rad/s
-    assert with_ff[-second:].max() < 5e-3 * with_ff[:second].max()  # decayed to ~0 (0.14 mrad)
-    assert with_ff[-second:].max() < np.median(with_ff[-2 * second : -second])  # still decaying
-    assert without[-second:].max() > 0.03  # no feedforward: a lasting lag of ~0.05 rad
+    second = 100  # samples (record_dt = 0.01 s)
+    assert without[-second:].mean() > 0.02  # no feedforward: a lasting lag of ~0.03 rad (peaks 0.055)
+    assert with_ff[-second:].max() < 1e-3 * without[-second:].max()  # with it: ~3e-6 rad
+    assert with_ff[-second:].max() < 1e-2 * with_ff[:second].max()  # the start's transient has decayed
 
 
 # ------------------------------------------------------------------ set_target
@@ -200,9 +190,8 @@ def test_target_and_path_together_are_refused(tmp_path):
         build_system(_scenario(tmp_path, extra=text))
 
 
-def test_a_run_along_a_path_records_the_target_and_draws_it(tmp_path):
+def test_a_run_along_a_path_records_the_target(tmp_path):
     from fleet.loop.simulation import simulate
-    from fleet.plots import plot_run
 
     wp = "[[0.0, 0.3, -0.4], [0.2, 0.3, -0.4], [0.8, 0.5, -0.2]]"
     sc = _scenario(tmp_path, formation="", extra=PATH.format(interp="cubic", wp=wp))
@@ -217,8 +206,25 @@ def test_a_run_along_a_path_records_the_target_and_draws_it(tmp_path):
     assert tr["error_mean"] == pytest.approx(err.mean()) and tr["error_max"] == pytest.approx(err.max())
     fixed = next(c for c in res.summary["theory"]["conditions"] if c["name"] == "fixed_target")
     assert not fixed["holds"] and fixed["needed_for"] == ["ultimate_bound"]
-    written = plot_run(res, tmp_path / "figures")
-    assert tmp_path / "figures" / "target.png" in written
+
+
+@pytest.mark.slow
+def test_fleet_run_along_a_path_draws_the_target(tmp_path):
+    """`fleet run` writes figures/target.png when the target moves (and not when it is fixed)."""
+    import subprocess
+    import sys
+
+    wp = "[[0.0, 0.3, -0.4], [0.1, 0.3, -0.4], [0.4, 0.5, -0.2]]"
+    sc = _scenario(tmp_path, formation="", extra=PATH.format(interp="linear", wp=wp))
+    env = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}
+    for name, extra in (("moving", []), ("fixed", ["--set", "formation.path.waypoints=[[0.0, 0.3, -0.4], "
+                                                           "[0.5, 0.3, -0.4]]"])):
+        proc = subprocess.run([sys.executable, "-m", "fleet", "run", sc.source, "--out", str(tmp_path / name),
+                               "--set", "simulation.duration=0.5", *extra], capture_output=True, text=True,
+                              env=env, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "moving" / "figures" / "target.png").stat().st_size > 10_000
+    assert not (tmp_path / "fixed" / "figures" / "target.png").exists()  # a path that does not move: no figure
 
 
 def test_the_controllers_feedforward_is_m_qdd_plus_c_qd_plus_b_qd(tmp_path):

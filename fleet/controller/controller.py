@@ -48,8 +48,8 @@ class FleetController:
         self.law = system.make_law()
         #: the scenario's moving target (:class:`~fleet.controller.target.TargetPath`) or None; while set,
         #: every tick moves the target to path(t) (with the feedforward unless ``feedforward`` is False)
-        self.path = system.path
-        self.feedforward = system.feedforward
+        self.path = system.formation.path
+        self.feedforward = system.formation.feedforward
         self._t: float | None = None
         self._sent = False
         self._ready = False

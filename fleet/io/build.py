@@ -288,14 +288,14 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         torque_limits=cfg.control.torque_limits,
     )
     _check_stiffness(sc, agents, gains)
-    spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain)
+    spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain, path=path,
+                         feedforward=fcfg.path.feedforward if fcfg.path is not None else True)
     bodies = None
     if sc.cfg.bodies is not None and sc.cfg.bodies.enabled:  # coal and the bodies: only when asked for
         from ..bodies.config import build_body_avoidance
 
         bodies = build_body_avoidance(sc, agents)
-    system = FleetSystem(agents, graph, gains, spec, bodies=bodies, path=path,
-                         feedforward=fcfg.path.feedforward if fcfg.path is not None else True)
+    system = FleetSystem(agents, graph, gains, spec, bodies=bodies)
     _check_initial_distances(sc, system)
     _check_memory(sc, system)
     return system, {"observers": infos, "bodies": bodies}

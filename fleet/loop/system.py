@@ -61,6 +61,9 @@ class FormationSpec:
         avoidance_gain: κ > 0 multiplying every V_ij (1 in the paper). Scaling the
             potential keeps (18)-(19) intact and lets task-space fleets in metres
             balance repulsion against the formation stiffness.
+        path: the master's moving target (:class:`fleet.controller.target.TargetPath`: x*(t), ẋ*, ẍ*), or
+            None for the fixed ``target`` (then ``target`` is the path's start).
+        feedforward: with a path, add the feedforward of the target's motion (fleet/controller/target.py).
     """
 
     space: str
@@ -69,6 +72,8 @@ class FormationSpec:
     avoidance_radius: float
     avoid: str = "all"
     avoidance_gain: float = 1.0
+    path: object | None = None
+    feedforward: bool = True
 
 
 class FleetSystem:
@@ -88,12 +93,10 @@ class FleetSystem:
         gains: ControlGains,
         formation: FormationSpec,
         bodies=None,
-        path=None,
-        feedforward: bool = True,
     ):
         self.agents = tuple(agents)
-        self.path = path  # fleet.controller.target.TargetPath or None: the master's target moves along it
-        self.feedforward = bool(feedforward)  # with a path: add the target's feedforward (fleet.controller.target)
+        self.path = formation.path  # a TargetPath (fleet.controller.target) or None: the master's target moves
+        self.feedforward = bool(formation.feedforward)  # with a path: the target's feedforward
         self.bodies = bodies  # fleet.bodies.BodyAvoidance or None
         self.graph = graph
         self.gains = gains
