@@ -170,3 +170,23 @@ def rates(system, t: float, y: np.ndarray, record: bool = False):
     if not record:
         return dy, dmin
     return dy, dmin, {"points": points, "tau": taus, "d": ds, "d_hat": d_hats}
+
+
+def desired_joint_motion(J, Jdot, xd, xdd, damping):
+    r"""(q̇_d, q̈_d) = (J⁺ẋ*, J⁺ẍ* + J̇⁺ẋ*), J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹, J̇⁺ = J̇ᵀA − J⁺(J̇Jᵀ + JJ̇ᵀ)A (A = (JJᵀ + λ²I)⁻¹):
+    the matrix form of fleet.controller.target's kernel."""
+    A = np.linalg.inv(J @ J.T + damping * damping * np.eye(J.shape[0]))
+    Jp = J.T @ A
+    Jp_dot = Jdot.T @ A - Jp @ (Jdot @ J.T + J @ Jdot.T) @ A
+    return Jp @ xd, Jp @ xdd + Jp_dot @ xd
+
+
+def feedforward(robot, frame, q, v, xd, xdd, b, rho, eps, damping):
+    """τ_ff = M q̈_d + C(q, q̇) q̇_d + b q̇_d + ρ(q̇/‖q̇‖ − s/‖s‖) of one agent, from the Robot's public methods."""
+    if frame is None:
+        qd, qdd = np.asarray(xd, float), np.asarray(xdd, float)
+    else:
+        qd, qdd = desired_joint_motion(robot.frame_jacobian(q, frame), robot.frame_jacobian_time_variation(q, v, frame),
+                                       xd, xdd, damping)
+    tau = robot.mass_matrix(q) @ qdd + robot.coriolis_matrix(q, v) @ qd + b * qd
+    return tau + robust_term(v, rho, eps) - robust_term(v - qd, rho, eps)

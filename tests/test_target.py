@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import oracle
 import pytest
 from helpers import REPO
 
-from fleet.controller.target import TargetPath, desired_joint_motion
+from fleet.controller.target import PINV_DAMPING, TargetPath, feedforward
 from fleet.errors import FleetError, ScenarioError
 from fleet.io.build import build_system
 from fleet.io.scenario import load_scenario
@@ -90,14 +91,33 @@ def test_desired_acceleration_is_the_time_derivative_of_the_desired_velocity():
 
     def qd_at(s):
         q = q0 + s * v
-        return desired_joint_motion(rb.frame_jacobian(q, "tool0"), rb.frame_jacobian_time_variation(q, v, "tool0"),
-                                    xd0 + s * xdd, xdd)
+        return oracle.desired_joint_motion(rb.frame_jacobian(q, "tool0"),
+                                           rb.frame_jacobian_time_variation(q, v, "tool0"), xd0 + s * xdd, xdd,
+                                           PINV_DAMPING)
 
     h = 1e-6
     numeric = (qd_at(h)[0] - qd_at(-h)[0]) / (2 * h)
     np.testing.assert_allclose(qd_at(0.0)[1], numeric, atol=1e-6 * max(1.0, np.abs(numeric).max()))
     J = rb.frame_jacobian(q0, "tool0")
     np.testing.assert_allclose(J @ qd_at(0.0)[0], xd0, atol=1e-4)  # J q̇_d = ẋ* up to the damping λ
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_feedforward_equals_the_readable_one(seed):
+    """fleet.controller.target's kernel against tests/oracle.py: task space (UR5 at a rotated base, ρ > 0, ε > 0
+    or 0) and joint space (two-link arm)."""
+    from fleet.robot.placement import Placement
+
+    rng = np.random.default_rng(seed)
+    ur5 = Robot.load("ur5", base=Placement.from_rpy([0.3, 0.0, 0.1], [0.0, 0.4, 1.0]))
+    arm = Robot.load("two_link_arm")
+    for rb, frame, m in ((ur5, "tool0", 3), (arm, None, 2)):
+        q, v = rb.random_configuration(rng), rng.normal(size=rb.nv)
+        xd, xdd = rng.normal(size=m) * 0.1, rng.normal(size=m)
+        rho, eps = (0.0, 0.0) if seed == 0 else (float(rng.uniform(0.1, 2.0)), [0.0, 0.3][seed % 2])
+        got = feedforward(rb, frame, q, v, xd, xdd, b=2.5, rho=rho, eps=eps)
+        want = oracle.feedforward(rb, frame, q, v, xd, xdd, 2.5, rho, eps, PINV_DAMPING)
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10)
 
 
 def test_frame_jacobian_time_variation_matches_finite_differences():

@@ -57,9 +57,11 @@ fixed target and are *not* claimed for a moving one.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..arrays import readonly
@@ -148,25 +150,37 @@ class TargetPath:
         return np.array([self(tk)[0] for tk in np.asarray(t, dtype=float)]).reshape(-1, self.dim)
 
 
-def desired_joint_motion(J: np.ndarray, Jdot: np.ndarray, xd: np.ndarray, xdd: np.ndarray,
-                         damping: float = PINV_DAMPING) -> tuple[np.ndarray, np.ndarray]:
-    r"""(q̇_d, q̈_d) = (J⁺ẋ*, J⁺ẍ* + J̇⁺ẋ*) for a point Jacobian J (m, nv) and its time derivative J̇ (m, nv).
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _feedforward_kernel(J, Jdot, M, C, v, xd, xdd, b, rho, eps, lam2, joint, out):  # pragma: no cover - compiled
+    r"""τ_ff into out (nv,) (module docstring): q̇_d, q̈_d from J (m, nv), J̇ (m, nv) (ignored when ``joint``:
+    J = I), then M q̈_d + C q̇_d + b q̇_d and the robust term's change ρ(q̇/max(‖q̇‖, ε) − s/max(‖s‖, ε)).
 
-    J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ with λ = ``damping``; J̇⁺ its exact time derivative (module docstring). With
-    A = (JJᵀ + λ²I)⁻¹ and y = A ẋ* (matrix-vector products only):
-    q̇_d = Jᵀy, q̈_d = Jᵀ A (ẍ* − J̇ q̇_d − J J̇ᵀ y) + J̇ᵀ y.
-    """
-    A = np.linalg.inv(J @ J.T + damping * damping * np.eye(J.shape[0]))
-    y = A @ xd
-    qd = J.T @ y
-    jty = Jdot.T @ y
-    return qd, J.T @ (A @ (xdd - Jdot @ qd - J @ jty)) + jty
-
-
-def _unit(v: np.ndarray, eps: float) -> np.ndarray:
-    """v / max(‖v‖, ε), 0 where v = 0 (the robust term's direction)."""
-    n = float(np.linalg.norm(v))
-    return v / max(n, eps) if n > 0.0 else np.zeros_like(v)
+    With G = JJᵀ + λ²I and y = G⁻¹ẋ*: q̇_d = Jᵀy, q̈_d = Jᵀ G⁻¹(ẍ* − J̇ q̇_d − J J̇ᵀ y) + J̇ᵀ y, the exact
+    time derivative of J⁺ẋ* (J̇⁺ = J̇ᵀA − J⁺(J̇Jᵀ + JJ̇ᵀ)A, A = G⁻¹). ``tests/oracle.py`` has the readable form.
+    Returns q̇_d (nv,)."""
+    n = M.shape[0]
+    if joint:
+        qd, qdd = xd.copy(), xdd.copy()
+    else:
+        G = J @ J.T + lam2 * np.eye(J.shape[0])
+        y = np.linalg.solve(G, xd)
+        qd = J.T @ y
+        jty = Jdot.T @ y
+        qdd = J.T @ np.linalg.solve(G, xdd - Jdot @ qd - J @ jty) + jty
+    tau = M @ qdd + C @ qd + b * qd
+    if rho > 0.0:
+        nv_, ns = 0.0, 0.0
+        for a in range(n):
+            nv_ += v[a] * v[a]
+            ns += (v[a] - qd[a]) ** 2
+        nv_, ns = math.sqrt(nv_), math.sqrt(ns)
+        for a in range(n):
+            if nv_ > 0.0:
+                tau[a] += rho * v[a] / max(nv_, eps)
+            if ns > 0.0:
+                tau[a] -= rho * (v[a] - qd[a]) / max(ns, eps)
+    out[:] = tau
+    return qd
 
 
 def feedforward(robot, frame: str | None, q: np.ndarray, v: np.ndarray, xd: np.ndarray, xdd: np.ndarray, *,
@@ -183,14 +197,16 @@ def feedforward(robot, frame: str | None, q: np.ndarray, v: np.ndarray, xd: np.n
     """
     q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
     J, Jdot, M, C = robot.tracking_terms(q, v, None if frame is None else robot.frame_id(frame))
-    if frame is None:
-        qd, qdd = np.asarray(xd, dtype=float), np.asarray(xdd, dtype=float)
-    else:
-        qd, qdd = desired_joint_motion(J, Jdot, xd, xdd, damping)
-    tau = M @ qdd + C @ qd + b * qd
-    if rho > 0.0:
-        tau += rho * (_unit(v, eps) - _unit(v - qd, eps))
-    return tau
+    joint = frame is None
+    if joint:
+        J = Jdot = _EMPTY
+    out = np.empty(robot.nv)
+    _feedforward_kernel(J, Jdot, M, C, v, np.asarray(xd, dtype=float), np.asarray(xdd, dtype=float), float(b),
+                        float(rho), float(eps), float(damping) ** 2, joint, out)
+    return out
+
+
+_EMPTY = np.zeros((1, 1))
 
 
 def fleet_feedforward(robots: Sequence, frames: Sequence, qs: Sequence, vs: Sequence, xd: np.ndarray,

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -35,6 +36,9 @@ from ..mathematics.formation import formation_energy, formation_error
 from ..mathematics.graph import CommunicationGraph
 from ..plant.plant import Plant
 from .agents import Agent
+
+if TYPE_CHECKING:
+    from ..controller.target import TargetPath
 
 _KERNELS: list = []
 
@@ -72,7 +76,7 @@ class FormationSpec:
     avoidance_radius: float
     avoid: str = "all"
     avoidance_gain: float = 1.0
-    path: object | None = None
+    path: TargetPath | None = None
     feedforward: bool = True
 
 
