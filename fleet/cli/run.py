@@ -150,6 +150,13 @@ def print_table(s: dict, out: Path, figures) -> None:
         f"collision-free {ok}: min distance {s['min_distance']:.4g} vs r = {s['avoidance_radius']:g}",
         f"formation err {s['formation_error_initial']:.4g} -> {s['formation_error_final']:.4g} {s['length_unit']}",
     ]
+    tr = s.get("tracking")
+    if tr:  # a moving target: the master's distance to it
+        ff = "on" if tr["feedforward"] else "off"
+        lines.append(f"target        moving ({tr['interpolation']}, feedforward {ff}): ||x_1 - x*|| mean {tr['error_mean']:.4g}, max {tr['error_max']:.4g}, "
+                     f"final {tr['error_final']:.4g} {s['length_unit']}")
+    if s.get("engine", "pinocchio") != "pinocchio":
+        lines.append(f"engine        {s['engine']} integrated the plant")
     lines += table_lines(s)
     lines.append("observer      agent        late max ||e||   bound")
     for a, late, bound in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], strict=False):

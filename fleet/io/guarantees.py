@@ -181,6 +181,8 @@ def _boundary_layer(system, v_arrays) -> Condition:
 def _loop_conditions(sc, system, ms: MassSample, status: str) -> list[Condition]:
     sat = int(np.sum(system.saturated)) if system.gains.torque_limits else 0
     rate = sc.cfg.simulation.control_rate
+    if sc.cfg.simulation.engine == "mujoco" and rate == 0:  # MuJoCo's loop ticks at every step
+        rate = 1.0 / sc.cfg.simulation.dt
     grav = system.gains.gravity_compensation or ms.gravity_max == 0.0
     out = [
         Condition("no_saturation", sat == 0, "torque limits off" if not system.gains.torque_limits else
