@@ -153,8 +153,9 @@ def print_table(s: dict, out: Path, figures) -> None:
     tr = s.get("tracking")
     if tr:  # a moving target: the master's distance to it
         ff = "on" if tr["feedforward"] else "off"
-        lines.append(f"target        moving ({tr['interpolation']}, feedforward {ff}): ||x_1 - x*|| mean {tr['error_mean']:.4g}, max {tr['error_max']:.4g}, "
-                     f"final {tr['error_final']:.4g} {s['length_unit']}")
+        lines.append(f"target        moving ({tr['interpolation']}, feedforward {ff}): ||x_1 - x*|| "
+                     f"mean {tr['error_mean']:.4g}, max {tr['error_max']:.4g}, final {tr['error_final']:.4g} "
+                     f"{s['length_unit']}")
     if s.get("engine", "pinocchio") != "pinocchio":
         lines.append(f"engine        {s['engine']} integrated the plant")
     lines += table_lines(s)
