@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 import fleet
+from fleet.io.build import build_plant_spec
 from fleet.io.scenario import load_scenario
 from fleet.loop.simulation import simulate
 from fleet.plant.mujoco_plant import MuJoCoPlant
@@ -27,11 +28,11 @@ from fleet.plant.mujoco_plant import MuJoCoPlant
 def run(scenario_path: str, rate: float) -> dict:
     """Drive MuJoCo with FleetController; returns the tracked points of both runs and the gap [m]."""
     sc = load_scenario(scenario_path, [f"simulation.control_rate={rate!r}"])
-    ctrl = fleet.FleetController.from_scenario(sc)
-    agents = ctrl.system.agents
+    ctrl = fleet.FleetController.from_scenario(sc)  # the controller: the FleetSpec alone
+    agents = ctrl.spec.agents
     sim = sc.cfg.simulation
-    plant = MuJoCoPlant([a.plant_robot for a in agents], [a.disturbance for a in agents],
-                        [a.friction for a in agents], sim.dt, sim.integrator)
+    plant_spec = build_plant_spec(sc, ctrl.spec)  # the plant's side of the scenario: true robots, disturbances
+    plant = MuJoCoPlant(plant_spec, ctrl.spec.layout, sim.dt, sim.integrator)
     q, v = ctrl.initial_state
     plant.reset(q, v)
     ctrl.reset(q, v)

@@ -27,13 +27,22 @@ from fleet.plant.mujoco_plant import MuJoCoPlant, MuJoCoWarning  # noqa: E402
 SHORT = ["simulation.duration=0.5", "simulation.control_rate=1000.0"]
 
 
+def _plant(rb: Robot, friction) -> MuJoCoPlant:
+    """A one-agent MuJoCo plant of robot rb (no disturbance), at dt = 1 ms."""
+    from fleet.controller.layout import Layout
+    from fleet.plant.spec import PlantSpec
+
+    spec = PlantSpec((rb,), (dist.Zero(rb.nv),), (friction,), (rb,))
+    return MuJoCoPlant(spec, Layout.build([rb.nq], [rb.nv], [1]), 1e-3)
+
+
 @pytest.mark.parametrize(("name", "locked"), [("ur5", ()), ("two_link_arm", ()),
                                               ("panda", ("panda_finger_joint1", "panda_finger_joint2"))])
 def test_mujoco_dynamics_equal_pinocchios(name, locked):
     """M(q) and q̈ under τ at a random state, with a rotated base, armature and locked joints (to ~1e-12)."""
     rb = Robot.load(name, base=Placement.from_rpy([0.5, 0.1, 0.0], [0.3, 0.2, 2.0]), locked_joints=locked,
                     armature=0.05)
-    plant = MuJoCoPlant([rb], [dist.Zero(rb.nv)], [None], 1e-3)
+    plant = _plant(rb, None)
     rng = np.random.default_rng(2)
     q, v, tau = rb.random_configuration(rng), rng.normal(size=rb.nv), rng.normal(size=rb.nv)
     plant.reset([q], [v])
@@ -70,7 +79,7 @@ def test_a_diverging_mujoco_step_stops_the_run_and_leaves_no_log(tmp_path, monke
     """A huge torque: MuJoCo's bad-QACC warning becomes a SimulationError and a Python warning, no file."""
     monkeypatch.chdir(tmp_path)
     rb = Robot.load("two_link_arm")
-    plant = MuJoCoPlant([rb], [dist.Zero(rb.nv)], [None], 1e-3)
+    plant = _plant(rb, None)
     plant.reset([rb.neutral()], [np.zeros(rb.nv)])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -87,7 +96,7 @@ def test_viscous_friction_is_mujocos_joint_damping():
 
     rb = Robot.load("two_link_arm")
     fv = np.array([0.7, 0.3])
-    plant = MuJoCoPlant([rb], [dist.Zero(2)], [Friction(fv, np.zeros(2))], 1e-3)
+    plant = _plant(rb, Friction(fv, np.zeros(2)))
     q, v, tau = np.array([0.4, -0.3]), np.array([1.0, -2.0]), np.array([0.1, 0.2])
     plant.reset([q], [v])
     # MuJoCo's damping is a passive force: in qfrc_passive, and in the acceleration

@@ -167,9 +167,9 @@ def test_set_target_moves_the_target_and_keeps_the_observers(tmp_path):
     ctrl.reset(q0, v0)
     tau0 = ctrl(0.0, q0, v0)
     ctrl(0.01, q0, v0)
-    delta = ctrl.law.DL.copy()
+    delta = np.array(ctrl.law.delta)
     ctrl.set_target([5.0, -3.0])
-    np.testing.assert_array_equal(ctrl.law.DL, delta)  # observers keep their state
+    np.testing.assert_array_equal(ctrl.law.delta, delta)  # observers keep their state
     np.testing.assert_allclose(ctrl.target, [5.0, -3.0])
     tau = ctrl(0.02, q0, v0)
     ctrl2 = FleetController.from_scenario(sc)

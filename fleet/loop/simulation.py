@@ -63,6 +63,12 @@ def simulate(
     mujoco = sim.engine == "mujoco"  # MuJoCo integrates the plant: always sampled (every step at rate 0)
     sampled = sim.control_rate > 0 or mujoco
     ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sim.control_rate > 0 else 1
+    ctrl = None
+    if sampled:  # the loop closes through the controller's own law: no second FleetLaw
+        from ..controller.controller import FleetController
+
+        ctrl = FleetController(system.spec)
+        system.close_through(ctrl.law)
     y = system.initial_state()
     system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
     zeros = np.zeros(3 * system.nv_total)  # k1 @ zeros is 0 when k1 is finite, NaN otherwise
@@ -72,10 +78,7 @@ def simulate(
     wall0, cpu0 = time.perf_counter(), time.thread_time()
     done = 0
     plant: SampledPlant | MuJoCoSampledPlant | None = None
-    if sampled:
-        from ..controller.controller import FleetController
-
-        ctrl = FleetController(system)
+    if ctrl is not None:
         qs, vs, _ = system.split(y)
         ctrl.reset(qs, vs)
         if mujoco:
@@ -127,8 +130,6 @@ def simulate(
     except KeyboardInterrupt:
         status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
     wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
-    if plant is not None:  # the torques were the sampled controller's: its clipped evaluations count
-        system.law.saturated += ctrl.law.saturated
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,

@@ -39,13 +39,17 @@ from __future__ import annotations
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import FleetError, SimulationError
 from ..robot.robot import GRAVITY_WORLD, Robot
 from .disturbance_bank import DisturbanceBank
-from .disturbances import Disturbance
+from .spec import PlantSpec
+
+if TYPE_CHECKING:
+    from ..controller.layout import Layout
 
 COMPILER = {"discardvisual": "true", "fusestatic": "false", "balanceinertia": "false"}
 INTEGRATORS = {"rk4": "mjINT_RK4", "semi_implicit_euler": "mjINT_EULER"}
@@ -162,22 +166,23 @@ class MuJoCoPlant:
     """The fleet's plant integrated by MuJoCo (see the module docstring).
 
     Args:
-        robots: each agent's *plant* robot (at its base).
-        disturbances: each agent's d_i(t) (nv_i,).
-        friction: each agent's :class:`~fleet.plant.plant.Friction` or None (viscous only).
+        spec: the plant (:class:`~fleet.plant.spec.PlantSpec`): each agent's true robot (at its base),
+            d_i(t) (nv_i,) and friction (:class:`~fleet.plant.plant.Friction`, viscous only) or None.
+        layout: the fleet's :class:`~fleet.controller.layout.Layout` (as :class:`~fleet.plant.plant.Plant`).
         dt: MuJoCo's timestep [s]; integrator: ``"rk4"`` or ``"semi_implicit_euler"``.
 
     State, in Pinocchio's coordinates: :meth:`state` (per agent q (nq_i,), q̇ (nv_i,)), :meth:`reset`.
     One :meth:`step` advances every agent by dt with τ + d(t) held.
     """
 
-    def __init__(self, robots: Sequence[Robot], disturbances: Sequence[Disturbance], friction: Sequence, dt: float,
-                 integrator: str = "rk4"):
+    def __init__(self, spec: PlantSpec, layout: Layout, dt: float, integrator: str = "rk4"):
         self.mujoco = mujoco = import_mujoco()
-        self.robots = tuple(robots)
+        self.spec, self.layout = spec, layout
+        self.robots = tuple(spec.robots)
+        friction = spec.friction
         self.dt = float(dt)
-        self.bank = DisturbanceBank(list(disturbances))
-        self._ends = np.cumsum([rb.nv for rb in self.robots])[:-1]
+        self.bank = DisturbanceBank(list(spec.disturbances))
+        self._ends = [sl.stop for sl in layout.v_slices][:-1]
         visc = [None if f is None else np.asarray(f.viscous, dtype=float) for f in friction]
         for i, f in enumerate(friction):
             if f is not None and np.any(np.asarray(f.coulomb) != 0.0):
