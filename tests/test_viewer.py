@@ -446,3 +446,19 @@ def test_camera_distance_keeps_every_sphere_inside_the_frustum(rng):
         # signed distance of each centre to both side planes of the frustum
         margin = depth * np.sin(half) - np.abs(rel @ axis) * np.cos(half)
         assert np.all(margin >= radii - 1e-9)
+
+
+def test_a_moving_target_is_animated_in_the_replay(tmp_path):
+    """moving_target (T, 2): the target's box follows x*(t) (z = 0), frame by frame."""
+    t, qs, x = point_mass_run()
+    moving = np.stack([50.0 + 0.5 * t, 45.0 - 0.2 * t], axis=1)
+    out = tmp_path / "replay.html"
+    info = write_replay(out, point_masses(), NAMES, t, qs, x, R=R_SENSE, r=R_AVOID, edges=EDGES,
+                        target=moving[-1], moving_target=moving, fps=30)
+    keys = animation(commands(out.read_text()))[("/meshcat/target", ".position")]
+    assert len(keys) == info["frames"]
+    for k in (0, -1):
+        np.testing.assert_allclose(keys[k]["value"], [*moving[k], 0.0], atol=1e-4)
+    with pytest.raises(FleetError, match="moving_target"):
+        write_replay(tmp_path / "bad.html", point_masses(), NAMES, t, qs, x, R=R_SENSE, r=R_AVOID, edges=EDGES,
+                     target=moving[-1], moving_target=moving[:-1])

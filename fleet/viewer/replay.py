@@ -58,6 +58,7 @@ def write_replay(
     repetitions: int = 1_000_000,
     overwrite: bool = False,
     closest_bodies=None,
+    moving_target=None,
 ) -> dict:
     """Write a looping, self-contained ``replay.html`` of a fleet trajectory.
 
@@ -80,6 +81,8 @@ def write_replay(
         repetitions: loops before the animation stops.
         closest_bodies: with body avoidance, the witness points of the closest body pair per
             sample, shape (T, 2, 3) [m] (``trajectory.npz``): drawn as a red rod between them.
+        moving_target: the master's target x*(t) per sample, shape (T, 3) or (T, 2) (z = 0), when it
+            moves (``[formation.path]``): the target's box follows it (needs ``target``).
 
     Returns:
         ``{"frames": F, "bytes": B, "duration_s": run length [s],
@@ -125,6 +128,12 @@ def write_replay(
     scene.frame_camera(*scene.view_spheres([q[sample] for q in qs], pts[sample]))
     x = scene.tracked(pts)
     highlight = _closest_pair(vis, closest_bodies, len(t), scene.r)
+    moving = None
+    if moving_target is not None and target is not None:
+        mt = np.asarray(moving_target, dtype=float)
+        if mt.ndim != 2 or mt.shape[0] != len(t) or mt.shape[1] not in (2, 3) or not np.all(np.isfinite(mt)):
+            raise FleetError(f"moving_target must be finite, shape ({len(t)}, 3) or ({len(t)}, 2), got {mt.shape}")
+        moving = np.pad(mt, ((0, 0), (0, 3 - mt.shape[1])))
     static = list(rec.commands)
     legend = [(name, geo.agent_color(k), " (master)" if k == 0 else "") for k, name in enumerate(scene.names)]
     static_bytes = page_overhead(legend=legend) + sum(command_bytes(len(c)) for c in static)
@@ -135,6 +144,8 @@ def write_replay(
         tracks = scene.tracks([q[idx] for q in qs], pts[idx], ghosts)
         if highlight is not None:
             tracks.append(Track(CLOSEST_PATH, *segment_poses(highlight[idx, 0], highlight[idx, 1])))
+        if moving is not None:
+            tracks.append(Track("target", moving[idx]))
         keys = (t[idx] - t[0]) / speed * fps  # [frames of the clip]
         return _animation_command(vis, tracks, keys, fps, repetitions)
 
@@ -325,6 +336,10 @@ def replay_from_run(
     closest = run.arrays.get("closest_bodies")  # body avoidance: highlight the closest pair
     if closest is not None and len(closest) >= n:
         options.setdefault("closest_bodies", closest[:n])
+    tgt = run.arrays.get("target")  # a moving target (x*(t), (T, m)): its box follows it
+    if (world and target is not None and tgt is not None and np.ndim(tgt) == 2 and len(tgt) >= n
+            and np.shape(tgt)[1] in (2, 3) and np.ptp(np.asarray(tgt[:n]), axis=0).max() > 0):
+        options.setdefault("moving_target", np.asarray(tgt[:n]))
     return write_replay(
         Path(out) if out is not None else Path(run_dir) / "replay.html",
         robots,
