@@ -75,10 +75,13 @@ def test_cubic_path_through_the_waypoints_clamped_and_its_derivatives_are_consis
     ([0.0, 1.0, 1.0], [[0.0], [1.0], [2.0]], "strictly increasing"),
     ([-1.0, 1.0], [[0.0], [1.0]], ">= 0"),
     ([0.0, 1.0], [[0.0], [np.nan]], "finite"),
+    ([0.0, 1e-310], [[0.0], [1.0]], "not finite: waypoints too close"),
+    ([0.0, 1.0], [[-1e308], [1e308]], "not finite"),
 ])
-def test_bad_paths_are_refused(times, points, what):
+@pytest.mark.parametrize("interpolation", ["linear", "cubic"])
+def test_bad_paths_are_refused(times, points, what, interpolation):
     with pytest.raises(FleetError, match=what):
-        TargetPath(times, points, "linear")
+        TargetPath(times, points, interpolation)
 
 
 # ------------------------------------------------------------ the feedforward

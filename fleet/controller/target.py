@@ -114,10 +114,18 @@ class TargetPath:
         if self.interpolation == "cubic":
             from scipy.interpolate import CubicSpline
 
-            spline = CubicSpline(t, x, axis=0, bc_type="clamped")
+            with np.errstate(all="ignore"):  # overflow is refused below
+                spline = CubicSpline(t, x, axis=0, bc_type="clamped")
+            finite = bool(np.all(np.isfinite(spline.c)))
             object.__setattr__(self, "_derivs", (spline, spline.derivative(1), spline.derivative(2)))
         else:
-            object.__setattr__(self, "_slopes", np.diff(x, axis=0) / np.diff(t)[:, None])
+            with np.errstate(all="ignore"):
+                slopes = np.diff(x, axis=0) / np.diff(t)[:, None]
+            finite = bool(np.all(np.isfinite(slopes)))
+            object.__setattr__(self, "_slopes", slopes)
+        if not finite:
+            raise FleetError("the path's velocity or acceleration is not finite: waypoints too close in time "
+                             "for their distance (or too large); space them out")
 
     @property
     def dim(self) -> int:
