@@ -22,6 +22,10 @@ change of p(q, q̇) measured at t_{k+1}, by a backward-Euler step of the estimat
 which is stable at any observer gain and control rate. The discretisation
 error is first order in the tick (``tests/test_controller.py`` checks a
 fine-rate sampled run against the continuous one).
+
+The master's target moves between ticks with :meth:`FleetController.set_target` (x*, ẋ*, ẍ*), or
+along the scenario's ``[formation.path]`` (:attr:`FleetController.path`, evaluated at every tick's
+t); ẋ* and ẍ* add the feedforward of :mod:`fleet.controller.target` to every agent's torque.
 """
 
 from __future__ import annotations

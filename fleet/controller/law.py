@@ -191,7 +191,8 @@ class FleetLaw:
         self._par = {(rate, ext): params(rate, bodies or ext) for rate in (False, True) for ext in (False, True)}
         self._coef = np.zeros((3, N))  # s_i, ι_i, ρ_i
         self._coef[2] = rho
-        self._ff = (float(gains.b), rho.tolist(), float(gains.boundary_layer))
+        self._ff = (float(gains.b), rho.tolist(), float(gains.boundary_layer), [a.robot for a in self.agents],
+                    [None if self._joint_space else a.frame for a in self.agents])  # the feedforward's settings
 
     def _observers(self) -> None:
         N, n = self.N, self.n
@@ -257,10 +258,8 @@ class FleetLaw:
         from .target import fleet_feedforward
 
         xd, xdd = self._motion  # type: ignore[misc]
-        b, rho, eps = self._ff
-        frames = [None if self._joint_space else a.frame for a in self.agents]
-        ffs = fleet_feedforward([a.robot for a in self.agents], frames, self._qs, self._vs, xd, xdd, b=b, rho=rho,
-                                eps=eps)
+        b, rho, eps, robots, frames = self._ff
+        ffs = fleet_feedforward(robots, frames, self._qs, self._vs, xd, xdd, b=b, rho=rho, eps=eps)
         if self.bodies is None:
             self._EXT[...] = 0.0
         for i, f in enumerate(ffs):
