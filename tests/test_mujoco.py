@@ -173,3 +173,19 @@ def test_a_moving_target_on_mujoco_as_on_pinocchio(tmp_path, monkeypatch):
     assert np.abs(runs[0].arrays["x"] - runs[1].arrays["x"]).max() < 1e-6
     assert runs[1].summary["tracking"]["error_final"] < 5e-3
     assert list(tmp_path.iterdir()) == [path]
+
+
+def test_another_urdf_as_the_plant_is_what_mujoco_integrates(tmp_path):
+    """[agents.plant] robot = a heavier copy of the URDF: both engines integrate it (not the nominal arm), so
+    they agree with each other and differ from a run without the model error."""
+    heavy = tmp_path / "heavy_two_link.urdf"
+    heavy.write_text((REPO / "robots" / "two_link_arm.urdf").read_text()
+                     .replace('<mass value="1.5"/>', '<mass value="2.5"/>'))
+    path = REPO / "demos" / "two_link_fleet.toml"
+    over = [*SHORT, f'agents[0].plant={{robot="{heavy}", friction={{viscous=0.2}}}}']
+    pin_run = simulate(load_scenario(path, over))
+    mj_run = simulate(load_scenario(path, [*over, "simulation.engine=mujoco"]))
+    nominal = simulate(load_scenario(path, SHORT))
+    gap = float(np.abs(pin_run.arrays["x"] - mj_run.arrays["x"]).max())
+    effect = float(np.abs(pin_run.arrays["x"] - nominal.arrays["x"]).max())
+    assert gap < 1e-6 < 1e-3 < effect, (gap, effect)
