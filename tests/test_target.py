@@ -282,3 +282,25 @@ def test_a_sampled_run_along_a_path_tracks_like_the_continuous_one(tmp_path):
     assert samp.summary["tracking"]["error_max"] < 0.5 * simulate(
         load_scenario(sc.source, ["simulation.control_rate=500.0", "formation.path.feedforward=false"])
     ).summary["tracking"]["error_max"]
+
+
+def test_the_benchs_circle_is_a_circle_at_the_stated_speed():
+    """fleet bench's ur5_circle_tracking path: radius 0.1 m, 0.05 m/s, from the given start, on the circle (to
+    1e-6 m away from the clamped ends, 1e-4 m near them), at rest at both ends."""
+    from fleet.bench import tracking as tr
+
+    start = np.array([0.1, 0.0, 0.3])
+    rows = np.array(tr.circle_waypoints(start, 1.0))
+    path = TargetPath(rows[:, 0], rows[:, 1:], "cubic")
+    centre = start - [tr.RADIUS, 0.0, 0.0]
+    np.testing.assert_allclose(rows[0, 1:], start)
+    t = np.linspace(rows[0, 0], rows[-1, 0], 2001)
+    radius = np.linalg.norm(path.sample(t) - centre, axis=1)
+    inner = (t > t[0] + 0.1 * (t[-1] - t[0])) & (t < t[-1] - 0.1 * (t[-1] - t[0]))
+    np.testing.assert_allclose(radius[inner], tr.RADIUS, atol=1e-6)
+    np.testing.assert_allclose(radius, tr.RADIUS, atol=1e-4)
+    mid = t[inner]
+    speed = np.array([np.linalg.norm(path(s)[1]) for s in mid])
+    np.testing.assert_allclose(speed, tr.SPEED, rtol=1e-3)
+    assert rows[-1, 0] - rows[0, 0] == pytest.approx(2 * np.pi * tr.RADIUS / tr.SPEED)
+    assert not path(rows[0, 0])[1].any() and np.allclose(path(rows[-1, 0] - 1e-9)[1], 0.0, atol=1e-6)

@@ -3,7 +3,8 @@
 The demo's three UR5s (task space, advanced observers against the 2 N·m sines, body avoidance on)
 gather for :data:`GATHER` seconds at the demo's target; then the master's target runs once around
 a horizontal circle of radius :data:`RADIUS` at :data:`SPEED` (a ``[formation.path]`` of cubic
-waypoints every :data:`WAYPOINT_DT` s: within 1e-6 m of the circle, clamped to rest at both ends),
+waypoints every :data:`WAYPOINT_DT` s, clamped to rest at both ends: within 0.4 µm of the circle
+after the first tenth of the turn, 0.07 mm in the first and last ones where it starts and stops),
 starting from the demo's target. Measured: the mean (and max) of ‖x_1(t) − x*(t)‖ over the
 circle's recorded samples, with the feedforward of :mod:`fleet.controller.target` and without it
 (law (14) as it is). The target: mean ≤ :data:`TRACKING_TARGET` with the feedforward.
