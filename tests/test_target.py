@@ -304,3 +304,17 @@ def test_the_benchs_circle_is_a_circle_at_the_stated_speed():
     np.testing.assert_allclose(speed, tr.SPEED, rtol=1e-3)
     assert rows[-1, 0] - rows[0, 0] == pytest.approx(2 * np.pi * tr.RADIUS / tr.SPEED)
     assert not path(rows[0, 0])[1].any() and np.allclose(path(rows[-1, 0] - 1e-9)[1], 0.0, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_the_tracking_bench_runs_both_cases_quickly():
+    """`fleet bench --quick --case ur5_circle_tracking`: both runs complete; a smoke test sets no target."""
+    from fleet.bench import tracking as tr
+    from fleet.bench.simulation import repository
+
+    targets: list = []
+    out = tr.run_tracking_cases(["ur5_circle_tracking"], repository, True, targets)
+    rows = out["ur5_circle_tracking"]
+    assert [r["feedforward"] for r in rows] == [True, False]
+    assert all(r["status"] == "completed" and r["samples"] > 10 for r in rows)
+    assert targets == []
