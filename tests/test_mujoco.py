@@ -105,8 +105,6 @@ def test_viscous_friction_is_mujocos_joint_damping():
 
 
 @pytest.mark.parametrize(("override", "key"), [
-    ('agents[0].plant={payload={frame="ee", mass=0.5}}', "agents[0].plant.payload"),
-    ("agents[0].plant={mass_scale=1.1}", "agents[0].plant.mass_scale"),
     ("agents[0].plant={friction={coulomb=0.2}}", "agents[0].plant.friction.coulomb"),
     ("simulation.integrator=scipy", "simulation.integrator"),
 ])
@@ -175,6 +173,26 @@ def test_a_moving_target_on_mujoco_as_on_pinocchio(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == [path]
 
 
+def test_a_payload_and_scaled_masses_are_mujocos_too():
+    """The plant robot's Pinocchio inertias (payload on the hand, a heavier link 3) copied into MuJoCo's bodies:
+    M(q) and q̈ of the plant, not of the nominal robot, to ~1e-12."""
+    from fleet.robot.model_error import add_payload, scale_masses
+
+    nominal = Robot.load("panda", locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
+                         base=Placement.from_rpy([0.2, 0.0, 0.0], [0.0, 0.3, 0.5]))
+    model = nominal.model.copy()
+    add_payload(model, "panda_hand", 1.2, [0.01, 0.02, 0.05], [0.01, 0.02, 0.03], "panda")
+    scale_masses(model, {"panda_link3": 1.3}, "panda")
+    rb = Robot(model, nominal.source, nominal.base, nominal.locked_joints)
+    plant = _plant(rb, None)
+    rng = np.random.default_rng(5)
+    q, v, tau = rb.random_configuration(rng), rng.normal(size=rb.nv), rng.normal(size=rb.nv)
+    plant.reset([q], [v])
+    acc = plant.acceleration(0.0, [tau])[0]
+    np.testing.assert_allclose(acc, rb.forward_dynamics(q, v, tau), atol=1e-10)
+    assert np.abs(acc - nominal.forward_dynamics(q, v, tau)).max() > 1e-2  # the model error is in it
+
+
 def test_another_urdf_as_the_plant_is_what_mujoco_integrates(tmp_path):
     """[agents.plant] robot = a heavier copy of the URDF: both engines integrate it (not the nominal arm), so
     they agree with each other and differ from a run without the model error."""
@@ -182,7 +200,7 @@ def test_another_urdf_as_the_plant_is_what_mujoco_integrates(tmp_path):
     heavy.write_text((REPO / "robots" / "two_link_arm.urdf").read_text()
                      .replace('<mass value="1.5"/>', '<mass value="2.5"/>'))
     path = REPO / "demos" / "two_link_fleet.toml"
-    over = [*SHORT, f'agents[0].plant={{robot="{heavy}", friction={{viscous=0.2}}}}']
+    over = [*SHORT, f'agents[0].plant={{robot="{heavy}", friction={{viscous=0.2}}, payload={{frame="ee", mass=0.3}}}}']
     pin_run = simulate(load_scenario(path, over))
     mj_run = simulate(load_scenario(path, [*over, "simulation.engine=mujoco"]))
     nominal = simulate(load_scenario(path, SHORT))

@@ -14,14 +14,16 @@ model. Each agent's URDF is compiled by MuJoCo after
 - setting the armature ``dof_armature`` to the plant robot's (its own or the scenario's) and the
   gravity to g expressed in the base's axes, ``R_baseᵀ g_world`` (the base position does not enter
   the dynamics of a fixed-base arm);
+- giving every moving body the spatial inertia of its joint in the plant robot's Pinocchio model
+  (:func:`_copy_inertias`), so that a payload or scaled link masses (``[agents.plant]``) are MuJoCo's too;
 - viscous friction F_v (``agents[i].plant.friction.viscous``) as MuJoCo's joint damping
   ``dof_damping``, which it integrates itself.
 
 The disturbances d_i(t) act as generalised forces, ``qfrc_applied = τ + d(t)``, held over each
 MuJoCo step (evaluated at its start). Not expressible here and refused by ``fleet check``
 (:func:`unsupported_keys`): Coulomb friction (MuJoCo's ``frictionloss`` is a constraint, not
-F_c tanh(q̇/v_s)), a payload and scaled link masses (changes of the Pinocchio model that the URDF
-does not carry). Another URDF as the plant (``plant.robot``) is compiled as given.
+F_c tanh(q̇/v_s)). Another URDF as the plant (``plant.robot``) is compiled as given. Every compiled
+model's M(q) is checked against the plant robot's at a random configuration (:data:`MASS_TOLERANCE`).
 
 MuJoCo integrates its own dynamics, so the controller is always sampled: at every control tick
 (``simulation.control_rate``, or every MuJoCo step when it is 0) the loop measures ``qpos``/``qvel``,
@@ -82,10 +84,6 @@ def unsupported_keys(plant_cfg) -> list[tuple[str, str]]:
     if plant_cfg is None:
         return []
     out = []
-    if plant_cfg.payload is not None:
-        out.append(("payload", "a payload changes the Pinocchio model, not the URDF MuJoCo compiles"))
-    if plant_cfg.mass_scale is not None:
-        out.append(("mass_scale", "scaled link masses change the Pinocchio model, not the URDF MuJoCo compiles"))
     fr = plant_cfg.friction
     if fr is not None and np.any(np.asarray(fr.coulomb, dtype=float) != 0.0):
         out.append(("friction.coulomb", "MuJoCo's friction loss is a constraint, not the smooth "
@@ -143,8 +141,43 @@ def compile_robot(robot: Robot, dt: float, integrator: str = "rk4", viscous=None
     model.dof_armature[:] = robot.armature
     model.dof_damping[:] = 0.0 if viscous is None else viscous
     model.dof_frictionloss[:] = 0.0
+    _copy_inertias(mujoco, model, robot)
     _check_mass(mujoco, model, robot)
     return model
+
+
+def _copy_inertias(mujoco, model, robot: Robot) -> None:
+    r"""Give MuJoCo the plant robot's inertias: each moving body the spatial inertia of its Pinocchio joint.
+
+    Pinocchio's ``model.inertias[j]`` is everything joint j carries (its link, the links fixed to it,
+    a payload, scaled masses: :mod:`fleet.robot.model_error`), about the joint frame, which is the
+    frame of the MuJoCo body the joint moves. The body gets that mass, centre of mass and principal
+    inertia (``body_iquat`` from the eigenvectors); bodies fixed to a moving one are made massless,
+    since their inertia is already in it. So M(q) is the plant robot's whatever its model error.
+    """
+    pm = robot.model
+    moving = set()
+    for j in range(model.njnt):
+        b = int(model.jnt_bodyid[j])
+        moving.add(b)
+        inertia = pm.inertias[pm.getJointId(model.joint(j).name)]
+        w, V = np.linalg.eigh(np.asarray(inertia.inertia))
+        if np.linalg.det(V) < 0:
+            V[:, 0] *= -1.0
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(V).reshape(-1))
+        model.body_mass[b] = inertia.mass
+        model.body_ipos[b] = inertia.lever
+        model.body_inertia[b] = np.maximum(w, 0.0)
+        model.body_iquat[b] = quat
+        model.body_sameframe[b] = 0  # the compiler's "inertial frame = body frame" shortcut no longer holds
+    for b in range(1, model.nbody):
+        p = int(model.body_parentid[b])
+        while b not in moving and p != 0 and p not in moving:
+            p = int(model.body_parentid[p])
+        if b not in moving and p in moving:  # fixed to a moving body: carried in that body's inertia
+            model.body_mass[b] = 0.0
+            model.body_inertia[b] = 0.0
 
 
 def _check_mass(mujoco, model, robot: Robot) -> None:
