@@ -87,7 +87,7 @@ def unsupported_keys(plant_cfg) -> list[tuple[str, str]]:
     fr = plant_cfg.friction
     if fr is not None and np.any(np.asarray(fr.coulomb, dtype=float) != 0.0):
         out.append(("friction.coulomb", "MuJoCo's friction loss is a constraint, not the smooth "
-                                        "F_c tanh(q̇/v_s) of the Pinocchio plant; use viscous friction only"))
+                                        "F_c tanh(q̇/v_s) of the Pinocchio plant (viscous friction carries over)"))
     return out
 
 
