@@ -43,7 +43,11 @@ def _trajectories(ctx: _Context, snapshots: int) -> Figure:
                     label="r dashed at t = " + (f"{times} s" if times else "-")),
              Line2D([], [], ls="none", marker="o", color="grey", ms=5, label="start"),
              Line2D([], [], ls="none", marker="s", color="grey", ms=5, label="end")]
-    if ctx.array("target") is not None:
+    target = ctx.target_series()
+    if target is not None and target.size and np.ptp(target, axis=0).max() > 0:  # moving: its path, then its end
+        extra.append(Line2D([], [], color="red", lw=1.0, alpha=0.7, label="master target x*(t)"))
+        extra.append(Line2D([], [], ls="none", marker="X", color="red", ms=9, label="x* at the end"))
+    elif target is not None:
         extra.append(Line2D([], [], ls="none", marker="X", color="red", ms=9,
                             label="master target x*"))
     _legend(axes[0, -1], ctx, extra)
