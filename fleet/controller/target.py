@@ -40,7 +40,9 @@ Feedforward (each agent i, its tracked point x_i, its goal x* + c_i − c_1 movi
     Φ's edge terms and every V_ij depend on differences x_i − x_j only, so their ∂/∂t vanishes and
     ẋ_i − ẋ* = J_i s_i + (J_i J_i⁺ − I) ẋ*. The residual
     :math:`r = \sum_i \nabla_i(\Phi + \kappa V)^\top (J_i J_i^{+} - I)\dot x^*` is zero in joint
-    space and for a full-row-rank J_i as λ → 0 (|r| ≤ ‖∇_i‖ λ²/(σ_min(J_i)² + λ²) ‖ẋ*‖). In joint
+    space and for a full-row-rank J_i as λ → 0 (|r| ≤ ‖∇_i‖ λ²/(σ_min(J_i)² + λ²) ‖ẋ*‖). Body
+    avoidance (:mod:`fleet.bodies`) adds :math:`\sum_i \partial V_b/\partial q_i\,\dot q_{d,i}` to r:
+    the bodies' potential depends on whole links, which q̇_d does not translate with ẋ*. In joint
     space without disturbance the master alone obeys the PD+ tracking dynamics
     :math:`M\ddot{\tilde q} + (C + b)\dot{\tilde q} + k\tilde q = 0`, q̃ = q − x*: the error decays
     to 0 (``tests/test_target.py``); without the feedforward it lags by about b ẋ*/k.
@@ -49,8 +51,9 @@ Feedforward (each agent i, its tracked point x_i, its goal x* + c_i − c_1 movi
     carried without lag. With ẋ* = ẍ* = 0 every term is 0 and (14) is unchanged.
 
 What a moving target keeps (``summary.json["theory"]``, condition ``fixed_target``):
-collision avoidance rests on W bounded, which needs ρ_i ≥ ‖e_i‖ as before and r = 0
-(joint space, or J_i of full row rank with λ → 0); the feedforward must stay bounded (it is, for
+collision avoidance rests on W bounded, which needs ρ_i ≥ ‖e_i‖ as before, r = 0 (joint space,
+or J_i of full row rank with λ → 0; no body avoidance) and W(0) = V_col(0) (ẋ*(0) = 0). The condition
+holds for the avoidance only in joint space without bodies; the feedforward must stay bounded (it is, for
 a bounded ẍ*, ẋ* away from singularities). The ultimate bounds of Theorems 1-2 are derived for a
 fixed target and are *not* claimed for a moving one.
 """
