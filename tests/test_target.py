@@ -318,3 +318,25 @@ def test_the_tracking_bench_runs_both_cases_quickly():
     assert [r["feedforward"] for r in rows] == [True, False]
     assert all(r["status"] == "completed" and r["samples"] > 10 for r in rows)
     assert targets == []
+
+
+@pytest.mark.parametrize(("ff", "joint", "bodies", "interpolation", "avoidance_kept"), [
+    (True, True, False, "cubic", True),
+    (False, True, False, "cubic", False),  # the target's motion pumps k (x_1 - x*)·ẋ* into V_col
+    (True, False, False, "cubic", False),  # task space: J J⁺ ≠ I
+    (True, True, True, "cubic", False),  # bodies: their potential is not translation-invariant in q
+    (True, True, False, "linear", False),  # ẋ* jumps at the waypoints: so does s, and W
+])
+def test_what_a_moving_target_keeps(ff, joint, bodies, interpolation, avoidance_kept):
+    """The condition fixed_target: never for the ultimate bound, for the avoidance only in the one proven case."""
+    from types import SimpleNamespace
+
+    from fleet.io.guarantees import _fixed_target
+
+    path = TargetPath([0.5, 1.5], [[0.0, 0.0], [1.0, 1.0]], interpolation)
+    system = SimpleNamespace(path=path, feedforward=ff, joint_space=joint, bodies=object() if bodies else None)
+    c = _fixed_target(system).as_dict()
+    assert not c["holds"]
+    assert c["needed_for"] == (["ultimate_bound"] if avoidance_kept else ["collision_avoidance", "ultimate_bound"])
+    fixed = _fixed_target(SimpleNamespace(path=None)).as_dict()
+    assert fixed["holds"]

@@ -52,8 +52,9 @@ Feedforward (each agent i, its tracked point x_i, its goal x* + c_i − c_1 movi
 
 What a moving target keeps (``summary.json["theory"]``, condition ``fixed_target``):
 collision avoidance rests on W bounded, which needs ρ_i ≥ ‖e_i‖ as before, r = 0 (joint space,
-or J_i of full row rank with λ → 0; no body avoidance) and W(0) = V_col(0) (ẋ*(0) = 0). The condition
-holds for the avoidance only in joint space without bodies; the feedforward must stay bounded (it is, for
+or J_i of full row rank with λ → 0; no body avoidance), W(0) = V_col(0) and no jump of W: ẋ*
+continuous and 0 at the start (a cubic path; a linear one's ẋ* jumps at every waypoint, and W by
+½ Δsᵀ M Δs). The condition keeps the avoidance only in that case; the feedforward must stay bounded (it is, for
 a bounded ẍ*, ẋ* away from singularities). The ultimate bounds of Theorems 1-2 are derived for a
 fixed target and are *not* claimed for a moving one.
 """

@@ -9,7 +9,7 @@ Each condition is ``{name, holds, reason, needed_for}`` with ``needed_for`` a su
   transient's injected energy is bounded and counted in V̄;
 - ``no_boundary_layer``: ε = 0, or no recorded sample had 0 < ‖q̇_i‖ < ε;
 - ``fixed_target``: x* does not move; a moving one keeps avoidance only with the feedforward, in joint
-  space, without body avoidance and at rest at t = 0 (:mod:`fleet.controller.target`), never the
+  space, without body avoidance and along a cubic path (:mod:`fleet.controller.target`), never the
   ultimate bounds;
 - ``mass_matrix_positive_definite``: at every sampled configuration;
 - ``all_pairs_avoid``: (18) sums over all pairs;
@@ -299,21 +299,22 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
 def _fixed_target(system) -> Condition:
     """The paper's guarantees are for a fixed x*. A moving one (fleet/controller/target.py) keeps collision
     avoidance only with the feedforward, in joint space (no pseudo-inverse residual), without body avoidance
-    (whose potential is not translation-invariant in q) and with ẋ*(0) = 0 (so that the tracking energy W starts
-    at V_col(0)); the ultimate bounds are never claimed for it."""
+    (whose potential is not translation-invariant in q) and along a cubic path (ẋ* continuous and 0 at the
+    start, so that W starts at V_col(0) and never jumps); the ultimate bounds are never claimed for it."""
     path = system.path
     if path is None:
         return Condition("fixed_target", True, "the master's target x* is fixed")
-    still = not np.any(path(0.0)[1])
+    smooth = path.interpolation == "cubic"  # ẋ* continuous, and 0 where it starts and ends (clamped)
     bodies = system.bodies is not None
-    if system.feedforward and system.joint_space and still and not bodies:
+    if system.feedforward and system.joint_space and smooth and not bodies:
         return Condition("fixed_target", False, "x* moves: with the feedforward, W = sum 1/2 s^T M s + Phi(X - x*) "
                          "+ kappa V_col does not increase (s = q' - q'_d), so avoidance holds; the ultimate bounds "
                          "are for a fixed target", (ULTIMATE,))
     why = ("no feedforward: the target's motion feeds k (x_1 - x*) . x*' into V_col" if not system.feedforward else
            "task space: J J+ != I by the pseudo-inverse damping, a residual enters W" if not system.joint_space else
            "body avoidance: the bodies' potential is not invariant to moving every q_i by x*', a residual enters W"
-           if bodies else "the target moves at t = 0: W(0) != V_col(0)")
+           if bodies else "a linear path's velocity jumps at its waypoints: each jump changes W by "
+           "1/2 ds^T M ds")
     return Condition("fixed_target", False, f"x* moves ({why}): neither avoidance nor the ultimate bounds are "
                      "guaranteed by the theory")
 
