@@ -8,6 +8,10 @@ simulation.engine=mujoco` (docs/scenarios.md); this script shows the loop behind
 package's MuJoCo plant (fleet.plant.mujoco_plant): measure qpos/qvel, ask the controller for
 torques, hold them over the control period while MuJoCo steps. It then prints the largest gap [m]
 between the tracked points and fleet's own (Pinocchio) sampled run of the same scenario.
+
+MuJoCo's warnings (an unstable step, a bad inertia) are printed on stderr and kept in the
+result (``warnings``; fleet.plant.mujoco_plant.mujoco_warnings); without a handler MuJoCo would
+also append them to MUJOCO_LOG.TXT in the working directory, e.g. the top of a checkout.
 """
 
 from __future__ import annotations
@@ -22,11 +26,20 @@ import fleet
 from fleet.io.build import build_plant_spec
 from fleet.io.scenario import load_scenario
 from fleet.loop.simulation import simulate
-from fleet.plant.mujoco_plant import MuJoCoPlant
+from fleet.plant.mujoco_plant import MuJoCoPlant, mujoco_warnings
+
+__all__ = ["mujoco_warnings", "run"]
 
 
 def run(scenario_path: str, rate: float) -> dict:
-    """Drive MuJoCo with FleetController; returns the tracked points of both runs and the gap [m]."""
+    """Drive MuJoCo with FleetController; returns the tracked points of both runs, the gap [m] and
+    MuJoCo's warnings."""
+    with mujoco_warnings() as seen:
+        out = _run(scenario_path, rate)
+    return {**out, "warnings": seen}
+
+
+def _run(scenario_path: str, rate: float) -> dict:
     sc = load_scenario(scenario_path, [f"simulation.control_rate={rate!r}"])
     ctrl = fleet.FleetController.from_scenario(sc)  # the controller: the FleetSpec alone
     agents = ctrl.spec.agents

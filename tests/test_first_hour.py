@@ -214,7 +214,10 @@ def test_readme_commands_work_in_a_fresh_shell(capsys):
 
 # --------------------------------------------------- nothing written into the tree
 def test_results_default_under_runs_and_no_bench_json_tracked():
-    assert build_parser().parse_args(["bench"]).json == "runs/bench.json"
+    from fleet.bench.command import QUICK_REPORT, REPORT
+
+    assert build_parser().parse_args(["bench"]).json is None  # then REPORT, or QUICK_REPORT with --quick
+    assert REPORT == "runs/bench.json" and QUICK_REPORT == "runs/bench_quick.json"
     tracked = subprocess.run(["git", "ls-files", "bench.json"], cwd=REPO, capture_output=True, text=True)
     if tracked.returncode == 0:
         assert tracked.stdout.strip() == ""
@@ -385,7 +388,8 @@ def test_a_corrupt_mesh_is_reported_by_check_and_drawn_as_a_sphere(tmp_path, cap
 
     urdf = _mesh_package(tmp_path)
     (tmp_path / "pkg" / "meshes" / "ok.stl").write_text("not a mesh at all\n")
-    with pytest.warns(MeshWarning, match="4 mesh.*cannot be loaded as a mesh"):
+    # refused by its first bytes (fleet.robot.mesh_files), before any loader sees it
+    with pytest.warns(MeshWarning, match="4 mesh.*ok.stl.*it is not an STL file"):
         visuals = Robot.load(str(urdf)).visual_model()
     assert all(type(g.geometry) is not coal.BVHModelOBBRSS for g in visuals.geometryObjects)
     scenario = tmp_path / "arm.toml"
@@ -403,7 +407,7 @@ q0 = [0.0, 0.5]
 """)
     assert main(["check", str(scenario)]) == 0
     err = capsys.readouterr().err
-    assert "ok.stl': " in err and "cannot be loaded as a mesh" in err
+    assert "ok.stl': " in err and "it is not an STL file" in err
 
 
 def test_packages_are_found_in_example_robot_data_and_ros_package_path(tmp_path, monkeypatch):
@@ -422,3 +426,18 @@ def test_packages_are_found_in_example_robot_data_and_ros_package_path(tmp_path,
     monkeypatch.setenv("ROS_PACKAGE_PATH", f"/does/not/exist:{ros}")
     found = {m.uri: m for m in mesh_refs(urdf)}["package://nopkg/meshes/x.stl"]
     assert found.problem is None and found.path == ros / "nopkg" / "meshes" / "x.stl"
+
+
+def test_the_terminal_shows_every_distance_class_beside_its_radius(tmp_path, capsys):
+    """Points against r and bodies against r_body (issue 22: the body distance was in summary.json only)."""
+    import json
+
+    out = tmp_path / "ur5"
+    assert main(["run", str(REPO / "demos" / "ur5_fleet.toml"), "--out", str(out), "--no-plots",
+                 "--set", "simulation.duration=0.2"]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("collision-free"))
+    s = json.loads((out / "summary.json").read_text())
+    body = s["min_body_distance"]
+    assert f"points {s['min_distance']:.4g} m vs r = 0.1" in line
+    assert f"bodies {body['value']:.4g} m vs r_body = 0.01" in line
+    assert all(name in line for name in (*body["agents"], *body["bodies"]))

@@ -7,7 +7,6 @@ import importlib.util
 import json
 import subprocess
 import sys
-import warnings
 
 import numpy as np
 import pytest
@@ -22,7 +21,7 @@ from fleet.robot.placement import Placement
 from fleet.robot.robot import Robot
 
 mujoco = pytest.importorskip("mujoco")
-from fleet.plant.mujoco_plant import MuJoCoPlant, MuJoCoWarning  # noqa: E402
+from fleet.plant.mujoco_plant import MuJoCoPlant  # noqa: E402
 
 SHORT = ["simulation.duration=0.5", "simulation.control_rate=1000.0"]
 
@@ -75,19 +74,35 @@ def test_the_two_engines_agree_on_the_arm_demos(demo, tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []  # MuJoCo wrote nothing into the working directory
 
 
-def test_a_diverging_mujoco_step_stops_the_run_and_leaves_no_log(tmp_path, monkeypatch):
-    """A huge torque: MuJoCo's bad-QACC warning becomes a SimulationError and a Python warning, no file."""
+def test_a_diverging_mujoco_step_stops_the_run_and_leaves_no_log(tmp_path, monkeypatch, capsys):
+    """A huge torque: MuJoCo's bad-QACC warning becomes a SimulationError, a line on stderr and an entry of
+    plant.warnings; no file, and the previous (no) handler is back."""
     monkeypatch.chdir(tmp_path)
     rb = Robot.load("two_link_arm")
     plant = _plant(rb, None)
     plant.reset([rb.neutral()], [np.zeros(rb.nv)])
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        with pytest.raises(SimulationError, match="MuJoCo found a non-finite"):
-            plant.step(0.0, [np.full(rb.nv, 1e300)])
-    assert any(issubclass(w.category, MuJoCoWarning) for w in caught)
+    with pytest.raises(SimulationError, match="MuJoCo found a non-finite"):
+        plant.step(0.0, [np.full(rb.nv, 1e300)])
+    assert len(plant.warnings) == 1 and "unstable" in plant.warnings[0]
+    assert "mujoco: warning:" in capsys.readouterr().err
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     assert list(tmp_path.iterdir()) == []
+    assert mujoco.get_mju_user_warning() is None
+
+
+def test_mujoco_warnings_nest():
+    """An enclosing mujoco_warnings block sees the warnings of an inner one (the plant's inside a caller's)."""
+    from fleet.plant.mujoco_plant import mujoco_warnings
+
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body><joint type="hinge"/><geom size=".1"/></body></worldbody></mujoco>')
+    data = mujoco.MjData(model)
+    data.qpos[0] = np.nan
+    with mujoco_warnings() as outer:
+        with mujoco_warnings() as inner:
+            mujoco.mj_step(model, data)
+    assert len(inner) == 1 and outer == inner
+    assert mujoco.get_mju_user_warning() is None
 
 
 def test_viscous_friction_is_mujocos_joint_damping():
@@ -145,18 +160,6 @@ def test_fleet_run_on_mujoco_writes_the_same_files(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
-def test_the_example_script_drives_mujoco_with_the_controller(tmp_path):
-    text = (REPO / "demos" / "two_link_fleet.toml").read_text().replace("duration = 8.0", "duration = 0.3")
-    path = tmp_path / "short.toml"
-    path.write_text(text)
-    spec = importlib.util.spec_from_file_location("mujoco_plant_demo", REPO / "demos" / "mujoco_plant.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    out = mod.run(str(path), 1000.0)
-    assert out["mujoco"].shape == out["fleet"].shape
-    assert out["gap"] < 1e-3, out["gap"]
-
-
 def test_a_moving_target_on_mujoco_as_on_pinocchio(tmp_path, monkeypatch):
     """[formation.path] with the feedforward: the same target record and tracking on both engines."""
     from test_target import MASTER, PATH
@@ -207,3 +210,66 @@ def test_another_urdf_as_the_plant_is_what_mujoco_integrates(tmp_path):
     gap = float(np.abs(pin_run.arrays["x"] - mj_run.arrays["x"]).max())
     effect = float(np.abs(pin_run.arrays["x"] - nominal.arrays["x"]).max())
     assert gap < 1e-6 < 1e-3 < effect, (gap, effect)
+
+
+def _demo():
+    spec = importlib.util.spec_from_file_location("mujoco_plant", REPO / "demos" / "mujoco_plant.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_mujoco_plant_follows_fleets_own_run_within_millimetres(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # whatever MuJoCo writes into its working directory lands here
+    text = (REPO / "demos" / "ur5_fleet.toml").read_text().replace("duration = 8.0", "duration = 1.0")
+    path = tmp_path / "ur5_short.toml"
+    path.write_text(text)
+    out = _demo().run(str(path), 1000.0)
+    assert out["mujoco"].shape == out["fleet"].shape
+    moved = float(np.linalg.norm(out["fleet"][-1] - out["fleet"][0], axis=1).max())
+    assert moved > 0.05  # the tools really moved [m]
+    assert out["gap"] < 3e-3, out["gap"]  # MuJoCo's dynamics and fleet's agree to a few mm
+    assert out["warnings"] == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ur5_short.toml"]
+
+
+def test_mujoco_warnings_are_reported_not_logged_to_the_working_directory(tmp_path, monkeypatch, capsys):
+    """An unstable step makes MuJoCo warn; the demo's handler prints it and no MUJOCO_LOG.TXT appears."""
+    monkeypatch.chdir(tmp_path)
+    demo = _demo()
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body><joint type="hinge"/><geom size=".1"/></body></worldbody></mujoco>'
+    )
+    data = mujoco.MjData(model)
+    data.qpos[0] = np.nan
+    with demo.mujoco_warnings() as seen:
+        mujoco.mj_step(model, data)
+    assert len(seen) == 1 and "unstable" in seen[0]
+    assert "mujoco: warning:" in capsys.readouterr().err
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists() and list(tmp_path.iterdir()) == []
+    assert mujoco.get_mju_user_warning() is None  # the previous handler (none) is back
+
+
+def test_running_the_demo_in_the_checkout_leaves_it_clean():
+    """A MuJoCo warning while the demo runs with the checkout as working directory writes nothing there."""
+    import subprocess
+    import sys
+
+    from test_notebook import checkout_state
+
+    before = checkout_state()
+    if before is None:
+        pytest.skip("not a git checkout")
+    code = ("import importlib.util, numpy as np, mujoco\n"
+            "spec = importlib.util.spec_from_file_location('d', 'demos/mujoco_plant.py')\n"
+            "d = importlib.util.module_from_spec(spec); spec.loader.exec_module(d)\n"
+            "m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><joint type=\"hinge\"/>"
+            "<geom size=\".1\"/></body></worldbody></mujoco>')\n"
+            "data = mujoco.MjData(m); data.qpos[0] = np.nan\n"
+            "with d.mujoco_warnings() as seen:\n    mujoco.mj_step(m, data)\n"
+            "assert seen, 'no warning raised'\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "mujoco: warning:" in done.stderr
+    assert not (REPO / "MUJOCO_LOG.TXT").exists()
+    assert checkout_state() == before

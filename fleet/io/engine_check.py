@@ -5,6 +5,13 @@ from __future__ import annotations
 from .scenario import Scenario
 
 
+def control_rate(sim) -> float:
+    """The controller's rate [Hz] of a run (0: continuous): ``simulation.control_rate``, or 1/dt on MuJoCo
+    with control_rate = 0 (MuJoCo's loop ticks at every step)."""
+    rate = float(sim.control_rate)
+    return 1.0 / float(sim.dt) if rate == 0 and sim.engine == "mujoco" else rate
+
+
 def check_engine(sc: Scenario) -> None:
     """Refuse (ScenarioError, exit 2) what ``engine = "mujoco"`` cannot run, naming the key.
 

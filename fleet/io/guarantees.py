@@ -31,6 +31,10 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mathematics import theory
+from ..mathematics.model_bounds import certified_sigma_max, coriolis_bound
+from .certified import certified_block
+from .engine_check import control_rate
+from .sampled import sampled_block
 
 AVOID, ULTIMATE = "collision_avoidance", "ultimate_bound"
 BOTH = (AVOID, ULTIMATE)
@@ -69,16 +73,20 @@ def observer_cover(agent, info: dict, b: float) -> ObserverCover:
     e0 = float(np.linalg.norm(np.asarray(d(0.0)) - np.asarray(agent.d_hat0)))
     name = agent.name
     if obs.kind == "simple":
+        sigma, how = certified_sigma_max(agent.robot)
+        if sigma is None:
+            sigma, how = float(info["sigma_max"]), "sampled sigma (not certified)"
         if d.sup_rate() > 0:
             return ObserverCover(False, None, 0.0, f"{name}: the simple observer assumes piecewise-constant d, "
                                  f"but sup||d'|| = {d.sup_rate():.4g}")
         try:
-            eta = obs.eta(e0, d.max_jump(), d.min_jump_interval(), info["sigma_max"])
+            eta = obs.eta(e0, d.max_jump(), d.min_jump_interval(), sigma)
         except FleetError as exc:
             return ObserverCover(False, None, 0.0, f"{name}: {exc}")
         ok = rho >= eta * (1 - 1e-12)
         rel = "<=" if ok else ">"
-        return ObserverCover(ok, eta, 0.0, f"{name}: ||e|| <= eta = {eta:.4g} {rel} rho = {rho:.4g}")
+        return ObserverCover(ok, eta, 0.0, f"{name}: ||e|| <= eta = {eta:.4g} {rel} rho = {rho:.4g} "
+                             f"(sigma_max {sigma:.4g}, {how.split(':')[0]})")
     if obs.kind == "advanced":
         L = np.asarray(obs.L)
         if not np.allclose(L, L.T, atol=1e-12):
@@ -149,18 +157,42 @@ def sample_mass(agents, recorded_q: list[np.ndarray] | None) -> MassSample:
     return MassSample(lo, hi, kc, grav, constant and kc == 0.0, count)
 
 
-def mass_bounds(ms: MassSample) -> theory.MassBounds | None:
-    """Bounds for :func:`theory.ultimate_bound` (None if some sampled M is not positive definite)."""
+def mass_bounds(ms: MassSample, sigma_certified: float | None = None,
+                kc_certified: float | None = None) -> theory.MassBounds | None:
+    """Bounds for :func:`theory.ultimate_bound` (None if some sampled M is not positive definite).
+
+    ``sigma_certified``, ``kc_certified``: σ̄ and k_C that hold for every q
+    (:mod:`fleet.mathematics.model_bounds`), used in place of the sampled ones when given;
+    σ_min stays sampled for arms.
+    """
     if not ms.sigma_min > 0:
         return None
     if ms.constant:
         return theory.MassBounds(ms.sigma_min, ms.sigma_max, 0.0, True,
                                  f"exact: M(q) constant and C = 0 at all {ms.count} sampled configurations")
+    top = ms.sigma_max * MASS_MARGIN if sigma_certified is None else max(sigma_certified, ms.sigma_max)
+    kc = ms.k_C * MASS_MARGIN if kc_certified is None else max(kc_certified, ms.k_C)
+    which = [n for n, v in (("sigma_max", sigma_certified), ("k_C", kc_certified)) if v is not None]
     return theory.MassBounds(
-        ms.sigma_min / MASS_MARGIN, ms.sigma_max * MASS_MARGIN, ms.k_C * MASS_MARGIN, False,
+        ms.sigma_min / MASS_MARGIN, top, kc, False,
+        (f"{' and '.join(which)} certified for every q; sigma_min " if which else "") +
         f"sampled: {ms.count} configurations (recorded, q0, {RANDOM_CONFIGURATIONS} random per agent), "
         f"{MASS_MARGIN:g}x margin: an estimate, not a proof",
     )
+
+
+def fleet_kc_certified(agents) -> float | None:
+    """max_i of the certified k_C,i (None if some agent's is not certified)."""
+    vals = [coriolis_bound(a.robot.model) for a in agents]
+    known = [v for v in vals if v is not None]
+    return max(known) if len(known) == len(vals) else None
+
+
+def fleet_sigma_certified(agents) -> float | None:
+    """max_i of the certified σ̄_i (None if some agent's is not certified)."""
+    vals = [certified_sigma_max(a.robot)[0] for a in agents]
+    known = [v for v in vals if v is not None]
+    return max(known) if len(known) == len(vals) else None
 
 
 def _boundary_layer(system, v_arrays) -> Condition:
@@ -179,17 +211,35 @@ def _boundary_layer(system, v_arrays) -> Condition:
                      f"{', '.join(inside[:3])}{', ...' if len(inside) > 3 else ''}: there (19) fails")
 
 
-def _loop_conditions(sc, system, ms: MassSample, status: str) -> list[Condition]:
+def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
+    """continuous_control (rate 0); for a zero-order hold at a period the sampled bound covers, with
+    the observer errors measured within ρ_i (the bound's assumption), avoidance needs only
+    ``sampled_period_guaranteed`` and continuous_control is needed for the ultimate bound alone."""
+    if rate == 0:
+        return [Condition("continuous_control", True, "continuous-time control law")]
+    sp = sampled or {}
+    h = sp.get("max_period_s")
+    sampled_ok = h is not None and bool(sp.get("meets")) and bool(sp.get("observer_errors_within_rho"))
+    cont = Condition("continuous_control", False, f"sampled control at {rate:g} Hz (zero-order hold): the "
+                     "proofs of the ultimate bounds are for continuous time",
+                     (ULTIMATE,) if sampled_ok else BOTH)
+    if h is None:
+        return [cont]
+    why = (f"period {1 / rate:.3g} s <= guaranteed {h:.3g} s, observer errors within rho at the recorded samples"
+           if sampled_ok
+           else f"period {1 / rate:.3g} s > guaranteed {h:.3g} s" if not sp.get("meets")
+           else "observer errors not within rho at every sample (the sampled bound's assumption)")
+    return [cont, Condition("sampled_period_guaranteed", sampled_ok, why + " (theory.sampled)", (AVOID,))]
+
+
+def _loop_conditions(sc, system, ms: MassSample, status: str, sampled: dict | None = None) -> list[Condition]:
     sat = int(np.sum(system.saturated)) if system.gains.torque_limits else 0
-    rate = sc.cfg.simulation.control_rate
-    if sc.cfg.simulation.engine == "mujoco" and rate == 0:  # MuJoCo's loop ticks at every step
-        rate = 1.0 / sc.cfg.simulation.dt
+    rate = control_rate(sc.cfg.simulation)  # MuJoCo's loop ticks at every step when it is 0
     grav = system.gains.gravity_compensation or ms.gravity_max == 0.0
     out = [
         Condition("no_saturation", sat == 0, "torque limits off" if not system.gains.torque_limits else
                   (f"{sat} saturated evaluations: tau is not (14)" if sat else "torque limits on, never reached")),
-        Condition("continuous_control", rate == 0, "continuous-time control law" if rate == 0 else
-                  f"sampled control at {rate:g} Hz (zero-order hold): the proofs are for continuous time"),
+        *_control_conditions(rate, sampled),
         Condition("gravity_compensated", grav, "g(q) compensated" if system.gains.gravity_compensation else
                   ("g(q) = 0 at every sampled configuration" if grav else
                    f"gravity not compensated (||g|| up to {ms.gravity_max:.4g}): not in V_col")),
@@ -253,9 +303,12 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     c3 = theory.c3_choice(b, k, lam_min)
     eta = _paper_eta(infos)
     ms = sample_mass(system.agents, agent_arrays.get("q") if T else None)
-    mb = mass_bounds(ms)
+    sig_cert = fleet_sigma_certified(system.agents)
+    mb = mass_bounds(ms, sig_cert, fleet_kc_certified(system.agents))
+    sampled = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
+    sampled["observer_errors_within_rho"] = _errors_within_rho(system, arrays) if "e_norm" in arrays else False
     conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
-                        min_distance=min_distance, r_bar=r_bar)
+                        min_distance=min_distance, r_bar=r_bar, sampled=sampled)
     out = {
         "lambda_min_StS": lam_min, "lambda_max_StS": lam_max, "S_norm": math.sqrt(lam_max), "c3": c3,
         "V_col_initial": v0, "transient_energy": W, "V_col_bound": v_bar,
@@ -265,8 +318,18 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
         "observer_total_bound": None if eta is None else math.sqrt(N) * eta,
         "nu": None if eta is None else theory.nu_paper(N, g, eta, c3),
     }
-    out.update(_ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar))
+    if not system.joint_space:  # joint torques and Cartesian forces do not add: meaningless in task space
+        out.update(g=None, avoidance_term_bound=None, observer_total_bound=None, nu=None,
+                   task_space_note="g, the avoidance-term bound, nu and the observer total bound add "
+                   "Cartesian forces [N] to joint torques [N m]: not reported in task space")
+    out["body_floor"] = _body_floor(sc, v_bar)
+    out.update(_ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar))
+    guaranteed = all(c.holds for c in conds if AVOID in c.needed_for)
+    out["sampled"] = sampled
     xi = _joint_state(system, arrays, agent_arrays) if T else None
+    out["certified"] = certified_block(sc, system, infos, covers, arrays, v_bar=v_bar, lam_min=lam_min,
+                                       d_floor=d_v, guaranteed=guaranteed and control_rate(sc.cfg.simulation) == 0,
+                                       xi=xi)
     out["measured"] = {
         "min_distance": min_distance,
         "V_col_max": float(np.nanmax(arrays["V_col"])) if T else math.nan,
@@ -277,9 +340,16 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     return out
 
 
-def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance, r_bar) -> list[Condition]:
+def _errors_within_rho(system, arrays) -> bool:
+    """Measured: ‖e_i‖ ≤ ρ_i (+ the summary's tolerance) at every recorded sample, every agent."""
+    rho = np.array([float(a.robust_gain) for a in system.agents])
+    return bool(np.all(np.asarray(arrays["e_norm"]) <= rho[None, :] + 1e-9))
+
+
+def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance, r_bar,
+                sampled: dict | None = None) -> list[Condition]:
     """Every named condition, in the order of the module docstring."""
-    conds = _loop_conditions(sc, system, ms, status)
+    conds = _loop_conditions(sc, system, ms, status, sampled)
     covered = all(c.covered for c in covers)
     conds.insert(1, Condition("observer_error_covered", covered, _cover_reason(system.agents, covers, W)))
     conds.insert(2, _plant_is_nominal(system))
@@ -319,6 +389,25 @@ def _fixed_target(system) -> Condition:
                      "guaranteed by the theory")
 
 
+def sampled_theory(sc, system, infos: list[dict]) -> dict:
+    """``theory.sampled`` before a run (``fleet check``): V̄ from V_col(0) and the observers' W."""
+    b = system.gains.b
+    covers = [observer_cover(a, inf, b) for a, inf in zip(system.agents, infos, strict=True)]
+    v_bar = float(system.lyapunov(system.initial_state())) + sum(c.energy for c in covers)
+    lam_min, lam_max = theory.gram_spectrum(system.graph.connection_gram())
+    mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
+                     fleet_kc_certified(system.agents))
+    return sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
+
+
+def _body_floor(sc, v_bar: float) -> float | None:
+    """d_V of the bodies' barrier [m]: no two bodies come closer while V_col ≤ V̄ (None without bodies)."""
+    bc = sc.cfg.bodies
+    if bc is None or not bc.enabled:
+        return None
+    return theory.distance_floor(v_bar, bc.sensing_radius, bc.avoidance_radius, bc.gain)
+
+
 def _plant_is_nominal(system) -> Condition:
     """The observers' bounds (η, c·ω) come from the disturbance model: model error ([agents.plant]) is not in it."""
     off = [a.name for a in system.agents if a.plant is not None or a.friction is not None]
@@ -328,11 +417,13 @@ def _plant_is_nominal(system) -> Condition:
                      "and the bounds eta / c*omega cover d only")
 
 
-def _ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar) -> dict:
+def _ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar) -> dict:
     N, b, k = system.N, system.gains.b, system.gains.k
     e_bounds = [c.e_bound for c in covers]
     out: dict = {"mass_bounds": None if mb is None else {
-        "sigma_min": mb.sigma_min, "sigma_max": mb.sigma_max, "k_C": mb.k_C, "exact": mb.exact, "source": mb.source}}
+        "sigma_min": mb.sigma_min, "sigma_max": mb.sigma_max, "k_C": mb.k_C, "exact": mb.exact, "source": mb.source,
+        "sigma_max_certified": fleet_sigma_certified(system.agents), "sigma_max_sampled": ms.sigma_max,
+        "sigma_min_sampled": ms.sigma_min, "k_C_sampled": ms.k_C, "k_C_certified": fleet_kc_certified(system.agents)}}
     z_max = theory.formation_radius(v_bar, k, lam_min)
     out["formation_radius"] = z_max
     if mb is None or any(e is None for e in e_bounds) or not system.joint_space:
@@ -353,6 +444,20 @@ def _ultimate(system, covers, conds, mb, lam_min, lam_max, c3, g, v_bar) -> dict
     return out
 
 
+def sampled_lines(th: dict) -> list[str]:
+    """The sampled-controller line: the guaranteed period against the scenario's."""
+    sp = th.get("sampled")
+    if not sp:
+        return []
+    h = sp.get("max_period_s")
+    if h is None:
+        return [f"              sampled control: no guaranteed period ({sp.get('condition')})"]
+    rate = sp["control_rate"]
+    mine = "continuous control" if rate == 0 else f"control_rate {rate:g} Hz (period {1 / rate:.3g} s)"
+    verdict = "meets it" if sp.get("meets") else "does NOT meet it"
+    return [f"              sampled control: avoidance guaranteed for periods <= {h:.3g} s; {mine} {verdict}"]
+
+
 def avoidance_holds(theory_block: dict) -> bool:
     """``guarantees_hold``: every condition the collision-avoidance guarantee needs holds."""
     return all(c["holds"] for c in theory_block["conditions"] if AVOID in c["needed_for"])
@@ -371,6 +476,12 @@ def table_lines(summary: dict) -> list[str]:
     bad_avoid = failing(AVOID)
     lines = ["guarantees    collision avoidance: " + ("holds (every condition below)" if not bad_avoid else
                                                        "NOT guaranteed (fails: " + ", ".join(bad_avoid) + ")")]
+    outside = [(a["name"], n) for a, n in zip(summary.get("agents") or [], summary.get("joint_limit_violations")
+                                              or [], strict=False) if n]
+    if outside:  # the guarantee is about the model, which has no joint limits; the arm has them
+        where = ", ".join(f"{name} {n} of {summary.get('samples', '?')}" for name, n in outside)
+        lines[0] = (lines[0].replace("holds (every", "holds for the model (every")
+                    + f"; NOT for the real arms: samples with joints outside their URDF limits ({where})")
     ub = th.get("ultimate_bound")
     if ub is None:
         lines.append(f"              ultimate bound: none ({th.get('ultimate_bound_reason')})")
@@ -378,10 +489,22 @@ def table_lines(summary: dict) -> list[str]:
         ok = th.get("ultimate_bound_guaranteed")
         state = "guaranteed" if ok else "NOT guaranteed, " + th["ultimate_bound_reason"]
         lines.append(f"              ultimate bound ||xi|| <= {ub:.4g} ({state}); for all t: {th['state_bound']:.4g}")
+    cert = th.get("certified") or {}
+    if cert.get("master_error") is not None:
+        ms = cert["measured"]
+        lines.append(f"              certified late: ||x1 - x*|| <= {cert['master_error']:.4g} (measured "
+                     f"{ms['master_error_late_max']:.4g}), formation error <= {cert['formation_error']:.4g} "
+                     f"(measured {ms['formation_error_late_max']:.4g})"
+                     + ("" if cert.get("guaranteed") else " NOT guaranteed"))
+    elif cert:
+        lines.append(f"              certified late bounds: none ({cert.get('reason')})")
+    lines.extend(sampled_lines(th))
     src = str(th.get("r_bar_source", "")).split(":")[0]
     nu = th.get("nu")
-    lines.append(f"              r_bar {th['r_bar']:.4g} ({src}), g {th['g']:.4g}"
-                 + ("" if nu is None else f", nu of (30) {nu:.4g}"))
+    g = "" if th.get("g") is None else f", g {th['g']:.4g}"
+    lines.append(f"              r_bar {th['r_bar']:.4g} ({src}){g}"
+                 + ("" if nu is None else f", nu of (30) {nu:.4g}")
+                 + ("" if th.get("body_floor") is None else f", body floor {th['body_floor']:.4g}"))
     for c in conds:
         if not c["holds"]:
             only = "" if AVOID in c["needed_for"] else " (ultimate bound)"

@@ -31,16 +31,19 @@ the controller returns τ, and MuJoCo steps with τ held (zero-order hold). ``in
 is MuJoCo's RK4, ``"semi_implicit_euler"`` its semi-implicit Euler, both at ``simulation.dt``.
 
 MuJoCo reports problems through ``mju_warning``, whose default handler writes ``MUJOCO_LOG.TXT``
-into the working directory. This module installs a handler (when none is set) that turns them
-into Python warnings instead, so a run leaves no file behind; a diverging step (MuJoCo's
-"bad QACC", after which it resets the state) raises :class:`~fleet.errors.SimulationError`.
+into the working directory. Every MuJoCo call here runs inside :func:`mujoco_warnings`, which
+installs a handler for its duration (printing ``mujoco: warning: ...`` on stderr, keeping the
+messages in :attr:`MuJoCoPlant.warnings`, passing them on to an enclosing handler) and restores
+the previous one, so a run leaves no file behind and changes no global state; a diverging step
+(MuJoCo's "bad QACC", after which it resets the state) raises :class:`~fleet.errors.SimulationError`.
 """
 
 from __future__ import annotations
 
-import warnings
+import contextlib
+import sys
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -59,10 +62,6 @@ INTEGRATORS = {"rk4": "mjINT_RK4", "semi_implicit_euler": "mjINT_EULER"}
 MASS_TOLERANCE = 1e-8
 
 
-class MuJoCoWarning(UserWarning):
-    """A warning MuJoCo raised (through ``mju_warning``) while compiling or stepping."""
-
-
 def import_mujoco():
     """``mujoco``, or a FleetError saying how to install it (exit code 2)."""
     try:
@@ -70,13 +69,30 @@ def import_mujoco():
     except ImportError as exc:
         raise FleetError("simulation.engine = 'mujoco' needs the optional extra: pip install 'fleet[mujoco]' "
                          f"(importing mujoco failed: {exc}); or use engine = 'pinocchio'") from None
-    if mujoco.get_mju_user_warning() is None:  # never the default handler: it writes MUJOCO_LOG.TXT into the cwd
-        mujoco.set_mju_user_warning(_warn)
     return mujoco
 
 
-def _warn(message: str) -> None:
-    warnings.warn(f"MuJoCo: {message}", MuJoCoWarning, stacklevel=2)
+@contextlib.contextmanager
+def mujoco_warnings(seen: list[str] | None = None) -> Iterator[list[str]]:
+    """MuJoCo's warnings while the block runs: appended to ``seen`` (a new list by default, yielded),
+    passed on to the handler that was set before, or printed on stderr when there was none; never
+    written to MUJOCO_LOG.TXT. The previous handler is restored at the end."""
+    mujoco = import_mujoco()
+    out: list[str] = [] if seen is None else seen
+    previous = mujoco.get_mju_user_warning()
+
+    def handler(message: str) -> None:
+        out.append(message)
+        if previous is not None:
+            previous(message)
+        else:
+            print(f"mujoco: warning: {message}", file=sys.stderr)
+
+    mujoco.set_mju_user_warning(handler)
+    try:
+        yield out
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 def unsupported_keys(plant_cfg) -> list[tuple[str, str]]:
@@ -220,19 +236,23 @@ class MuJoCoPlant:
         for i, f in enumerate(friction):
             if f is not None and np.any(np.asarray(f.coulomb) != 0.0):
                 raise FleetError(f"agent {i}: MuJoCo's plant takes viscous friction only (plant.friction.coulomb)")
-        self.models = [compile_robot(rb, dt, integrator, v) for rb, v in zip(self.robots, visc, strict=True)]
-        self.datas = [mujoco.MjData(m) for m in self.models]
+        #: MuJoCo's warnings of this plant's calls (also on stderr, :func:`mujoco_warnings`)
+        self.warnings: list[str] = []
+        with mujoco_warnings(self.warnings):
+            self.models = [compile_robot(rb, dt, integrator, v) for rb, v in zip(self.robots, visc, strict=True)]
+            self.datas = [mujoco.MjData(m) for m in self.models]
         self.D = [np.zeros(rb.nv) for rb in self.robots]
         self.tau = [np.zeros(rb.nv) for rb in self.robots]
         self._bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
     def reset(self, qs: Sequence[np.ndarray], vs: Sequence[np.ndarray]) -> None:
         """Set every agent's state from Pinocchio's q (nq_i,) and q̇ (nv_i,)."""
-        for rb, m, d, q, v in zip(self.robots, self.models, self.datas, qs, vs, strict=True):
-            self.mujoco.mj_resetData(m, d)
-            d.qpos[:] = rb.angles_from_q(q)
-            d.qvel[:] = v
-            self.mujoco.mj_forward(m, d)
+        with mujoco_warnings(self.warnings):
+            for rb, m, d, q, v in zip(self.robots, self.models, self.datas, qs, vs, strict=True):
+                self.mujoco.mj_resetData(m, d)
+                d.qpos[:] = rb.angles_from_q(q)
+                d.qvel[:] = v
+                self.mujoco.mj_forward(m, d)
 
     def state(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """(q per agent in Pinocchio's coordinates, q̇ per agent): fresh arrays."""
@@ -247,10 +267,11 @@ class MuJoCoPlant:
     def acceleration(self, t: float, taus: Sequence[np.ndarray]) -> list[np.ndarray]:
         """q̈ per agent at the current state under τ + d(t) (MuJoCo's forward dynamics, no step)."""
         out = []
-        for m, d, tau, dist in zip(self.models, self.datas, taus, self.disturbance(t), strict=True):
-            d.qfrc_applied[:] = tau + dist
-            self.mujoco.mj_forward(m, d)
-            out.append(d.qacc.copy())
+        with mujoco_warnings(self.warnings):
+            for m, d, tau, dist in zip(self.models, self.datas, taus, self.disturbance(t), strict=True):
+                d.qfrc_applied[:] = tau + dist
+                self.mujoco.mj_forward(m, d)
+                out.append(d.qacc.copy())
         return out
 
     def step(self, t: float, taus: Sequence[np.ndarray]) -> None:
@@ -259,11 +280,13 @@ class MuJoCoPlant:
         Raises:
             SimulationError: MuJoCo found a non-finite or huge acceleration (it would reset the state).
         """
-        for i, (m, d, tau, dist) in enumerate(zip(self.models, self.datas, taus, self.disturbance(t), strict=True)):
-            self.tau[i] = np.array(tau, dtype=float)
-            d.qfrc_applied[:] = tau + dist
-            self.mujoco.mj_step(m, d)
-            if d.warning[self._bad].number:
-                raise SimulationError(f"the run diverged at t = {t:.6g} s: MuJoCo found a non-finite or huge "
-                                      f"acceleration of agent {i} (try a smaller simulation.dt or smaller gains)",
-                                      time=t)
+        with mujoco_warnings(self.warnings):
+            for i, (m, d, tau, dist) in enumerate(zip(self.models, self.datas, taus, self.disturbance(t),
+                                                      strict=True)):
+                self.tau[i] = np.array(tau, dtype=float)
+                d.qfrc_applied[:] = tau + dist
+                self.mujoco.mj_step(m, d)
+                if d.warning[self._bad].number:
+                    raise SimulationError(f"the run diverged at t = {t:.6g} s: MuJoCo found a non-finite or huge "
+                                          f"acceleration of agent {i} (try a smaller simulation.dt or smaller "
+                                          "gains)", time=t)
