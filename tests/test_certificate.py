@@ -110,7 +110,7 @@ def _late_violations(res, master: float, formation: float) -> list[str]:
     {‖x_1 − x*‖ ≤ master, ‖SZ‖ ≤ formation}."""
     t = res.arrays["t"]
     late = t >= 0.95 * t[-1]
-    x1 = np.linalg.norm(res.arrays["x"][late, 0] - res.arrays["target"], axis=1)
+    x1 = np.linalg.norm(res.arrays["x"][late, 0] - res.arrays["target"][late], axis=1)
     fe = res.arrays["formation_error"][late]
     out = []
     if x1.max() > master:
@@ -154,7 +154,7 @@ def test_random_joint_space_fleets_end_inside_their_certificate_and_the_all_time
     assert c["guaranteed"], c["reason"]
     assert _late_violations(res, c["master_error"], c["formation_error"]) == []
     x, v = res.arrays["x"], np.stack(res.agent_arrays["v"], axis=1)
-    goal = res.arrays["target"] + res.arrays["offsets"] - res.arrays["offsets"][0]
+    goal = res.arrays["target"][:, None] + res.arrays["offsets"] - res.arrays["offsets"][0]
     xi = np.sqrt(np.sum((x - goal) ** 2, axis=(1, 2)) + np.sum(v**2, axis=(1, 2)))
     assert xi.max() <= th["state_bound"]
     # a deliberately wrong certificate (half the measured late maxima) is caught by the same check

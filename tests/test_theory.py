@@ -270,7 +270,7 @@ def test_paper_certified_late_bounds_are_sound_and_within_the_targets(paper):
     assert c["guaranteed"] and c["from_time"] is None
     t = paper.arrays["t"]
     late = t >= t[-1] / 2
-    x1 = np.linalg.norm(paper.arrays["x"][late, 0] - paper.arrays["target"], axis=1)
+    x1 = np.linalg.norm(paper.arrays["x"][late, 0] - paper.arrays["target"][late], axis=1)
     assert ms["master_error_late_max"] == pytest.approx(x1.max())
     assert ms["formation_error_late_max"] == pytest.approx(paper.arrays["formation_error"][late].max())
     assert ms["master_error_late_max"] <= c["master_error"] <= 4 * ms["master_error_late_max"]

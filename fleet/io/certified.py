@@ -44,6 +44,8 @@ def error_budget(agent, info: dict, cover) -> tuple[float, str] | None:
 def _why_not(system, has_bodies: bool, rate: float = 0.0) -> str | None:
     if rate > 0:
         return "sampled control: the limit-set argument is for the continuous-time law"
+    if system.path is not None:
+        return "a moving target: the limit-set argument is for a fixed x* (condition fixed_target)"
     if not system.joint_space:
         return "task space: J^T grad(Phi) = 0 can hold away from the formation"
     if any(a.extra_frames for a in system.agents):
@@ -59,7 +61,9 @@ def measured_late(system, arrays, xi) -> tuple[float, float, float | None]:
     if not len(t) or "x" not in arrays:  # no trajectory (fleet check's report at t = 0)
         return math.nan, math.nan, None
     late = t >= t[-1] / 2
-    master = np.linalg.norm(np.asarray(arrays["x"])[late, 0] - system.target, axis=1)
+    target = np.asarray(arrays["target"]) if "target" in arrays else system.target
+    target = target[late] if target.ndim == 2 else target  # x*(t) per sample, (T, m)
+    master = np.linalg.norm(np.asarray(arrays["x"])[late, 0] - target, axis=1)
     return (float(master.max()), float(np.max(arrays["formation_error"][late])),
             None if xi is None else float(np.max(xi[late])))
 
