@@ -271,12 +271,14 @@ def fleet_spec_and_disturbances(sc: Scenario) -> tuple[FleetSpec, list[dist.Dist
     )
     formation = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain, path=path,
                               feedforward=fcfg.path.feedforward if fcfg.path is not None else True)
-    check_gains(sc, graph, gains.k, target, agents, formation)  # the law's constants finite
-    if path is not None:
+    if path is not None:  # before check_gains, which would blame formation.target for the path's start
         with np.errstate(all="ignore"):
-            if not np.all(np.isfinite(gains.k * path.points)):
-                raise sc.error("formation.path.waypoints", f"k x* (the law's target term) is not finite along the "
-                                                           f"path with k = {gains.k:g}; use smaller waypoints or k")
+            big = float(np.max(np.abs(path.points)))
+            if not (np.isfinite(gains.k * big) and np.isfinite(gains.k * len(agents) * big * big)):
+                raise sc.error("formation.path.waypoints", f"k x* and the formation energy are not finite along "
+                                                           f"the path (largest |x| = {big:.3g}, k = {gains.k:g}); "
+                                                           "use smaller waypoints or k")
+    check_gains(sc, graph, gains.k, target, agents, formation)  # the law's constants finite
     bodies = None
     if sc.cfg.bodies is not None and sc.cfg.bodies.enabled:  # coal and the bodies: only when asked for
         from ..bodies.config import build_body_avoidance
