@@ -28,8 +28,8 @@ from .layout import Layout
 
 if TYPE_CHECKING:
     from ..bodies.avoidance import BodyAvoidance
-    from .target import TargetPath
     from ..bodies.cell import CellBarriers
+    from .target import TargetPath
 
 
 @dataclass(frozen=True)
