@@ -382,7 +382,8 @@ def _fixed_target(system) -> Condition:
                          "are for a fixed target", (ULTIMATE,))
     why = ("no feedforward: the target's motion feeds k (x_1 - x*) . x*' into V_col" if not system.feedforward else
            "task space: J J+ != I by the pseudo-inverse damping, a residual enters W" if not system.joint_space else
-           "body avoidance: the bodies' potential is not invariant to moving every q_i by x*', a residual enters W"
+           "body, obstacle or joint-limit barriers: their potential is not invariant to moving every q_i by x*', "
+           "a residual enters W"
            if bodies else "a linear path's velocity jumps at its waypoints: each jump changes W by "
            "1/2 ds^T M ds")
     return Condition("fixed_target", False, f"x* moves ({why}): neither avoidance nor the ultimate bounds are "
