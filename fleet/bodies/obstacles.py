@@ -296,7 +296,7 @@ class ObstacleAvoidance:
 
     @property
     def nv(self) -> int:
-        return int(self.bodies._v_offsets[-1])
+        return int(self.bodies.v_offsets[-1])
 
     def pair_name(self, body: int, obstacle: int) -> tuple[int, str, str]:
         """(agent index, body name, obstacle name) of a global body index and an obstacle index."""
@@ -358,7 +358,7 @@ class ObstacleAvoidance:
     def _candidates(self, state: JointState, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ba = self.bodies
         slot = ba._slot[self.moving]
-        c = (state.rotation[slot] @ ba._centre[self.moving][:, :, None])[:, :, 0] + state.origin[slot]
+        c = (state.rotation[slot] @ ba.centre[self.moving][:, :, None])[:, :, 0] + state.origin[slot]
         rho = ba.radii[self.moving]
         B, Ob = [], []
         for o in which.tolist():
