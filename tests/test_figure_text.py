@@ -90,3 +90,17 @@ def test_a_sweep_figure_that_fails_is_a_warning_and_the_tables_stay(tmp_path, mo
                           "avoidance_radius": [0.5], "observer_error_ratio": [0.5]})
     with pytest.warns(UserWarning, match="summary.png could not be drawn .*mathtext exploded.*tables are saved"):
         assert _figure(d, table, ()) is None
+
+
+def test_an_obstacle_name_with_mathtext_is_drawn_literally(tmp_path, capsys):
+    import shutil
+
+    shutil.copytree(ROOT / "demos" / "cell", tmp_path / "cell")
+    text = (ROOT / "demos" / "cell_fixture.toml").read_text().replace('name = "table"', "name = '$\\frac{$'", 1)
+    assert "\\frac" in text
+    scen = tmp_path / "cell.toml"
+    scen.write_text(text)
+    out = tmp_path / "run"
+    assert main(["run", str(scen), "--out", str(out), "--quiet", "--set", "simulation.duration=0.3"]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    assert sorted(p.stem for p in (out / "figures").glob("*.png")) == sorted(figure_names())

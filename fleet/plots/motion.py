@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
-from .common import MAX_PAIRS, SIZE, _Context, _grid, _legend, _no_data
+from .common import MAX_PAIRS, SIZE, _Context, _grid, _legend, _no_data, plain
 
 
 # ---------------------------------------------------------------- trajectories
@@ -233,15 +233,16 @@ def _cell_panel(ax: Axes, ctx: _Context) -> None:
         if math.isfinite(entry.get("value", math.inf)) and entry.get("agent"):
             who = ":".join(str(v if not isinstance(v, list) else "–".join(v)) for v in (entry[n] for n in names))
             out += ax.plot(entry["time"], entry["value"], "v", color=colour, ms=7, zorder=5, clip_on=False,
-                           label=f"min {entry['value']:.3g} {ctx.lu} ({who})")
+                           label=f"min {entry['value']:.3g} {ctx.lu} ({plain(who)})")  # names from the user
     d, entry = ctx.run.arrays.get("min_joint_limit_margin"), ctx.run.summary.get("min_joint_limit_margin") or {}
     if d is not None and len(d) == len(ctx.t) and entry.get("clearance") is not None:
         right = ax.twinx()
         out += right.plot(ctx.t, d, color="teal", lw=1.4, label="smallest joint-limit margin (right axis)")
         out.append(right.axhline(entry["clearance"], color="teal", lw=1.0, ls="--", label="clearance (right axis)"))
         if math.isfinite(entry.get("value", math.inf)):
+            where = plain(f"{entry['agent']}:{entry['joint']}, {entry['limit']}")  # names from the user and URDF
             out += right.plot(entry["time"], entry["value"], "v", color="teal", ms=7, zorder=5, clip_on=False,
-                              label=f"min {entry['value']:.3g} ({entry['agent']}:{entry['joint']}, {entry['limit']})")
+                              label=f"min {entry['value']:.3g} ({where})")
         right.set_ylim(0.0, 1.05 * max(float(np.nanmax(d, initial=0.0)), entry["clearance"] + (entry["margin"] or 0)))
         right.set_ylabel("joint-limit margin [rad or m]", color="teal")
     ax.set_ylim(bottom=0.0)
