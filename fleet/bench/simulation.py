@@ -27,6 +27,7 @@ import platform
 import subprocess
 import time
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -43,10 +44,10 @@ from ..robot.robot import Robot
 INTEGRATOR_TAGS = {"rk4": "rk4", "semi_implicit_euler": "sie"}
 FLEETS = ("ur5_circle", "point_mass_grid")
 
-#: Targets of issue #6 (2-core development machine).
-UR5_RATIO_TARGET = 2.0
-PAPER_ADVANCED_WALL_TARGET = {"semi_implicit_euler": 0.6, "rk4": 2.5}  # [s] for 20 s simulated
-PM_1024_WALL_TARGET = 60.0  # [s] for 10 s simulated, semi-implicit Euler
+#: Targets of issue #21 (2-core development machine; issue 6's were 2.0, 2.5 / 0.6 s and 60 s).
+UR5_RATIO_TARGET = 1.5
+PAPER_ADVANCED_WALL_TARGET = {"semi_implicit_euler": 0.3, "rk4": 0.8}  # [s] for 20 s simulated
+PM_1024_WALL_TARGET = 4.0  # [s] for 10 s simulated, semi-implicit Euler
 
 UR5_Q0 = (0.0, -1.9, 1.9, -1.57, -1.57, 0.0)  # [rad] tool 0.35 m in front of the base, 0.41 m up
 
@@ -249,16 +250,13 @@ def tight_loop(call, n: int, repeats: int = 9) -> tuple[float, float]:
     return wall, cpu
 
 
-def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
-    """Time of the fixed Pinocchio calls of one evaluation of the dynamics, summed over agents.
+def floor_calls(system, y: np.ndarray) -> list[tuple[str, int, Callable[[], object]]]:
+    """The fixed Pinocchio calls of one evaluation of the dynamics: ``(name, count, call)`` per distinct call.
 
     Per agent: ``aba``, plus ``computeRNEADerivatives`` of a zero-gravity copy
     of the model for the advanced observer, plus ``computeFrameJacobian`` of
     the tracked frame in task space, at the agent's (q, q̇) in ``y``. Agents
-    with equal models, observers and frames are timed once.
-
-    Returns:
-        ``{"wall": s, "cpu": s, "calls": {name: µs per call}}`` per evaluation.
+    with equal models, observers and frames share one call, counted ``count`` times.
     """
     qs, vs, _ = system.split(y)
     groups: list[tuple[int, int]] = []  # (representative agent, count)
@@ -271,8 +269,7 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
                 break
         else:
             groups.append((i, 1))
-    wall, cpu = 0.0, 0.0
-    calls: dict[str, float] = {}
+    out: list[tuple[str, int, Callable[[], object]]] = []
     rng = np.random.default_rng(0)
     for j, count in groups:
         a = system.agents[j]
@@ -283,16 +280,30 @@ def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
         data0 = zero_g.createData()
         q, v = np.array(qs[j]), np.array(vs[j])
         tau, zero = rng.normal(size=a.nv), np.zeros(a.nv)
-        timed = [("aba", partial(pin.aba, model, data, q, v, tau))]
+        out.append((f"{a.robot.name}:aba", count, partial(pin.aba, model, data, q, v, tau)))
         if a.observer.kind == "advanced":
-            timed.append(("computeRNEADerivatives", partial(pin.computeRNEADerivatives, zero_g, data0, q, zero, v)))
+            out.append((f"{a.robot.name}:computeRNEADerivatives", count,
+                        partial(pin.computeRNEADerivatives, zero_g, data0, q, zero, v)))
         if not system.joint_space:
             fid, lwa = system.fids[j][0], pin.LOCAL_WORLD_ALIGNED
-            timed.append(("computeFrameJacobian", partial(pin.computeFrameJacobian, model, data, q, fid, lwa)))
-        for name, call in timed:
-            w_call, c_call = tight_loop(call, n)
-            wall, cpu = wall + count * w_call, cpu + count * c_call
-            calls[f"{a.robot.name}:{name}"] = 1e6 * w_call
+            out.append((f"{a.robot.name}:computeFrameJacobian", count,
+                        partial(pin.computeFrameJacobian, model, data, q, fid, lwa)))
+    return out
+
+
+def floor_per_evaluation(system, y: np.ndarray, n: int = 2000) -> dict:
+    """Time of the fixed Pinocchio calls of one evaluation of the dynamics (:func:`floor_calls`), summed over agents,
+    each call timed in a tight loop (:func:`tight_loop`).
+
+    Returns:
+        ``{"wall": s, "cpu": s, "calls": {name: µs per call}}`` per evaluation.
+    """
+    wall, cpu = 0.0, 0.0
+    calls: dict[str, float] = {}
+    for name, count, call in floor_calls(system, y):
+        w_call, c_call = tight_loop(call, n)
+        wall, cpu = wall + count * w_call, cpu + count * c_call
+        calls[name] = 1e6 * w_call
     return {"wall": wall, "cpu": cpu, "calls": calls}
 
 
@@ -361,16 +372,17 @@ def check_targets(rows: list[dict], quick: bool) -> list[dict]:
     for r in rows:
         if r["case"].startswith("ur5_"):
             out.append({"target": f"{r['name']}: overhead ratio <= {UR5_RATIO_TARGET}",
-                        "value": r["overhead_ratio"], "met": r["overhead_ratio"] <= UR5_RATIO_TARGET})
+                        "value": r["overhead_ratio"], "met": r["overhead_ratio"] <= UR5_RATIO_TARGET,
+                        "cpu_ratio": r.get("cpu_overhead_ratio", math.nan)})
         if quick:
             continue
         if r["case"] == "paper_advanced" and abs(r["sim_time_s"] - 20.0) < 1e-9:
             limit = PAPER_ADVANCED_WALL_TARGET[r["integrator"]]
-            out.append({"target": f"{r['name']}: 20 s in < {limit} s wall", "value": r["wall_time_s"],
-                        "met": r["wall_time_s"] < limit})
+            out.append({"target": f"{r['name']}: 20 s in <= {limit} s wall", "value": r["wall_time_s"],
+                        "met": r["wall_time_s"] <= limit, "cpu_s": r.get("cpu_time_s", math.nan)})
         if r["case"] == "pm_1024" and r["integrator"] == "semi_implicit_euler" and abs(r["sim_time_s"] - 10.0) < 1e-9:
-            out.append({"target": f"{r['name']}: 10 s in < {PM_1024_WALL_TARGET} s wall", "value": r["wall_time_s"],
-                        "met": r["wall_time_s"] < PM_1024_WALL_TARGET})
+            out.append({"target": f"{r['name']}: 10 s in <= {PM_1024_WALL_TARGET} s wall", "value": r["wall_time_s"],
+                        "met": r["wall_time_s"] <= PM_1024_WALL_TARGET, "cpu_s": r.get("cpu_time_s", math.nan)})
     return out
 
 
