@@ -22,6 +22,10 @@ change of p(q, q̇) measured at t_{k+1}, by a backward-Euler step of the estimat
 which is stable at any observer gain and control rate. The discretisation
 error is first order in the tick (``tests/test_controller.py`` checks a
 fine-rate sampled run against the continuous one).
+
+The master's target moves between ticks with :meth:`FleetController.set_target` (x*, ẋ*, ẍ*), or
+along the scenario's ``[formation.path]`` (:attr:`FleetController.path`, evaluated at every tick's
+t); ẋ* and ẍ* add the feedforward of :mod:`fleet.controller.target` to every agent's torque.
 """
 
 from __future__ import annotations
@@ -63,6 +67,10 @@ class FleetController:
                              f"{type(spec).__name__}")
         self.spec = spec
         self.law = FleetLaw(spec)
+        #: the scenario's moving target (:class:`~fleet.controller.target.TargetPath`) or None; while set,
+        #: every tick moves the target to path(t) (with the feedforward unless ``feedforward`` is False)
+        self.path = spec.formation.path
+        self.feedforward = spec.formation.feedforward
         self._shapes = ([(a.nq,) for a in spec.agents], [(a.nv,) for a in spec.agents])
         self._t: float | None = None
         self._sent = False
@@ -100,8 +108,25 @@ class FleetController:
         return [np.array(a.q0) for a in agents], [np.array(a.v0) for a in agents]
 
     # -------------------------------------------------------------- interface
+    def set_target(self, x, velocity=None, acceleration=None) -> None:
+        """Move the master's target between ticks: x* (m,), and its velocity ẋ* and acceleration ẍ* (m,)
+        for the feedforward (:mod:`fleet.controller.target`; None: zero).
+
+        Takes effect at the next tick; the observers keep their state. It replaces the scenario's
+        path (:attr:`path` becomes None): the caller commands the target from then on.
+        """
+        self.path = None
+        self.law.set_target(x, velocity, acceleration, feedforward=self.feedforward)
+
+    @property
+    def target(self) -> np.ndarray:
+        """The master's current target x* (m,) (a copy)."""
+        return np.array(self.law.target)
+
     def reset(self, q: Sequence, v: Sequence, t: float = 0.0) -> None:
         """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0)."""
+        if self.path is not None:
+            self.law.set_target(*self.path(t), feedforward=self.feedforward)
         self._load(q, v)
         self.law.reset_estimates()  # d̂ at the reset measurement (no torque is sent)
         self._t, self._sent, self._ready = float(t), False, True
@@ -115,6 +140,8 @@ class FleetController:
         if h < 0:
             raise FleetError(f"control ticks must not go back in time (t = {t} after {self._t})")
         law = self.law
+        if self.path is not None:
+            law.set_target(*self.path(t), feedforward=self.feedforward)
         step = h > 0 and self._sent
         if step:  # the observers over [t_k, t]: tick k's measurement, model terms and torque held, p measured
             law.tick_prepare(h)

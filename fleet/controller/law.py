@@ -165,8 +165,12 @@ class FleetLaw:
         self._lk = (np.ascontiguousarray(lk.indptr, dtype=np.int64), np.ascontiguousarray(lk.indices, dtype=np.int64),
                    np.ascontiguousarray(lk.data))
         C0 = gains.k * (laplacian @ offsets)
+        self._C0_master = C0[0].copy()  # C0[0] without the target's term k x* (set_target adds it)
         C0[0] += gains.k * target
         self._C0 = np.ascontiguousarray(C0, dtype=float)
+        self._k = float(gains.k)
+        self._target = target.copy()
+        self._motion: tuple[np.ndarray, np.ndarray] | None = None  # (ẋ*, ẍ*) with the feedforward on
         self._tracked = np.ascontiguousarray(self._point_index[:-1], dtype=np.int64)
         self._lim = np.full((N, n), np.inf)
         for i, a in enumerate(self.agents):
@@ -176,16 +180,21 @@ class FleetLaw:
         self._gravity = gains.gravity_compensation and not all(a.robot.gravity_free for a in self.agents)
         rho = np.array([float(a.robust_gain) for a in self.agents])
 
-        def params(rate: bool) -> kernels.LawParameters:
+        def params(rate: bool, external: bool) -> kernels.LawParameters:
             return kernels.LawParameters(
                 sensing_radius2=R * R, avoidance_radius2=r * r, avoidance_gain=float(formation.avoidance_gain),
                 damping=float(gains.b), boundary_layer=float(gains.boundary_layer), robust=bool(np.any(rho != 0.0)),
                 gravity=bool(self._gravity), torque_limits=bool(gains.torque_limits),
-                task_space=not self._joint_space, external=self.bodies is not None, rate=rate)
+                task_space=not self._joint_space, external=external, rate=rate)
 
-        self._par = {False: params(False), True: params(True)}  # without / with the observers' δ̇
+        # without / with the observers' δ̇; EXT added with body avoidance, or while a moving target's
+        # feedforward is in it (set_target)
+        bodies = self.bodies is not None
+        self._par = {(rate, ext): params(rate, bodies or ext) for rate in (False, True) for ext in (False, True)}
         self._coef = np.zeros((3, N))  # s_i, ι_i, ρ_i
         self._coef[2] = rho
+        self._ff = (float(gains.b), rho.tolist(), float(gains.boundary_layer), [a.robot for a in self.agents],
+                    [None if self._joint_space else a.frame for a in self.agents])  # the feedforward's settings
 
     def _observers(self) -> None:
         N, n = self.N, self.n
@@ -276,7 +285,38 @@ class FleetLaw:
 
     def _control(self, pi, pj, saturated, rate: bool = False) -> float:
         head, mid, tail = self._args_control  # (V, Q, DL, MK, kind, coef, L, points), (tracked, ..., lim), (EXT, ...)
-        return kernels.control(*head, pi, pj, *mid, saturated, *tail, *self._par[rate])
+        return kernels.control(*head, pi, pj, *mid, saturated, *tail, *self._par[rate, self._motion is not None])
+
+    # ---------------------------------------------------------------- target
+    @property
+    def target(self) -> np.ndarray:
+        """The master's current target x*, (m,) read-only view."""
+        return _view(self._target)
+
+    def set_target(self, x, velocity=None, acceleration=None, feedforward: bool = True) -> None:
+        """Move the master's target x* (m,) [m or rad]; with its velocity ẋ* and acceleration ẍ* (m,), the
+        feedforward of :mod:`fleet.controller.target` enters τ from the next :meth:`measure` (unless
+        ``feedforward`` is False, or both are None or zero). Observers and every other buffer keep their state."""
+        m = self._target.shape[0]
+        x = _target_vector(x, m, "x")
+        xd = _target_vector(velocity, m, "velocity")
+        xdd = _target_vector(acceleration, m, "acceleration")
+        self._target[...] = x
+        self._C0[0] = self._C0_master + self._k * x
+        moving = feedforward and bool(np.any(xd != 0.0) or np.any(xdd != 0.0))
+        self._motion = (xd, xdd) if moving else None
+
+    def _feedforward(self) -> None:
+        """EXT −= τ_ff of every agent at the loaded measurement (:func:`fleet.controller.target.fleet_feedforward`)."""
+        from .target import fleet_feedforward
+
+        xd, xdd = self._motion  # type: ignore[misc]
+        b, rho, eps, robots, frames = self._ff
+        ffs = fleet_feedforward(robots, frames, self._qs, self._vs, xd, xdd, b=b, rho=rho, eps=eps)
+        if self.bodies is None:
+            self._EXT[...] = 0.0
+        for i, f in enumerate(ffs):
+            self._EXT[i, : len(f)] -= f
 
     # ------------------------------------------------------------- evaluation
     def load(self, q: np.ndarray, V: np.ndarray | None = None, DL: np.ndarray | None = None) -> None:
@@ -360,6 +400,8 @@ class FleetLaw:
             forces, self._coal_info = self._coal_bodies.generalized_forces(self._qs)
             for i, f in enumerate(forces):
                 self._EXT[i, : len(f)] = f
+        if self._motion is not None:
+            self._feedforward()
 
     def measure_points(self) -> np.ndarray:
         """Only the avoidance points (P, m) at the loaded q (for a plant's distance bookkeeping)."""
@@ -426,6 +468,16 @@ class FleetLaw:
         span = range(self._point_index[i], self._point_index[i + 1])
         pts = [(f, self._Pb[p]) for f, p in zip(a.frame_ids, span, strict=True)]
         return a.robot.points_job(self._qs[i], pts)
+
+
+def _target_vector(x, m: int, what: str) -> np.ndarray:
+    """A finite (m,) float array (zeros for None), or a FleetError naming ``what``."""
+    from ..errors import FleetError
+
+    arr = np.zeros(m) if x is None else np.array(x, dtype=float).reshape(-1)
+    if arr.shape != (m,) or not np.all(np.isfinite(arr)):
+        raise FleetError(f"set_target: {what} must be {m} finite numbers (the formation coordinates), got {x!r}")
+    return arr
 
 
 def _view(a: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ from ..plant.spec import PlantSpec
 from ..robot.model_error import plant_robot
 from ..robot.robot import Robot
 from .derived import check_derived
+from .engine_check import check_engine
 from .fleet_spec import (
     agent_disturbance,
     base_placement,
@@ -77,6 +78,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
     all validated); also returns per-agent observer info."""
     check_formation(sc)
     _check_simulation(sc)
+    check_engine(sc)
     _check_memory_early(sc)
     spec, disturbances, info = fleet_spec_and_disturbances(sc)
     plant_spec = build_plant_spec(sc, spec, disturbances)
@@ -142,13 +144,13 @@ def _check_stiffness(sc: Scenario, agents, gains: ControlGains) -> None:
     or the largest |eigenvalue| of L (λ_min(M) sampled as in σ̄). The message gives the fixes:
     a smaller gain or dt, or more armature.
 
-    Sampled runs (``simulation.control_rate > 0``) are not checked: the observer's own update
-    (:func:`fleet.controller.kernels.observer_prepare`) is stable at any rate, and whether the loop it closes
+    Sampled runs (``simulation.control_rate > 0``, or ``engine = "mujoco"``) are not checked: the observer's
+    own update (:func:`fleet.controller.kernels.observer_prepare`) is stable at any rate, and whether the loop it closes
     through the held torques is has no simple bound (a three-link arm at s·h/λ_min(M) = 4.7
     diverged, two-link arms at the same ratio did not).
     """
     sim = sc.cfg.simulation
-    if sim.control_rate > 0 or sim.integrator not in STIFFNESS_LIMIT:
+    if sim.control_rate > 0 or sim.engine == "mujoco" or sim.integrator not in STIFFNESS_LIMIT:
         return
     limit, h = STIFFNESS_LIMIT[sim.integrator], sim.dt
     cache: dict = {}

@@ -21,6 +21,7 @@ import numpy as np
 from ..mathematics import certificate as cert
 from ..mathematics.limit_set import LimitSetProblem, free_dimension, limit_set_bound
 from ..mathematics.model_bounds import certified_sigma_max
+from .engine_check import control_rate
 
 BNB_MAX_BOXES = 15_000  # live boxes of the branch-and-bound before it stops (the bound stays sound)
 BNB_TOL = 0.05  # stop when the certified supremum is within 5 % of a value attained in 𝒜
@@ -53,6 +54,8 @@ def cell_barriers(cfg) -> list[str]:
 def _why_not(system, has_bodies: bool, rate: float = 0.0, cell: list[str] | None = None) -> str | None:
     if rate > 0:
         return "sampled control: the limit-set argument is for the continuous-time law"
+    if system.path is not None:
+        return "a moving target: the limit-set argument is for a fixed x* (condition fixed_target)"
     if not system.joint_space:
         return "task space: J^T grad(Phi) = 0 can hold away from the formation"
     if any(a.extra_frames for a in system.agents):
@@ -70,7 +73,9 @@ def measured_late(system, arrays, xi) -> tuple[float, float, float | None]:
     if not len(t) or "x" not in arrays:  # no trajectory (fleet check's report at t = 0)
         return math.nan, math.nan, None
     late = t >= t[-1] / 2
-    master = np.linalg.norm(np.asarray(arrays["x"])[late, 0] - system.target, axis=1)
+    target = np.asarray(arrays["target"]) if "target" in arrays else system.target
+    target = target[late] if target.ndim == 2 else target  # x*(t) per sample, (T, m)
+    master = np.linalg.norm(np.asarray(arrays["x"])[late, 0] - target, axis=1)
     return (float(master.max()), float(np.max(arrays["formation_error"][late])),
             None if xi is None else float(np.max(xi[late])))
 
@@ -84,7 +89,7 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
                  "measured": {"master_error_late_max": m_master, "formation_error_late_max": m_form,
                               "xi_norm_late_max": m_xi}}
     has_bodies = sc.cfg.bodies is not None and sc.cfg.bodies.enabled
-    why = _why_not(system, has_bodies, float(sc.cfg.simulation.control_rate), cell_barriers(sc.cfg))
+    why = _why_not(system, has_bodies, control_rate(sc.cfg.simulation), cell_barriers(sc.cfg))
     budgets = [error_budget(a, i, c) for a, i, c in zip(system.agents, infos, covers, strict=True)]
     if why is None and any(b is None for b in budgets):
         why = "no bound on some observer error"

@@ -8,6 +8,9 @@ Each condition is ``{name, holds, reason, needed_for}`` with ``needed_for`` a su
 - ``observer_error_covered``: ‖e_i(t)‖ ≤ ρ_i for all t a priori, or (advanced observer) the
   transient's injected energy is bounded and counted in V̄;
 - ``no_boundary_layer``: ε = 0, or no recorded sample had 0 < ‖q̇_i‖ < ε;
+- ``fixed_target``: x* does not move; a moving one keeps avoidance only with the feedforward, in joint
+  space, without body avoidance and along a cubic path (:mod:`fleet.controller.target`), never the
+  ultimate bounds;
 - ``mass_matrix_positive_definite``: at every sampled configuration;
 - ``all_pairs_avoid``: (18) sums over all pairs;
 - ``run_completed``; ``above_r_bar`` (measured: the run never went below r̄);
@@ -15,7 +18,7 @@ Each condition is ``{name, holds, reason, needed_for}`` with ``needed_for`` a su
 
 The system is read only through its public attributes: ``agents`` (``name``, ``robot``,
 ``observer``, ``robust_gain``, ``disturbance``, ``d_hat0``, ``offset``), ``N``, ``R``, ``r``,
-``kappa``, ``joint_space``, ``target``, ``graph.connection_gram``, ``gains``,
+``kappa``, ``joint_space``, ``target``, ``path``, ``feedforward``, ``graph.connection_gram``, ``gains``,
 ``formation.avoid``, ``saturated``, ``lyapunov`` and ``initial_state``.
 """
 
@@ -30,6 +33,7 @@ from ..errors import FleetError
 from ..mathematics import theory
 from ..mathematics.model_bounds import certified_sigma_max, certified_sigma_min, coriolis_bound
 from .certified import certified_block
+from .engine_check import control_rate
 from .sampled import sampled_block
 
 AVOID, ULTIMATE = "collision_avoidance", "ultimate_bound"
@@ -247,7 +251,7 @@ def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
 
 def _loop_conditions(sc, system, ms: MassSample, status: str, sampled: dict | None = None) -> list[Condition]:
     sat = int(np.sum(system.saturated)) if system.gains.torque_limits else 0
-    rate = sc.cfg.simulation.control_rate
+    rate = control_rate(sc.cfg.simulation)  # MuJoCo's loop ticks at every step when it is 0
     grav = system.gains.gravity_compensation or ms.gravity_max == 0.0
     out = [
         Condition("no_saturation", sat == 0, "torque limits off" if not system.gains.torque_limits else
@@ -283,7 +287,7 @@ def _joint_state(system, arrays, agent_arrays) -> np.ndarray | None:
     if not system.joint_space or not agent_arrays.get("v"):
         return None
     off = np.array([a.offset for a in system.agents], float)
-    return theory.state_norm(arrays["x"], agent_arrays["v"], system.target, off)
+    return theory.state_norm(arrays["x"], agent_arrays["v"], arrays["target"], off)
 
 
 def _paper_eta(infos: list[dict]) -> float | None:
@@ -342,7 +346,7 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     out["sampled"] = sampled
     xi = _joint_state(system, arrays, agent_arrays) if T else None
     out["certified"] = certified_block(sc, system, infos, covers, arrays, v_bar=v_bar, lam_min=lam_min,
-                                       d_floor=d_v, guaranteed=guaranteed and sc.cfg.simulation.control_rate == 0,
+                                       d_floor=d_v, guaranteed=guaranteed and control_rate(sc.cfg.simulation) == 0,
                                        xi=xi)
     out["measured"] = {
         "min_distance": min_distance,
@@ -368,6 +372,7 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
     conds.insert(1, Condition("observer_error_covered", covered, _cover_reason(system.agents, covers, W)))
     conds.insert(2, _plant_is_nominal(system))
     conds.insert(3, _boundary_layer(system, v_arrays))
+    conds.insert(4, _fixed_target(system))
     above = min_distance >= r_bar
     which = "user" if sc.cfg.formation.r_bar is not None else "d_V"
     conds.append(Condition("above_r_bar", above, f"min distance {min_distance:.4g} {'>=' if above else '<'} "
@@ -377,6 +382,30 @@ def _conditions(sc, system, covers, W, ms, mb, v_arrays, *, status, min_distance
     conds.append(Condition("mass_bounds_exact", bool(mb and (mb.exact or mb.certified)), mb.source if mb else
                            "some sampled M(q) is not positive definite", (ULTIMATE,)))
     return conds
+
+
+def _fixed_target(system) -> Condition:
+    """The paper's guarantees are for a fixed x*. A moving one (fleet/controller/target.py) keeps collision
+    avoidance only with the feedforward, in joint space (no pseudo-inverse residual), without body avoidance
+    (whose potential is not translation-invariant in q) and along a cubic path (ẋ* continuous and 0 at the
+    start, so that W starts at V_col(0) and never jumps); the ultimate bounds are never claimed for it."""
+    path = system.path
+    if path is None:
+        return Condition("fixed_target", True, "the master's target x* is fixed")
+    smooth = path.interpolation == "cubic"  # ẋ* continuous, and 0 where it starts and ends (clamped)
+    bodies = system.bodies is not None
+    if system.feedforward and system.joint_space and smooth and not bodies:
+        return Condition("fixed_target", False, "x* moves: with the feedforward, W = sum 1/2 s^T M s + Phi(X - x*) "
+                         "+ kappa V_col does not increase (s = q' - q'_d), so avoidance holds; the ultimate bounds "
+                         "are for a fixed target", (ULTIMATE,))
+    why = ("no feedforward: the target's motion feeds k (x_1 - x*) . x*' into V_col" if not system.feedforward else
+           "task space: J J+ != I by the pseudo-inverse damping, a residual enters W" if not system.joint_space else
+           "body, obstacle or joint-limit barriers: their potential is not invariant to moving every q_i by x*', "
+           "a residual enters W"
+           if bodies else "a linear path's velocity jumps at its waypoints: each jump changes W by "
+           "1/2 ds^T M ds")
+    return Condition("fixed_target", False, f"x* moves ({why}): neither avoidance nor the ultimate bounds are "
+                     "guaranteed by the theory")
 
 
 def sampled_theory(sc, system, infos: list[dict]) -> dict:

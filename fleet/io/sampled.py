@@ -15,6 +15,7 @@ import numpy as np
 from ..mathematics import theory
 from ..mathematics.sampled_guarantee import SampledData, max_period, power
 from .certified import cell_barriers
+from .engine_check import control_rate
 
 
 def _rate_of_change(agent, info: dict) -> float:
@@ -50,7 +51,7 @@ def _latency_ticks(cfg) -> int:
 
 def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, lam_max: float, mb) -> dict:
     """The ``theory.sampled`` dict: max_period_s, its condition and the scenario's period against it."""
-    rate = float(sc.cfg.simulation.control_rate)
+    rate = control_rate(sc.cfg.simulation)  # 1/dt on MuJoCo at control_rate = 0
     out: dict = {"max_period_s": None, "control_rate": rate, "control_period_s": 1.0 / rate if rate > 0 else 0.0,
                  "meets": None, "latency_included": False}
     if _latency_ticks(sc.cfg) > 0:

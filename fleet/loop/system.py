@@ -81,6 +81,8 @@ class FleetSystem:
         self.graph = spec.graph
         self.gains = spec.gains
         self.formation = formation
+        self.path = formation.path  # a TargetPath (fleet.controller.target) or None: the master's target moves
+        self.feedforward = bool(formation.feedforward)  # with a path: the target's feedforward
         self.N = lay.N
         self.R = float(formation.sensing_radius)
         self.r = float(formation.avoidance_radius)
@@ -230,8 +232,11 @@ class FleetSystem:
         uniform, flat = self.layout.uniform, self.layout.flat_index
         ACC = plant.ACC
         _kernels().warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
+        path, ff = self.path, self.feedforward
 
         def rates(t: float, y: np.ndarray, record: bool = False):
+            if path is not None:  # the master's target at t (and the feedforward of its motion)
+                law.set_target(*path(t), feedforward=ff)
             load(y)  # the measurement: the plant's (q, q̇) -> the controller's input (and δ)
             set_state(y)  # the plant's own state
             measure()
@@ -296,22 +301,31 @@ class FleetSystem:
             e += 0.5 * float(v @ (a.plant_robot.mass_matrix(q) @ v))
         return e
 
-    def lyapunov(self, y: np.ndarray) -> float:
-        r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + κ Σ_{pairs} V_ij (+ the body pairs' κ_b V)."""
+    def target_at(self, t: float) -> np.ndarray:
+        """The master's target x*(t) (m,): the path's, or the fixed one."""
+        return self.path(t)[0] if self.path is not None else self.target.copy()
+
+    def lyapunov(self, y: np.ndarray, target: np.ndarray | None = None) -> float:
+        r"""V_col of (18): ½ Σ q̇ᵀMq̇ + ½ k ||S X̃||² (with target) + κ Σ_{pairs} V_ij (+ the body pairs' κ_b V).
+
+        ``target``: x* to measure the formation term against (default: the fixed target)."""
         qs, _, _ = self.split(y)
         kin = self.kinetic_energy(y)
         points, _ = self.kinematics(qs)
         X = self.tracked(points)
-        form = formation_energy(X, self.target, self.offsets, self.edges, self.gains.k)
+        goal = self.target if target is None else target
+        form = formation_energy(X, goal, self.offsets, self.edges, self.gains.k)
         pot = avoidance.avoidance_potential(
             points, self.R, self.r, owner=self.point_owner, allowed=self.allowed
         )
         body = self.bodies.potential(qs) if self.bodies is not None else 0.0  # Σ κ_b V(d_body)
         return kin + form + self.kappa * float(pot) + body
 
-    def formation_error(self, points: np.ndarray) -> float:
-        """||S X̃ − goal||: 0 when the master sits at x* and every edge keeps its offsets."""
-        return formation_error(self.tracked(points), self.target, self.offsets, self.edges)
+    def formation_error(self, points: np.ndarray, target: np.ndarray | None = None) -> float:
+        """||S X̃ − goal||: 0 when the master sits at x* (default: the fixed target) and every edge keeps its
+        offsets."""
+        goal = self.target if target is None else target
+        return formation_error(self.tracked(points), goal, self.offsets, self.edges)
 
     def min_distance(self, points: np.ndarray) -> float:
         """Smallest distance between avoidance points of different agents."""

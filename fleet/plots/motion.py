@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
-from .common import MAX_PAIRS, SIZE, _Context, _grid, _legend, _no_data
+from .common import MAX_PAIRS, SIZE, _Context, _grid, _legend, _no_data, plain
 
 
 # ---------------------------------------------------------------- trajectories
@@ -43,7 +43,11 @@ def _trajectories(ctx: _Context, snapshots: int) -> Figure:
                     label="r dashed at t = " + (f"{times} s" if times else "-")),
              Line2D([], [], ls="none", marker="o", color="grey", ms=5, label="start"),
              Line2D([], [], ls="none", marker="s", color="grey", ms=5, label="end")]
-    if ctx.array("target") is not None:
+    target = ctx.target_series()
+    if target is not None and target.size and np.ptp(target, axis=0).max() > 0:  # moving: its path, then its end
+        extra.append(Line2D([], [], color="red", lw=1.0, alpha=0.7, label="master target x*(t)"))
+        extra.append(Line2D([], [], ls="none", marker="X", color="red", ms=9, label="x* at the end"))
+    elif target is not None:
         extra.append(Line2D([], [], ls="none", marker="X", color="red", ms=9,
                             label="master target x*"))
     _legend(axes[0, -1], ctx, extra)
@@ -96,9 +100,11 @@ def _draw_paths(ax: Axes, ctx: _Context, x: np.ndarray, a: int, b: int, idx: lis
                 linewidth=[1.6 if k == 0 else 0.9 for k in owners]))
             for k in owners:
                 ax.plot(x[i, k, a], x[i, k, b], ".", color=ctx.colors[k], alpha=alpha, ms=4)
-    target = ctx.array("target")
-    if target is not None and target.size > max(a, b):
-        ax.plot(target[a], target[b], "X", color="red", ms=10, zorder=5)
+    target = ctx.target_series()
+    if target is not None and target.shape[1] > max(a, b):
+        if np.ptp(target, axis=0).max(initial=0.0) > 0:  # a moving target: its path
+            ax.plot(target[:, a], target[:, b], "-", color="red", lw=1.0, alpha=0.7, zorder=4)
+        ax.plot(target[-1, a], target[-1, b], "X", color="red", ms=10, zorder=5)
     ax.autoscale_view()
 
 
@@ -233,15 +239,16 @@ def _cell_panel(ax: Axes, ctx: _Context) -> None:
         if math.isfinite(entry.get("value", math.inf)) and entry.get("agent"):
             who = ":".join(str(v if not isinstance(v, list) else "–".join(v)) for v in (entry[n] for n in names))
             out += ax.plot(entry["time"], entry["value"], "v", color=colour, ms=7, zorder=5, clip_on=False,
-                           label=f"min {entry['value']:.3g} {ctx.lu} ({who})")
+                           label=f"min {entry['value']:.3g} {ctx.lu} ({plain(who)})")  # names from the user
     d, entry = ctx.run.arrays.get("min_joint_limit_margin"), ctx.run.summary.get("min_joint_limit_margin") or {}
     if d is not None and len(d) == len(ctx.t) and entry.get("clearance") is not None:
         right = ax.twinx()
         out += right.plot(ctx.t, d, color="teal", lw=1.4, label="smallest joint-limit margin (right axis)")
         out.append(right.axhline(entry["clearance"], color="teal", lw=1.0, ls="--", label="clearance (right axis)"))
         if math.isfinite(entry.get("value", math.inf)):
+            where = plain(f"{entry['agent']}:{entry['joint']}, {entry['limit']}")  # names from the user and URDF
             out += right.plot(entry["time"], entry["value"], "v", color="teal", ms=7, zorder=5, clip_on=False,
-                              label=f"min {entry['value']:.3g} ({entry['agent']}:{entry['joint']}, {entry['limit']})")
+                              label=f"min {entry['value']:.3g} ({where})")
         right.set_ylim(0.0, 1.05 * max(float(np.nanmax(d, initial=0.0)), entry["clearance"] + (entry["margin"] or 0)))
         right.set_ylabel("joint-limit margin [rad or m]", color="teal")
     ax.set_ylim(bottom=0.0)
