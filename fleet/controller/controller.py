@@ -21,16 +21,31 @@ change of p(q, q̇) measured at t_{k+1}, by a backward-Euler step of the estimat
 which is stable at any observer gain and control rate. The discretisation
 error is first order in the tick (``tests/test_controller.py`` checks a
 fine-rate sampled run against the continuous one).
+
+A :class:`~fleet.controller.supervisor.Supervisor` guards every tick: a bad measurement (not
+finite, implausibly large, a jump the arm cannot make in one period) gets the safe torque
+g(q_good) − b q̇_good for that tick and leaves the observers untouched, a non-finite torque or a
+joint beyond its limits latches the safe torque until :meth:`FleetController.reset`; either is
+said once (``controller.fault``, ``controller.status``, one warning on the ``fleet.controller``
+logger). The controller never returns a non-finite torque. A time ``t`` that is not finite is
+refused with a :class:`~fleet.errors.FleetError` (a clock is not a measurement: the caller's bug).
+
+With ``filters[i] = f_c > 0`` (``observer.filter_hz``) agent i applies a first-order low-pass of
+its estimate, d̂_f ← d̂_f + α (d̂ − d̂_f), α = 1 − exp(−2π f_c h), in place of d̂ in (14), so that
+velocity noise, which the observers pass to d̂ through p(q, q̇), reaches the torques filtered
+(docs/controller.md); the observer itself is unchanged.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from ..errors import FleetError
 from ..loop.system import FleetSystem
+from .supervisor import Fault, Supervisor
 
 
 class FleetController:
@@ -38,17 +53,31 @@ class FleetController:
 
     Args:
         system: the fleet (its agents' ``robot`` are the controller's nominal models).
+        filters: per agent ``observer.filter_hz`` [Hz] (0: apply d̂ itself); default none.
+        max_velocity: the supervisor's velocity bound per agent (None: the URDF limits).
 
     Attributes:
         d_hat: current estimates d̂_i at the last tick, list of (nv_i,) arrays (copies).
+        supervisor: the :class:`~fleet.controller.supervisor.Supervisor`; ``faults`` its trips.
     """
 
-    def __init__(self, system: FleetSystem):
+    def __init__(self, system: FleetSystem, filters: Sequence[float] | None = None, max_velocity=None):
         self.system = system
         self.law = system.make_law()
         self._t: float | None = None
         self._sent = False
         self._ready = False
+        agents = system.agents
+        self.filters = np.array([float(f) for f in filters] if filters is not None else [0.0] * len(agents))
+        if self.filters.shape != (len(agents),) or not np.all(np.isfinite(self.filters) & (self.filters >= 0)):
+            raise FleetError(f"filters must be {len(agents)} numbers >= 0 [Hz], got {filters!r}")
+        self._DF = np.zeros_like(self.law.DH)  # the filtered estimates d̂_f (rows of filtered agents)
+        self._filtered = np.flatnonzero(self.filters > 0)
+        self.supervisor = Supervisor([a.name for a in agents], [a.robot for a in agents], system.gains.b,
+                                     max_velocity=max_velocity)
+        self._impulse: np.ndarray | None = None  # ∫ τ_sent dt since the last good tick, after a bad one
+        self._tick_t = 0.0  # time of the last tick, good or bad [s]
+        self._safe: list[np.ndarray] | None = None  # the safe torques sent at the last tick, if any
 
     @classmethod
     def from_scenario(cls, scenario) -> FleetController:
@@ -78,7 +107,18 @@ class FleetController:
 
     # -------------------------------------------------------------- interface
     def reset(self, q: Sequence, v: Sequence, t: float = 0.0) -> None:
-        """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0)."""
+        """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0).
+
+        Clears a latched fault. Raises :class:`~fleet.errors.FleetError` for a t, q or q̇ that is
+        not a measurement (not finite, implausible; the supervisor's reasons).
+        """
+        t = _time(t)
+        q, v = self._arrays(q, v)
+        sup = self.supervisor
+        sup.good = None
+        bad = sup.screen(t, q, v)
+        if bad is not None:
+            raise FleetError(f"controller.reset: agent '{bad[0]}': {bad[1]}")
         law = self.law
         self._load(q, v)
         law.DL[...] = 0.0
@@ -89,26 +129,79 @@ class FleetController:
             law.DL[i, : a.nv] = a.d_hat0 - p[i, : a.nv]
         law.torques(count=False)  # d̂ at the reset measurement (no torque is sent)
         self._t, self._sent, self._ready = float(t), False, True
+        self._DF[...] = law.DH
+        sup.start(t, q, v)
+        self._impulse, self._safe, self._tick_t = None, None, float(t)
 
     def __call__(self, t: float, q: Sequence, v: Sequence) -> list[np.ndarray]:
-        """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,)) at t [s]."""
+        """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,)) at t [s].
+
+        Always finite: a bad measurement or a fault returns the supervisor's safe torque (module docstring).
+        """
         if not self._ready:
             raise FleetError("call controller.reset(q, v) before the first tick")
-        t = float(t)
-        h = t - float(self._t if self._t is not None else t)
-        if h < 0:
-            raise FleetError(f"control ticks must not go back in time (t = {t} after {self._t})")
+        t = _time(t)
+        if t < self._tick_t:
+            raise FleetError(f"control ticks must not go back in time (t = {t} after {self._tick_t})")
+        q, v = self._arrays(q, v)
+        sup = self.supervisor
+        if self._safe is not None:  # the safe torques were held since the last tick
+            self._hold(self._safe, t - self._tick_t)
+        self._tick_t = t
+        bad = sup.screen(t, q, v)
+        if bad is not None:  # a glitch: safe torque at the last good measurement, the law untouched
+            sup.trip(t, *bad, latch=False)
+            return self._send_safe()
+        if sup.latched is not None:
+            sup.accept(t, q, v)
+            return self._send_safe()
         law = self.law
+        h = t - float(self._t)
         step = h > 0 and self._sent
         if step:  # the observers over [t_k, t]: tick k's measurement, model terms and torque held, p measured
+            if self._impulse is not None:  # bad ticks in between: the torque held on average
+                self._set_held(self._impulse / h)
             law.tick_prepare(h)
+        self._impulse = None
         self._load(q, v)
         law.measure()
         if step:
             law.tick_finish()
         law.torques()
+        if self._filtered.size:
+            self._filter(h)
         self._t, self._sent = t, True
+        fault = sup.check_torques(self._rows(law.TAU)) or sup.check_state(q)
+        sup.accept(t, q, v)
+        if fault is not None:
+            sup.trip(t, *fault, latch=True)
+            return self._send_safe()
+        self._safe = None
         return self._rows(law.TAU)
+
+    @property
+    def fault(self) -> Fault | None:
+        """The latched fault, else the last trip of the supervisor (None if it never tripped)."""
+        sup = self.supervisor
+        return sup.latched or (sup.faults[-1] if sup.faults else None)
+
+    @property
+    def status(self) -> str:
+        """``"ok"``, ``"holding"`` (the last tick's measurement was bad) or ``"latched"`` (until reset)."""
+        return "latched" if self.supervisor.latched else "holding" if self._safe is not None else "ok"
+
+    @property
+    def faults(self) -> list[dict]:
+        """Every trip of the supervisor (time, agent, reason, latched), once per episode."""
+        return [f.as_dict() for f in self.supervisor.faults]
+
+    def applied_estimates(self) -> np.ndarray:
+        """(N, n) the estimates (14) applies: d̂, or d̂_f for agents with a filter (a view or a copy)."""
+        if not self._filtered.size:
+            return self.law.DH
+        out = self.law.DH.copy()
+        out[self._filtered] = self._DF[self._filtered]
+        return out
 
     @property
     def d_hat(self) -> list[np.ndarray]:
@@ -119,10 +212,55 @@ class FleetController:
 
     @property
     def torque(self) -> list[np.ndarray]:
-        """The torques of the last tick (copies)."""
-        return self._rows(self.law.TAU)
+        """The torques sent at the last tick (copies; the safe ones after a trip)."""
+        return [s.copy() for s in self._safe] if self._safe is not None else self._rows(self.law.TAU)
 
     # --------------------------------------------------------------- internals
+    def _send_safe(self) -> list[np.ndarray]:
+        """The supervisor's safe torques, remembered as sent (the observers' held torque)."""
+        self._safe = self.supervisor.safe_torques()
+        if self._impulse is None and self._sent:  # the law's torque was held from its tick until now
+            self._hold(self._rows(self.law.TAU), self._tick_t - float(self._t))
+        return [s.copy() for s in self._safe]
+
+    def _hold(self, taus, dt: float) -> None:
+        """Add τ dt of torques (per agent) held for dt [s] to the impulse since the last good tick."""
+        if self._impulse is None:
+            self._impulse = np.zeros_like(self.law.TAU)
+        for i, tau in enumerate(taus):
+            self._impulse[i, : len(tau)] += tau * dt
+
+    def _set_held(self, rows: np.ndarray) -> None:
+        """The torque the observers take as held over the last interval (N, n)."""
+        self.law.TAU[...] = rows
+
+    def _filter(self, h: float) -> None:
+        """d̂_f ← d̂_f + α (d̂ − d̂_f) of the filtered agents, and their τ with d̂_f in place of d̂."""
+        law, idx = self.law, self._filtered
+        alpha = 1.0 - np.exp(-2 * np.pi * self.filters[idx] * h)
+        self._DF[idx] += alpha[:, None] * (law.DH[idx] - self._DF[idx])
+        law.TAU[idx] += law.DH[idx] - self._DF[idx]  # (14) is affine in d̂: swap d̂ for d̂_f
+        if self.system.gains.torque_limits:
+            np.clip(law.TAU, -law.lim, law.lim, out=law.TAU)
+
+    def _arrays(self, q, v) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Float copies of the measurements, shapes checked (the supervisor may normalise them)."""
+        agents = self.system.agents
+        if len(q) != len(agents) or len(v) != len(agents):
+            raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
+        qs, vs = [], []
+        for a, qi, vi in zip(agents, q, v, strict=True):
+            try:
+                qi, vi = np.array(qi, dtype=float), np.array(vi, dtype=float)
+            except (TypeError, ValueError):
+                raise FleetError(f"agent '{a.name}': q and v must be arrays of numbers") from None
+            if qi.shape != (a.nq,) or vi.shape != (a.nv,):
+                raise FleetError(f"agent '{a.name}': q must have shape ({a.nq},) and v ({a.nv},), "
+                                 f"got {qi.shape} and {vi.shape}")
+            qs.append(qi)
+            vs.append(vi)
+        return qs, vs
+
     def _rows(self, A: np.ndarray) -> list[np.ndarray]:
         """Per agent its (nv_i,) row of A, in one fresh copy of A (the caller owns the arrays)."""
         B = A.copy()
@@ -147,3 +285,14 @@ class FleetController:
             law.vs[i][...] = vi
             if padded and a.nq == a.nv:
                 law.Q[i, : a.nv] = qi
+
+
+def _time(t) -> float:
+    """A tick's time [s] as a float; a time that is not a finite number is refused."""
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise FleetError(f"the controller's time must be a number [s], got {t!r}") from None
+    if not math.isfinite(t):
+        raise FleetError(f"the controller's time must be a finite number [s], got {t}")
+    return t

@@ -21,6 +21,7 @@ from ..robot.placement import Placement
 from ..robot.robot import Robot
 from .fleet_size import check_robot_memory
 from .scenario import Scenario
+from .sensing_config import check_latency, observer_filters
 from .schema import ObserverCfg
 
 MAX_RECORD_BYTES = 4e9  # refuse runs whose recorded arrays would exceed this
@@ -282,6 +283,8 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         torque_limits=cfg.control.torque_limits,
     )
     _check_stiffness(sc, agents, gains)
+    observer_filters(sc)  # refused in a continuous run
+    check_latency(sc, agents, gains.b)  # the guard of a sampled run (and [sensing] refused in a continuous one)
     spec = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain)
     bodies = None
     if sc.cfg.bodies is not None and sc.cfg.bodies.enabled:  # coal and the bodies: only when asked for

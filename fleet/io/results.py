@@ -14,6 +14,9 @@ Arrays in ``trajectory.npz`` (T samples, N agents, P avoidance points, m = 2 or 
   the same size n; otherwise one array per agent named ``q__<k>`` (T, n_k) and so on.
   ``d`` is the external disturbance; ``d_lumped`` what the observers estimate: d plus the
   model error (:mod:`fleet.plant.plant`), equal to ``d`` when the plant is the nominal model.
+  ``d_hat`` is the estimate the controller applies (filtered when ``observer.filter_hz > 0``).
+- ``q_measured``, ``v_measured``: sampled runs only, laid out like ``q``, ``v``: what the
+  controller received at the last tick (through the ``[sensing]`` chain, :mod:`fleet.loop.sensing`).
 - ``x`` (T, N, m): tracked points (joint space: x = q).
 - ``points`` (T, P, m) and ``point_owner`` (P,): every avoidance point and its agent.
 - ``e_norm`` (T, N): observer error norms ||d_lumped_i - d_hat_i||.
@@ -37,7 +40,7 @@ import numpy as np
 from ..errors import RunDirectoryError
 from .atomic import atomic_write, atomic_write_text
 
-PER_AGENT = ("q", "v", "d", "d_lumped", "d_hat", "tau")
+PER_AGENT = ("q", "v", "d", "d_lumped", "d_hat", "tau", "q_measured", "v_measured")
 
 
 @dataclass

@@ -87,6 +87,7 @@ class ObserverCfg(Section):
     eta: PositiveFloat | Auto = "auto"  # simple: bound on ||e||
     omega: NonNegativeFloat | Auto = "auto"  # advanced: bound on ||ḋ||
     robust_gain: NonNegativeFloat | Auto = "auto"  # ρ of (14)
+    filter_hz: NonNegativeFloat = 0.0  # [Hz] first-order low-pass on the applied d̂ (sampled runs); 0 = none
 
 
 class ObserverOverride(Section):
@@ -99,6 +100,36 @@ class ObserverOverride(Section):
     eta: PositiveFloat | Auto | None = None
     omega: NonNegativeFloat | Auto | None = None
     robust_gain: NonNegativeFloat | Auto | None = None
+    filter_hz: NonNegativeFloat | None = None
+
+
+class SensingCfg(Section):
+    """How the controller measures and drives the arms (``[sensing]``, sampled runs; docs/scenarios.md).
+
+    The defaults are ideal: exact, fresh measurements and torques applied at once.
+    """
+
+    encoder_bits: NonNegativeInt = Field(default=0, le=64)  # q quantised to 2π/2^bits; 0 = exact
+    position_noise: NonNegativeFloat = 0.0  # [rad or m] Gaussian σ on every measured joint position
+    velocity: Literal["measured", "difference"] = "measured"  # q̇ from a sensor, or from position differences
+    velocity_filter_hz: NonNegativeFloat = 0.0  # [Hz] first-order low-pass on the velocity; 0 = none
+    velocity_noise: NonNegativeFloat = 0.0  # [rad/s or m/s] Gaussian σ on every measured joint velocity
+    delay_ticks: NonNegativeInt = Field(default=0, le=100_000)  # measurements reach the controller this late
+    torque_delay_ticks: NonNegativeInt = Field(default=0, le=100_000)  # torques reach the drives this late
+    seed: NonNegativeInt = 0  # seeds the noise (agent i draws from the stream (seed, i))
+
+
+class SensingOverride(Section):
+    """Per-agent ``[agents.sensing]`` keys; unset keys come from the top-level ``[sensing]``."""
+
+    encoder_bits: NonNegativeInt | None = Field(default=None, le=64)
+    position_noise: NonNegativeFloat | None = None
+    velocity: Literal["measured", "difference"] | None = None
+    velocity_filter_hz: NonNegativeFloat | None = None
+    velocity_noise: NonNegativeFloat | None = None
+    delay_ticks: NonNegativeInt | None = Field(default=None, le=100_000)
+    torque_delay_ticks: NonNegativeInt | None = Field(default=None, le=100_000)
+    seed: NonNegativeInt | None = None
 
 
 class ConstantCfg(Section):
@@ -181,6 +212,7 @@ class AgentCfg(Section):
     observer: ObserverOverride | None = None
     d_hat0: Vector | None = None
     plant: PlantCfg | None = None  # model error of this agent's plant (default: the nominal robot)
+    sensing: SensingOverride | None = None  # this agent's measurement chain (default: [sensing])
 
 
 class BodyPairCfg(Section):
@@ -218,3 +250,4 @@ class ScenarioCfg(Section):
     disturbance: list[DisturbanceTerm] = []  # default for every agent (terms add up)
     agents: list[AgentCfg] = Field(min_length=1)
     bodies: BodiesCfg | None = None  # body avoidance; default off
+    sensing: SensingCfg | None = None  # measurement and actuation chain (sampled runs); default ideal

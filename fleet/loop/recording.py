@@ -38,6 +38,8 @@ class Recorder:
         self.d_hat = np.full((n, system.nv_total), np.nan)
         self.d_lumped = np.full((n, system.nv_total), np.nan)
         self.e_norm = np.full((n, N), np.nan)
+        self.q_measured: np.ndarray | None = None  # sampled runs: what the controller measured
+        self.v_measured: np.ndarray | None = None
 
     def add(self, t: float, y: np.ndarray, info: dict) -> None:
         if self.k >= self.n:
@@ -56,6 +58,13 @@ class Recorder:
             lumped = info.get("d_lumped", info["d"])
             e = [float(np.linalg.norm(a - b)) for a, b in zip(lumped, info["d_hat"], strict=True)]
         self.e_norm[k] = e
+        measured = info.get("measured")
+        if measured is not None:
+            if self.q_measured is None:
+                self.q_measured = np.full_like(self.y[:, : self.system.nq_total], np.nan)
+                self.v_measured = np.full_like(self.tau, np.nan)
+            self.q_measured[k] = np.concatenate(measured[0])
+            self.v_measured[k] = np.concatenate(measured[1])  # type: ignore[index]
         self.k += 1
 
     def arrays(self) -> tuple[dict, dict]:
@@ -70,6 +79,9 @@ class Recorder:
             "d_hat": [self.d_hat[:k, sl] for sl in s.v_slices],
             "d_lumped": [self.d_lumped[:k, sl] for sl in s.v_slices],
         }
+        if self.q_measured is not None and self.v_measured is not None:
+            agent["q_measured"] = [self.q_measured[:k, sl] for sl in s.q_slices]
+            agent["v_measured"] = [self.v_measured[:k, sl] for sl in s.v_slices]
         pts = self.points[:k]
         x = pts[:, s.point_index[:-1]]
         V = np.array([s.lyapunov(self.y[j]) for j in range(k)])

@@ -22,9 +22,11 @@ class SampledPlant:
     controller owns its observers) and δ̇ = 0.
     """
 
-    def __init__(self, system: FleetSystem, controller):
+    def __init__(self, system: FleetSystem, controller, chain=None):
         self.system = system
         self.controller = controller
+        self.chain = chain  # fleet.loop.sensing.SensingChain, or None: exact measurements, torques at once
+        self.measured: tuple[list, list] | None = None  # what the controller got at the last tick
         self.nv_total = system.nv_total
         self.euclidean = system.euclidean
         self.plant = system.plant
@@ -35,9 +37,15 @@ class SampledPlant:
         return self.system.advance(y, dy, h)
 
     def tick(self, t: float, y: np.ndarray) -> None:
-        """Measure (q, q̇), ask the controller for torques, hold them."""
+        """Measure (q, q̇) (through the sensing chain), ask the controller for torques, hold them
+        (those the drives apply: through the chain's torque delay)."""
         qs, vs, _ = self.system.split(y)
+        if self.chain is not None:
+            qs, vs = self.chain.measure(qs, vs)
+        self.measured = ([np.array(q) for q in qs], [np.array(v) for v in vs])
         taus = self.controller(t, qs, vs)
+        if self.chain is not None:
+            taus = self.chain.actuate(taus)
         for i, tau in enumerate(taus):
             self.held[i, : len(tau)] = tau
 
@@ -56,4 +64,7 @@ class SampledPlant:
         dy[nv : 2 * nv] = s.flatten(acc)
         if not record:
             return dy.copy(), dmin
-        return dy.copy(), dmin, s.record(y, pts, self.held, plant.D, self.controller.law.DH, acc)
+        info = s.record(y, pts, self.held, plant.D, self.controller.applied_estimates(), acc)
+        if self.measured is not None:
+            info["measured"] = self.measured
+        return dy.copy(), dmin, info

@@ -68,12 +68,17 @@ def simulate(
     plant = None
     if sampled:
         from ..controller.controller import FleetController
+        from ..io.sensing_config import observer_filters, sensing_specs
         from .sampled import SampledPlant
+        from .sensing import SensingChain
 
-        ctrl = FleetController(system)
+        ctrl = FleetController(system, filters=observer_filters(sc))
         qs, vs, _ = system.split(y)
-        ctrl.reset(qs, vs)
-        plant = SampledPlant(system, ctrl)
+        specs = sensing_specs(sc)
+        chain = None if all(s.ideal for s in specs) else SensingChain(specs, [a.plant_robot for a in system.agents],
+                                                                        ctrl_every * dt)
+        ctrl.reset(*(chain.reset(qs, vs) if chain is not None else (qs, vs)))
+        plant = SampledPlant(system, ctrl, chain)
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
     if plant is None:
@@ -116,6 +121,7 @@ def simulate(
     wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
     if plant is not None:  # the torques were the sampled controller's: its clipped evaluations count
         system.law.saturated += ctrl.law.saturated
+        extra = {**extra, "supervisor": ctrl.faults, "sensing": chain.specs if chain is not None else None}
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,
