@@ -21,7 +21,7 @@ from ..robot.placement import Placement
 from ..robot.robot import Robot
 from .fleet_size import check_robot_memory
 from .scenario import Scenario
-from .sensing_config import check_latency, observer_filters
+from .sensing_config import check_latency, filter_lag_bound, observer_filters
 from .schema import ObserverCfg
 
 MAX_RECORD_BYTES = 4e9  # refuse runs whose recorded arrays would exceed this
@@ -166,6 +166,12 @@ def _observer(sc: Scenario, i: int, agent_cfg, robot: Robot, d: dist.Disturbance
         obs = NoObserver()
         rho = 0.0 if cfg.robust_gain == "auto" else float(cfg.robust_gain)
         bound = None
+    if cfg.filter_hz > 0 and cfg.type != "none":
+        lag = filter_lag_bound(d, cfg.filter_hz)
+        info.update(filter_hz=cfg.filter_hz, filter_lag_bound=lag)
+        bound = None if bound is None or lag is None else bound + lag  # the applied d̂_f's error
+        if cfg.robust_gain == "auto" and bound is not None:
+            rho = bound
     info["robust_gain"] = rho
     return obs, rho, bound, info
 

@@ -5,6 +5,8 @@ Each condition is ``{name, holds, reason, needed_for}`` with ``needed_for`` a su
 ``("collision_avoidance", "ultimate_bound")``:
 
 - ``no_saturation``, ``continuous_control``, ``gravity_compensated``: the closed loop is (15);
+- ``sensing_is_ideal`` (sampled runs): exact, fresh measurements, torques applied when commanded
+  (``[sensing]``; :mod:`fleet.io.sensing_report` says why the bounds fail otherwise);
 - ``observer_error_covered``: ‖e_i(t)‖ ≤ ρ_i for all t a priori, or (advanced observer) the
   transient's injected energy is bounded and counted in V̄;
 - ``no_boundary_layer``: ε = 0, or no recorded sample had 0 < ‖q̇_i‖ < ε;
@@ -28,6 +30,8 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mathematics import theory
+from .sensing_config import sensing_specs
+from .sensing_report import sensing_reason
 
 AVOID, ULTIMATE = "collision_avoidance", "ultimate_bound"
 BOTH = (AVOID, ULTIMATE)
@@ -194,6 +198,8 @@ def _loop_conditions(sc, system, ms: MassSample, status: str) -> list[Condition]
                   if system.formation.avoid == "all" else "avoid = 'neighbors': only neighbour pairs are covered"),
         Condition("run_completed", status == "completed", f"run {status}"),
     ]
+    if rate > 0:  # the [sensing] chain of a sampled run (fleet.io.sensing_report)
+        out.insert(2, Condition("sensing_is_ideal", *sensing_reason(sensing_specs(sc))))
     return out
 
 

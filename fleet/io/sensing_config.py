@@ -117,3 +117,19 @@ def check_latency(sc: Scenario, agents, b: float) -> None:
         f"it tolerates {lat.tolerated_latency(j.lam, s.velocity_filter_hz) * 1e3:.3g} ms); fixes, each alone: "
         f"{', '.join(parts)}{more}",
     )
+
+
+def filter_lag_bound(d, filter_hz: float) -> float | None:
+    r"""What ``observer.filter_hz`` adds to the bound on the applied estimate's error [N m].
+
+    The filter F (first order, ω_f = 2π f_c, impulse response ω_f e^{−ω_f t} ≥ 0 of integral 1)
+    gives d̂_f = F d̂, so d − d̂_f = (d − F d) + F e and ‖F e‖ ≤ sup ‖e‖ (the observer's bound).
+    For a differentiable d, ‖d − F d‖ ≤ sup ‖ḋ‖ / ω_f; for a piecewise-constant d with jumps of
+    at most J at least T apart, ‖d − F d‖ ≤ J / (1 − e^{−ω_f T}). None: neither applies.
+    """
+    omega = 2 * math.pi * filter_hz
+    if d.is_continuous:
+        return d.sup_rate() / omega
+    if d.sup_rate() == 0 and d.min_jump_interval() > 0:
+        return d.max_jump() / (1.0 - math.exp(-omega * d.min_jump_interval()))
+    return None

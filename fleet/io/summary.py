@@ -15,6 +15,7 @@ import numpy as np
 from ..bodies.checks import body_summary
 from ..loop.system import FleetSystem
 from .guarantees import avoidance_holds, theory_report
+from .sensing_report import sensing_report
 
 
 def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
@@ -101,6 +102,9 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
         "theory": theory,
         "agents": agents,
     }
+    if "sensing" in extra:  # sampled runs: the chain, its latency, what it does to the observers; the trips
+        summary["sensing"] = sensing_report(sc, system, *extra["sensing"])
+        summary["supervisor"] = extra["supervisor"]
     if system.gains.torque_limits and int(system.saturated.sum()) > 0:
         summary["warning"] = (
             "torques saturated at the URDF effort limits: the collision-avoidance and "

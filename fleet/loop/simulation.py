@@ -72,7 +72,8 @@ def simulate(
         from .sampled import SampledPlant
         from .sensing import SensingChain
 
-        ctrl = FleetController(system, filters=observer_filters(sc))
+        filters = observer_filters(sc)
+        ctrl = FleetController(system, filters=filters)
         qs, vs, _ = system.split(y)
         specs = sensing_specs(sc)
         chain = None if all(s.ideal for s in specs) else SensingChain(specs, [a.plant_robot for a in system.agents],
@@ -121,7 +122,9 @@ def simulate(
     wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
     if plant is not None:  # the torques were the sampled controller's: its clipped evaluations count
         system.law.saturated += ctrl.law.saturated
-        extra = {**extra, "supervisor": ctrl.faults, "sensing": chain.specs if chain is not None else None}
+        sup = ctrl.supervisor
+        extra = {**extra, "supervisor": {"trips": sup.trips, "faults": ctrl.faults[:20]},
+                 "sensing": (specs, filters, ctrl_every * dt)}
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,
