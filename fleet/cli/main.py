@@ -298,6 +298,11 @@ def _check(args) -> int:
     if extra.get("bodies") is not None:  # body avoidance: what stands in for each robot's bodies
         for line in dict.fromkeys(s.description for s in extra["bodies"].sets):
             print(f"  bodies: {line}")
+    from ..io.sensing_config import latency_summary
+
+    line = latency_summary(sc, system.agents, system.gains.b)
+    if line is not None:  # sampled runs: the [sensing] chain and what the latency guard found
+        print(f"  control: {line}")
     return 0
 
 

@@ -133,3 +133,25 @@ def filter_lag_bound(d, filter_hz: float) -> float | None:
     if d.sup_rate() == 0 and d.min_jump_interval() > 0:
         return d.max_jump() / (1.0 - math.exp(-omega * d.min_jump_interval()))
     return None
+
+
+def latency_summary(sc: Scenario, agents, b: float) -> str | None:
+    """One line for ``fleet check`` of a sampled run: the chain and the smallest phase margin (None: continuous)."""
+    from ..controller import latency as lat
+
+    rate = sc.cfg.simulation.control_rate
+    if rate <= 0:
+        return None
+    h = 1.0 / rate
+    specs = sensing_specs(sc)
+    worst = None
+    for a, s in zip(agents, specs, strict=True):
+        for j in lat.joint_latencies(a.robot, a.q0, b, s.latency(h), s.velocity_filter_hz):
+            if worst is None or j.margin < worst[1].margin:
+                worst = (a.name, j, s)
+    if worst is None:  # robots without joints
+        return None
+    name, j, s = worst
+    return (f"sampled at {rate:g} Hz, {s.describe()}: smallest phase margin of a damping loop "
+            f"{math.degrees(j.margin):.3g}° (>= {math.degrees(lat.PHASE_MARGIN):.3g}°; joint '{j.joint}' of '{name}', "
+            f"latency {j.latency * 1e3:.3g} ms, tolerated {lat.tolerated_latency(j.lam, j.filter_hz) * 1e3:.3g} ms)")
