@@ -162,6 +162,11 @@ def print_table(s: dict, out: Path, figures) -> None:
         f"time          {s['sim_time_s']:.4g} s simulated in {s['wall_time_s']:.3g} s wall "
         f"(real-time factor {s['real_time_factor']:.3g}, {s['integrator']}, {s['evaluations']} evaluations)"
     )
+    sup = s.get("supervisor")
+    if sup is not None:  # sampled runs: the controller's supervisor (fleet.controller.supervisor)
+        first = sup["faults"][0] if sup["faults"] else None
+        lines.append(f"supervisor    {sup['trips']} trips" + (
+            f"; first at t = {first['time']:.4g} s, agent '{first['agent']}': {first['reason']}" if first else ""))
     if s.get("warning"):
         lines.append(f"warning       {s['warning']}")
     saved = f"saved         {out}/summary.json, trajectory.npz"

@@ -53,8 +53,12 @@ def _observer_errors(ctx: _Context) -> Figure:
 
 def _bound_label(ctx: _Context) -> str:
     kinds = {o for o in _observer_types(ctx.s, ctx.N) if o}
+    agents = ctx.s.get("agents") if isinstance(ctx.s.get("agents"), list) else []
+    filtered = any(isinstance(a, dict) and isinstance(a.get("observer"), dict) and "filter_lag_bound" in a["observer"]
+                   for a in agents)
+    lag = " + filter lag" if filtered else ""
     if kinds == {"simple"}:
-        return "bound η_i (dashed)"
+        return f"bound η_i{lag} (dashed)"
     if kinds == {"advanced"}:
-        return "ultimate bound c_i ω_i (dashed)"
-    return "bound η_i or c_i ω_i (dashed)"
+        return f"ultimate bound c_i ω_i{lag} (dashed)"
+    return f"bound η_i or c_i ω_i{lag} (dashed)"
