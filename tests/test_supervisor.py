@@ -133,7 +133,7 @@ def test_a_continuous_joint_pair_of_norm_1000_is_refused_and_a_near_unit_one_nor
     mid = [0.5 * (lo[j.idx_q] + hi[j.idx_q]) if j.nq == 1 else 0.0 for j in list(kinova.model.joints)[1:]]
     q0 = kinova.q_from_angles(np.array(mid))  # inside the limits (the neutral q is not)
     raw["agents"][0] = {"name": "k1", "robot": "kinova", "armature": 0.02, "q0": q0.tolist()}
-    raw["simulation"]["control_rate"] = 500.0  # a sampled controller (the fixed-step stiffness check is for continuous runs)
+    raw["simulation"]["control_rate"] = 500.0  # sampled (the fixed-step stiffness check is for continuous runs)
     system = build_system(scenario(raw))[0]
     ctrl = FleetController(system)
     a = system.agents[0]

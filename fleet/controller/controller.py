@@ -156,7 +156,7 @@ class FleetController:
             sup.accept(t, q, v)
             return self._send_safe()
         law = self.law
-        h = t - float(self._t)
+        h = t - self._last_good()
         step = h > 0 and self._sent
         if step:  # the observers over [t_k, t]: tick k's measurement, model terms and torque held, p measured
             if self._impulse is not None:  # bad ticks in between: the torque held on average
@@ -220,8 +220,12 @@ class FleetController:
         """The supervisor's safe torques, remembered as sent (the observers' held torque)."""
         self._safe = self.supervisor.safe_torques()
         if self._impulse is None and self._sent:  # the law's torque was held from its tick until now
-            self._hold(self._rows(self.law.TAU), self._tick_t - float(self._t))
+            self._hold(self._rows(self.law.TAU), self._tick_t - self._last_good())
         return [s.copy() for s in self._safe]
+
+    def _last_good(self) -> float:
+        """Time of the last good tick (or of the reset) [s]."""
+        return float(self._t) if self._t is not None else self._tick_t
 
     def _hold(self, taus, dt: float) -> None:
         """Add τ dt of torques (per agent) held for dt [s] to the impulse since the last good tick."""

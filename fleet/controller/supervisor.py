@@ -69,23 +69,28 @@ class _AgentLimits:
 
     def __init__(self, name: str, robot, max_velocity, limit_margin: float):
         self.name, self.robot, self.nq, self.nv = name, robot, robot.nq, robot.nv
+        self.qi: np.ndarray | None = None  # None: multi-dof joints, finite and magnitude checks only
+        self.cont = np.zeros(0, dtype=bool)
         try:
             self.qi, self.cont, _ = joint_coordinates(robot.model)
-        except ValueError:  # multi-dof joints: finite and magnitude checks only
-            self.qi, self.cont = None, None
+        except ValueError:
+            pass
         vel = np.asarray(robot.velocity_limit, float) if max_velocity is None else np.broadcast_to(
             np.asarray(max_velocity, float), (robot.nv,))
         self.vmax = np.where(np.isfinite(vel) & (vel > 0), vel, np.inf)
         eff = np.asarray(robot.effort_limit, float)
         self.tmax = np.where(np.isfinite(eff) & (eff > 0), eff, np.inf)
         lo, hi = np.asarray(robot.lower_position_limit, float), np.asarray(robot.upper_position_limit, float)
-        self.lo = self.hi = None
+        self.lo: np.ndarray | None = None
+        self.hi: np.ndarray | None = None
         if self.qi is not None and len(lo) == self.nq:
             lo, hi = lo[self.qi], hi[self.qi]
             ok = np.isfinite(lo) & np.isfinite(hi) & (hi > lo) & ~self.cont
             self.lo, self.hi = np.where(ok, lo - limit_margin, -np.inf), np.where(ok, hi + limit_margin, np.inf)
 
     def angles(self, q: np.ndarray) -> np.ndarray:
+        if self.qi is None:
+            raise ValueError("no joint coordinates for multi-dof joints")
         th = q[self.qi].astype(float)
         c = self.cont
         if c.any():
@@ -142,7 +147,7 @@ class Supervisor:
     def check_state(self, qs) -> tuple[str, str] | None:
         """(agent, reason) of a joint beyond its limits by more than the margin, else None."""
         for a, q in zip(self.agents, qs, strict=True):
-            if a.lo is None:
+            if a.lo is None or a.hi is None:
                 continue
             th = a.angles(q)
             out = np.flatnonzero((th < a.lo) | (th > a.hi))

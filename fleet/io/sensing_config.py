@@ -74,10 +74,10 @@ def check_latency(sc: Scenario, agents, b: float) -> None:
     failing: dict = {}  # (robot, joint) -> [(agent index, JointLatency)]
     cache: dict = {}
     for i, (a, s) in enumerate(zip(agents, specs, strict=True)):
-        key = (a.robot.name, a.robot.locked_joints, tuple(a.robot.armature), s)
-        if key not in cache:
-            cache[key] = lat.joint_latencies(a.robot, a.q0, b, s.latency(h), s.velocity_filter_hz)
-        for j in cache[key]:
+        ck = (a.robot.name, a.robot.locked_joints, tuple(a.robot.armature), s)
+        if ck not in cache:
+            cache[ck] = lat.joint_latencies(a.robot, a.q0, b, s.latency(h), s.velocity_filter_hz)
+        for j in cache[ck]:
             if not j.ok:
                 failing.setdefault((a.robot.name, j.joint), []).append((i, j, s))
     if not failing:
@@ -87,8 +87,8 @@ def check_latency(sc: Scenario, agents, b: float) -> None:
     names = ", ".join(f"'{agents[k].name}'" for k, _, _ in groups[0])
     ticks = s.latency(1.0)
     fx = lat.fixes(j, b, h, ticks)
-    filt = (f" and the {s.velocity_filter_hz:g} Hz velocity filter's lag {1e3 / (2 * math.pi * s.velocity_filter_hz):.3g} ms"
-            if s.velocity_filter_hz > 0 else "")
+    fc = s.velocity_filter_hz
+    filt = f" and the {fc:g} Hz velocity filter's lag {1e3 / (2 * math.pi * fc):.3g} ms" if fc > 0 else ""
     parts = []
     if fx["armature"] is not None:
         where = ", ".join(f"agents[{k}]" for k, _, _ in groups[0])

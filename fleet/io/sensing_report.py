@@ -60,10 +60,10 @@ def observer_noise_rms(agent, spec, h: float, filter_hz: float) -> float | None:
         G, lam = obs.s * np.eye(nv), obs.s / np.diag(M)
     else:
         return None
-    quantum = 0.0
+    quantum = np.zeros(nv)
     if spec.encoder_bits:
         quantum = AgentChain(spec, rb, h, 0).quantum
-    pos_var = np.full(nv, spec.position_noise**2) + np.asarray(quantum) ** 2 / 12.0
+    pos_var = np.full(nv, spec.position_noise**2) + quantum**2 / 12.0
     vel_lp = [_low_pass(spec.filter_alpha(h))] if spec.velocity_filter_hz > 0 else []
     d_lp = [_low_pass(1.0 - np.exp(-2 * np.pi * filter_hz * h))] if filter_hz > 0 else []
     total = 0.0

@@ -141,7 +141,7 @@ class AgentChain:
         self.prev, self.vf = th, np.array(v, dtype=float)
         first = (self.configuration(th), self.vf.copy())
         self.queue.clear()
-        self.queue.extend([first] * self.queue.maxlen)
+        self.queue.extend([first] * (self.spec.delay_ticks + 1))
         self.torques.clear()
         return first
 
@@ -167,7 +167,7 @@ class AgentChain:
     def actuate(self, tau: np.ndarray) -> np.ndarray:
         """The torque the drives apply this tick, given the one commanded now (nv,)."""
         if not self.torques:
-            self.torques.extend([np.array(tau, dtype=float)] * self.torques.maxlen)
+            self.torques.extend([np.array(tau, dtype=float)] * (self.spec.torque_delay_ticks + 1))
         else:
             self.torques.append(np.array(tau, dtype=float))
         return self.torques[0]

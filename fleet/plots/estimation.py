@@ -53,7 +53,8 @@ def _observer_errors(ctx: _Context) -> Figure:
 
 def _bound_label(ctx: _Context) -> str:
     kinds = {o for o in _observer_types(ctx.s, ctx.N) if o}
-    agents = ctx.s.get("agents") if isinstance(ctx.s.get("agents"), list) else []
+    listed = ctx.s.get("agents")
+    agents = listed if isinstance(listed, list) else []
     filtered = any(isinstance(a, dict) and isinstance(a.get("observer"), dict) and "filter_lag_bound" in a["observer"]
                    for a in agents)
     lag = " + filter lag" if filtered else ""
