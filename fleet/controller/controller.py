@@ -84,9 +84,10 @@ class FleetController:
         """Build from a :class:`~fleet.io.scenario.Scenario` or a path to a scenario file."""
         from ..io.build import build_system
         from ..io.scenario import Scenario, load_scenario
+        from ..io.sensing_config import observer_filters
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return cls(build_system(sc)[0])
+        return cls(build_system(sc)[0], filters=observer_filters(sc))
 
     # ------------------------------------------------------------ description
     @property
