@@ -75,6 +75,7 @@ class FleetController:
         self._filtered = np.flatnonzero(self.filters > 0)
         self.supervisor = Supervisor([a.name for a in agents], [a.robot for a in agents], system.gains.b,
                                      max_velocity=max_velocity)
+        self._shapes = [(a.name, (a.nq,), (a.nv,)) for a in agents]
         self._impulse: np.ndarray | None = None  # ∫ τ_sent dt since the last good tick, after a bad one
         self._tick_t = 0.0  # time of the last tick, good or bad [s]
         self._safe: list[np.ndarray] | None = None  # the safe torques sent at the last tick, if any
@@ -116,7 +117,7 @@ class FleetController:
         t = _time(t)
         q, v = self._arrays(q, v)
         sup = self.supervisor
-        sup.good = None
+        sup.forget()
         bad = sup.screen(t, q, v)
         if bad is not None:
             raise FleetError(f"controller.reset: agent '{bad[0]}': {bad[1]}")
@@ -172,7 +173,7 @@ class FleetController:
         if self._filtered.size:
             self._filter(h)
         self._t, self._sent = t, True
-        fault = sup.check_torques(self._rows(law.TAU)) or sup.check_state(q)
+        fault = sup.check_torques(law.TAU) or sup.check_state(q)
         sup.accept(t, q, v)
         if fault is not None:
             sup.trip(t, *fault, latch=True)
@@ -249,21 +250,25 @@ class FleetController:
             np.clip(law.TAU, -law.lim, law.lim, out=law.TAU)
 
     def _arrays(self, q, v) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """Float copies of the measurements, shapes checked (the supervisor may normalise them)."""
+        """The measurements as lists of float arrays of checked shapes (the caller's arrays where they
+        already are; never written: the supervisor normalises on its own copies)."""
         agents = self.system.agents
         if len(q) != len(agents) or len(v) != len(agents):
             raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
-        qs, vs = [], []
-        for a, qi, vi in zip(agents, q, v, strict=True):
-            try:
-                qi, vi = np.array(qi, dtype=float), np.array(vi, dtype=float)
-            except (TypeError, ValueError):
-                raise FleetError(f"agent '{a.name}': q and v must be arrays of numbers") from None
-            if qi.shape != (a.nq,) or vi.shape != (a.nv,):
-                raise FleetError(f"agent '{a.name}': q must have shape ({a.nq},) and v ({a.nv},), "
-                                 f"got {qi.shape} and {vi.shape}")
-            qs.append(qi)
-            vs.append(vi)
+        qs, vs = list(q), list(v)
+        f8, nd = np.float64, np.ndarray
+        for i, (name, sq, sv) in enumerate(self._shapes):
+            qi, vi = qs[i], vs[i]
+            if not (qi.__class__ is nd and vi.__class__ is nd and qi.shape == sq and vi.shape == sv
+                    and qi.dtype is f8 and vi.dtype is f8):  # np.dtype(float) is a singleton
+                try:
+                    qi, vi = np.asarray(qi, dtype=float), np.asarray(vi, dtype=float)
+                except (TypeError, ValueError):
+                    raise FleetError(f"agent '{name}': q and v must be arrays of numbers") from None
+                if qi.shape != sq or vi.shape != sv:
+                    raise FleetError(f"agent '{name}': q must have shape {sq} and v {sv}, "
+                                     f"got {qi.shape} and {vi.shape}")
+                qs[i], vs[i] = qi, vi
         return qs, vs
 
     def _rows(self, A: np.ndarray) -> list[np.ndarray]:

@@ -37,6 +37,7 @@ import logging
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..errors import FleetError
@@ -49,6 +50,53 @@ VELOCITY_FACTOR = 2.0  # |q̇_j| above this many times the velocity limit is not
 JUMP_MARGIN = 0.05  # [rad or m] Δ_jump of the jump test (quantisation and noise stay far below)
 LIMIT_MARGIN = 0.1  # [rad or m] how far beyond its URDF limits a joint may be before the latch
 MAX_FAULTS = 1000  # faults kept in ``Supervisor.faults``
+OK, BAD, BEYOND = 0, 1, 2  # screen_kernel's verdicts
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+
+
+@_jit
+def screen_kernel(QV, nq, qi, cont, vlim, vmax, theta_good, has_good, h, margin, max_abs, tol, lo, hi, theta):
+    """The whole fleet's measurement QV = [q; q̇] (Σ nq + Σ nv,) against the tests of :class:`Supervisor`:
+    BAD (a test failed: the caller looks up which), BEYOND (plausible, a joint beyond its limits ± the margin)
+    or OK. Normalises continuous joints' (cos, sin) pairs in QV and writes θ (Σ nv,) into ``theta``."""
+    for i in range(QV.shape[0]):
+        if not abs(QV[i]) <= max_abs:  # NaN fails every comparison
+            return BAD
+    beyond = False
+    for j in range(qi.shape[0]):
+        k = qi[j]
+        if cont[j]:
+            c, s = QV[k], QV[k + 1]
+            n = math.sqrt(c * c + s * s)
+            if not abs(n - 1.0) <= tol:
+                return BAD
+            QV[k], QV[k + 1] = c / n, s / n
+            th = math.atan2(s, c)
+        else:
+            th = QV[k]
+        theta[j] = th
+        if not abs(QV[nq + j]) <= vlim[j]:
+            return BAD
+        if has_good and vmax[j] < math.inf:
+            d = th - theta_good[j]
+            if cont[j]:
+                d = (d + math.pi) % (2 * math.pi) - math.pi
+            if abs(d) > vmax[j] * max(h, 0.0) + margin:
+                return BAD
+        if th < lo[j] or th > hi[j]:
+            beyond = True
+    return BEYOND if beyond else OK
+
+
+@_jit
+def all_finite(A):
+    """True when every entry of the 2-D array A is finite."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            if not abs(A[i, j]) < math.inf:
+                return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -119,33 +167,98 @@ class Supervisor:
         self._said: set = set()
         self.latched: Fault | None = None
         self._episode = False  # inside a run of bad ticks (said once)
-        self.good: tuple[list[np.ndarray], list[np.ndarray]] | None = None
+        self._good_qv: np.ndarray | None = None  # the last good [q; q̇] of the fleet (Σ nq + Σ nv,)
         self.t_good = math.nan
+        self._flat_layout()
+        nv = sum(a.nv for a in self.agents)
+        self._theta_good, self._theta_buf = np.zeros(nv), np.zeros(nv)  # θ of the last good tick; work buffer
+        self._pending: tuple | None = None  # ([q; q̇], beyond limits) of the last screened measurement, if good
+
+    def _flat_layout(self) -> None:
+        """Index arrays of the whole fleet's flat q (Σ nq,) and q̇ (Σ nv,), for the vectorised screen."""
+        ags = self.agents
+        qo = np.cumsum([0, *[a.nq for a in ags]])
+        vo = np.cumsum([0, *[a.nv for a in ags]])
+        self._qs = [slice(int(qo[k]), int(qo[k + 1])) for k in range(len(ags))]
+        self._vs = [slice(int(vo[k]), int(vo[k + 1])) for k in range(len(ags))]
+        self._nq = int(qo[-1])
+        self._flat = all(a.qi is not None for a in ags)
+        if not self._flat:
+            return
+        self._qi = np.concatenate([a.qi + qo[k] for k, a in enumerate(ags)]).astype(np.int64)  # type: ignore[operator]
+        self._cont = np.concatenate([a.cont for a in ags]).astype(bool)
+        self._cq = self._qi[self._cont]
+        self._cont_agents = [k for k, a in enumerate(ags) if a.cont.any()]
+        self._vmax = np.concatenate([a.vmax for a in ags])
+        self._vlim = VELOCITY_FACTOR * self._vmax
+        inf = [np.full(a.nv, np.inf) for a in ags]
+        self._lo = np.concatenate([a.lo if a.lo is not None else -i for a, i in zip(ags, inf, strict=True)])
+        self._hi = np.concatenate([a.hi if a.hi is not None else i for a, i in zip(ags, inf, strict=True)])
 
     # -------------------------------------------------------------- interface
     def start(self, t: float, qs, vs) -> None:
         """A new start (``reset``): clears the latch and takes (qs, vs) as the last good measurement."""
         self.latched, self._episode = None, False
         self._said = set()
-        self.good, self.t_good = ([np.array(q, float) for q in qs], [np.array(v, float) for v in vs]), float(t)
+        self.accept(t, qs, vs)
 
-    def screen(self, t: float, qs, vs) -> tuple[str, str] | None:
-        """(agent, reason) when the measurement is bad (module docstring), else None; normalises
-        near-unit (cos, sin) pairs of qs in place (qs: list of float arrays the caller owns)."""
+    def screen(self, t: float, qs: list, vs: list) -> tuple[str, str] | None:
+        """(agent, reason) when the measurement is bad (module docstring), else None.
+
+        ``qs``, ``vs``: lists the caller owns (their arrays are not written): an agent whose
+        (cos, sin) pairs are off unit norm within the tolerance gets a normalised copy in ``qs``.
+        The whole fleet is tested at once; the agent and the reason are looked up only on a failure.
+        """
+        self._pending = None
+        if self._flat:
+            QV = np.concatenate(qs + vs)
+            th = self._theta_buf
+            code = screen_kernel(QV, self._nq, self._qi, self._cont, self._vlim, self._vmax, self._theta_good,
+                                 self._good_qv is not None, t - self.t_good, self.jump_margin, MAX_ABS, UNIT_TOLERANCE,
+                                 self._lo, self._hi, th)
+            if code != BAD:
+                for k in self._cont_agents:  # the normalised (cos, sin) pairs, on the supervisor's copy
+                    qs[k] = QV[self._qs[k]]
+                self._pending = (QV, code == BEYOND)
+                return None
         h = t - self.t_good
-        for k, (a, q, v) in enumerate(zip(self.agents, qs, vs, strict=True)):
-            why = self._bad(a, q, v, k, h)
+        for k, a in enumerate(self.agents):
+            if a.cont.any():  # normalised on a copy
+                qs[k] = np.array(qs[k], dtype=float)
+            why = self._bad(a, qs[k], vs[k], k, h)
             if why is not None:
                 return a.name, why
-        return None
+        return None if not self._flat else ("?", "a measurement is not plausible")
 
     def accept(self, t: float, qs, vs) -> None:
-        """A good tick: remember it, end a bad-tick episode."""
-        self.good, self.t_good = ([np.array(q, float) for q in qs], [np.array(v, float) for v in vs]), float(t)
-        self._episode = False
+        """A good tick: remember it (copies), end a bad-tick episode."""
+        if self._pending is not None:  # screened: θ is in the work buffer
+            QV = self._pending[0]
+            self._theta_good, self._theta_buf = self._theta_buf, self._theta_good
+        else:
+            QV = np.concatenate([np.asarray(x, float) for x in [*qs, *vs]])
+            if self._flat:
+                self._theta_good[:] = self._theta(QV[: self._nq])
+        self._good_qv, self.t_good = QV, float(t)
+        self._episode, self._pending = False, None
+
+    @property
+    def good(self) -> tuple[list[np.ndarray], list[np.ndarray]] | None:
+        """The last good measurement (per-agent q, q̇), or None before the first."""
+        QV = self._good_qv
+        if QV is None:
+            return None
+        Q, V = QV[: self._nq], QV[self._nq :]
+        return [Q[s] for s in self._qs], [V[s] for s in self._vs]
+
+    def forget(self) -> None:
+        """No last good measurement (a new reset is being screened)."""
+        self._good_qv = None
 
     def check_state(self, qs) -> tuple[str, str] | None:
         """(agent, reason) of a joint beyond its limits by more than the margin, else None."""
+        if self._flat and self._pending is not None and not self._pending[1]:
+            return None  # the screen found every joint within its limits
         for a, q in zip(self.agents, qs, strict=True):
             if a.lo is None or a.hi is None:
                 continue
@@ -158,11 +271,12 @@ class Supervisor:
                                 f"[{a.lo[j]:.4g}, {a.hi[j]:.4g}] (URDF limits ± the margin)")
         return None
 
-    def check_torques(self, taus) -> tuple[str, str] | None:
-        for a, tau in zip(self.agents, taus, strict=True):
-            if not np.all(np.isfinite(tau)):
-                return a.name, "the law's torque is not finite"
-        return None
+    def check_torques(self, TAU: np.ndarray) -> tuple[str, str] | None:
+        """(agent, reason) when a row of the law's torques (N, n) is not finite, else None."""
+        if all_finite(TAU):
+            return None
+        k = int(np.flatnonzero(~np.all(np.isfinite(TAU), axis=1))[0])
+        return self.agents[k].name, "the law's torque is not finite"
 
     def trip(self, t: float, agent: str, reason: str, latch: bool) -> None:
         """Record a trip; say it once per episode (a latch, or a run of bad ticks)."""
@@ -194,6 +308,13 @@ class Supervisor:
         return out
 
     # --------------------------------------------------------------- internals
+    def _theta(self, Q: np.ndarray) -> np.ndarray:
+        """Joint coordinates θ (Σ nv,) of the fleet's flat q."""
+        th = Q[self._qi]
+        if self._cq.size:
+            th[self._cont] = np.arctan2(Q[self._cq + 1], Q[self._cq])
+        return th
+
     def _bad(self, a: _AgentLimits, q: np.ndarray, v: np.ndarray, k: int, h: float) -> str | None:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             return "a measurement is not finite (NaN or inf)"
