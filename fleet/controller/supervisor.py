@@ -185,7 +185,7 @@ class Supervisor:
         self._flat = all(a.qi is not None for a in ags)
         if not self._flat:
             return
-        self._qi = np.concatenate([a.qi + qo[k] for k, a in enumerate(ags)]).astype(np.int64)  # type: ignore[operator]
+        self._qi = np.concatenate([a.qi + qo[k] for k, a in enumerate(ags)]).astype(np.int64)
         self._cont = np.concatenate([a.cont for a in ags]).astype(bool)
         self._cq = self._qi[self._cont]
         self._cont_agents = [k for k, a in enumerate(ags) if a.cont.any()]
