@@ -160,3 +160,66 @@ def test_a_per_agent_chain_acts_on_that_agent_only_and_the_summary_says_the_boun
     assert not cond["sensing_is_ideal"]["holds"] and "velocity noise" in cond["sensing_is_ideal"]["reason"]
     rows = res.summary["sensing"]["agents"]
     assert rows[0]["observer_noise_rms"] is None and rows[1]["observer_noise_rms"] > 0
+
+
+@pytest.mark.parametrize(("sensing", "observer"), [
+    ({"velocity_noise": 0.01}, {}),
+    ({"position_noise": 1e-4, "velocity": "difference"}, {"filter_hz": 20.0}),
+])
+def test_the_observer_noise_estimate_matches_the_closed_loop_for_white_noise(sensing, observer):
+    """One two-link arm at rest under a constant d: what remains of ‖d − d̂‖ is the velocity noise passed
+    through p = L M q̇; its rms over the second second agrees with the summary's estimate (within 15 %)."""
+    raw = point_mass_fleet([[0.3, -0.5]], R=0.3, r=0.1, k=5.0, b=3.0, duration=2.0, dt=1e-3, record_dt=1e-3,
+                           observer={"type": "advanced", "L": 20.0, **observer},
+                           simulation={"control_rate": 1000.0},
+                           disturbance=[{"type": "constant", "value": [1.0, -2.0]}])
+    raw["agents"][0]["robot"] = "two_link_arm"
+    raw["sensing"] = sensing
+    res = simulate(scenario(raw))
+    e = res.arrays["e_norm"][1000:, 0]
+    estimate = res.summary["sensing"]["agents"][0]["observer_noise_rms"]
+    assert np.sqrt(np.mean(e**2)) == pytest.approx(estimate, rel=0.15)
+
+
+def test_the_filter_lag_bound_covers_a_filtered_sine():
+    """d = a sin(w t) through F = 1/(1 + s/w_f): sup |d − F d| <= a w / w_f (the bound of filter_lag_bound),
+    and it is nearly reached when w << w_f (the lag is then d'/w_f)."""
+    from fleet.io.sensing_config import filter_lag_bound
+    from fleet.plant.disturbances import Sine
+
+    a, w, fc = 2.0, 1.5, 20.0
+    d = Sine(np.array([a]), np.array([w]), np.array([0.0]))
+    bound = filter_lag_bound(d, fc)
+    assert bound == pytest.approx(a * w / (2 * np.pi * fc))
+    h, wf = 1e-4, 2 * np.pi * fc
+    t = np.arange(0, 20, h)
+    x = a * np.sin(w * t)
+    y = np.zeros_like(x)
+    alpha = 1 - np.exp(-wf * h)
+    for k in range(1, len(t)):
+        y[k] = y[k - 1] + alpha * (x[k] - y[k - 1])
+    err = np.max(np.abs(x - y)[len(t) // 2 :])
+    assert 0.9 * bound < err <= bound * 1.001
+
+
+def test_the_observer_filter_is_the_first_order_recursion_of_d_hat():
+    from fleet.controller.controller import FleetController
+
+    raw = point_mass_fleet([[0.0, 0.0], [30.0, 0.0]], duration=0.2, observer={"type": "advanced", "L": 7.0},
+                           disturbance=[{"type": "constant", "value": [1.0, -2.0]}])
+    system = build_system(scenario(raw))[0]
+    fc, h = 15.0, 1e-3
+    ctrl = FleetController(system, filters=[fc, 0.0])
+    q = [np.array(a.q0) for a in system.agents]
+    rng = np.random.default_rng(3)
+    ctrl.reset(q, [np.zeros(2), np.zeros(2)])
+    df = ctrl.applied_estimates()[0].copy()
+    alpha = 1 - math.exp(-2 * math.pi * fc * h)
+    for k in range(1, 50):
+        v = [0.1 * rng.standard_normal(2), 0.1 * rng.standard_normal(2)]
+        ctrl(k * h, q, v)
+        d_hat = ctrl.d_hat
+        df = df + alpha * (d_hat[0] - df)
+        applied = ctrl.applied_estimates()
+        np.testing.assert_allclose(applied[0], df, rtol=1e-12, atol=1e-14)
+        np.testing.assert_array_equal(applied[1], d_hat[1])  # agent 2 has no filter
