@@ -21,6 +21,9 @@ next good one), so one bad tick does not poison the next: the next good tick res
 position limits by more than ``limit_margin`` [rad or m]. The supervisor latches: every later tick
 returns the safe torque until :meth:`~fleet.controller.controller.FleetController.reset`.
 
+The whole fleet is screened at once by one compiled kernel (:func:`screen_kernel`); the per-agent
+tests run only after a failure, to name the agent and the reason.
+
 **Safe torque**, per agent, always finite:
 
 .. math::  \tau_\mathrm{safe} = \mathrm{clip}\big(g(q_\mathrm{good}) - b\,\dot q_\mathrm{good},\; \pm\tau_\max\big)

@@ -22,6 +22,9 @@ the observer's high-pass as its backward-Euler step, (1 − z⁻¹)/((1 + λh) �
 
 with G = L M (advanced) or s I (simple), σ_k the white input's standard deviation and h_jk the
 impulse response of the cascade. It is an estimate, not a bound (reasons 2 and 3 are not in it).
+For white velocity or position noise it matches the closed loop within 15 %
+(``tests/test_sensing.py``); for the quantisation of a nearly resting arm, whose error is far
+from white, it overestimates (1.3-1.7× on a two-link arm with 14-bit encoders).
 """
 
 from __future__ import annotations
