@@ -184,7 +184,7 @@ def test_the_observer_noise_estimate_matches_the_closed_loop_for_white_noise(sen
 def test_the_filter_lag_bound_covers_a_filtered_sine():
     """d = a sin(w t) through F = 1/(1 + s/w_f): sup |d − F d| <= a w / w_f (the bound of filter_lag_bound),
     and it is nearly reached when w << w_f (the lag is then d'/w_f)."""
-    from fleet.io.sensing_config import filter_lag_bound
+    from fleet.io.observer_filter import filter_lag_bound
     from fleet.plant.disturbances import Sine
 
     a, w, fc = 2.0, 1.5, 20.0

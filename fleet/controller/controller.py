@@ -84,8 +84,8 @@ class FleetController:
     def from_scenario(cls, scenario) -> FleetController:
         """Build from a :class:`~fleet.io.scenario.Scenario` or a path to a scenario file."""
         from ..io.build import build_system
+        from ..io.observer_filter import observer_filters
         from ..io.scenario import Scenario, load_scenario
-        from ..io.sensing_config import observer_filters
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         return cls(build_system(sc)[0], filters=observer_filters(sc))

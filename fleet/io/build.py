@@ -20,9 +20,10 @@ from ..robot.model_error import plant_robot
 from ..robot.placement import Placement
 from ..robot.robot import Robot
 from .fleet_size import check_robot_memory
+from .observer_filter import filter_lag_bound, observer_filters
 from .scenario import Scenario
 from .schema import ObserverCfg
-from .sensing_config import check_latency, filter_lag_bound, observer_filters
+from .sensing_config import check_latency
 
 MAX_RECORD_BYTES = 4e9  # refuse runs whose recorded arrays would exceed this
 MAX_STEPS = 1e12  # refuse runs with more integration steps (years of wall time, and int overflow)

@@ -68,7 +68,8 @@ def simulate(
     plant = None
     if sampled:
         from ..controller.controller import FleetController
-        from ..io.sensing_config import observer_filters, sensing_specs
+        from ..io.observer_filter import observer_filters
+        from ..io.sensing_config import sensing_specs
         from .sampled import SampledPlant
         from .sensing import SensingChain
 
