@@ -243,7 +243,7 @@ def test_the_controller_never_returns_a_non_finite_torque(data):
 _ARMS = _arms()
 
 
-def test_a_trip_in_a_simulated_run_is_recorded_in_the_summary():
+def test_a_trip_in_a_simulated_run_is_recorded_in_the_summary(tmp_path, capsys):
     """Position noise of 1 m on a point mass: measurements jump farther than the arm can move."""
     raw = point_mass_fleet([[0.0, 0.0], [30.0, 0.0]], duration=0.05, dt=1e-3, simulation={"control_rate": 1000.0})
     raw["agents"][1]["sensing"] = {"position_noise": 1.0, "seed": 1}
@@ -253,3 +253,8 @@ def test_a_trip_in_a_simulated_run_is_recorded_in_the_summary():
     first = sup["faults"][0]
     assert first["agent"] == "a2" and "jumped" in first["reason"] and 0 <= first["time"] <= 0.05
     assert all(np.all(np.isfinite(t)) for t in res.agent_arrays["tau"])
+    from fleet.cli.run import print_table
+
+    print_table(res.summary, tmp_path, [])
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("supervisor"))
+    assert f"{sup['trips']} trips; first at t = " in line and "agent 'a2'" in line
