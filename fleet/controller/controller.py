@@ -256,11 +256,11 @@ class FleetController:
         if len(q) != len(agents) or len(v) != len(agents):
             raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
         qs, vs = list(q), list(v)
-        f8, nd = np.float64, np.ndarray
+        f8, nd = _F8, np.ndarray
         for i, (name, sq, sv) in enumerate(self._shapes):
             qi, vi = qs[i], vs[i]
             if not (qi.__class__ is nd and vi.__class__ is nd and qi.shape == sq and vi.shape == sv
-                    and qi.dtype is f8 and vi.dtype is f8):  # np.dtype(float) is a singleton
+                    and qi.dtype is f8 and vi.dtype is f8):
                 try:
                     qi, vi = np.asarray(qi, dtype=float), np.asarray(vi, dtype=float)
                 except (TypeError, ValueError):
@@ -295,6 +295,9 @@ class FleetController:
             law.vs[i][...] = vi
             if padded and a.nq == a.nv:
                 law.Q[i, : a.nv] = qi
+
+
+_F8 = np.dtype(np.float64)  # the float64 dtype is a singleton: an identity test
 
 
 def _time(t) -> float:
