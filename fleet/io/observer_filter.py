@@ -8,17 +8,18 @@ import math
 from .scenario import Scenario
 
 
-def observer_filters(sc: Scenario) -> list[float]:
+def observer_filters(sc: Scenario, simulated: bool = True) -> list[float]:
     """Per agent ``observer.filter_hz`` [Hz] (the agent's ``[agents.observer]`` value if set; 0 = none).
 
     Raises:
-        ScenarioError: a filter in a continuous-time run (the controller that filters d̂ ticks).
+        ScenarioError: (``simulated``) a filter in a continuous-time run (the controller that filters
+            d̂ ticks); a controller for real arms (``simulated=False``) always ticks.
     """
     out = []
     for i, a in enumerate(sc.cfg.agents):
         over = a.observer.filter_hz if a.observer is not None else None
         f = float(over if over is not None else sc.cfg.observer.filter_hz)
-        if f > 0 and sc.cfg.simulation.control_rate == 0:
+        if simulated and f > 0 and sc.cfg.simulation.control_rate == 0:
             key = f"agents[{i}].observer.filter_hz" if over is not None else "observer.filter_hz"
             raise sc.error(key, f"filter_hz = {f:g} filters the estimate the sampled controller applies: "
                            "set simulation.control_rate > 0 (e.g. 1000) or filter_hz = 0")
