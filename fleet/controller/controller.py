@@ -278,6 +278,24 @@ class FleetController:
             return list(B)
         return [B[i, : a.nv] for i, a in enumerate(self.system.agents)]
 
+    def _load(self, q, v) -> None:
+        """Measured q, q̇ into the law's buffers, checking the shapes (any sequence of array-likes)."""
+        agents, law = self.system.agents, self.law
+        if len(q) != len(agents) or len(v) != len(agents):
+            raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
+        padded = not law.uniform
+        for i, a in enumerate(agents):
+            qi, vi = q[i], v[i]
+            if getattr(qi, "shape", None) != (a.nq,) or getattr(vi, "shape", None) != (a.nv,):
+                qi, vi = np.asarray(qi, dtype=float), np.asarray(vi, dtype=float)
+                if qi.shape != (a.nq,) or vi.shape != (a.nv,):
+                    raise FleetError(f"agent '{a.name}': q must have shape ({a.nq},) and v ({a.nv},), "
+                                     f"got {qi.shape} and {vi.shape}")
+            law.qs[i][...] = qi
+            law.vs[i][...] = vi
+            if padded and a.nq == a.nv:
+                law.Q[i, : a.nv] = qi
+
 
 _F8 = np.dtype(np.float64)  # the float64 dtype is a singleton: an identity test
 
