@@ -13,8 +13,8 @@ pairs are normalised), or a joint coordinate jumps farther than the arm can move
 
 with v̄_j the URDF velocity limit (or ``max_velocity``; no jump check without either) and the
 margin Δ_jump = ``jump_margin`` [rad or m], or a velocity |q̇_j| > :data:`VELOCITY_FACTOR` · v̄_j
-(v = 10²⁰⁰ is finite, and would command 10²⁰¹ N·m of damping). That tick returns the safe torque at the last good
-measurement; the observers are not advanced from it (they step from the last good tick to the
+(a finite 10⁵ rad/s would command 3·10⁵ N·m of damping). That tick returns the safe torque at the last
+good measurement; the observers are not advanced from it (they step from the last good tick to the
 next good one), so one bad tick does not poison the next: the next good tick resumes the law.
 
 **Fault** (the arm or the law): a torque of the law that is not finite, or a joint beyond its URDF
