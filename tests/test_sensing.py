@@ -209,7 +209,7 @@ def test_the_observer_filter_is_the_first_order_recursion_of_d_hat():
                            disturbance=[{"type": "constant", "value": [1.0, -2.0]}])
     system = build_system(scenario(raw))[0]
     fc, h = 15.0, 1e-3
-    ctrl = FleetController(system, filters=[fc, 0.0])
+    ctrl = FleetController(system.spec, filters=[fc, 0.0])
     q = [np.array(a.q0) for a in system.agents]
     rng = np.random.default_rng(3)
     ctrl.reset(q, [np.zeros(2), np.zeros(2)])

@@ -27,7 +27,7 @@ def _arms(**kw):
     for a in raw["agents"]:
         a["robot"] = "two_link_arm"
     system = build_system(scenario(raw))[0]
-    ctrl = FleetController(system)
+    ctrl = FleetController(system.spec)
     q = [np.array(a.q0) for a in system.agents]
     v = [np.array([0.2, -0.1]), np.zeros(2)]
     ctrl.reset(q, v)
@@ -107,7 +107,7 @@ def test_one_bad_tick_does_not_poison_the_next_the_observers_skip_it():
 def test_a_measurement_that_jumps_a_metre_gets_the_safe_torque():
     raw = point_mass_fleet([[0.0, 0.0], [30.0, 0.0]], duration=0.2, observer={"type": "simple", "s": 20.0})
     system = build_system(scenario(raw))[0]
-    ctrl = FleetController(system)
+    ctrl = FleetController(system.spec)
     q = [np.array(a.q0) for a in system.agents]
     v = [np.zeros(2), np.zeros(2)]
     ctrl.reset(q, v)
@@ -135,7 +135,7 @@ def test_a_continuous_joint_pair_of_norm_1000_is_refused_and_a_near_unit_one_nor
     raw["agents"][0] = {"name": "k1", "robot": "kinova", "armature": 0.02, "q0": q0.tolist()}
     raw["simulation"]["control_rate"] = 500.0  # sampled (the fixed-step stiffness check is for continuous runs)
     system = build_system(scenario(raw))[0]
-    ctrl = FleetController(system)
+    ctrl = FleetController(system.spec)
     a = system.agents[0]
     q, v = [np.array(a.q0)], [np.zeros(a.nv)]
     ctrl.reset(q, v)
@@ -160,7 +160,9 @@ def test_a_non_finite_torque_latches_the_safe_torque_until_reset(monkeypatch):
 
     def broken(*args, **kw):
         out = real(*args, **kw)
-        ctrl.law.TAU[1, 0] = np.nan
+        tau = ctrl.law.tau.copy()
+        tau[1, 0] = np.nan
+        ctrl.law.hold_torques(tau)
         return out
 
     monkeypatch.setattr(ctrl.law, "torques", broken)

@@ -11,7 +11,8 @@ joint angles, and locked joints are not part of q — they stay at the values
 given by :attr:`locked_joint_values`); ``v_list[i]`` its joint velocities
 (nv_i,). The torques come back in the same order, shape (nv_i,) [N m or N].
 
-The controller is :class:`fleet.controller.law.FleetLaw` (the one implementation of (14)
+The controller is built from a :class:`~fleet.controller.spec.FleetSpec` alone (nothing of the plant or
+the simulator) and runs :class:`fleet.controller.law.FleetLaw` (the one implementation of (14)
 and of the observers) plus the observer states δ. It knows only what a real
 controller knows: the measurements, the torques it sent and its nominal
 models. Between two ticks t_k < t_{k+1} its observers advance with the
@@ -44,7 +45,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import FleetError
-from ..loop.system import FleetSystem
+from .law import FleetLaw
+from .spec import FleetSpec
 from .supervisor import Fault, Supervisor
 
 
@@ -52,59 +54,73 @@ class FleetController:
     """Discrete-time fleet controller with its own disturbance observers.
 
     Args:
-        system: the fleet (its agents' ``robot`` are the controller's nominal models).
+        spec: the fleet as the controller knows it (:class:`~fleet.controller.spec.FleetSpec`: nominal
+            robots, graph, gains, formation, observers); nothing of the plant.
         filters: per agent ``observer.filter_hz`` [Hz] (0: apply d̂ itself); default none.
         max_velocity: the supervisor's velocity bound per agent (None: the URDF limits).
 
     Attributes:
-        d_hat: current estimates d̂_i at the last tick, list of (nv_i,) arrays (copies).
+        spec: the :class:`~fleet.controller.spec.FleetSpec` (``ctrl.spec.agents[i].robot`` is agent i's model).
+        law: its :class:`~fleet.controller.law.FleetLaw` (read-only views of its outputs).
         supervisor: the :class:`~fleet.controller.supervisor.Supervisor`; ``faults`` its trips.
     """
 
-    def __init__(self, system: FleetSystem, filters: Sequence[float] | None = None, max_velocity=None):
-        self.system = system
-        self.law = system.make_law()
+    def __init__(self, spec: FleetSpec, filters: Sequence[float] | None = None, max_velocity=None):
+        if not isinstance(spec, FleetSpec):
+            raise FleetError(f"FleetController takes a FleetSpec (fleet.io.fleet_spec.build_fleet_spec), got "
+                             f"{type(spec).__name__}")
+        self.spec = spec
+        self.law = FleetLaw(spec)
         self._t: float | None = None
         self._sent = False
         self._ready = False
-        agents = system.agents
+        agents = spec.agents
         self.filters = np.array([float(f) for f in filters] if filters is not None else [0.0] * len(agents))
         if self.filters.shape != (len(agents),) or not np.all(np.isfinite(self.filters) & (self.filters >= 0)):
             raise FleetError(f"filters must be {len(agents)} numbers >= 0 [Hz], got {filters!r}")
-        self._DF = np.zeros_like(self.law.DH)  # the filtered estimates d̂_f (rows of filtered agents)
+        self._DF = np.zeros(self.law.d_hat.shape)  # the filtered estimates d̂_f (rows of filtered agents)
         self._filtered = np.flatnonzero(self.filters > 0)
-        self.supervisor = Supervisor([a.name for a in agents], [a.robot for a in agents], system.gains.b,
+        self.supervisor = Supervisor([a.name for a in agents], [a.robot for a in agents], spec.gains.b,
                                      max_velocity=max_velocity)
         self._shapes = [(a.name, (a.nq,), (a.nv,)) for a in agents]
+        self._lim = np.full(self._DF.shape, np.inf)  # effort limits (N, n), for the filtered torques
+        for i, a in enumerate(agents):
+            lim = np.array(a.robot.effort_limit, dtype=float)
+            self._lim[i, : a.nv] = np.where((lim > 0) & np.isfinite(lim), lim, np.inf)
         self._impulse: np.ndarray | None = None  # ∫ τ_sent dt since the last good tick, after a bad one
         self._tick_t = 0.0  # time of the last tick, good or bad [s]
         self._safe: list[np.ndarray] | None = None  # the safe torques sent at the last tick, if any
 
     @classmethod
     def from_scenario(cls, scenario) -> FleetController:
-        """Build from a :class:`~fleet.io.scenario.Scenario` or a path to a scenario file."""
-        from ..io.build import build_system
+        """Build from a :class:`~fleet.io.scenario.Scenario` or a path to a scenario file (its controller side only)."""
+        from ..io.fleet_spec import build_fleet_spec
         from ..io.observer_filter import observer_filters
         from ..io.scenario import Scenario, load_scenario
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return cls(build_system(sc)[0], filters=observer_filters(sc, simulated=False))
+        return cls(build_fleet_spec(sc)[0], filters=observer_filters(sc, simulated=False))
 
     # ------------------------------------------------------------ description
     @property
+    def robots(self) -> tuple:
+        """The nominal robots, one per agent (:class:`~fleet.robot.robot.Robot`)."""
+        return self.spec.robots
+
+    @property
     def joint_names(self) -> list[tuple[str, ...]]:
         """Per agent the names of its movable joints, in the order of q̇ and τ."""
-        return [a.robot.joint_names for a in self.system.agents]
+        return [a.robot.joint_names for a in self.spec.agents]
 
     @property
     def locked_joint_values(self) -> list[dict[str, float]]:
         """Per agent the joints the model keeps fixed, and where (their neutral value) [rad or m]."""
-        return [dict(a.robot.locked_joint_values) for a in self.system.agents]
+        return [dict(a.robot.locked_joint_values) for a in self.spec.agents]
 
     @property
     def initial_state(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """The scenario's (q0, v0) per agent (copies)."""
-        agents = self.system.agents
+        agents = self.spec.agents
         return [np.array(a.q0) for a in agents], [np.array(a.v0) for a in agents]
 
     # -------------------------------------------------------------- interface
@@ -122,16 +138,10 @@ class FleetController:
         if bad is not None:
             raise FleetError(f"controller.reset: agent '{bad[0]}': {bad[1]}")
         law = self.law
-        self._load(q, v)
-        law.DL[...] = 0.0
-        law.measure()
-        law.torques(count=False)
-        p = law.p()
-        for i, a in enumerate(self.system.agents):
-            law.DL[i, : a.nv] = a.d_hat0 - p[i, : a.nv]
-        law.torques(count=False)  # d̂ at the reset measurement (no torque is sent)
+        law.load_agents(q, v)
+        law.reset_estimates()  # d̂ at the reset measurement (no torque is sent)
         self._t, self._sent, self._ready = float(t), False, True
-        self._DF[...] = law.DH
+        self._DF[...] = law.d_hat
         sup.start(t, q, v)
         self._impulse, self._safe, self._tick_t = None, None, float(t)
 
@@ -165,7 +175,7 @@ class FleetController:
                 self._set_held(self._impulse / h)
             law.tick_prepare(h)
         self._impulse = None
-        self._load(q, v)
+        law.load_agents(q, v)
         law.measure()
         if step:
             law.tick_finish()
@@ -173,13 +183,13 @@ class FleetController:
         if self._filtered.size:
             self._filter(h)
         self._t, self._sent = t, True
-        fault = sup.check_torques(law.TAU) or sup.check_state(q)
+        fault = sup.check_torques(law.tau) or sup.check_state(q)
         sup.accept(t, q, v)
         if fault is not None:
             sup.trip(t, *fault, latch=True)
             return self._send_safe()
         self._safe = None
-        return self._rows(law.TAU)
+        return self._rows(law.tau)
 
     @property
     def fault(self) -> Fault | None:
@@ -200,8 +210,8 @@ class FleetController:
     def applied_estimates(self) -> np.ndarray:
         """(N, n) the estimates (14) applies: d̂, or d̂_f for agents with a filter (a view or a copy)."""
         if not self._filtered.size:
-            return self.law.DH
-        out = self.law.DH.copy()
+            return self.law.d_hat
+        out = self.law.d_hat.copy()
         out[self._filtered] = self._DF[self._filtered]
         return out
 
@@ -210,19 +220,19 @@ class FleetController:
         """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last measurement."""
         if not self._ready:
             raise FleetError("call controller.reset(q, v) first")
-        return self._rows(self.law.DH)
+        return self._rows(self.law.d_hat)
 
     @property
     def torque(self) -> list[np.ndarray]:
         """The torques sent at the last tick (copies; the safe ones after a trip)."""
-        return [s.copy() for s in self._safe] if self._safe is not None else self._rows(self.law.TAU)
+        return [s.copy() for s in self._safe] if self._safe is not None else self._rows(self.law.tau)
 
     # --------------------------------------------------------------- internals
     def _send_safe(self) -> list[np.ndarray]:
         """The supervisor's safe torques, remembered as sent (the observers' held torque)."""
         self._safe = self.supervisor.safe_torques()
         if self._impulse is None and self._sent:  # the law's torque was held from its tick until now
-            self._hold(self._rows(self.law.TAU), self._tick_t - self._last_good())
+            self._hold(self._rows(self.law.tau), self._tick_t - self._last_good())
         return [s.copy() for s in self._safe]
 
     def _last_good(self) -> float:
@@ -232,27 +242,30 @@ class FleetController:
     def _hold(self, taus, dt: float) -> None:
         """Add τ dt of torques (per agent) held for dt [s] to the impulse since the last good tick."""
         if self._impulse is None:
-            self._impulse = np.zeros_like(self.law.TAU)
+            self._impulse = np.zeros(self.law.tau.shape)
         for i, tau in enumerate(taus):
             self._impulse[i, : len(tau)] += tau * dt
 
     def _set_held(self, rows: np.ndarray) -> None:
         """The torque the observers take as held over the last interval (N, n)."""
-        self.law.TAU[...] = rows
+        self.law.hold_torques(rows)
 
     def _filter(self, h: float) -> None:
         """d̂_f ← d̂_f + α (d̂ − d̂_f) of the filtered agents, and their τ with d̂_f in place of d̂."""
         law, idx = self.law, self._filtered
         alpha = 1.0 - np.exp(-2 * np.pi * self.filters[idx] * h)
-        self._DF[idx] += alpha[:, None] * (law.DH[idx] - self._DF[idx])
-        law.TAU[idx] += law.DH[idx] - self._DF[idx]  # (14) is affine in d̂: swap d̂ for d̂_f
-        if self.system.gains.torque_limits:
-            np.clip(law.TAU, -law.lim, law.lim, out=law.TAU)
+        d_hat = law.d_hat
+        self._DF[idx] += alpha[:, None] * (d_hat[idx] - self._DF[idx])
+        tau = law.tau.copy()
+        tau[idx] += d_hat[idx] - self._DF[idx]  # (14) is affine in d̂: swap d̂ for d̂_f
+        if self.spec.gains.torque_limits:
+            np.clip(tau, -self._lim, self._lim, out=tau)
+        law.hold_torques(tau)  # what is sent, and what the observers take as held
 
     def _arrays(self, q, v) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """The measurements as lists of float arrays of checked shapes (the caller's arrays where they
         already are; never written: the supervisor normalises on its own copies)."""
-        agents = self.system.agents
+        agents = self.spec.agents
         if len(q) != len(agents) or len(v) != len(agents):
             raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
         qs, vs = list(q), list(v)
@@ -272,29 +285,8 @@ class FleetController:
         return qs, vs
 
     def _rows(self, A: np.ndarray) -> list[np.ndarray]:
-        """Per agent its (nv_i,) row of A, in one fresh copy of A (the caller owns the arrays)."""
-        B = A.copy()
-        if self.law.uniform:
-            return list(B)
-        return [B[i, : a.nv] for i, a in enumerate(self.system.agents)]
-
-    def _load(self, q, v) -> None:
-        """Measured q, q̇ into the law's buffers, checking the shapes (any sequence of array-likes)."""
-        agents, law = self.system.agents, self.law
-        if len(q) != len(agents) or len(v) != len(agents):
-            raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
-        padded = not law.uniform
-        for i, a in enumerate(agents):
-            qi, vi = q[i], v[i]
-            if getattr(qi, "shape", None) != (a.nq,) or getattr(vi, "shape", None) != (a.nv,):
-                qi, vi = np.asarray(qi, dtype=float), np.asarray(vi, dtype=float)
-                if qi.shape != (a.nq,) or vi.shape != (a.nv,):
-                    raise FleetError(f"agent '{a.name}': q must have shape ({a.nq},) and v ({a.nv},), "
-                                     f"got {qi.shape} and {vi.shape}")
-            law.qs[i][...] = qi
-            law.vs[i][...] = vi
-            if padded and a.nq == a.nv:
-                law.Q[i, : a.nv] = qi
+        """Per agent its (nv_i,) row of A (N, n), fresh copies (the caller owns the arrays)."""
+        return self.spec.layout.rows(A)
 
 
 _F8 = np.dtype(np.float64)  # the float64 dtype is a singleton: an identity test

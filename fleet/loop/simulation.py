@@ -57,6 +57,14 @@ def simulate(
     step = STEPPERS[sim.integrator]
     sampled = sim.control_rate > 0
     ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sampled else 0
+    ctrl = None
+    if sampled:  # the loop closes through the controller's own law: no second FleetLaw
+        from ..controller.controller import FleetController
+        from ..io.observer_filter import observer_filters
+
+        filters = observer_filters(sc)
+        ctrl = FleetController(system.spec, filters=filters)
+        system.close_through(ctrl.law)
     y = system.initial_state()
     system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
     zeros = np.zeros(3 * system.nv_total)  # k1 @ zeros is 0 when k1 is finite, NaN otherwise
@@ -66,15 +74,11 @@ def simulate(
     wall0, cpu0 = time.perf_counter(), time.thread_time()
     done = 0
     plant = None
-    if sampled:
-        from ..controller.controller import FleetController
-        from ..io.observer_filter import observer_filters
+    if ctrl is not None:
         from ..io.sensing_config import sensing_specs
         from .sampled import SampledPlant
         from .sensing import SensingChain
 
-        filters = observer_filters(sc)
-        ctrl = FleetController(system, filters=filters)
         qs, vs, _ = system.split(y)
         specs = sensing_specs(sc)
         chain = None if all(s.ideal for s in specs) else SensingChain(specs, [a.plant_robot for a in system.agents],
@@ -121,8 +125,7 @@ def simulate(
     except KeyboardInterrupt:
         status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
     wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
-    if plant is not None:  # the torques were the sampled controller's: its clipped evaluations count
-        system.law.saturated += ctrl.law.saturated
+    if ctrl is not None:  # the sampled controller's supervisor and sensing chain, for the summary
         sup = ctrl.supervisor
         extra = {**extra, "supervisor": {"trips": sup.trips, "faults": ctrl.faults[:20]},
                  "sensing": (specs, filters, ctrl_every * dt)}
