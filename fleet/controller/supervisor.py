@@ -140,13 +140,8 @@ class _AgentLimits:
             self.lo, self.hi = np.where(ok, lo - limit_margin, -np.inf), np.where(ok, hi + limit_margin, np.inf)
 
     def angles(self, q: np.ndarray) -> np.ndarray:
-        if self.qi is None:
-            raise ValueError("no joint coordinates for multi-dof joints")
-        th = q[self.qi].astype(float)
-        c = self.cont
-        if c.any():
-            th[c] = np.arctan2(q[self.qi[c] + 1], q[self.qi[c]])
-        return th
+        """θ (nv,) of q (nq,): :meth:`fleet.robot.robot.Robot.angles_from_q` (:func:`screen_kernel` compiles it)."""
+        return self.robot.angles_from_q(q)
 
 
 class Supervisor:
@@ -190,7 +185,6 @@ class Supervisor:
             return
         self._qi = np.concatenate([a.qi + qo[k] for k, a in enumerate(ags)]).astype(np.int64)
         self._cont = np.concatenate([a.cont for a in ags]).astype(bool)
-        self._cq = self._qi[self._cont]
         self._cont_agents = [k for k, a in enumerate(ags) if a.cont.any()]
         self._vmax = np.concatenate([a.vmax for a in ags])
         self._vlim = VELOCITY_FACTOR * self._vmax
@@ -241,7 +235,9 @@ class Supervisor:
         else:
             QV = np.concatenate([np.asarray(x, float) for x in [*qs, *vs]])
             if self._flat:
-                self._theta_good[:] = self._theta(QV[: self._nq])
+                Q = QV[: self._nq]
+                self._theta_good[:] = np.concatenate([a.angles(Q[s]) for a, s in zip(self.agents, self._qs,
+                                                                                       strict=True)])
         self._good_qv, self.t_good = QV, float(t)
         self._episode, self._pending = False, None
 
@@ -311,13 +307,6 @@ class Supervisor:
         return out
 
     # --------------------------------------------------------------- internals
-    def _theta(self, Q: np.ndarray) -> np.ndarray:
-        """Joint coordinates θ (Σ nv,) of the fleet's flat q."""
-        th = Q[self._qi]
-        if self._cq.size:
-            th[self._cont] = np.arctan2(Q[self._cq + 1], Q[self._cq])
-        return th
-
     def _bad(self, a: _AgentLimits, q: np.ndarray, v: np.ndarray, k: int, h: float) -> str | None:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             return "a measurement is not finite (NaN or inf)"

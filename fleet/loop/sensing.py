@@ -93,7 +93,7 @@ class AgentChain:
     """One agent's chain (see the module docstring). ``robot``: the plant's robot (its joint structure)."""
 
     def __init__(self, spec: SensingSpec, robot, h: float, index: int):
-        self.spec, self.h = spec, float(h)
+        self.spec, self.h, self.robot = spec, float(h), robot
         self.qi, self.cont, prism = joint_coordinates(robot.model)
         self.nq, self.nv = robot.nq, robot.nv
         self.quantum = np.zeros(self.nv)
@@ -110,21 +110,12 @@ class AgentChain:
         self.torques: deque = deque(maxlen=spec.torque_delay_ticks + 1)
 
     def angles(self, q: np.ndarray) -> np.ndarray:
-        """θ (nv,) of a configuration q (nq,)."""
-        th = q[self.qi].astype(float)
-        c = self.cont
-        if c.any():
-            th[c] = np.arctan2(q[self.qi[c] + 1], q[self.qi[c]])
-        return th
+        """θ (nv,) of a configuration q (nq,) (:meth:`fleet.robot.robot.Robot.angles_from_q`)."""
+        return self.robot.angles_from_q(q)
 
     def configuration(self, th: np.ndarray) -> np.ndarray:
-        """q (nq,) of joint coordinates θ (nv,)."""
-        q = np.empty(self.nq)
-        q[self.qi] = th
-        c = self.cont
-        if c.any():
-            q[self.qi[c]], q[self.qi[c] + 1] = np.cos(th[c]), np.sin(th[c])
-        return q
+        """q (nq,) of joint coordinates θ (nv,) (:meth:`fleet.robot.robot.Robot.q_from_angles`)."""
+        return self.robot.q_from_angles(th)
 
     def read_positions(self, q: np.ndarray) -> np.ndarray:
         """θ_m: noisy, quantised joint coordinates (nv,)."""
