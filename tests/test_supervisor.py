@@ -151,6 +151,16 @@ def test_a_continuous_joint_pair_of_norm_1000_is_refused_and_a_near_unit_one_nor
     near[iq : iq + 2] *= 1.01  # within 1 ± 0.1: normalised, the law's torque
     np.testing.assert_allclose(ctrl(3 * H, [near], v)[0], good[0], atol=1e-6)
     assert ctrl.status == "ok"
+    # a continuous joint crossing θ = ±π moves 0.02 rad, not 2π − 0.02: no trip; 0.5 rad in 1 ms is a jump
+    angles = a.robot.angles_from_q(q[0])
+    j = a.robot.model.joints[cont[0]].idx_v
+    for t, theta in [(6.0, np.pi - 0.01), (6.0 + H, -np.pi + 0.01)]:  # 6 s at 0.63 rad/s: the first move is in reach
+        angles[j] = theta
+        ctrl(t, [a.robot.q_from_angles(angles)], v)
+        assert ctrl.status == "ok", ctrl.fault
+    angles[j] += 0.5
+    ctrl(6.0 + 2 * H, [a.robot.q_from_angles(angles)], v)
+    assert ctrl.status == "holding" and "jumped 0.5" in ctrl.fault.reason
 
 
 def test_a_non_finite_torque_latches_the_safe_torque_until_reset(monkeypatch):
