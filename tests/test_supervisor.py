@@ -122,7 +122,8 @@ def test_a_measurement_that_jumps_a_metre_gets_the_safe_torque():
     assert ctrl.status == "ok"
 
 
-def test_a_continuous_joint_pair_of_norm_1000_is_refused_and_a_near_unit_one_normalised():
+def _kinova():
+    """One Kinova (continuous joints: nq = 9 > nv = 6) at mid-range, its controller reset at rest."""
     raw = point_mass_fleet([[0.0, 0.0, 0.0]], R=0.3, r=0.1, k=5.0, b=3.0, duration=0.2)
     raw["formation"]["space"] = "task"
     raw["formation"]["target"] = [0.3, 0.0, 0.5]
@@ -139,6 +140,12 @@ def test_a_continuous_joint_pair_of_norm_1000_is_refused_and_a_near_unit_one_nor
     a = system.agents[0]
     q, v = [np.array(a.q0)], [np.zeros(a.nv)]
     ctrl.reset(q, v)
+    return system, ctrl, q, v
+
+
+def test_a_continuous_joint_pair_of_norm_1000_is_refused_and_a_near_unit_one_normalised():
+    system, ctrl, q, v = _kinova()
+    a = system.agents[0]
     good = ctrl(H, q, v)
     cont = [j for j in range(1, a.robot.model.njoints) if a.robot.model.joints[j].nq == 2]
     iq = a.robot.model.joints[cont[0]].idx_q
@@ -233,18 +240,20 @@ _bad = st.sampled_from([np.nan, np.inf, -np.inf, 1e200, -1e300, 1e7])
 _entry = st.one_of(st.floats(-0.01, 0.01), _bad)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@pytest.mark.parametrize("fleet", ["arms", "kinova"])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
-def test_the_controller_never_returns_a_non_finite_torque(data):
-    """Random ticks mixing good measurements with NaN, inf and huge entries: every torque is finite,
-    and a good tick after them is the law's again (status ok)."""
-    system, ctrl, q, v = _ARMS
+def test_the_controller_never_returns_a_non_finite_torque(fleet, data):
+    """Random ticks mixing good measurements with NaN, inf and huge entries (two-link arms, and a Kinova
+    whose continuous joints take (cos, sin) pairs): every torque is finite, and a good tick after them is
+    the law's again (status ok)."""
+    system, ctrl, q, v = _FLEETS[fleet]()
     ctrl.reset(q, v)
     t = 0.0
     for _ in range(data.draw(st.integers(1, 8))):
         t += H
-        dq = [np.array([data.draw(_entry), data.draw(_entry)]) for _ in q]
-        dv = [np.array([data.draw(_entry), data.draw(_entry)]) for _ in v]
+        dq = [np.array([data.draw(_entry) for _ in x]) for x in q]
+        dv = [np.array([data.draw(_entry) for _ in x]) for x in v]
         tau = ctrl(t, [a + b for a, b in zip(q, dq, strict=True)], [a + b for a, b in zip(v, dv, strict=True)])
         assert all(np.all(np.isfinite(x)) for x in tau)
         assert all(np.all(np.isfinite(x)) for x in ctrl.d_hat)
@@ -252,7 +261,19 @@ def test_the_controller_never_returns_a_non_finite_torque(data):
     assert ctrl.status == "ok" and all(np.all(np.isfinite(x)) for x in tau)
 
 
-_ARMS = _arms()
+_BUILT: dict = {}
+
+
+def _built(name, make):
+    def get():
+        if name not in _BUILT:
+            _BUILT[name] = make()
+        return _BUILT[name]
+
+    return get
+
+
+_FLEETS = {"arms": _built("arms", _arms), "kinova": _built("kinova", _kinova)}
 
 
 def test_a_trip_in_a_simulated_run_is_recorded_in_the_summary(tmp_path, capsys):
