@@ -116,3 +116,15 @@ def test_beyond_the_guard_the_ur5_demo_does_lose_its_wrists():
         mp.undo()
     assert bad.summary["formation_error_final"] > 10 * ok.summary["formation_error_final"]
     assert ok.summary["formation_error_final"] < 0.05
+
+
+def test_a_slow_velocity_filter_is_refused_with_the_cut_off_that_passes():
+    with pytest.raises(ScenarioError, match="velocity_filter_hz >=") as exc:
+        build_system(_ur5("sensing.delay_ticks=1", "sensing.velocity_filter_hz=20"))
+    fc = float(re.search(r"velocity_filter_hz >= ([0-9.e-]+)", str(exc.value)).group(1))
+    assert 20 < fc < 100
+    build_system(_ur5("sensing.delay_ticks=1", f"sensing.velocity_filter_hz={fc}"))
+    lam = 3.0 / float(re.search(r"= 3 / ([0-9.e-]+) =", str(exc.value)).group(1))
+    latency = SensingSpec(delay_ticks=1, torque_delay_ticks=1, velocity="difference").latency(1e-3)
+    assert lat.phase_margin(lam, latency, fc) >= lat.PHASE_MARGIN  # the fix holds by the guard's own measure
+    assert lat.phase_margin(lam, latency, 0.99 * fc) < lat.PHASE_MARGIN + math.radians(0.5)  # and is near its edge
