@@ -251,7 +251,11 @@ class FleetController:
         self.law.hold_torques(rows)
 
     def _filter(self, h: float) -> None:
-        """d̂_f ← d̂_f + α (d̂ − d̂_f) of the filtered agents, and their τ with d̂_f in place of d̂."""
+        """d̂_f ← d̂_f + α (d̂ − d̂_f) of the filtered agents, and their τ with d̂_f in place of d̂.
+
+        With ``control.torque_limits`` the law's τ, already clipped, is shifted and clipped again: where
+        it saturated this is not exactly (14) with d̂_f clipped once (saturation voids the guarantees anyway).
+        """
         law, idx = self.law, self._filtered
         alpha = 1.0 - np.exp(-2 * np.pi * self.filters[idx] * h)
         d_hat = law.d_hat
