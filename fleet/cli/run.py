@@ -22,11 +22,12 @@ def _progress_bar(total: float, quiet: bool):
 
 def run_command(args) -> int:
     from ..io.dirlock import locked_dir
-    from .outdir import prepare_out_dir
+    from .outdir import prepare_out_dir, refuse_nested
 
     sc = load_scenario(args.scenario, args.overrides)
     build_system(sc)  # validate everything before touching the output directory
     out = Path(args.out)
+    refuse_nested(out)  # RUN/figures as --out: a later --force on RUN would delete it
     with locked_dir(out):  # a second command on the same --out is refused (exit 2)
         prepare_out_dir(out, args.force)
         return _run_into(args, sc, out)
@@ -59,7 +60,8 @@ def _run_into(args, sc, out: Path) -> int:
             if scene is not None:
                 scene.finish()  # draws the last state
         result.save(out)
-        figures, notes = _outputs(args, result, out)
+        faults: list[str] = []
+        figures, notes = _outputs(args, result, out, faults)
         if not args.quiet:
             print_table(result.summary, out, figures)
             for line in notes:
@@ -72,15 +74,19 @@ def _run_into(args, sc, out: Path) -> int:
     if not result.ok:
         print(f"fleet: error: {result.error}; partial results saved in {out}", file=sys.stderr)
         return 1
+    if faults:
+        print(f"fleet: error: {faults[0]}", file=sys.stderr)
+        return 1
     return 0
 
 
-def _outputs(args, result, out: Path) -> tuple[list, list[str]]:
+def _outputs(args, result, out: Path, faults: list[str]) -> tuple[list, list[str]]:
     """Figures and replay asked for; and one line for each one asked for but not written.
 
     A run that diverged or was interrupted still gets them, drawn from its
     finite samples (the replay stops at the last finite one); with fewer
-    than two samples there is nothing to draw, and the lines say so.
+    than two samples there is nothing to draw, and the lines say so. Figures
+    that could not be drawn are a fault appended to ``faults`` (exit code 1).
     """
     figures: list = []
     notes: list[str] = []
@@ -90,19 +96,29 @@ def _outputs(args, result, out: Path) -> tuple[list, list[str]]:
         if few:
             notes.append(f"figures       not written: the run recorded {len(result.t)} sample(s), fewer than 2")
         else:
-            from ..plots import plot_run
+            from ..plots import FigureError, plot_run
 
-            figures = plot_run(out, formats=("png", "svg") if args.svg else ("png",))
+            try:
+                figures = plot_run(out, formats=("png", "svg") if args.svg else ("png",))
+            except FigureError as exc:  # the run is saved; say which figures are missing, never silently
+                figures = exc.written
+                notes.append(f"figures       {len(exc.failed)} not drawn: {'; '.join(exc.failed)}")
+                faults.append(f"{exc}; the run itself is saved in {out}")
     if args.replay:
         if few:
             notes.append(f"replay        not written: the run recorded {len(result.t)} sample(s), fewer than 2")
         else:
             from ..viewer import replay_from_run
+            from ..viewer.replay import shrink_note
 
             cap = getattr(args, "replay_max_mb", None)
             info = replay_from_run(out, out / "replay.html", max_bytes=20_000_000 if cap is None else int(cap * 1e6))
             result.summary["replay_frames"] = info["frames"]
             result.summary["replay_bytes"] = info["bytes"]
+            result.summary["replay_mesh_detail"] = info["mesh_detail"]
+            note = shrink_note(info)
+            if note:
+                result.summary["replay_note"] = note
             result.save(out)
     if partial and not few and (figures or args.replay):
         t_end = float(result.t[-1])
@@ -139,6 +155,21 @@ def _keep_viewer(scene) -> None:
         scene.close()
 
 
+def distance_classes(s: dict) -> list[str]:
+    """Each distance class of a summary (points, bodies) as its smallest distance beside its radius."""
+    unit = s.get("length_unit", "m")
+    out = [f"points {s['min_distance']:.4g} {unit} vs r = {s['avoidance_radius']:g}"]
+    body = s.get("min_body_distance")
+    if body:
+        if body.get("agents"):
+            (a, b), (ba, bb) = body["agents"], body["bodies"]
+            out.append(f"bodies {body['value']:.4g} m vs r_body = {body['avoidance_radius']:g} "
+                       f"({a} {ba} - {b} {bb}, t = {body['time']:.3g} s)")
+        else:
+            out.append("bodies: no pair checked")
+    return out
+
+
 def print_table(s: dict, out: Path, figures) -> None:
     """The short result table at the end of a run."""
     ok = "yes" if s["collision_free"] else "NO"
@@ -147,14 +178,18 @@ def print_table(s: dict, out: Path, figures) -> None:
         ok = "NO (a diverged run is not certified)"
     lines = [
         f"run           {s['scenario']}  ({s['status']})",
-        f"collision-free {ok}: min distance {s['min_distance']:.4g} vs r = {s['avoidance_radius']:g}",
+        f"collision-free {ok}: {'; '.join(distance_classes(s))}",
         f"formation err {s['formation_error_initial']:.4g} -> {s['formation_error_final']:.4g} {s['length_unit']}",
     ]
     lines += table_lines(s)
     lines.append("observer      agent        late max ||e||   bound")
-    for a, late, bound in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], strict=False):
+    within = s.get("observer_error_within_bound") or [None] * len(s["agents"])
+    for a, late, bound, ok in zip(s["agents"], s["observer_error_late_max"], s["observer_error_bound"], within,
+                                  strict=False):
         b = "-" if bound is None else f"{bound:.4g}"
-        mark = "" if bound is None else ("  ok" if late <= bound else "  EXCEEDS")
+        tol = s.get("observer_error_bound_tolerance", 0.0)
+        mark = "" if bound is None else ("  ok" if late <= bound else f"  ok (within tolerance {tol:g})"
+                                         if ok else f"  EXCEEDS (tolerance {tol:g})")  # ok: the summary's judgement
         if partial and bound is not None:  # the bound is about the whole run, not a partial one
             mark = f"  (not judged: run {s['status']})"
         lines.append(f"              {a['name']:<12} {late:>14.4g}   {b}{mark}")
@@ -173,4 +208,6 @@ def print_table(s: dict, out: Path, figures) -> None:
     lines.append(saved + (f", {len(figures)} figures in {out}/figures" if figures else ""))
     if s.get("replay_frames"):
         lines.append(f"replay        {out}/replay.html ({s['replay_frames']} frames, {s['replay_bytes'] / 1e6:.1f} MB)")
+        if s.get("replay_note"):
+            lines.append(f"              {s['replay_note']}")
     print("\n".join(lines))

@@ -118,6 +118,6 @@ def latency_summary(sc: Scenario, agents, b: float) -> str | None:
     if worst is None:  # robots without joints
         return None
     name, j, s = worst
-    return (f"sampled at {rate:g} Hz, {s.describe()}: smallest phase margin of a damping loop "
+    return (f"{s.describe()} at {rate:g} Hz: smallest phase margin of a damping loop "
             f"{math.degrees(j.margin):.3g}° (>= {math.degrees(lat.PHASE_MARGIN):.3g}°; joint '{j.joint}' of '{name}', "
             f"latency {j.latency * 1e3:.3g} ms, tolerated {lat.tolerated_latency(j.lam, j.filter_hz) * 1e3:.3g} ms)")
