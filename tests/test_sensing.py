@@ -223,3 +223,22 @@ def test_the_observer_filter_is_the_first_order_recursion_of_d_hat():
         applied = ctrl.applied_estimates()
         np.testing.assert_allclose(applied[0], df, rtol=1e-12, atol=1e-14)
         np.testing.assert_array_equal(applied[1], d_hat[1])  # agent 2 has no filter
+
+
+@pytest.mark.parametrize(("override", "why"), [("sensing.position_noise=1e-6", "not ideal"),
+                                               ("agents[1].sensing.delay_ticks=1", "delays")])
+def test_the_guaranteed_sampling_period_is_not_claimed_under_a_non_ideal_chain(override, why):
+    """demos/sampled_fleet.toml has a guaranteed period; any agent's delay or noise withdraws it."""
+    import subprocess
+    import sys
+
+    def sampled_line(*sets):
+        args = [sys.executable, "-m", "fleet", "check", "demos/sampled_fleet.toml"]
+        for s in sets:
+            args += ["--set", s]
+        out = subprocess.run(args, capture_output=True, text=True, timeout=300, check=True).stdout
+        return next(x for x in out.splitlines() if "sampled control" in x)
+
+    assert "meets it" in sampled_line()
+    line = sampled_line(override)
+    assert "no guaranteed period" in line and why in line
