@@ -228,17 +228,16 @@ def test_the_observer_filter_is_the_first_order_recursion_of_d_hat():
 @pytest.mark.parametrize(("override", "why"), [("sensing.position_noise=1e-6", "not ideal"),
                                                ("agents[1].sensing.delay_ticks=1", "delays")])
 def test_the_guaranteed_sampling_period_is_not_claimed_under_a_non_ideal_chain(override, why):
-    """demos/sampled_fleet.toml has a guaranteed period; any agent's delay or noise withdraws it."""
-    import subprocess
-    import sys
+    """demos/sampled_fleet.toml has a guaranteed period (theory.sampled, as fleet check prints it);
+    any agent's delay or noise withdraws it."""
+    from fleet.io.guarantees import sampled_theory
+    from fleet.io.scenario import load_scenario
 
-    def sampled_line(*sets):
-        args = [sys.executable, "-m", "fleet", "check", "demos/sampled_fleet.toml"]
-        for s in sets:
-            args += ["--set", s]
-        out = subprocess.run(args, capture_output=True, text=True, timeout=300, check=True).stdout
-        return next(x for x in out.splitlines() if "sampled control" in x)
+    def block(*sets):
+        sc = load_scenario("demos/sampled_fleet.toml", list(sets))
+        system, info = build_system(sc)
+        return sampled_theory(sc, system, info["observers"])
 
-    assert "meets it" in sampled_line()
-    line = sampled_line(override)
-    assert "no guaranteed period" in line and why in line
+    assert block()["meets"] is True
+    out = block(override)
+    assert out["max_period_s"] is None and why in out["condition"]
