@@ -69,8 +69,12 @@ def test_six_ticks_of_delay_on_the_ur5_demo_are_refused_with_the_joint_the_numbe
 
 
 def test_the_realistic_chain_passes_the_guard():
-    out = _check(*REALISTIC, "sensing.delay_ticks=1")
-    assert out.returncode == 0, out.stderr
+    system, _ = build_system(_ur5("sensing.delay_ticks=1"))  # no ScenarioError
+    margins = [j.margin for a in system.agents
+               for j in lat.joint_latencies(a.robot, a.q0, 3.0, SensingSpec(delay_ticks=1, torque_delay_ticks=1,
+                                                                            velocity="difference").latency(1e-3),
+                                            100.0)]
+    assert min(margins) == pytest.approx(math.radians(45.88), abs=1e-3)  # the wrist, the README's 46°
 
 
 def _ur5(*sets):
