@@ -279,9 +279,14 @@ def fleet_spec_and_disturbances(sc: Scenario) -> tuple[FleetSpec, list[dist.Dist
         from ..bodies.config import build_body_avoidance
 
         bodies = build_body_avoidance(sc, agents)
-    spec = FleetSpec(tuple(agents), graph, gains, formation, bodies=bodies)
+    cell = None
+    if sc.cfg.obstacles or sc.cfg.self_collision is not None or sc.cfg.joint_limits is not None:
+        from ..bodies.cell_config import build_cell  # obstacles, own links, joint limits (docs/cell.md)
+
+        cell = build_cell(sc, agents, bodies)
+    spec = FleetSpec(tuple(agents), graph, gains, formation, bodies=cell if cell is not None else bodies)
     _check_initial_distances(sc, spec)
-    return spec, disturbances, {"observers": infos, "bodies": bodies}
+    return spec, disturbances, {"observers": infos, "bodies": bodies, "cell": cell}
 
 
 def _check_initial_distances(sc: Scenario, spec: FleetSpec) -> None:

@@ -378,6 +378,10 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
     return sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
 
 
+#: The cell's floors in the theory block (fleet.bodies.cell_checks.cell_floors) and their names in the table.
+CELL_FLOORS = (("obstacle_floor", "obstacle"), ("self_floor", "self"), ("joint_limit_floor", "joint-limit"))
+
+
 def _body_floor(sc, v_bar: float) -> float | None:
     """d_V of the bodies' barrier [m]: no two bodies come closer while V_col ≤ V̄ (None without bodies)."""
     bc = sc.cfg.bodies
@@ -482,7 +486,8 @@ def table_lines(summary: dict) -> list[str]:
     g = "" if th.get("g") is None else f", g {th['g']:.4g}"
     lines.append(f"              r_bar {th['r_bar']:.4g} ({src}){g}"
                  + ("" if nu is None else f", nu of (30) {nu:.4g}")
-                 + ("" if th.get("body_floor") is None else f", body floor {th['body_floor']:.4g}"))
+                 + ("" if th.get("body_floor") is None else f", body floor {th['body_floor']:.4g}")
+                 + "".join(f", {name} floor {th[key]:.4g}" for key, name in CELL_FLOORS if th.get(key) is not None))
     for c in conds:
         if not c["holds"]:
             only = "" if AVOID in c["needed_for"] else " (ultimate bound)"
