@@ -199,7 +199,7 @@ class FleetController:
             sup.trip(t, *fault, latch=True)
             return self._send_safe()
         self._safe = None
-        return self._rows(law.tau)
+        return law.tau_rows()
 
     @property
     def fault(self) -> Fault | None:

@@ -12,6 +12,7 @@ kinematics at the plant's q, :class:`~fleet.mathematics.avoidance.PairSearch`).
 from __future__ import annotations
 
 import math
+from collections import ChainMap
 
 import numpy as np
 
@@ -87,6 +88,7 @@ class SampledPlant:
         if not record:
             return dy.copy(), dmin
         info = s.record(y, pts, self.held, plant.D, self.controller.applied_estimates(), acc)
-        if self.measured is not None:
-            info["measured"] = self.measured
-        return dy.copy(), dmin, info
+        if self.measured is None:
+            return dy.copy(), dmin, info
+        # the record is read-only and lazy: the measurement goes in front of it
+        return dy.copy(), dmin, ChainMap({"measured": self.measured}, info)  # type: ignore[arg-type]
