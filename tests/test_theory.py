@@ -24,7 +24,7 @@ def _cond(s: dict, name: str) -> dict:
 def _xi(res) -> np.ndarray:
     """‖ξ(t)‖ written out: ξ = [X − goal; Ẋ] with goal_i = x* + c_i − c_1 (here x* = 0, c = 0)."""
     x, v = res.arrays["x"], np.stack(res.agent_arrays["v"], axis=1)
-    goal = res.arrays["target"] + res.arrays["offsets"] - res.arrays["offsets"][0]
+    goal = res.arrays["target"][:, None] + res.arrays["offsets"] - res.arrays["offsets"][0]
     return np.sqrt(np.sum((x - goal) ** 2, axis=(1, 2)) + np.sum(v**2, axis=(1, 2)))
 
 
@@ -272,7 +272,7 @@ def test_paper_certified_late_bounds_are_sound_and_within_the_targets(paper):
     assert c["guaranteed"] and c["from_time"] is None
     t = paper.arrays["t"]
     late = t >= t[-1] / 2
-    x1 = np.linalg.norm(paper.arrays["x"][late, 0] - paper.arrays["target"], axis=1)
+    x1 = np.linalg.norm(paper.arrays["x"][late, 0] - paper.arrays["target"][late], axis=1)
     assert ms["master_error_late_max"] == pytest.approx(x1.max())
     assert ms["formation_error_late_max"] == pytest.approx(paper.arrays["formation_error"][late].max())
     assert ms["master_error_late_max"] <= c["master_error"] <= 4 * ms["master_error_late_max"]

@@ -81,7 +81,7 @@ def _bench_help() -> str:
             continue
     from ..bench.ticks import TICK_CASES  # (numpy only)
 
-    names += [*TICK_CASES, "bodies", "ur5_fleet_bodies", "cell"]  # and fleet.bench.bodies.BODY_CASES, .cell
+    names += [*TICK_CASES, "bodies", "ur5_fleet_bodies", "cell", "ur5_circle_tracking"]  # BODY_CASES, .cell, TRACKING
     listed = ", ".join(names)
     return f"""\
 Time every case of benchmarks/cases.toml with each integrator (rk4 'NAME/rk4',
@@ -350,6 +350,13 @@ def _check(args) -> int:
 
         for line in describe_cell(extra["cell"]):
             print(f"  cell: {line}")
+    if system.path is not None:
+        p = system.path
+        print(f"  target: moves through {len(p.times)} waypoints ({p.interpolation}) from t = {p.times[0]:g} "
+              f"to {p.end_time:g} s, feedforward {'on' if system.feedforward else 'off'}")
+    if sc.cfg.simulation.engine != "pinocchio":
+        rate = sc.cfg.simulation.control_rate or 1.0 / sc.cfg.simulation.dt
+        print(f"  engine: {sc.cfg.simulation.engine} integrates the plant; the controller ticks at {rate:g} Hz")
     from ..io.guarantees import sampled_lines, sampled_theory
 
     for line in sampled_lines({"sampled": sampled_theory(sc, system, extra["observers"])}):

@@ -35,6 +35,10 @@ With ``filters[i] = f_c > 0`` (``observer.filter_hz``) agent i applies a first-o
 its estimate, d̂_f ← d̂_f + α (d̂ − d̂_f), α = 1 − exp(−2π f_c h), in place of d̂ in (14), so that
 velocity noise, which the observers pass to d̂ through p(q, q̇), reaches the torques filtered
 (docs/controller.md); the observer itself is unchanged.
+
+The master's target moves between ticks with :meth:`FleetController.set_target` (x*, ẋ*, ẍ*), or
+along the scenario's ``[formation.path]`` (:attr:`FleetController.path`, evaluated at every tick's
+t); ẋ* and ẍ* add the feedforward of :mod:`fleet.controller.target` to every agent's torque.
 """
 
 from __future__ import annotations
@@ -81,6 +85,10 @@ class FleetController:
                              f"{type(spec).__name__}")
         self.spec = spec
         self.law = FleetLaw(spec)
+        #: the scenario's moving target (:class:`~fleet.controller.target.TargetPath`) or None; while set,
+        #: every tick moves the target to path(t) (with the feedforward unless ``feedforward`` is False)
+        self.path = spec.formation.path
+        self.feedforward = spec.formation.feedforward
         self._t: float | None = None
         self._sent = False
         self._ready = False
@@ -134,6 +142,21 @@ class FleetController:
         return [np.array(a.q0) for a in agents], [np.array(a.v0) for a in agents]
 
     # -------------------------------------------------------------- interface
+    def set_target(self, x, velocity=None, acceleration=None) -> None:
+        """Move the master's target between ticks: x* (m,), and its velocity ẋ* and acceleration ẍ* (m,)
+        for the feedforward (:mod:`fleet.controller.target`; None: zero).
+
+        Takes effect at the next tick; the observers keep their state. It replaces the scenario's
+        path (:attr:`path` becomes None): the caller commands the target from then on.
+        """
+        self.path = None
+        self.law.set_target(x, velocity, acceleration, feedforward=self.feedforward)
+
+    @property
+    def target(self) -> np.ndarray:
+        """The master's current target x* (m,) (a copy)."""
+        return np.array(self.law.target)
+
     def reset(self, q: Sequence, v: Sequence, t: float = 0.0) -> None:
         """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0).
 
@@ -148,6 +171,8 @@ class FleetController:
         if bad is not None:
             raise FleetError(f"controller.reset: agent '{bad[0]}': {bad[1]}")
         law = self.law
+        if self.path is not None:
+            law.set_target(*self.path(t), feedforward=self.feedforward)
         law.load_agents(q, v)
         law.reset_estimates()  # d̂ at the reset measurement (no torque is sent)
         self._t, self._sent, self._ready = float(t), False, True
@@ -179,6 +204,8 @@ class FleetController:
             return self._send_safe()
         law = self.law
         h = t - self._last_good()
+        if self.path is not None:
+            law.set_target(*self.path(t), feedforward=self.feedforward)
         step = h > 0 and self._sent
         if step:  # the observers over [t_k, t]: tick k's measurement, model terms and torque held, p measured
             if self._impulse is not None:  # bad ticks in between: the torque held on average

@@ -29,6 +29,7 @@ from .layout import Layout
 if TYPE_CHECKING:
     from ..bodies.avoidance import BodyAvoidance
     from ..bodies.cell import CellBarriers
+    from .target import TargetPath
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,9 @@ class FormationSpec:
         avoidance_gain: κ > 0 multiplying every V_ij (1 in the paper). Scaling the
             potential keeps (18)-(19) intact and lets task-space fleets in metres
             balance repulsion against the formation stiffness.
+        path: the master's moving target (:class:`fleet.controller.target.TargetPath`: x*(t), ẋ*, ẍ*), or
+            None for the fixed ``target`` (with a path, ``target`` is where it starts).
+        feedforward: with a path, add the feedforward of the target's motion (:mod:`fleet.controller.target`).
     """
 
     space: str
@@ -52,6 +56,8 @@ class FormationSpec:
     avoidance_radius: float
     avoid: str = "all"
     avoidance_gain: float = 1.0
+    path: TargetPath | None = None
+    feedforward: bool = True
 
 
 @dataclass(frozen=True, eq=False)

@@ -28,6 +28,7 @@ from .joint_limits import check_q0_limits
 from .observer_filter import filter_lag_bound
 from .scenario import Scenario
 from .schema import ObserverCfg
+from .target_path import target_path
 
 MAX_MAGNITUDE = 1e150  # entries of a vector key: their squares (norms, energies) must stay finite
 
@@ -230,7 +231,10 @@ def fleet_spec_and_disturbances(sc: Scenario) -> tuple[FleetSpec, list[dist.Dist
                     f"joint space needs nq == nv, robot '{rb.name}' has nq={rb.nq}, nv={rb.nv}; use space = 'task'",
                 )
     m = robots[0].nv if joint else 3
+    path = target_path(sc, m, fcfg.space)
     target = _vec(sc, "formation.target", fcfg.target if fcfg.target is not None else np.zeros(m), m, "target")
+    if path is not None:
+        target = path(0.0)[0]
     names = [a.name for a in cfg.agents]
     try:
         if fcfg.edges is not None:
@@ -272,7 +276,15 @@ def fleet_spec_and_disturbances(sc: Scenario) -> tuple[FleetSpec, list[dist.Dist
         gravity_compensation=cfg.control.gravity_compensation,
         torque_limits=cfg.control.torque_limits,
     )
-    formation = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain)
+    formation = FormationSpec(fcfg.space, target, R, r, fcfg.avoid, fcfg.avoidance_gain, path=path,
+                              feedforward=fcfg.path.feedforward if fcfg.path is not None else True)
+    if path is not None:  # before check_gains, which would blame formation.target for the path's start
+        with np.errstate(all="ignore"):
+            big = float(np.max(np.abs(path.points)))
+            if not (np.isfinite(gains.k * big) and np.isfinite(gains.k * len(agents) * big * big)):
+                raise sc.error("formation.path.waypoints", f"k x* and the formation energy are not finite along "
+                                                           f"the path (largest |x| = {big:.3g}, k = {gains.k:g}); "
+                                                           "use smaller waypoints or k")
     check_gains(sc, graph, gains.k, target, agents, formation)  # the law's constants finite
     bodies = None
     if sc.cfg.bodies is not None and sc.cfg.bodies.enabled:  # coal and the bodies: only when asked for

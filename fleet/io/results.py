@@ -29,7 +29,8 @@ Arrays in ``trajectory.npz`` (T samples, N agents, P avoidance points, m = 2 or 
   ``[self_collision]``: the closest body–obstacle and own-link pair per sample; and always
   ``min_joint_limit_margin`` (T,) [rad or m], the smallest distance of a bounded joint to a limit
   (:mod:`fleet.bodies.cell_checks`, docs/cell.md).
-- ``target`` (m,), ``offsets`` (N, m), ``edges`` (E, 2).
+- ``target`` (T, m): the master's target x*(t) per sample (runs before moving targets stored (m,)),
+  ``offsets`` (N, m), ``edges`` (E, 2).
 """
 
 from __future__ import annotations

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,10 @@ from ..io.summary import make_summary
 from .integrators import EVALS_PER_STEP, STEPPERS
 from .recording import Recorder, SimulationResult
 from .system import FleetSystem
+
+if TYPE_CHECKING:
+    from .mujoco_loop import MuJoCoSampledPlant
+    from .sampled import SampledPlant
 
 
 @np.errstate(over="ignore", invalid="ignore")  # a diverging run is reported once, not by warnings
@@ -55,8 +60,9 @@ def simulate(
     every = max(1, int(round(sim.record_dt / dt)))
     rec = Recorder(system, steps // every + 1)
     step = STEPPERS[sim.integrator]
-    sampled = sim.control_rate > 0
-    ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sampled else 0
+    mujoco = sim.engine == "mujoco"  # MuJoCo integrates the plant: always sampled (every step at rate 0)
+    sampled = sim.control_rate > 0 or mujoco
+    ctrl_every = max(1, int(round(1.0 / (sim.control_rate * dt)))) if sim.control_rate > 0 else 1
     ctrl = None
     if sampled:  # the loop closes through the controller's own law: no second FleetLaw
         from ..controller.controller import FleetController
@@ -73,18 +79,28 @@ def simulate(
     evaluations = 0
     wall0, cpu0 = time.perf_counter(), time.thread_time()
     done = 0
-    plant = None
+    plant: SampledPlant | MuJoCoSampledPlant | None = None
     if ctrl is not None:
         from ..io.sensing_config import sensing_specs
-        from .sampled import SampledPlant
         from .sensing import SensingChain
 
         qs, vs, _ = system.split(y)
         specs = sensing_specs(sc)
         chain = None if all(s.ideal for s in specs) else SensingChain(specs, [a.plant_robot for a in system.agents],
                                                                         ctrl_every * dt)
+        if mujoco and chain is not None:
+            raise sc.error("sensing", "the [sensing] chain acts on the Pinocchio plant only: remove it, or use "
+                           "simulation.engine = 'pinocchio'")
         ctrl.reset(*(chain.reset(qs, vs) if chain is not None else (qs, vs)))
-        plant = SampledPlant(system, ctrl, chain)
+        if mujoco:
+            from .mujoco_loop import MuJoCoSampledPlant
+
+            plant = MuJoCoSampledPlant(system, ctrl, dt, sim.integrator)
+            step = plant.step  # type: ignore[assignment]  # MuJoCo steps itself (same signature)
+        else:
+            from .sampled import SampledPlant
+
+            plant = SampledPlant(system, ctrl, chain)
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
     if plant is None:

@@ -474,6 +474,15 @@ class Robot(FastPaths):
         )
         return self._R @ J[:3]
 
+    def frame_jacobian_time_variation(self, q, v, frame: str) -> np.ndarray:
+        """J̇(q, q̇) of :meth:`frame_jacobian` (world-aligned, linear rows), shape (3, nv): ẍ = J q̈ + J̇ q̇."""
+        fid = self.frame_id(frame)
+        q, v = self._q(q), self._v(v)
+        pin.computeJointJacobiansTimeVariation(self._model, self._data, q, v)
+        pin.updateFramePlacements(self._model, self._data)
+        Jd = pin.getFrameJacobianTimeVariation(self._model, self._data, fid, pin.LOCAL_WORLD_ALIGNED)
+        return self._R @ Jd[:3]
+
     # ------------------------------------------ unchecked fast paths (simulator)
     # No validation: q (nq,), v/tau (nv,) float64 arrays. Every method returns
     # fresh arrays or writes copies into arrays the caller owns; Pinocchio's data
@@ -481,6 +490,20 @@ class Robot(FastPaths):
     # fleet.robot.fast_paths (a mixin of this class).
     def _aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return pin.aba(self._model, self._data, q, v, tau)  # a new array, not data.ddq
+
+    def tracking_terms(self, q: np.ndarray, v: np.ndarray, fid: int | None):
+        """Unchecked: (J, J̇, M, C) at (q, q̇) for the feedforward of a moving target (fleet.controller.target), copies:
+        the world-aligned linear Jacobian of frame ``fid`` and its time derivative (3, nv) from one
+        ``computeJointJacobiansTimeVariation`` (None, None without a frame), M(q) and C(q, q̇) (nv, nv)."""
+        model, data = self._model, self._data
+        J = Jd = None
+        if fid is not None:
+            pin.computeJointJacobiansTimeVariation(model, data, q, v)
+            pin.updateFramePlacement(model, data, fid)
+            J = self._R @ pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            Jd = self._R @ pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+        C = np.array(pin.computeCoriolisMatrix(model, data, q, v))
+        return J, Jd, np.array(pin.crba(model, data, q)), C
 
     def _nle(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return np.array(pin.nonLinearEffects(self._model, self._data, q, v))
