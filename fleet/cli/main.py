@@ -361,6 +361,11 @@ def _check(args) -> int:
 
     for line in sampled_lines({"sampled": sampled_theory(sc, system, extra["observers"])}):
         print("  " + line.strip())
+    from ..io.sensing_config import latency_summary
+
+    line = latency_summary(sc, system.agents, system.gains.b)
+    if line is not None:  # sampled runs: the [sensing] chain and what the latency guard found
+        print(f"  sensing: {line}")
     return 0
 
 

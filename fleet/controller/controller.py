@@ -23,6 +23,19 @@ which is stable at any observer gain and control rate. The discretisation
 error is first order in the tick (``tests/test_controller.py`` checks a
 fine-rate sampled run against the continuous one).
 
+A :class:`~fleet.controller.supervisor.Supervisor` guards every tick: a bad measurement (not
+finite, implausibly large, a jump the arm cannot make in one period) gets the safe torque
+g(q_good) − b q̇_good for that tick and leaves the observers untouched, a non-finite torque or a
+joint beyond its limits latches the safe torque until :meth:`FleetController.reset`; either is
+said once (``controller.fault``, ``controller.status``, one warning on the ``fleet.controller``
+logger). The controller never returns a non-finite torque. A time ``t`` that is not finite is
+refused with a :class:`~fleet.errors.FleetError` (a clock is not a measurement: the caller's bug).
+
+With ``filters[i] = f_c > 0`` (``observer.filter_hz``) agent i applies a first-order low-pass of
+its estimate, d̂_f ← d̂_f + α (d̂ − d̂_f), α = 1 − exp(−2π f_c h), in place of d̂ in (14), so that
+velocity noise, which the observers pass to d̂ through p(q, q̇), reaches the torques filtered
+(docs/controller.md); the observer itself is unchanged.
+
 The master's target moves between ticks with :meth:`FleetController.set_target` (x*, ẋ*, ẍ*), or
 along the scenario's ``[formation.path]`` (:attr:`FleetController.path`, evaluated at every tick's
 t); ẋ* and ẍ* add the feedforward of :mod:`fleet.controller.target` to every agent's torque.
@@ -30,6 +43,7 @@ t); ẋ* and ẍ* add the feedforward of :mod:`fleet.controller.target` to every
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -37,6 +51,7 @@ import numpy as np
 from ..errors import FleetError
 from .law import FleetLaw
 from .spec import FleetSpec
+from .supervisor import Fault, Supervisor
 
 
 class FleetController:
@@ -55,13 +70,16 @@ class FleetController:
     Args:
         spec: the fleet as the controller knows it (:class:`~fleet.controller.spec.FleetSpec`: nominal
             robots, graph, gains, formation, observers); nothing of the plant.
+        filters: per agent ``observer.filter_hz`` [Hz] (0: apply d̂ itself); default none.
+        max_velocity: the supervisor's velocity bound per agent (None: the URDF limits).
 
     Attributes:
         spec: the :class:`~fleet.controller.spec.FleetSpec` (``ctrl.spec.agents[i].robot`` is agent i's model).
         law: its :class:`~fleet.controller.law.FleetLaw` (read-only views of its outputs).
+        supervisor: the :class:`~fleet.controller.supervisor.Supervisor`; ``faults`` its trips.
     """
 
-    def __init__(self, spec: FleetSpec):
+    def __init__(self, spec: FleetSpec, filters: Sequence[float] | None = None, max_velocity=None):
         if not isinstance(spec, FleetSpec):
             raise FleetError(f"FleetController takes a FleetSpec (fleet.io.fleet_spec.build_fleet_spec), got "
                              f"{type(spec).__name__}")
@@ -71,19 +89,35 @@ class FleetController:
         #: every tick moves the target to path(t) (with the feedforward unless ``feedforward`` is False)
         self.path = spec.formation.path
         self.feedforward = spec.formation.feedforward
-        self._shapes = ([(a.nq,) for a in spec.agents], [(a.nv,) for a in spec.agents])
         self._t: float | None = None
         self._sent = False
         self._ready = False
+        agents = spec.agents
+        self.filters = np.array([float(f) for f in filters] if filters is not None else [0.0] * len(agents))
+        if self.filters.shape != (len(agents),) or not np.all(np.isfinite(self.filters) & (self.filters >= 0)):
+            raise FleetError(f"filters must be {len(agents)} numbers >= 0 [Hz], got {filters!r}")
+        self._DF = np.zeros(self.law.d_hat.shape)  # the filtered estimates d̂_f (rows of filtered agents)
+        self._filtered = np.flatnonzero(self.filters > 0)
+        self.supervisor = Supervisor([a.name for a in agents], [a.robot for a in agents], spec.gains.b,
+                                     max_velocity=max_velocity)
+        self._shapes = [(a.name, (a.nq,), (a.nv,)) for a in agents]
+        self._lim = np.full(self._DF.shape, np.inf)  # effort limits (N, n), for the filtered torques
+        for i, a in enumerate(agents):
+            lim = np.array(a.robot.effort_limit, dtype=float)
+            self._lim[i, : a.nv] = np.where((lim > 0) & np.isfinite(lim), lim, np.inf)
+        self._impulse: np.ndarray | None = None  # ∫ τ_sent dt since the last good tick, after a bad one
+        self._tick_t = 0.0  # time of the last tick, good or bad [s]
+        self._safe: list[np.ndarray] | None = None  # the safe torques sent at the last tick, if any
 
     @classmethod
     def from_scenario(cls, scenario) -> FleetController:
         """Build from a :class:`~fleet.io.scenario.Scenario` or a path to a scenario file (its controller side only)."""
         from ..io.fleet_spec import build_fleet_spec
+        from ..io.observer_filter import observer_filters
         from ..io.scenario import Scenario, load_scenario
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return cls(build_fleet_spec(sc)[0])
+        return cls(build_fleet_spec(sc)[0], filters=observer_filters(sc, simulated=False))
 
     # ------------------------------------------------------------ description
     @property
@@ -124,71 +158,187 @@ class FleetController:
         return np.array(self.law.target)
 
     def reset(self, q: Sequence, v: Sequence, t: float = 0.0) -> None:
-        """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0)."""
+        """Start from measured q, q̇ at time t [s] with d̂ = each agent's ``d_hat0`` (default 0).
+
+        Clears a latched fault. Raises :class:`~fleet.errors.FleetError` for a t, q or q̇ that is
+        not a measurement (not finite, implausible; the supervisor's reasons).
+        """
+        t = _time(t)
+        q, v = self._arrays(q, v)
+        sup = self.supervisor
+        sup.forget()
+        bad = sup.screen(t, q, v)
+        if bad is not None:
+            raise FleetError(f"controller.reset: agent '{bad[0]}': {bad[1]}")
+        law = self.law
         if self.path is not None:
-            self.law.set_target(*self.path(t), feedforward=self.feedforward)
-        self._load(q, v)
-        self.law.reset_estimates()  # d̂ at the reset measurement (no torque is sent)
+            law.set_target(*self.path(t), feedforward=self.feedforward)
+        law.load_agents(q, v)
+        law.reset_estimates()  # d̂ at the reset measurement (no torque is sent)
         self._t, self._sent, self._ready = float(t), False, True
+        self._DF[...] = law.d_hat
+        sup.start(t, q, v)
+        self._impulse, self._safe, self._tick_t = None, None, float(t)
 
     def __call__(self, t: float, q: Sequence, v: Sequence) -> list[np.ndarray]:
-        """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,)) at t [s]."""
+        """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,)) at t [s].
+
+        Always finite: a bad measurement or a fault returns the supervisor's safe torque (module docstring).
+        """
         if not self._ready:
             raise FleetError("call controller.reset(q, v) before the first tick")
-        t = float(t)
-        h = t - float(self._t if self._t is not None else t)
-        if h < 0:
-            raise FleetError(f"control ticks must not go back in time (t = {t} after {self._t})")
+        t = _time(t)
+        if t < self._tick_t:
+            raise FleetError(f"control ticks must not go back in time (t = {t} after {self._tick_t})")
+        q, v = self._arrays(q, v)
+        sup = self.supervisor
+        if self._safe is not None:  # the safe torques were held since the last tick
+            self._hold(self._safe, t - self._tick_t)
+        self._tick_t = t
+        bad = sup.screen(t, q, v)
+        if bad is not None:  # a glitch: safe torque at the last good measurement, the law untouched
+            sup.trip(t, *bad, latch=False)
+            return self._send_safe()
+        if sup.latched is not None:
+            sup.accept(t, q, v)
+            return self._send_safe()
         law = self.law
+        h = t - self._last_good()
         if self.path is not None:
             law.set_target(*self.path(t), feedforward=self.feedforward)
         step = h > 0 and self._sent
         if step:  # the observers over [t_k, t]: tick k's measurement, model terms and torque held, p measured
+            if self._impulse is not None:  # bad ticks in between: the torque held on average
+                self._set_held(self._impulse / h)
             law.tick_prepare(h)
-        self._load(q, v)
+        self._impulse = None
+        law.load_agents(q, v)
         law.measure()
         if step:
             law.tick_finish()
         law.torques()
+        if self._filtered.size:
+            self._filter(h)
         self._t, self._sent = t, True
+        fault = sup.check_torques(law.tau) or sup.check_state(q)
+        sup.accept(t, q, v)
+        if fault is not None:
+            sup.trip(t, *fault, latch=True)
+            return self._send_safe()
+        self._safe = None
         return law.tau_rows()
+
+    @property
+    def fault(self) -> Fault | None:
+        """The latched fault, else the last trip of the supervisor (None if it never tripped)."""
+        sup = self.supervisor
+        return sup.latched or (sup.faults[-1] if sup.faults else None)
+
+    @property
+    def status(self) -> str:
+        """``"ok"``, ``"holding"`` (the last tick's measurement was bad) or ``"latched"`` (until reset)."""
+        return "latched" if self.supervisor.latched else "holding" if self._safe is not None else "ok"
+
+    @property
+    def faults(self) -> list[dict]:
+        """Every trip of the supervisor (time, agent, reason, latched), once per episode."""
+        return [f.as_dict() for f in self.supervisor.faults]
+
+    def applied_estimates(self) -> np.ndarray:
+        """(N, n) the estimates (14) applies: d̂, or d̂_f for agents with a filter (a view or a copy)."""
+        if not self._filtered.size:
+            return self.law.d_hat
+        out = self.law.d_hat.copy()
+        out[self._filtered] = self._DF[self._filtered]
+        return out
 
     @property
     def d_hat(self) -> list[np.ndarray]:
         """Current disturbance estimates d̂_i = δ_i + p_i(q_i, q̇_i) at the last measurement."""
         if not self._ready:
             raise FleetError("call controller.reset(q, v) first")
-        return self.spec.layout.rows(self.law.d_hat)
+        return self._rows(self.law.d_hat)
 
     @property
     def torque(self) -> list[np.ndarray]:
-        """The torques of the last tick (copies)."""
-        return self.spec.layout.rows(self.law.tau)
+        """The torques sent at the last tick (copies; the safe ones after a trip)."""
+        return [s.copy() for s in self._safe] if self._safe is not None else self._rows(self.law.tau)
 
     # --------------------------------------------------------------- internals
-    def _load(self, q, v) -> None:
-        """Measured q, q̇ into the law's buffers, checking the shapes (any sequence of array-likes)."""
+    def _send_safe(self) -> list[np.ndarray]:
+        """The supervisor's safe torques, remembered as sent (the observers' held torque)."""
+        self._safe = self.supervisor.safe_torques()
+        if self._impulse is None and self._sent:  # the law's torque was held from its tick until now
+            self._hold(self._rows(self.law.tau), self._tick_t - self._last_good())
+        return [s.copy() for s in self._safe]
+
+    def _last_good(self) -> float:
+        """Time of the last good tick (or of the reset) [s]."""
+        return float(self._t) if self._t is not None else self._tick_t
+
+    def _hold(self, taus, dt: float) -> None:
+        """Add τ dt of torques (per agent) held for dt [s] to the impulse since the last good tick."""
+        if self._impulse is None:
+            self._impulse = np.zeros(self.law.tau.shape)
+        for i, tau in enumerate(taus):
+            self._impulse[i, : len(tau)] += tau * dt
+
+    def _set_held(self, rows: np.ndarray) -> None:
+        """The torque the observers take as held over the last interval (N, n)."""
+        self.law.hold_torques(rows)
+
+    def _filter(self, h: float) -> None:
+        """d̂_f ← d̂_f + α (d̂ − d̂_f) of the filtered agents, and their τ with d̂_f in place of d̂.
+
+        With ``control.torque_limits`` the law's τ, already clipped, is shifted and clipped again: where
+        it saturated this is not exactly (14) with d̂_f clipped once (saturation voids the guarantees anyway).
+        """
+        law, idx = self.law, self._filtered
+        alpha = 1.0 - np.exp(-2 * np.pi * self.filters[idx] * h)
+        d_hat = law.d_hat
+        self._DF[idx] += alpha[:, None] * (d_hat[idx] - self._DF[idx])
+        tau = law.tau.copy()
+        tau[idx] += d_hat[idx] - self._DF[idx]  # (14) is affine in d̂: swap d̂ for d̂_f
+        if self.spec.gains.torque_limits:
+            np.clip(tau, -self._lim, self._lim, out=tau)
+        law.hold_torques(tau)  # what is sent, and what the observers take as held
+
+    def _arrays(self, q, v) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The measurements as lists of float arrays of checked shapes (the caller's arrays where they
+        already are; never written: the supervisor normalises on its own copies)."""
         agents = self.spec.agents
         if len(q) != len(agents) or len(v) != len(agents):
             raise FleetError(f"expected {len(agents)} configurations and velocities, got {len(q)} and {len(v)}")
-        try:  # arrays of the right shapes (what a real-time loop passes) go straight in
-            fast = [x.shape for x in q] == self._shapes[0] and [x.shape for x in v] == self._shapes[1]
-        except AttributeError:  # lists and other sequences: converted and checked below
-            fast = False
-        if fast:
-            try:
-                self.law.load_agents(q, v)
-                return
-            except TypeError:  # not real numbers (numpy refuses the cast before copying): the checks below
-                pass
-        qs, vs = [], []
-        for i, a in enumerate(agents):
-            qi, vi = q[i], v[i]
-            if getattr(qi, "shape", None) != (a.nq,) or getattr(vi, "shape", None) != (a.nv,):
-                qi, vi = np.asarray(qi, dtype=float), np.asarray(vi, dtype=float)
-                if qi.shape != (a.nq,) or vi.shape != (a.nv,):
-                    raise FleetError(f"agent '{a.name}': q must have shape ({a.nq},) and v ({a.nv},), "
+        qs, vs = list(q), list(v)
+        f8, nd = _F8, np.ndarray
+        for i, (name, sq, sv) in enumerate(self._shapes):
+            qi, vi = qs[i], vs[i]
+            if not (qi.__class__ is nd and vi.__class__ is nd and qi.shape == sq and vi.shape == sv
+                    and qi.dtype is f8 and vi.dtype is f8):
+                try:
+                    qi, vi = np.asarray(qi, dtype=float), np.asarray(vi, dtype=float)
+                except (TypeError, ValueError):
+                    raise FleetError(f"agent '{name}': q and v must be arrays of numbers") from None
+                if qi.shape != sq or vi.shape != sv:
+                    raise FleetError(f"agent '{name}': q must have shape {sq} and v {sv}, "
                                      f"got {qi.shape} and {vi.shape}")
-            qs.append(qi)
-            vs.append(vi)
-        self.law.load_agents(qs, vs)
+                qs[i], vs[i] = qi, vi
+        return qs, vs
+
+    def _rows(self, A: np.ndarray) -> list[np.ndarray]:
+        """Per agent its (nv_i,) row of A (N, n), fresh copies (the caller owns the arrays)."""
+        return self.spec.layout.rows(A)
+
+
+_F8 = np.dtype(np.float64)  # the float64 dtype is a singleton: an identity test
+
+
+def _time(t) -> float:
+    """A tick's time [s] as a float; a time that is not a finite number is refused."""
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise FleetError(f"the controller's time must be a number [s], got {t!r}") from None
+    if not math.isfinite(t):
+        raise FleetError(f"the controller's time must be a finite number [s], got {t}")
+    return t

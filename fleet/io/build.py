@@ -31,8 +31,10 @@ from .fleet_spec import (
     check_formation,
     fleet_spec_and_disturbances,
 )
+from .observer_filter import observer_filters
 from .resources import memory_budget
 from .scenario import Scenario
+from .sensing_config import check_latency
 
 __all__ = ["base_placement", "build_fleet_spec", "build_plant_spec", "build_system"]
 
@@ -86,6 +88,8 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
         if a.plant is not None:
             info["observers"][i]["model_error"] = True
     _check_stiffness(sc, spec.agents, spec.gains)
+    observer_filters(sc)  # refused in a continuous run
+    check_latency(sc, spec.agents, spec.gains.b)  # the guard of a sampled run ([sensing] refused in a continuous one)
     system = FleetSystem(spec, plant_spec)
     _check_memory(sc, system)
     check_derived(sc, system, info["observers"])  # V_col(0), V̄, M(q0), ... finite, or the key that overflowed

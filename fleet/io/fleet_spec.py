@@ -25,6 +25,7 @@ from ..robot.robot import Robot
 from .derived import check_disturbance, check_gains
 from .fleet_size import check_robot_memory
 from .joint_limits import check_q0_limits
+from .observer_filter import filter_lag_bound
 from .scenario import Scenario
 from .schema import ObserverCfg
 from .target_path import target_path
@@ -182,6 +183,12 @@ def _observer(sc: Scenario, i: int, agent_cfg, robot: Robot, d: dist.Disturbance
         obs = NoObserver()
         rho = 0.0 if cfg.robust_gain == "auto" else float(cfg.robust_gain)
         bound = None
+    if cfg.filter_hz > 0 and cfg.type != "none":
+        lag = filter_lag_bound(d, cfg.filter_hz)
+        info.update(filter_hz=cfg.filter_hz, filter_lag_bound=lag)
+        bound = None if bound is None or lag is None else bound + lag  # the applied d̂_f's error
+        if cfg.robust_gain == "auto" and bound is not None:
+            rho = bound
     info["robust_gain"] = rho
     return obs, rho, bound, info
 

@@ -4,8 +4,9 @@ scenario's ``simulation.control_rate`` meets it.
 
 Joint space with constant M only (point masses, prismatic chains: the bound has no Coriolis
 or Ṁ terms; the task-space Hessian needs the arm's second kinematic derivatives, not bounded
-here). Latency is not in the condition: this branch has no measurement chain
-(``delay_ticks`` / ``torque_delay_ticks``), so the period is the only sampling parameter.
+here). Latency and measurement noise are not in the condition: with a non-ideal ``[sensing]``
+chain (delays, quantisation, noise, a velocity estimate; :mod:`fleet.loop.sensing`) the block
+states no period.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from ..mathematics import theory
 from ..mathematics.sampled_guarantee import SampledData, max_period, power
 from .certified import cell_barriers
 from .engine_check import control_rate
+from .sensing_config import sensing_specs
 
 
 def _rate_of_change(agent, info: dict) -> float:
@@ -39,14 +41,9 @@ def sampled_constants(sc, system, infos, covers, v_bar: float, lam_min: float, l
     )
 
 
-def _latency_ticks(cfg) -> int:
-    """Measurement and torque delays [ticks] if the scenario schema has them (the measurement chain of
-    the deployable-controller issue: ``delay_ticks``, ``torque_delay_ticks``), else 0."""
-    total = 0
-    for section in (getattr(cfg, "simulation", None), getattr(cfg, "sensing", None)):
-        for key in ("delay_ticks", "torque_delay_ticks"):
-            total += int(getattr(section, key, 0) or 0) if section is not None else 0
-    return total
+def _latency_ticks(sc) -> int:
+    """The largest measurement + torque delay [ticks] of any agent's ``[sensing]`` chain (0: none)."""
+    return max((s.delay_ticks + s.torque_delay_ticks for s in sensing_specs(sc)), default=0)
 
 
 def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, lam_max: float, mb) -> dict:
@@ -54,8 +51,11 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     rate = control_rate(sc.cfg.simulation)  # 1/dt on MuJoCo at control_rate = 0
     out: dict = {"max_period_s": None, "control_rate": rate, "control_period_s": 1.0 / rate if rate > 0 else 0.0,
                  "meets": None, "latency_included": False}
-    if _latency_ticks(sc.cfg) > 0:
+    if _latency_ticks(sc) > 0:
         out["condition"] = "none: measurement or torque delays (the bound covers the hold, not latency)"
+        return out
+    if not all(s.ideal for s in sensing_specs(sc)):
+        out["condition"] = "none: the [sensing] chain is not ideal (the bound assumes exact measurements)"
         return out
     if not system.joint_space:
         out["condition"] = "none: task space (the bound needs the arms' kinematic curvature)"

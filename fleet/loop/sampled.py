@@ -12,6 +12,7 @@ kinematics at the plant's q, :class:`~fleet.mathematics.avoidance.PairSearch`).
 from __future__ import annotations
 
 import math
+from collections import ChainMap
 
 import numpy as np
 
@@ -26,9 +27,11 @@ class SampledPlant:
     controller owns its observers) and δ̇ = 0.
     """
 
-    def __init__(self, system: FleetSystem, controller):
+    def __init__(self, system: FleetSystem, controller, chain=None):
         self.system = system
         self.controller = controller
+        self.chain = chain  # fleet.loop.sensing.SensingChain, or None: exact measurements, torques at once
+        self.measured: tuple[list, list] | None = None  # what the controller got at the last tick
         self.nv_total = system.nv_total
         self.euclidean = system.euclidean
         self.plant = system.plant
@@ -49,9 +52,15 @@ class SampledPlant:
         return self.system.advance(y, dy, h)
 
     def tick(self, t: float, y: np.ndarray) -> None:
-        """The measurement step: the plant's (q, q̇) to the controller, its torques held on the plant."""
+        """The measurement step: the plant's (q, q̇) through the sensing chain to the controller, its
+        torques through the chain's torque delay held on the plant."""
         qs, vs, _ = self.system.split(y)
+        if self.chain is not None:
+            qs, vs = self.chain.measure(qs, vs)
+        self.measured = ([np.array(q) for q in qs], [np.array(v) for v in vs])
         taus = self.controller(t, qs, vs)
+        if self.chain is not None:
+            taus = self.chain.actuate(taus)
         for i, tau in enumerate(taus):
             self.held[i, : len(tau)] = tau
 
@@ -78,4 +87,8 @@ class SampledPlant:
         dy[nv : 2 * nv] = s.flatten(acc)
         if not record:
             return dy.copy(), dmin
-        return dy.copy(), dmin, s.record(y, pts, self.held, plant.D, self.controller.law.d_hat, acc)
+        info = s.record(y, pts, self.held, plant.D, self.controller.applied_estimates(), acc)
+        if self.measured is None:
+            return dy.copy(), dmin, info
+        # the record is read-only and lazy: the measurement goes in front of it
+        return dy.copy(), dmin, ChainMap({"measured": self.measured}, info)  # type: ignore[arg-type]

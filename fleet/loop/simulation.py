@@ -66,8 +66,10 @@ def simulate(
     ctrl = None
     if sampled:  # the loop closes through the controller's own law: no second FleetLaw
         from ..controller.controller import FleetController
+        from ..io.observer_filter import observer_filters
 
-        ctrl = FleetController(system.spec)
+        filters = observer_filters(sc)
+        ctrl = FleetController(system.spec, filters=filters)
         system.close_through(ctrl.law)
     y = system.initial_state()
     system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
@@ -79,8 +81,17 @@ def simulate(
     done = 0
     plant: SampledPlant | MuJoCoSampledPlant | None = None
     if ctrl is not None:
+        from ..io.sensing_config import sensing_specs
+        from .sensing import SensingChain
+
         qs, vs, _ = system.split(y)
-        ctrl.reset(qs, vs)
+        specs = sensing_specs(sc)
+        chain = None if all(s.ideal for s in specs) else SensingChain(specs, [a.plant_robot for a in system.agents],
+                                                                        ctrl_every * dt)
+        if mujoco and chain is not None:
+            raise sc.error("sensing", "the [sensing] chain acts on the Pinocchio plant only: remove it, or use "
+                           "simulation.engine = 'pinocchio'")
+        ctrl.reset(*(chain.reset(qs, vs) if chain is not None else (qs, vs)))
         if mujoco:
             from .mujoco_loop import MuJoCoSampledPlant
 
@@ -89,7 +100,7 @@ def simulate(
         else:
             from .sampled import SampledPlant
 
-            plant = SampledPlant(system, ctrl)
+            plant = SampledPlant(system, ctrl, chain)
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
     if plant is None:
@@ -130,6 +141,10 @@ def simulate(
     except KeyboardInterrupt:
         status, error = "interrupted", f"interrupted by the user at t = {done * dt:.4g} s"
     wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
+    if ctrl is not None:  # the sampled controller's supervisor and sensing chain, for the summary
+        sup = ctrl.supervisor
+        extra = {**extra, "supervisor": {"trips": sup.trips, "faults": ctrl.faults[:20]},
+                 "sensing": (specs, filters, ctrl_every * dt)}
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,
