@@ -81,7 +81,7 @@ def measured_late(system, arrays, xi) -> tuple[float, float, float | None]:
 
 
 def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min: float, d_floor: float,
-                    guaranteed: bool, xi=None, bnb_max_boxes: int = BNB_MAX_BOXES) -> dict:
+                    guaranteed: bool, xi=None, bnb_max_boxes: int = BNB_MAX_BOXES, search: bool = True) -> dict:
     """The ``theory.certified`` dict (docs/guarantees.md, "The certificate"); ``xi`` is ‖ξ(t)‖ (T,)."""
     m_master, m_form, m_xi = measured_late(system, arrays, xi)
     out: dict = {"master_error": None, "formation_error": None, "state_error": None, "from_time": None,
@@ -109,12 +109,14 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
     prob = LimitSetProblem(k, system.kappa, system.R, system.r, tuple(map(tuple, system.edges)), pairs,
                            offs, B, mu, v_bar, max(d_a, d_floor), box)
     dims = free_dimension(prob)
-    if dims > BNB_MAX_DIMENSION:
+    if dims > BNB_MAX_DIMENSION or not search:
+        why_closed = (f"closed forms only: {dims} coordinates are more than the branch-and-bound searches "
+                      f"({BNB_MAX_DIMENSION})" if search else "closed forms only: no branch-and-bound asked "
+                      "(fleet check's report at t = 0)")
         out.update(guaranteed=bool(guaranteed), master_error=mu, formation_error=F,
                    state_error=F / math.sqrt(lam_min), master_closed_form=mu, formation_closed_form=F,
                    pair_floor=d_a, branch_and_bound=None, error_budgets=[float(b) for b in B],
-                   reason=f"closed forms only: {dims} coordinates are more than the branch-and-bound searches "
-                   f"({BNB_MAX_DIMENSION})")
+                   reason=why_closed)
         return out
     bb = limit_set_bound(prob, tol=BNB_TOL, max_boxes=bnb_max_boxes, state=True)
     form = min(F, bb.formation)

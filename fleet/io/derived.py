@@ -282,7 +282,7 @@ def _check_report(sc, system, infos: list[dict], terms: dict[str, float], v0: fl
     start = {"t": np.zeros(1), "V_col": np.array([v0])}  # one sample: V_col(0), no trajectory
     try:
         with np.errstate(all="ignore"):
-            rep = theory_report(sc, system, infos, start, {}, min_distance=math.inf, status="completed")
+            rep = theory_report(sc, system, infos, start, {}, min_distance=math.inf, status="completed", search=False)
         bad = [k for k in REPORT_KEYS if rep.get(k) is not None and not _finite(rep[k])]
         why = ", ".join(f"{k} = {rep[k]}" for k in bad)
     except (FleetError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:

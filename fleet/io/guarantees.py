@@ -307,8 +307,9 @@ def _paper_eta(infos: list[dict]) -> float | None:
 
 
 def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dict, *,
-                  min_distance: float, status: str) -> dict:
-    """The ``theory`` block of the summary (keys in docs/guarantees.md)."""
+                  min_distance: float, status: str, search: bool = True) -> dict:
+    """The ``theory`` block of the summary (keys in docs/guarantees.md); ``search=False`` gives the
+    certified block's closed forms only (no branch-and-bound: fleet check's report at t = 0)."""
     N, R, r, kap = system.N, system.R, system.r, system.kappa
     b, k = system.gains.b, system.gains.k
     lam_min, lam_max = theory.gram_spectrum(system.graph.connection_gram())
@@ -353,7 +354,7 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     xi = _joint_state(system, arrays, agent_arrays) if T else None
     out["certified"] = certified_block(sc, system, infos, covers, arrays, v_bar=v_bar, lam_min=lam_min,
                                        d_floor=d_v, guaranteed=guaranteed and control_rate(sc.cfg.simulation) == 0,
-                                       xi=xi)
+                                       xi=xi, search=search)
     out["measured"] = {
         "min_distance": min_distance,
         "V_col_max": float(np.nanmax(arrays["V_col"])) if T else math.nan,

@@ -270,6 +270,18 @@ def _seeds(p: LimitSetProblem, free, count: int) -> np.ndarray:
     return np.array(out) if out else np.zeros((0, len(free)))
 
 
+#: Results of :func:`limit_set_bound` by problem and settings (the search is deterministic: its
+#: seeds come from a fixed generator), so a sweep or a test suite that certifies the same fleet
+#: again pays for the search once per process. Bounded: cleared when it holds ``_MEMO_SIZE``.
+_MEMO: dict[tuple, LimitSetBound] = {}
+_MEMO_SIZE = 64
+
+
+def _memo_key(p: LimitSetProblem, settings: tuple) -> tuple:
+    arrays = tuple(np.ascontiguousarray(a, dtype=float).tobytes() for a in (p.offsets, p.B, p.box))
+    return (p.k, p.kappa, p.R, p.r, p.edges, p.pairs, p.mu, p.v_bar, p.d_floor, arrays, settings)
+
+
 def limit_set_bound(p: LimitSetProblem, *, tol: float = 0.02, max_boxes: int = 60_000,
                     max_rounds: int = 400, seeds: int = 12, state: bool = True) -> LimitSetBound:
     r"""Certified sup over 𝒜 of ‖SZ‖ and ‖Z‖ (module docstring), to relative ``tol`` when complete.
@@ -277,8 +289,20 @@ def limit_set_bound(p: LimitSetProblem, *, tol: float = 0.02, max_boxes: int = 6
     Each round bisects every live box along its widest free coordinate, prunes, and drops
     the boxes that cannot raise either supremum by more than ``tol`` above the best centre
     value. Stops when no box is live (``complete``), or at ``max_boxes`` live boxes or
-    ``max_rounds`` rounds (the bound is then looser, still sound).
+    ``max_rounds`` rounds (the bound is then looser, still sound). The same problem with the
+    same settings is searched once per process (``_MEMO``).
     """
+    key = _memo_key(p, (tol, max_boxes, max_rounds, seeds, state))
+    if key not in _MEMO:
+        if len(_MEMO) >= _MEMO_SIZE:
+            _MEMO.clear()
+        _MEMO[key] = _search(p, tol=tol, max_boxes=max_boxes, max_rounds=max_rounds, seeds=seeds, state=state)
+    return _MEMO[key]
+
+
+def _search(p: LimitSetProblem, *, tol: float, max_boxes: int, max_rounds: int, seeds: int,
+            state: bool) -> LimitSetBound:
+    """The branch-and-bound of :func:`limit_set_bound`."""
     free = _layout(p)
     table = _push_table(p)
     if not free:
