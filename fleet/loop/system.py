@@ -72,8 +72,7 @@ class FleetSystem:
         self.spec, self.plant_spec = spec, plant_spec
         lay = self.layout = spec.layout
         self.agents = tuple(
-            Agent(a.name, a.robot, a.frame, a.extra_frames, a.q0, a.v0, a.offset, d, a.observer, a.robust_gain,
-                  a.error_bound, a.d_hat0, p if p is not a.robot else None, f)
+            Agent.of(a, d, p if p is not a.robot else None, f)
             for a, d, p, f in zip(spec.agents, plant_spec.disturbances, plant_spec.robots, plant_spec.friction,
                                   strict=True))
         formation = spec.formation
