@@ -152,3 +152,17 @@ def test_cell_barriers_read_the_controllers_pass():
         for i, w in enumerate(want):
             np.testing.assert_array_equal(law._EXT[i, : len(w)], w)
         assert law.body_info == info
+
+
+def test_the_fast_gather_is_live_for_a_fleet_with_cos_sin_joints():
+    """The Kinova's (cos, sin) joints: the build-time check runs at valid configurations, so the
+    gather keeps its views (a failed check would re-take them at every evaluation, correct but slow)."""
+    from helpers import DEMOS
+
+    from fleet.io.build import build_system
+    from fleet.io.scenario import load_scenario
+
+    system, _ = build_system(load_scenario(DEMOS / "mixed_fleet.toml"))
+    kin = system.law.kinematics
+    assert any(r.nq != r.nv for r in kin.robots)
+    assert kin.live and kin.check()

@@ -314,17 +314,21 @@ class FleetKinematics:
     def check(self, rng: np.random.Generator | None = None) -> bool:
         """Whether the gathered arrays equal independent Pinocchio calls (to 1e-12) at two configurations.
 
-        The agents' q, q̇ arrays keep their current values, then get random ones (restored afterwards).
+        The agents' q, q̇ arrays get the neutral configuration, then random ones (their values are
+        restored afterwards). Not the buffers' current values: before a first measurement they hold
+        zeros, which is no configuration for (cos, sin) joints (there RNEA and CRBA disagree).
         """
         rng = rng or np.random.default_rng(0)
         ok = True
         saved = [(q.copy(), v.copy()) for q, v in zip(self._qs, self._vs, strict=True)]
         try:
             for trial in range(2):
-                if trial:
-                    for q, v, m in zip(self._qs, self._vs, self.models, strict=True):
+                for q, v, m in zip(self._qs, self._vs, self.models, strict=True):
+                    if trial:
                         q[...] = pin.randomConfiguration(m, -np.pi * np.ones(m.nq), np.pi * np.ones(m.nq))
                         v[...] = rng.standard_normal(m.nv)
+                    else:
+                        q[...], v[...] = pin.neutral(m), 0.0
                 self.run()
                 ok &= self._matches()
         finally:
