@@ -34,18 +34,27 @@ def _joint_kind(jm) -> str | None:
     return None
 
 
-def mass_trace_bound(model: pin.Model) -> float | None:
-    """Upper bound on tr M(q) ≥ ‖M(q)‖ for every q [kg m² or kg] (None for unsupported joints)."""
+def _kinds_and_travels(model: pin.Model) -> tuple[list, np.ndarray] | None:
+    """Per joint (index 0: the universe, None) its kind, and the largest |q| a prismatic joint reaches
+    within its limits [m] (inf without finite limits; 0 for revolute joints); None for unsupported joints."""
     kinds = [None] + [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
     if any(k is None for k in kinds[1:]):
         return None
     travel = np.zeros(model.njoints)
     for i in range(1, model.njoints):
         if kinds[i] == "prismatic":
-            lo, hi = model.lowerPositionLimit[model.idx_qs[i]], model.upperPositionLimit[model.idx_qs[i]]
-            travel[i] = max(abs(lo), abs(hi))
-            if not np.isfinite(travel[i]):
-                travel[i] = np.inf
+            q = model.idx_qs[i]
+            t = max(abs(model.lowerPositionLimit[q]), abs(model.upperPositionLimit[q]))
+            travel[i] = t if np.isfinite(t) else np.inf
+    return kinds, travel
+
+
+def mass_trace_bound(model: pin.Model) -> float | None:
+    """Upper bound on tr M(q) ≥ ‖M(q)‖ for every q [kg m² or kg] (None for unsupported joints)."""
+    kt = _kinds_and_travels(model)
+    if kt is None:
+        return None
+    kinds, travel = kt
     total = float(np.sum(model.armature)) if hasattr(model, "armature") else 0.0
     for body in range(1, model.njoints):
         inertia = model.inertias[body]
@@ -111,16 +120,10 @@ def mass_derivative_bounds(model: pin.Model) -> np.ndarray | None:
     rotations they ride on: ‖∂_k(a_j × (c − p_j))‖ ≤ 2ℓ_jl (k ≺ j), ℓ_jl (k = j), ℓ_kl (j ≺ k);
     ‖∂_k a_j‖ ≤ 1 (k ≺ j); prismatic k contribute 1 where they move c (j ≺ k).
     """
-    kinds = [None] + [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
-    if any(k is None for k in kinds[1:]):
+    kt = _kinds_and_travels(model)
+    if kt is None or not np.all(np.isfinite(kt[1])):
         return None
-    travel = np.zeros(model.njoints)
-    for i in range(1, model.njoints):
-        if kinds[i] == "prismatic":
-            q = model.idx_qs[i]
-            travel[i] = max(abs(model.lowerPositionLimit[q]), abs(model.upperPositionLimit[q]))
-    if not np.all(np.isfinite(travel)):
-        return None
+    kinds, travel = kt
     T = np.zeros(model.njoints)
     for body in range(1, model.njoints):
         chain, ell = _chain_lengths(model, body, kinds, travel)
