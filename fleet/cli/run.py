@@ -180,8 +180,9 @@ def distance_classes(s: dict) -> list[str]:
                    f"({own['agent']} {a} - {b}, t = {own['time']:.3g} s)")
     limit = s.get("min_joint_limit_margin")
     if limit and limit.get("agent"):
-        floor = limit["clearance"] if limit.get("clearance") is not None else 0.0
-        out.append(f"joint limits {limit['value']:.4g} from a limit vs clearance = {floor:g} "
+        floor = (f"clearance = {limit['clearance']:g}" if limit.get("clearance") is not None
+                 else "the URDF limit (no [joint_limits] barrier)")
+        out.append(f"joint limits {limit['value']:.4g} from a limit vs {floor} "
                    f"({limit['agent']} {limit['joint']} {limit['limit']}, t = {limit['time']:.3g} s)")
     return out
 
