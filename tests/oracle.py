@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from fleet.mathematics import avoidance
+from fleet.mathematics import hold_certificate as hc
 from fleet.mathematics.observers import AdvancedObserver, SimpleObserver
 
 
@@ -190,3 +191,40 @@ def feedforward(robot, frame, q, v, xd, xdd, b, rho, eps, damping):
                                        xd, xdd, damping)
     tau = robot.mass_matrix(q) @ qdd + robot.coriolis_matrix(q, v) @ qd + b * qd
     return tau + robust_term(v, rho, eps) - robust_term(v - qd, rho, eps)
+
+
+# --- one hold of the sampled controller, readable: the oracle of fleet.mathematics.hold_certificate
+
+
+def _norms(A: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ij,ij->i", A, A))
+
+
+def hold_bound(c, h: float, X: np.ndarray, V: np.ndarray, F: np.ndarray, G: np.ndarray):
+    """:func:`fleet.mathematics.hold_certificate.hold_bound` in numpy (its oracle): the same terms, over arrays.
+
+    Args:
+        X, V: the tick's positions x_k and velocities ẋ_k, (N, n) [m, m/s].
+        F: the held known force τ_k − g + d̂_k, (N, n) [N].
+        G: F + ∇Φ(x_k), (N, n) [N].
+    """
+    a = np.einsum("iab,ib->ia", c.M_inv, F)
+    v_n, a_n, G_n = _norms(V), _norms(a), _norms(G)
+    e, w = c.e_tick, c.omega
+    eta_int = (e * h**2 / 2 + w * h**3 / 6) / c.sigma_min  # ∫‖η_i‖ over the hold, ≥ ‖∫_0^s η_i‖ for s ≤ h
+    reach = h * v_n + 0.5 * h * h * a_n + eta_int  # ‖s ẋ_k + ½s²a + ∫_0^s η‖ for s ≤ h
+    dv_int = 0.5 * h * h * a_n + eta_int  # ∫‖ẋ_i − ẋ_i,k‖
+    work = h * float(np.sum(V * G)) + 0.5 * h * h * float(np.sum(a * G)) + float(G_n @ eta_int)
+    resid = float(v_n @ (e * h + 0.5 * w * h * h) + dv_int @ (e + w * h))
+    breg = 0.5 * c.k * c.lam_max * float(reach @ reach)
+    i, j = np.triu_indices(len(X), 1)
+    rel = h * _norms(V[i] - V[j]) + 0.5 * h * h * _norms(a[i] - a[j]) + eta_int[i] + eta_int[j]
+    floor = _norms(X[i] - X[j]) - rel
+    near = floor < c.R
+    if not np.any(near):
+        return hc.HoldBound(work + resid + breg, reach, math.inf, None)
+    i, j, floor, rel = i[near], j[near], floor[near], rel[near]
+    curv = hc.pair_curvatures(floor, c.R, c.r)[1]
+    breg += 0.5 * c.kappa * float(curv @ rel**2)
+    m = int(np.argmin(floor))
+    return hc.HoldBound(work + resid + breg, reach, float(floor[m]), (int(i[m]), int(j[m])))

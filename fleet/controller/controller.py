@@ -108,6 +108,8 @@ class FleetController:
         self._impulse: np.ndarray | None = None  # ∫ τ_sent dt since the last good tick, after a bad one
         self._tick_t = 0.0  # time of the last tick, good or bad [s]
         self._safe: list[np.ndarray] | None = None  # the safe torques sent at the last tick, if any
+        #: a :class:`~fleet.controller.run_certificate.RunCertificate` checking every tick's hold, or None
+        self.certificate = None
 
     @classmethod
     def from_scenario(cls, scenario) -> FleetController:
@@ -179,6 +181,8 @@ class FleetController:
         self._DF[...] = law.d_hat
         sup.start(t, q, v)
         self._impulse, self._safe, self._tick_t = None, None, float(t)
+        if self.certificate is not None:
+            self.certificate.start(q, v)
 
     def __call__(self, t: float, q: Sequence, v: Sequence) -> list[np.ndarray]:
         """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,)) at t [s].
@@ -226,6 +230,8 @@ class FleetController:
             sup.trip(t, *fault, latch=True)
             return self._send_safe()
         self._safe = None
+        if self.certificate is not None:  # the coming hold, from what this tick knows
+            self.certificate.tick(t, q, v, law.tau, law.terms()["g"], self.applied_estimates(), law.potential_gradient)
         return law.tau_rows()
 
     @property
@@ -268,6 +274,8 @@ class FleetController:
     def _send_safe(self) -> list[np.ndarray]:
         """The supervisor's safe torques, remembered as sent (the observers' held torque)."""
         self._safe = self.supervisor.safe_torques()
+        if self.certificate is not None:
+            self.certificate.safe_torque(self._tick_t)
         if self._impulse is None and self._sent:  # the law's torque was held from its tick until now
             self._hold(self._rows(self.law.tau), self._tick_t - self._last_good())
         return [s.copy() for s in self._safe]

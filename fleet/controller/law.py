@@ -107,6 +107,12 @@ class FleetLaw:
         return _view(self._DH)
 
     @property
+    def potential_gradient(self) -> np.ndarray:
+        """∇Φ at the last :meth:`torques`: the formation and avoidance gradients as generalised forces
+        (Jᵀ of them in task space, plus the body forces), (N, n) read-only view."""
+        return _view(self._OUT[2])
+
+    @property
     def tau(self) -> np.ndarray:
         """τ of (14) at the last :meth:`torques` (or as held by :meth:`hold_torques`), (N, n) read-only view."""
         return _view(self._TAU)

@@ -233,24 +233,46 @@ def _boundary_layer(system, v_arrays) -> Condition:
 
 
 def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
-    """continuous_control (rate 0); for a zero-order hold at a period the sampled bound covers, with
-    the observer errors measured within ρ_i (the bound's assumption), avoidance needs only
-    ``sampled_period_guaranteed`` and continuous_control is needed for the ultimate bound alone."""
+    """continuous_control (rate 0); for a zero-order hold, ``sampled_period_guaranteed`` holds when the
+    a-priori period covers the scenario's, or the run certificate held at every tick (either with the
+    observer errors measured within ρ_i, both bounds' assumption); then avoidance needs it and
+    continuous_control is needed for the ultimate bound alone. The reason says which one holds."""
     if rate == 0:
         return [Condition("continuous_control", True, "continuous-time control law")]
     sp = sampled or {}
     h = sp.get("max_period_s")
-    sampled_ok = h is not None and bool(sp.get("meets")) and bool(sp.get("observer_errors_within_rho"))
+    errs = bool(sp.get("observer_errors_within_rho"))
+    rc = sp.get("run_certificate") or {}
+    apriori = h is not None and bool(sp.get("meets"))
+    run_ok = bool(rc.get("holds"))
+    sampled_ok = (apriori or run_ok) and errs
     cont = Condition("continuous_control", False, f"sampled control at {rate:g} Hz (zero-order hold): the "
                      "proofs of the ultimate bounds are for continuous time",
                      (ULTIMATE,) if sampled_ok else BOTH)
-    if h is None:
+    if h is None and not rc:
         return [cont]
-    why = (f"period {1 / rate:.3g} s <= guaranteed {h:.3g} s, observer errors within rho at the recorded samples"
-           if sampled_ok
-           else f"period {1 / rate:.3g} s > guaranteed {h:.3g} s" if not sp.get("meets")
-           else "observer errors not within rho at every sample (the sampled bound's assumption)")
-    return [cont, Condition("sampled_period_guaranteed", sampled_ok, why + " (theory.sampled)", (AVOID,))]
+    parts = []
+    if h is not None:
+        parts.append(f"a priori: period {1 / rate:.3g} s {'<=' if apriori else '>'} guaranteed {h:.3g} s")
+    if rc:
+        parts.append(_run_certificate_text(rc))
+    if not errs:
+        parts.append("observer errors not within rho at every recorded sample (both bounds' assumption)")
+    elif sampled_ok:
+        parts.append("observer errors within rho at the recorded samples")
+    return [cont, Condition("sampled_period_guaranteed", sampled_ok, "; ".join(parts) + " (theory.sampled)", (AVOID,))]
+
+
+def _run_certificate_text(rc: dict) -> str:
+    """One phrase on the run certificate: held at every tick (its floors), where it failed, or why there is none."""
+    if "reason" in rc:
+        return f"no run certificate ({rc['reason']})"
+    if rc.get("holds"):
+        floor = rc["reach_floor"]
+        return (f"run certificate: every one of {rc['ticks']} holds certified (reach floor "
+                f"{'none within R' if floor is None else f'{floor:.6g}'}, V_col <= {rc['V_cert_max']:.6g})")
+    ff = rc.get("first_failure") or {}
+    return f"run certificate FAILED at tick {ff.get('tick')} (t = {ff.get('t', 0):.6g} s): {ff.get('reason')}"
 
 
 def _loop_conditions(sc, system, ms: MassSample, status: str, sampled: dict | None = None) -> list[Condition]:
@@ -307,7 +329,7 @@ def _paper_eta(infos: list[dict]) -> float | None:
 
 
 def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dict, *,
-                  min_distance: float, status: str, search: bool = True) -> dict:
+                  min_distance: float, status: str, search: bool = True, run_certificate: dict | None = None) -> dict:
     """The ``theory`` block of the summary (keys in docs/guarantees.md); ``search=False`` gives the
     certified block's closed forms only (no branch-and-bound: fleet check's report at t = 0)."""
     N, R, r, kap = system.N, system.R, system.r, system.kappa
@@ -332,6 +354,8 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     mb = mass_bounds(ms, sig_cert, fleet_kc_certified(system.agents), sig_min_cert)
     sampled = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
     sampled["observer_errors_within_rho"] = _errors_within_rho(system, arrays) if "e_norm" in arrays else False
+    if run_certificate is not None:  # the sampled run's tick-by-tick certificate (fleet.controller.run_certificate)
+        sampled["run_certificate"] = run_certificate
     conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
                         min_distance=min_distance, r_bar=r_bar, sampled=sampled)
     out = {

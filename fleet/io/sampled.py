@@ -11,6 +11,8 @@ states no period.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..mathematics import theory
@@ -81,3 +83,53 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     if g.max_period_s is not None:
         out["meets"] = bool(rate > 0 and 1.0 / rate <= g.max_period_s) or rate == 0
     return out
+
+
+def run_certificate_reason(sc, system) -> str:
+    """Why a sampled run of this scenario gets no run certificate ('' if it gets one)."""
+    from ..controller.run_certificate import unsupported
+
+    if control_rate(sc.cfg.simulation) <= 0:
+        return "continuous control"
+    if sc.cfg.simulation.engine != "pinocchio":
+        return "the MuJoCo plant (the hold's model M x'' = tau - g + d is checked on the Pinocchio plant only)"
+    if _latency_ticks(sc) > 0:
+        return "measurement or torque delays (the held torque is computed from the state at the tick)"
+    if not all(s.ideal for s in sensing_specs(sc)):
+        return "the [sensing] chain is not ideal (the bound needs the exact x_k, x'_k)"
+    if cell_barriers(sc.cfg):
+        return f"{', '.join(cell_barriers(sc.cfg))} barriers (their curvature along a hold is not bounded here)"
+    if not (system.gains.gravity_compensation or all(a.robot.gravity_free for a in system.agents)):
+        return "gravity not compensated"
+    return unsupported(system.spec)
+
+
+def hold_disturbance_bounds(system, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per agent (e_i, ω_i) of the run certificate: e_i = ρ_i (the assumption ‖e_i(t_k)‖ ≤ ρ_i) plus the
+    jumps d_i can make within one hold (J_i (1 + ⌊h/T_i⌋), T_i the shortest time between jumps) [N], and
+    ω_i = sup‖ḋ_i‖ of the smooth part [N/s]."""
+    e, w = [], []
+    for a in system.agents:
+        d = a.disturbance
+        jumps = 0.0
+        if not d.is_continuous:
+            T = d.min_jump_interval()
+            jumps = d.max_jump() * (1.0 + (math.floor(period / T) if T > 0 and np.isfinite(T) else math.inf))
+        e.append(float(a.robust_gain) + jumps)
+        w.append(float(d.sup_rate()))
+    return np.array(e), np.array(w)
+
+
+def run_certificate(sc, system, period: float):
+    """The :class:`~fleet.controller.run_certificate.RunCertificate` of a sampled run whose controller ticks
+    every ``period`` [s], or the reason there is none (a str)."""
+    from ..controller.run_certificate import RunCertificate
+
+    why = run_certificate_reason(sc, system)
+    if why:
+        return why
+    h = float(period)
+    e, w = hold_disturbance_bounds(system, h)
+    if not (np.all(np.isfinite(e)) and np.all(np.isfinite(w))):
+        return "a disturbance without a finite jump or rate bound"
+    return RunCertificate(system.spec, h, e, w)

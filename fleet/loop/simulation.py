@@ -91,6 +91,11 @@ def simulate(
         if mujoco and chain is not None:
             raise sc.error("sensing", "the [sensing] chain acts on the Pinocchio plant only: remove it, or use "
                            "simulation.engine = 'pinocchio'")
+        from ..io.sampled import run_certificate
+
+        cert = run_certificate(sc, system, ctrl_every * dt)  # checked tick by tick on the controller side
+        if not isinstance(cert, str):
+            ctrl.certificate = cert
         ctrl.reset(*(chain.reset(qs, vs) if chain is not None else (qs, vs)))
         if mujoco:
             from .mujoco_loop import MuJoCoSampledPlant
@@ -144,7 +149,8 @@ def simulate(
     if ctrl is not None:  # the sampled controller's supervisor and sensing chain, for the summary
         sup = ctrl.supervisor
         extra = {**extra, "supervisor": {"trips": sup.trips, "faults": ctrl.faults[:20]},
-                 "sensing": (specs, filters, ctrl_every * dt)}
+                 "sensing": (specs, filters, ctrl_every * dt),
+                 "run_certificate": cert.report() if not isinstance(cert, str) else {"holds": False, "reason": cert}}
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .hold_certificate import pair_curvature
 from .theory import distance_floor
 
 
@@ -53,20 +54,10 @@ class SampledData:
     z_max: float  # ‖Z‖ ≤ √(2V₁/(kλ_min)) on the level set V₁ = 2V̄
 
 
-def _pair_curvature(d_floor: float, R: float, r: float) -> tuple[float, float]:
-    """(max |c|, max ‖∇²V_ij‖) for d ∈ [d_floor, R): |c| + 2c'D, |c| and c' decrease in D = d²."""
-    R2, r2, D = R * R, r * r, d_floor * d_floor
-    if D >= R2:
-        return 0.0, 0.0
-    c = 4.0 * (R2 - r2) * (R2 - D) / (D - r2) ** 3
-    dc = 4.0 * (R2 - r2) * (3.0 * R2 - r2 - 2.0 * D) / (D - r2) ** 4
-    return c, c + 2.0 * dc * R2
-
-
 def step_terms(s: SampledData, h: float, level: float) -> tuple[float, float, float, float]:
     """(H, β, γ, v): the constants of one step's bound on {V ≤ ``level``} (module docstring)."""
     floor = distance_floor(level, s.R, s.r, s.kappa)
-    c_max, curv = _pair_curvature(floor, s.R, s.r)
+    c_max, curv = pair_curvature(floor, s.R, s.r)
     H = s.k * s.lam_max + 2.0 * (s.N - 1) * s.kappa * curv
     v = math.sqrt(2.0 * level / s.sigma_min)  # ‖ẋ‖ on the level set
     grad = s.k * s.lam_max * s.z_max + math.sqrt(s.N) * (s.N - 1) * s.kappa * c_max * s.R  # ‖∇Φ‖ (fleet)

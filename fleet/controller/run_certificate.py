@@ -1,0 +1,158 @@
+r"""A certificate along the run for the sampled controller, checked tick by tick on the controller side.
+
+At tick k the controller knows x_k, ẋ_k (ideal sensing: exact and fresh), the torque τ_k it holds until
+the next tick, d̂_k, g and ∇Φ(x_k) (:attr:`fleet.controller.law.FleetLaw.potential_gradient`). From them
+:func:`fleet.mathematics.hold_certificate.hold_bound` bounds the coming hold [t_k, t_k + h]:
+
+- every pair's distance stays ≥ d_ij(t_k) − ρ^x_i − ρ^x_j (the reach floor), and
+- V_col(t_{k+1}) − V_col(t_k) ≤ ΔV̄_k,
+
+so V_cert,0 = V_col(t_0) (computed here from the reset measurement), V_cert,k+1 = V_cert,k + ΔV̄_k
+bounds V_col at every tick, and while every reach floor is > r no pair comes within r on any hold:
+avoidance is proved for the run up to the first tick where a floor is ≤ r or a bound is not finite
+(``first_failure``). It needs: joint space, constant M_i, no body or cell barriers (their curvature is
+not bounded here), the torque applied exactly as sent for ≤ h (no latency; a late tick is a failure)
+and ‖d_i(t) − d̂_i,k‖ ≤ e_i + ω_i s on each hold (the caller's bound: the observer error at the tick
+plus the largest jump; the discrete observer's error is not analysed, it is the run's assumption).
+Nothing here knows the plant: on a real arm attach it with ``controller.certificate = RunCertificate(...)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import FleetError
+from ..mathematics.avoidance import avoidance_potential
+from ..mathematics.formation import formation_energy
+from ..mathematics.hold_certificate import HoldConstants, hold_bound
+from ..mathematics.theory import distance_floor, gram_spectrum
+from .spec import FleetSpec
+
+TICK_SLACK = 1e-9  # [s] a tick counts as on time up to this clock round-off
+
+
+class RunCertificate:
+    """The tick-by-tick certificate of the module docstring for a fleet at control period ``period`` [s].
+
+    Args:
+        spec: the fleet (joint space, constant-M robots, no bodies: else a FleetError says why).
+        period: h, the longest time a torque is held [s] (the control period).
+        e_tick: per agent e_i [N] (observer-error bound at the ticks plus the largest jump in one hold).
+        omega: per agent ω_i [N/s] (the smooth part's sup‖ḋ_i‖).
+
+    Attributes:
+        times, v_cert: the ticks t_k [s] and V_cert,k ≥ V_col(t_k) [J] (lists).
+        floor: the smallest reach floor so far [m] (inf while no pair came within reach of R).
+        first_failure: (tick index, t_k [s], reason) of the first tick whose hold is not certified, or None.
+    """
+
+    def __init__(self, spec: FleetSpec, period: float, e_tick, omega):
+        why = unsupported(spec)
+        if why:
+            raise FleetError(f"RunCertificate: {why}")
+        if not (math.isfinite(period) and period > 0):
+            raise FleetError(f"RunCertificate: the period must be a finite number > 0 [s], got {period!r}")
+        N, n = spec.N, spec.layout.n
+        M_inv, sigma = np.zeros((N, n, n)), np.zeros(N)
+        for i, a in enumerate(spec.agents):
+            M = a.robot.mass_matrix(a.q0)
+            M_inv[i, : a.nv, : a.nv] = np.linalg.inv(M)
+            sigma[i] = float(np.linalg.eigvalsh(M)[0])
+        f = spec.formation
+        self.constants = HoldConstants(
+            M_inv=M_inv, sigma_min=sigma, e_tick=_per_agent(e_tick, N, "e_tick"), omega=_per_agent(omega, N, "omega"),
+            k=float(spec.gains.k), lam_max=gram_spectrum(spec.graph.connection_gram())[1],
+            kappa=float(f.avoidance_gain), R=float(f.sensing_radius), r=float(f.avoidance_radius))
+        self.spec, self.period = spec, float(period)
+        self._M = [a.robot.mass_matrix(a.q0) for a in spec.agents]
+        self.times: list[float] = []
+        self.v_cert: list[float] = []
+        self.floor = math.inf
+        self.first_failure: tuple[int, float, str] | None = None
+        self._next: float | None = None  # V_cert at the coming tick
+
+    def start(self, q, v) -> None:
+        """V_cert,0 = V_col at the reset measurement (lists of (nv_i,))."""
+        X, V = self._rows(q), self._rows(v)
+        self.times, self.v_cert, self.floor, self.first_failure = [], [], math.inf, None
+        self._next = self._v_col(X, V)
+        self._last: float | None = None
+
+    def tick(self, t: float, q, v, tau: np.ndarray, g: np.ndarray, d_hat: np.ndarray, grad: np.ndarray) -> None:
+        """Certify the hold that starts at t [s] with the torque τ (N, n) just computed (module docstring)."""
+        if self._next is None:
+            raise FleetError("RunCertificate.start(q, v) before the first tick")
+        k = len(self.times)
+        self.times.append(float(t))
+        self.v_cert.append(self._next)
+        if self.first_failure is not None:
+            return
+        if self._last is not None and t - self._last > self.period + TICK_SLACK:
+            return self._fail(k, t, f"the torque was held {t - self._last:.6g} s > the period {self.period:g} s")
+        self._last = float(t)
+        X, V = self._rows(q), self._rows(v)
+        F = np.asarray(tau) - np.asarray(g) + np.asarray(d_hat)
+        hb = hold_bound(self.constants, self.period, X, V, F, F + np.asarray(grad))
+        self.floor = min(self.floor, hb.floor)
+        if not (math.isfinite(hb.dV) and hb.floor > self.constants.r):
+            return self._fail(k, t, f"reach floor {hb.floor:.6g} <= r = {self.constants.r:g} for pair {hb.pair}"
+                              if not hb.floor > self.constants.r else "the energy bound is not finite")
+        self._next = self._next + hb.dV
+
+    def safe_torque(self, t: float) -> None:
+        """The supervisor sent its safe torque at t: that hold is not the law's, and is not certified."""
+        if self.first_failure is None:
+            self._fail(len(self.times), t, "the supervisor's safe torque (not the law) was held")
+
+    def report(self) -> dict:
+        """``theory.sampled.run_certificate`` (docs/guarantees.md)."""
+        c, ff = self.constants, self.first_failure
+        vmax = max(self.v_cert[: ff[0]] if ff else self.v_cert, default=self._next)
+        return {
+            "holds": ff is None and bool(self.times), "period_s": self.period, "ticks": len(self.times),
+            "V_cert_max": vmax, "V_cert_final": self.v_cert[-1] if self.v_cert else None,
+            "reach_floor": self.floor if math.isfinite(self.floor) else None,
+            "energy_floor": distance_floor(vmax, c.R, c.r, c.kappa) if vmax is not None else None,
+            "first_failure": None if ff is None else {"tick": ff[0], "t": ff[1], "reason": ff[2]},
+            "e_tick": c.e_tick.tolist(), "omega": c.omega.tolist(),
+        }
+
+    # ------------------------------------------------------------------ internals
+    def _fail(self, k: int, t: float, reason: str) -> None:
+        self.first_failure = (k, float(t), reason)
+
+    def _rows(self, rows) -> np.ndarray:
+        out = np.zeros((self.spec.N, self.spec.layout.n))
+        for i, r in enumerate(rows):
+            out[i, : len(r)] = r
+        return out
+
+    def _v_col(self, X: np.ndarray, V: np.ndarray) -> float:
+        """V_col of (18) at (X, V) with the nominal, constant M_i [J]."""
+        s, f = self.spec, self.spec.formation
+        kin = sum(0.5 * float(V[i, : len(M)] @ M @ V[i, : len(M)]) for i, M in enumerate(self._M))
+        form = formation_energy(X, f.target, s.offsets, list(s.graph.edges), s.gains.k)
+        pot = avoidance_potential(X, f.sensing_radius, f.avoidance_radius, allowed=s.allowed)
+        return kin + form + float(f.avoidance_gain) * pot
+
+
+def unsupported(spec: FleetSpec) -> str:
+    """Why the certificate does not cover this fleet ('' if it does)."""
+    if not spec.joint_space:
+        return "task space (the arms' kinematic curvature and M(q) are not bounded along a hold here)"
+    if spec.bodies is not None:
+        return "body or cell barriers (their curvature along a hold is not bounded here)"
+    if spec.formation.path is not None:
+        return "a moving target (the bound is for a fixed x*)"
+    if not all(a.robot.constant_mass for a in spec.agents):
+        return "M(q) not constant (point masses and prismatic chains only)"
+    return ""
+
+
+def _per_agent(x, N: int, what: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(x, dtype=float), (N,)).copy()
+    if not np.all(np.isfinite(arr) & (arr >= 0)):
+        raise FleetError(f"RunCertificate: {what} must be {N} finite numbers >= 0, got {x!r}")
+    return arr

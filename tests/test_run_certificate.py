@@ -1,0 +1,136 @@
+"""The sampled controller's certificate along the run (fleet/mathematics/hold_certificate.py,
+fleet/controller/run_certificate.py): V_cert bounds V_col at every tick, the reach floor bounds every
+distance, a too-small bound is caught by the same check, and the summary reports it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import oracle
+import pytest
+from helpers import point_mass_fleet, scenario
+
+import fleet
+import fleet.controller.run_certificate as rc_mod
+import fleet.io.sampled as sampled_io
+from fleet.errors import FleetError
+from fleet.mathematics.hold_certificate import HoldConstants, hold_bound, pair_curvatures
+
+H = 0.004  # [s] control period of the seeded runs
+
+
+def _constants(N: int, n: int, rng) -> HoldConstants:
+    M = rng.uniform(0.5, 3.0, N)
+    return HoldConstants(M_inv=np.array([np.eye(n) / m for m in M]), sigma_min=M, e_tick=rng.uniform(0, 1, N),
+                         omega=rng.uniform(0, 5, N), k=2.0, lam_max=3.0, kappa=1.5, R=3.0, r=1.0)
+
+
+def test_the_compiled_hold_bound_matches_its_numpy_oracle():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        N = int(rng.integers(2, 6))
+        c = _constants(N, 2, rng)
+        X, V, F, G = (rng.normal(scale=s, size=(N, 2)) for s in (2.0, 3.0, 10.0, 5.0))
+        fast, slow = hold_bound(c, 0.01, X, V, F, G), oracle.hold_bound(c, 0.01, X, V, F, G)
+        assert fast.pair == slow.pair and np.allclose(fast.reach, slow.reach, rtol=1e-12)
+        assert fast.dV == pytest.approx(slow.dV, rel=1e-10) and fast.floor == pytest.approx(slow.floor, rel=1e-12)
+
+
+def test_pair_curvature_bounds_the_barrier_hessian_by_finite_differences():
+    """‖∇²V_ij(y)‖ ≤ the bound at any floor ≤ ‖y‖ (central differences of the kernel's gradient)."""
+    from fleet.mathematics.avoidance import pair_gradient_coefficient
+
+    R, r, rng = 3.0, 1.0, np.random.default_rng(0)
+    for d in rng.uniform(1.05, 2.99, 40):
+        y = d * np.array([np.cos(d * 7), np.sin(d * 7)])
+        grad = lambda z: pair_gradient_coefficient(np.array([z @ z]), R, r)[0] * z  # noqa: E731
+        Hs = np.array([(grad(y + 1e-6 * e) - grad(y - 1e-6 * e)) / 2e-6 for e in np.eye(2)])
+        bound = pair_curvatures(np.array([d, d - 0.01]), R, r)[1]
+        assert np.linalg.norm(Hs, 2) <= bound[0] * (1 + 1e-5) <= bound[1]
+    assert pair_curvatures(np.array([1.0, 0.5, 3.0, 4.0]), R, r)[1].tolist() == [np.inf, np.inf, 0.0, 0.0]
+
+
+def _collision_run(record=None):
+    """Three point masses thrown at each other at 1/H Hz (the barrier acts hard), record_dt = H: every
+    tick is a recorded sample. ``record`` (a list) collects every hold's (X, V, F, G, bound)."""
+    h = H
+    goal = [[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]]
+    raw = point_mass_fleet([[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]], R=3.0, r=1.0, b=2.0, k=1.0, duration=0.6,
+                           dt=h / 4, record_dt=h, simulation={"control_rate": 1.0 / h},
+                           observer={"type": "advanced", "L": 5.0, "r": "identity"},
+                           disturbance=[{"type": "sine", "amplitude": [0.3, 0.2], "frequency": [2.0, 3.0]}])
+    for a, c, v0 in zip(raw["agents"], goal, ([10.0, 1.0], [-12.0, 0.5], [0.5, -12.0]), strict=True):
+        a["offset"], a["v0"] = c, v0
+    made = []
+    orig_cert, orig_bound = sampled_io.run_certificate, rc_mod.hold_bound
+
+    def capture(*args):
+        cert = orig_cert(*args)
+        made.append(cert)
+        return cert
+
+    def bound(c, h, X, V, F, G):
+        out = orig_bound(c, h, X, V, F, G)
+        if record is not None:
+            record.append((X.copy(), V.copy(), F.copy(), G.copy(), out))
+        return out
+
+    sampled_io.run_certificate, rc_mod.hold_bound = capture, bound
+    try:
+        res = fleet.simulate(scenario(raw))
+    finally:
+        sampled_io.run_certificate, rc_mod.hold_bound = orig_cert, orig_bound
+    return res, made[0]
+
+
+def violations(times, v_cert, t, v_col, tol=1e-9) -> np.ndarray:
+    """Ticks k where the recorded V_col(t_k) exceeds the certified V_cert,k (the check of both tests)."""
+    idx = np.searchsorted(t, np.asarray(times) - 1e-12)
+    idx = np.minimum(idx, len(t) - 1)
+    on = np.abs(t[idx] - np.asarray(times)) < 1e-9
+    return np.flatnonzero(on & (v_col[idx] > np.asarray(v_cert) + tol * np.maximum(1.0, np.abs(v_col[idx]))))
+
+
+def test_the_run_certificate_bounds_v_col_and_every_distance_at_every_tick_and_a_wrong_one_is_caught():
+    holds: list = []
+    res, cert = _collision_run(holds)
+    t, v_col, dmin = res.arrays["t"], res.arrays["V_col"], res.arrays["min_distance"]
+    rep = res.summary["theory"]["sampled"]["run_certificate"]
+    assert rep["holds"] and rep["ticks"] == len(cert.times) >= 150
+    assert res.summary["min_distance"] < 1.5  # the barrier acted hard (R = 3, r = 1)
+    assert violations(cert.times, cert.v_cert, t, v_col).size == 0
+    assert np.all(np.isin(np.round(np.asarray(cert.times) / H), np.round(t / H)))  # every tick is compared
+    # every distance at t_{k+1} is above hold k's reach floor (pairs beyond R: above R)
+    floors = np.array([min(hb.floor, 3.0) for *_, hb in holds])
+    assert np.all(dmin[1 : len(floors)] >= floors[: len(dmin) - 1] - 1e-12)
+    assert rep["reach_floor"] == pytest.approx(floors.min()) and rep["reach_floor"] > 1.0
+    assert rep["V_cert_final"] < v_col[0]  # the certified V_col falls with the dissipation: not a loose constant
+    # a deliberately wrong bound: the continuous law's terms only (no Bregman divergence of Φ, no residual)
+    wrong = dataclasses.replace(cert.constants, k=0.0, kappa=0.0, e_tick=np.zeros(3), omega=np.zeros(3))
+    v_wrong = [cert.v_cert[0]]
+    for X, V, F, G, _ in holds[:-1]:
+        v_wrong.append(v_wrong[-1] + hold_bound(wrong, H, X, V, F, G).dV)
+    assert violations(cert.times, v_wrong, t, v_col).size > 0
+
+
+def test_the_certificate_refuses_what_it_does_not_cover_and_reports_failures():
+    raw = point_mass_fleet([[0.0, 0.0], [20.0, 0.0]], duration=0.1, dt=1e-3)
+    spec = fleet.FleetController.from_scenario(scenario(raw)).spec
+    with pytest.raises(FleetError, match="period"):
+        rc_mod.RunCertificate(spec, 0.0, 0.1, 0.0)
+    with pytest.raises(FleetError, match="e_tick"):
+        rc_mod.RunCertificate(spec, 0.01, -1.0, 0.0)
+    cert = rc_mod.RunCertificate(spec, 0.01, 0.1, 0.0)
+    q, v = [np.zeros(2), np.array([20.0, 0.0])], [np.zeros(2), np.zeros(2)]
+    cert.start(q, v)
+    z = np.zeros((2, 2))
+    cert.tick(0.0, q, v, z, z, z, z)
+    cert.tick(0.05, q, v, z, z, z, z)  # held 0.05 s > the period 0.01 s
+    rep = cert.report()
+    assert not rep["holds"] and rep["first_failure"]["tick"] == 1 and "held" in rep["first_failure"]["reason"]
+    near = rc_mod.RunCertificate(spec, 0.01, 0.1, 0.0)
+    q2 = [np.zeros(2), np.array([10.05, 0.0])]  # r = 10: one hold at 10 units/s can close 0.1
+    near.start(q2, v)
+    near.tick(0.0, q2, [np.array([5.0, 0.0]), np.array([-5.0, 0.0])], z, z, z, z)
+    assert "reach floor" in near.report()["first_failure"]["reason"]
