@@ -193,38 +193,44 @@ def feedforward(robot, frame, q, v, xd, xdd, b, rho, eps, damping):
     return tau + robust_term(v, rho, eps) - robust_term(v - qd, rho, eps)
 
 
-# --- one hold of the sampled controller, readable: the oracle of fleet.mathematics.hold_certificate
+# --- the holds of the sampled controller, readable: the oracle of fleet.mathematics.hold_certificate
 
 
 def _norms(A: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.einsum("ij,ij->i", A, A))
+    return np.sqrt(np.einsum("...j,...j->...", A, A))
 
 
-def hold_bound(c, h: float, X: np.ndarray, V: np.ndarray, F: np.ndarray, G: np.ndarray):
-    """:func:`fleet.mathematics.hold_certificate.hold_bound` in numpy (its oracle): the same terms, over arrays.
-
-    Args:
-        X, V: the tick's positions x_k and velocities ẋ_k, (N, n) [m, m/s].
-        F: the held known force τ_k − g + d̂_k, (N, n) [N].
-        G: F + ∇Φ(x_k), (N, n) [N].
-    """
-    a = np.einsum("iab,ib->ia", c.M_inv, F)
-    v_n, a_n, G_n = _norms(V), _norms(a), _norms(G)
-    e, w = c.e_tick, c.omega
-    eta_int = (e * h**2 / 2 + w * h**3 / 6) / c.sigma_min  # ∫‖η_i‖ over the hold, ≥ ‖∫_0^s η_i‖ for s ≤ h
-    reach = h * v_n + 0.5 * h * h * a_n + eta_int  # ‖s ẋ_k + ½s²a + ∫_0^s η‖ for s ≤ h
-    dv_int = 0.5 * h * h * a_n + eta_int  # ∫‖ẋ_i − ẋ_i,k‖
-    work = h * float(np.sum(V * G)) + 0.5 * h * h * float(np.sum(a * G)) + float(G_n @ eta_int)
-    resid = float(v_n @ (e * h + 0.5 * w * h * h) + dv_int @ (e + w * h))
+def window_bound(c, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad: np.ndarray):
+    """:func:`fleet.mathematics.hold_certificate.window_bound` in numpy (its oracle): the known motion
+    (u_j, p_j) hold by hold, then the same terms over arrays."""
+    Fs = np.asarray(Fs, dtype=float)
+    H = len(Fs)
+    A = np.einsum("iab,jib->jia", c.M_inv, Fs)  # (H, N, n)
+    U = np.concatenate([V[None], V[None] + h * np.cumsum(A, axis=0)])  # u_0 .. u_H
+    P = np.zeros_like(U)
+    for j in range(H):
+        P[j + 1] = P[j] + h * U[j] + 0.5 * h * h * A[j]
+    G = Fs + grad[None]
+    e, w, sig = c.e_tick, c.omega, c.sigma_min
+    s0, s1 = h * np.arange(H)[:, None], h * np.arange(1, H + 1)[:, None]  # (H, 1)
+    mj = (e * (s1**2 - s0**2) / 2 + w * (s1**3 - s0**3) / 6) / sig  # (H, N): ∫ m_i on hold j
+    T = H * h
+    m_int = (e * T**2 / 2 + w * T**3 / 6) / sig
+    un, an = _norms(U[:H]), _norms(A)
+    work = h * np.sum(U[:H] * G) + 0.5 * h * h * np.sum(A * G) + np.sum(_norms(G) * mj)
+    resid = np.sum((un + h * an) * (e * h + w * (s1**2 - s0**2) / 2) + mj * (e + w * s1))
+    reach = np.max(_norms(P[:H]) + h * un + 0.5 * h * h * an, axis=0) + m_int
     breg = 0.5 * c.k * c.lam_max * float(reach @ reach)
-    i, j = np.triu_indices(len(X), 1)
-    rel = h * _norms(V[i] - V[j]) + 0.5 * h * h * _norms(a[i] - a[j]) + eta_int[i] + eta_int[j]
-    floor = _norms(X[i] - X[j]) - rel
+    i, k = np.triu_indices(len(X), 1)
+    dP, dU, dA = P[:H, i] - P[:H, k], U[:H, i] - U[:H, k], A[:, i] - A[:, k]
+    far = np.max(_norms(dP) + h * _norms(dU) + 0.5 * h * h * _norms(dA), axis=0)
+    rel = far + m_int[i] + m_int[k]
+    floor = _norms(X[i] - X[k]) - rel
     near = floor < c.R
+    total = float(work + resid + breg)
     if not np.any(near):
-        return hc.HoldBound(work + resid + breg, reach, math.inf, None)
-    i, j, floor, rel = i[near], j[near], floor[near], rel[near]
-    curv = hc.pair_curvatures(floor, c.R, c.r)[1]
-    breg += 0.5 * c.kappa * float(curv @ rel**2)
+        return hc.HoldBound(total, reach, math.inf, None)
+    i, k, floor, rel = i[near], k[near], floor[near], rel[near]
+    total += 0.5 * c.kappa * float(hc.pair_curvatures(floor, c.R, c.r)[1] @ rel**2)
     m = int(np.argmin(floor))
-    return hc.HoldBound(work + resid + breg, reach, float(floor[m]), (int(i[m]), int(j[m])))
+    return hc.HoldBound(total, reach, float(floor[m]), (int(i[m]), int(k[m])))

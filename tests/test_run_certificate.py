@@ -15,7 +15,7 @@ import fleet
 import fleet.controller.run_certificate as rc_mod
 import fleet.io.sampled as sampled_io
 from fleet.errors import FleetError
-from fleet.mathematics.hold_certificate import HoldConstants, hold_bound, pair_curvatures
+from fleet.mathematics.hold_certificate import HoldConstants, pair_curvatures, window_bound
 
 H = 0.004  # [s] control period of the seeded runs
 
@@ -26,13 +26,14 @@ def _constants(N: int, n: int, rng) -> HoldConstants:
                          omega=rng.uniform(0, 5, N), k=2.0, lam_max=3.0, kappa=1.5, R=3.0, r=1.0)
 
 
-def test_the_compiled_hold_bound_matches_its_numpy_oracle():
+def test_the_compiled_window_bound_matches_its_numpy_oracle():
     rng = np.random.default_rng(3)
     for _ in range(20):
-        N = int(rng.integers(2, 6))
+        N, H = int(rng.integers(2, 6)), int(rng.integers(1, 4))
         c = _constants(N, 2, rng)
-        X, V, F, G = (rng.normal(scale=s, size=(N, 2)) for s in (2.0, 3.0, 10.0, 5.0))
-        fast, slow = hold_bound(c, 0.01, X, V, F, G), oracle.hold_bound(c, 0.01, X, V, F, G)
+        X, V, grad = (rng.normal(scale=s, size=(N, 2)) for s in (2.0, 3.0, 5.0))
+        Fs = rng.normal(scale=10.0, size=(H, N, 2))
+        fast, slow = window_bound(c, 0.01, X, V, Fs, grad), oracle.window_bound(c, 0.01, X, V, Fs, grad)
         assert fast.pair == slow.pair and np.allclose(fast.reach, slow.reach, rtol=1e-12)
         assert fast.dV == pytest.approx(slow.dV, rel=1e-10) and fast.floor == pytest.approx(slow.floor, rel=1e-12)
 
@@ -51,9 +52,9 @@ def test_pair_curvature_bounds_the_barrier_hessian_by_finite_differences():
     assert pair_curvatures(np.array([1.0, 0.5, 3.0, 4.0]), R, r)[1].tolist() == [np.inf, np.inf, 0.0, 0.0]
 
 
-def _collision_run(record=None):
+def _collision_run(record=None, sensing=None):
     """Three point masses thrown at each other at 1/H Hz (the barrier acts hard), record_dt = H: every
-    tick is a recorded sample. ``record`` (a list) collects every hold's (X, V, F, G, bound)."""
+    tick is a recorded sample. ``record`` (a list) collects every window's (X, V, Fs, grad, bound)."""
     h = H
     goal = [[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]]
     raw = point_mass_fleet([[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]], R=3.0, r=1.0, b=2.0, k=1.0, duration=0.6,
@@ -62,32 +63,32 @@ def _collision_run(record=None):
                            disturbance=[{"type": "sine", "amplitude": [0.3, 0.2], "frequency": [2.0, 3.0]}])
     for a, c, v0 in zip(raw["agents"], goal, ([10.0, 1.0], [-12.0, 0.5], [0.5, -12.0]), strict=True):
         a["offset"], a["v0"] = c, v0
+    if sensing:
+        raw["sensing"] = sensing
     made = []
-    orig_cert, orig_bound = sampled_io.run_certificate, rc_mod.hold_bound
+    orig_cert, orig_bound = sampled_io.run_certificate, rc_mod.window_bound
 
     def capture(*args):
-        cert = orig_cert(*args)
-        made.append(cert)
-        return cert
+        made.append(orig_cert(*args))
+        return made[-1]
 
-    def bound(c, h, X, V, F, G):
-        out = orig_bound(c, h, X, V, F, G)
+    def bound(c, h, X, V, Fs, grad):
+        out = orig_bound(c, h, X, V, Fs, grad)
         if record is not None:
-            record.append((X.copy(), V.copy(), F.copy(), G.copy(), out))
+            record.append((c, X.copy(), V.copy(), np.array(Fs), grad.copy(), out))
         return out
 
-    sampled_io.run_certificate, rc_mod.hold_bound = capture, bound
+    sampled_io.run_certificate, rc_mod.window_bound = capture, bound
     try:
         res = fleet.simulate(scenario(raw))
     finally:
-        sampled_io.run_certificate, rc_mod.hold_bound = orig_cert, orig_bound
+        sampled_io.run_certificate, rc_mod.window_bound = orig_cert, orig_bound
     return res, made[0]
 
 
 def violations(times, v_cert, t, v_col, tol=1e-9) -> np.ndarray:
     """Ticks k where the recorded V_col(t_k) exceeds the certified V_cert,k (the check of both tests)."""
-    idx = np.searchsorted(t, np.asarray(times) - 1e-12)
-    idx = np.minimum(idx, len(t) - 1)
+    idx = np.minimum(np.searchsorted(t, np.asarray(times) - 1e-12), len(t) - 1)
     on = np.abs(t[idx] - np.asarray(times)) < 1e-9
     return np.flatnonzero(on & (v_col[idx] > np.asarray(v_cert) + tol * np.maximum(1.0, np.abs(v_col[idx]))))
 
@@ -97,21 +98,43 @@ def test_the_run_certificate_bounds_v_col_and_every_distance_at_every_tick_and_a
     res, cert = _collision_run(holds)
     t, v_col, dmin = res.arrays["t"], res.arrays["V_col"], res.arrays["min_distance"]
     rep = res.summary["theory"]["sampled"]["run_certificate"]
-    assert rep["holds"] and rep["ticks"] == len(cert.times) >= 150
+    assert rep["holds"] and rep["ticks"] == len(cert.times) >= 150 and len(holds) == len(cert.times)
     assert res.summary["min_distance"] < 1.5  # the barrier acted hard (R = 3, r = 1)
+    assert np.allclose(np.asarray(cert.times), t[: len(cert.times)], atol=1e-12)  # every tick is a sample
     assert violations(cert.times, cert.v_cert, t, v_col).size == 0
-    assert np.all(np.isin(np.round(np.asarray(cert.times) / H), np.round(t / H)))  # every tick is compared
     # every distance at t_{k+1} is above hold k's reach floor (pairs beyond R: above R)
-    floors = np.array([min(hb.floor, 3.0) for *_, hb in holds])
-    assert np.all(dmin[1 : len(floors)] >= floors[: len(dmin) - 1] - 1e-12)
+    floors = np.array([min(w[-1].floor, 3.0) for w in holds])
+    assert np.all(dmin[1 : len(floors) + 1] >= floors[: len(dmin) - 1] - 1e-12)
     assert rep["reach_floor"] == pytest.approx(floors.min()) and rep["reach_floor"] > 1.0
-    assert rep["V_cert_final"] < v_col[0]  # the certified V_col falls with the dissipation: not a loose constant
+    gap = np.asarray(cert.v_cert[1:]) - v_col[1 : len(cert.v_cert)]
+    assert np.median(gap) < 0.05 * v_col[0]  # not a loose constant: the bound follows V_col
     # a deliberately wrong bound: the continuous law's terms only (no Bregman divergence of Φ, no residual)
-    wrong = dataclasses.replace(cert.constants, k=0.0, kappa=0.0, e_tick=np.zeros(3), omega=np.zeros(3))
     v_wrong = [cert.v_cert[0]]
-    for X, V, F, G, _ in holds[:-1]:
-        v_wrong.append(v_wrong[-1] + hold_bound(wrong, H, X, V, F, G).dV)
+    for k, (c, X, V, Fs, grad, _) in enumerate(holds[:-1]):
+        wrong = dataclasses.replace(c, k=0.0, kappa=0.0, e_tick=np.zeros(3), omega=np.zeros(3))
+        v_wrong.append(v_col[k] + window_bound(wrong, H, X, V, Fs, grad).dV)
     assert violations(cert.times, v_wrong, t, v_col).size > 0
+
+
+def test_with_measurement_and_torque_delays_the_window_bound_still_holds_at_every_tick():
+    """[sensing] delay_ticks = 1, torque_delay_ticks = 1 (exact values): each tick's window starts at the
+    delayed measurement and runs through the torques actually applied."""
+    holds: list = []
+    res, cert = _collision_run(holds, sensing={"delay_ticks": 1, "torque_delay_ticks": 1})
+    rep = res.summary["theory"]["sampled"]["run_certificate"]
+    assert rep["holds"] and (rep["delay_ticks"], rep["torque_delay_ticks"]) == (1, 1)
+    assert [len(w[3]) for w in holds[:3]] == [1, 2, 2]  # the window: the holds since the measured tick
+    t, v_col = res.arrays["t"], res.arrays["V_col"]
+    assert violations(cert.times, cert.v_cert, t, v_col).size == 0
+    assert res.summary["min_distance"] >= rep["reach_floor"] > 1.0
+    # two ticks of measurement delay at this closing speed: the window's reach no longer keeps r, and the
+    # certificate says where instead of claiming the run
+    th = _collision_run(sensing={"delay_ticks": 2})[0].summary["theory"]
+    late = th["sampled"]["run_certificate"]
+    assert not late["holds"] and "reach floor" in late["first_failure"]["reason"]
+    names = {c["name"]: c for c in th["conditions"]}
+    cond = names["sampled_period_guaranteed"]
+    assert not cond["holds"] and "FAILED at tick" in cond["reason"]
 
 
 def test_the_certificate_refuses_what_it_does_not_cover_and_reports_failures():

@@ -65,11 +65,12 @@ def test_fleet_check_says_whether_the_control_rate_meets_the_guaranteed_period()
     out = subprocess.run([sys.executable, "-m", "fleet", "check", str(DEMOS / "paper_advanced_do.toml"),
                           "--set", "simulation.control_rate=1000.0"], capture_output=True, text=True, cwd=REPO)
     assert out.returncode == 0, out.stderr
-    assert "sampled control: avoidance guaranteed for periods <=" in out.stdout
+    assert "sampled control: avoidance guaranteed a priori for periods <=" in out.stdout
+    assert "run certificate: every hold is checked tick by tick during the run" in out.stdout
     assert "control_rate 1000 Hz (period 0.001 s) does NOT meet it" in out.stdout
     task = subprocess.run([sys.executable, "-m", "fleet", "check", str(DEMOS / "mixed_fleet.toml")],
                           capture_output=True, text=True, cwd=REPO)
-    assert "sampled control: no guaranteed period (none: task space" in task.stdout
+    assert "sampled control: no a-priori period (none: task space" in task.stdout
 
 
 @pytest.mark.slow

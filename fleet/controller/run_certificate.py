@@ -1,32 +1,35 @@
 r"""A certificate along the run for the sampled controller, checked tick by tick on the controller side.
 
-At tick k the controller knows x_k, ẋ_k (ideal sensing: exact and fresh), the torque τ_k it holds until
-the next tick, d̂_k, g and ∇Φ(x_k) (:attr:`fleet.controller.law.FleetLaw.potential_gradient`). From them
-:func:`fleet.mathematics.hold_certificate.hold_bound` bounds the coming hold [t_k, t_k + h]:
+At tick k the controller has a measurement, the exact state (x₀, ẋ₀) at t₀ = t_{max(0, k−D)} (D the
+measurement delay; ideal sensing: D = 0, t₀ = t_k), the torques it sent (the one applied on each hold of
+[t₀, t_{k+1}) is the one sent D_τ ticks earlier), d̂_k, g and ∇Φ(x₀)
+(:attr:`fleet.controller.law.FleetLaw.potential_gradient`). From them
+:func:`fleet.mathematics.hold_certificate.window_bound` bounds the window [t₀, t_{k+1}]:
 
-- every pair's distance stays ≥ d_ij(t_k) − ρ^x_i − ρ^x_j (the reach floor), and
-- V_col(t_{k+1}) − V_col(t_k) ≤ ΔV̄_k,
+- every pair's distance stays ≥ d_ij(t₀) − ρ^y_ij (the reach floor), and
+- V_col(t_{k+1}) ≤ V_col(x₀, ẋ₀) + ΔV̄_k =: V_cert,k+1 (V_cert,0 = V_col at the reset measurement).
 
-so V_cert,0 = V_col(t_0) (computed here from the reset measurement), V_cert,k+1 = V_cert,k + ΔV̄_k
-bounds V_col at every tick, and while every reach floor is > r no pair comes within r on any hold:
-avoidance is proved for the run up to the first tick where a floor is ≤ r or a bound is not finite
-(``first_failure``). It needs: joint space, constant M_i, no body or cell barriers (their curvature is
-not bounded here), the torque applied exactly as sent for ≤ h (no latency; a late tick is a failure)
-and ‖d_i(t) − d̂_i,k‖ ≤ e_i + ω_i s on each hold (the caller's bound: the observer error at the tick
-plus the largest jump; the discrete observer's error is not analysed, it is the run's assumption).
-Nothing here knows the plant: on a real arm attach it with ``controller.certificate = RunCertificate(...)``.
+While every reach floor is > r no pair comes within r on any hold: avoidance is proved for the run up
+to the first tick where a floor is ≤ r or a bound is not finite (``first_failure``). It needs: joint
+space, constant M_i, no body or cell barriers (their curvature is not bounded here), a fixed target,
+exact measurements (delayed by D ticks at most; no noise, quantisation or velocity estimate), the
+torque applied as sent for ≤ h (a late tick is a failure), and ‖d_i(t_k) − d̂_i,k‖ ≤ e_i at the ticks
+(the caller's bound; the discrete observer's error is not analysed: it is the run's assumption), with
+d_i's rate ≤ ω_i and jumps ≤ J_i at least T_i apart. Nothing here knows the plant: on a real arm
+attach it with ``controller.certificate = RunCertificate(...)`` before ``controller.reset``.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
 from ..errors import FleetError
 from ..mathematics.avoidance import avoidance_potential
 from ..mathematics.formation import formation_energy
-from ..mathematics.hold_certificate import HoldConstants, hold_bound
+from ..mathematics.hold_certificate import HoldConstants, window_bound
 from ..mathematics.theory import distance_floor, gram_spectrum
 from .spec import FleetSpec
 
@@ -39,8 +42,13 @@ class RunCertificate:
     Args:
         spec: the fleet (joint space, constant-M robots, no bodies: else a FleetError says why).
         period: h, the longest time a torque is held [s] (the control period).
-        e_tick: per agent e_i [N] (observer-error bound at the ticks plus the largest jump in one hold).
-        omega: per agent ω_i [N/s] (the smooth part's sup‖ḋ_i‖).
+        e_tick: per agent e_i [N]: the bound on the observer error ‖d_i(t_k) − d̂_i,k‖ at the ticks.
+        omega: per agent ω_i [N/s]: sup‖ḋ_i‖ of the smooth part.
+        jump, jump_interval: per agent the largest jump J_i of d_i [N] and the shortest time between
+            two jumps T_i [s] (default: no jumps).
+        delay_ticks, torque_delay_ticks: the measurement and torque delays D, D_τ [ticks]: the measurement
+            at tick k is the state at tick max(0, k − D), the torque applied on hold j the one computed at
+            tick max(0, j − D_τ) (:mod:`fleet.loop.sensing`'s chain).
 
     Attributes:
         times, v_cert: the ticks t_k [s] and V_cert,k ≥ V_col(t_k) [J] (lists).
@@ -48,12 +56,16 @@ class RunCertificate:
         first_failure: (tick index, t_k [s], reason) of the first tick whose hold is not certified, or None.
     """
 
-    def __init__(self, spec: FleetSpec, period: float, e_tick, omega):
+    def __init__(self, spec: FleetSpec, period: float, e_tick, omega, jump=0.0, jump_interval=math.inf,
+                 delay_ticks: int = 0, torque_delay_ticks: int = 0):
         why = unsupported(spec)
         if why:
             raise FleetError(f"RunCertificate: {why}")
         if not (math.isfinite(period) and period > 0):
             raise FleetError(f"RunCertificate: the period must be a finite number > 0 [s], got {period!r}")
+        if not all(isinstance(d, int) and d >= 0 for d in (delay_ticks, torque_delay_ticks)):
+            raise FleetError(f"RunCertificate: delays must be whole numbers of ticks >= 0, got "
+                             f"{delay_ticks!r}, {torque_delay_ticks!r}")
         N, n = spec.N, spec.layout.n
         M_inv, sigma = np.zeros((N, n, n)), np.zeros(N)
         for i, a in enumerate(spec.agents):
@@ -65,41 +77,59 @@ class RunCertificate:
             M_inv=M_inv, sigma_min=sigma, e_tick=_per_agent(e_tick, N, "e_tick"), omega=_per_agent(omega, N, "omega"),
             k=float(spec.gains.k), lam_max=gram_spectrum(spec.graph.connection_gram())[1],
             kappa=float(f.avoidance_gain), R=float(f.sensing_radius), r=float(f.avoidance_radius))
+        self.jump, self.jump_interval = _per_agent(jump, N, "jump"), np.broadcast_to(
+            np.asarray(jump_interval, dtype=float), (N,)).copy()
+        if not np.all(self.jump_interval > 0):
+            raise FleetError(f"RunCertificate: jump_interval must be > 0 [s], got {jump_interval!r}")
         self.spec, self.period = spec, float(period)
+        self.delay_ticks, self.torque_delay_ticks = delay_ticks, torque_delay_ticks
         self._M = [a.robot.mass_matrix(a.q0) for a in spec.agents]
+        self.start_empty()
+
+    def start_empty(self) -> None:
         self.times: list[float] = []
         self.v_cert: list[float] = []
         self.floor = math.inf
         self.first_failure: tuple[int, float, str] | None = None
         self._next: float | None = None  # V_cert at the coming tick
+        self._last: float | None = None
+        self._sent: deque = deque(maxlen=self.delay_ticks + self.torque_delay_ticks + 1)  # τ − g of past ticks
 
     def start(self, q, v) -> None:
         """V_cert,0 = V_col at the reset measurement (lists of (nv_i,))."""
-        X, V = self._rows(q), self._rows(v)
-        self.times, self.v_cert, self.floor, self.first_failure = [], [], math.inf, None
-        self._next = self._v_col(X, V)
-        self._last: float | None = None
+        self.start_empty()
+        self._next = self._v_col(self._rows(q), self._rows(v))
 
     def tick(self, t: float, q, v, tau: np.ndarray, g: np.ndarray, d_hat: np.ndarray, grad: np.ndarray) -> None:
-        """Certify the hold that starts at t [s] with the torque τ (N, n) just computed (module docstring)."""
+        """Certify the window that ends with the hold starting at t [s] (module docstring): q, v the
+        measurement received now, τ (N, n) the torque just computed, g, d̂ and ∇Φ at the measurement."""
         if self._next is None:
             raise FleetError("RunCertificate.start(q, v) before the first tick")
         k = len(self.times)
         self.times.append(float(t))
         self.v_cert.append(self._next)
+        self._sent.append(np.asarray(tau, dtype=float) - np.asarray(g, dtype=float))
         if self.first_failure is not None:
             return
         if self._last is not None and t - self._last > self.period + TICK_SLACK:
             return self._fail(k, t, f"the torque was held {t - self._last:.6g} s > the period {self.period:g} s")
         self._last = float(t)
         X, V = self._rows(q), self._rows(v)
-        F = np.asarray(tau) - np.asarray(g) + np.asarray(d_hat)
-        hb = hold_bound(self.constants, self.period, X, V, F, F + np.asarray(grad))
+        j0 = max(0, k - self.delay_ticks)  # the tick whose state was measured
+        sent = list(self._sent)  # sent[-1] is tick k's
+        Fs = np.array([sent[max(0, j - self.torque_delay_ticks) - k - 1] for j in range(j0, k + 1)])
+        Fs += np.asarray(d_hat, dtype=float)[None]
+        h, c = self.period, self.constants
+        H = k - j0 + 1
+        jumps = np.where(np.isfinite(self.jump_interval), self.jump * (1.0 + np.floor(H * h / self.jump_interval)),
+                         self.jump)
+        e = c.e_tick + c.omega * (k - j0) * h + jumps  # ‖d(t₀ + s) − d̂_k‖ ≤ e + ω s on the window
+        hb = window_bound(_with_e(c, e), h, X, V, Fs, np.asarray(grad, dtype=float))
         self.floor = min(self.floor, hb.floor)
-        if not (math.isfinite(hb.dV) and hb.floor > self.constants.r):
-            return self._fail(k, t, f"reach floor {hb.floor:.6g} <= r = {self.constants.r:g} for pair {hb.pair}"
-                              if not hb.floor > self.constants.r else "the energy bound is not finite")
-        self._next = self._next + hb.dV
+        if not (math.isfinite(hb.dV) and hb.floor > c.r):
+            return self._fail(k, t, f"reach floor {hb.floor:.6g} <= r = {c.r:g} for pair {hb.pair}"
+                              if not hb.floor > c.r else "the energy bound is not finite")
+        self._next = self._v_col(X, V) + hb.dV
 
     def safe_torque(self, t: float) -> None:
         """The supervisor sent its safe torque at t: that hold is not the law's, and is not certified."""
@@ -109,14 +139,16 @@ class RunCertificate:
     def report(self) -> dict:
         """``theory.sampled.run_certificate`` (docs/guarantees.md)."""
         c, ff = self.constants, self.first_failure
-        vmax = max(self.v_cert[: ff[0]] if ff else self.v_cert, default=self._next)
+        upto = self.v_cert[: ff[0] + 1] if ff else self.v_cert
+        vmax = max(upto, default=self._next)
         return {
             "holds": ff is None and bool(self.times), "period_s": self.period, "ticks": len(self.times),
+            "delay_ticks": self.delay_ticks, "torque_delay_ticks": self.torque_delay_ticks,
             "V_cert_max": vmax, "V_cert_final": self.v_cert[-1] if self.v_cert else None,
             "reach_floor": self.floor if math.isfinite(self.floor) else None,
             "energy_floor": distance_floor(vmax, c.R, c.r, c.kappa) if vmax is not None else None,
             "first_failure": None if ff is None else {"tick": ff[0], "t": ff[1], "reason": ff[2]},
-            "e_tick": c.e_tick.tolist(), "omega": c.omega.tolist(),
+            "e_tick": c.e_tick.tolist(), "omega": c.omega.tolist(), "jump": self.jump.tolist(),
         }
 
     # ------------------------------------------------------------------ internals
@@ -136,6 +168,13 @@ class RunCertificate:
         form = formation_energy(X, f.target, s.offsets, list(s.graph.edges), s.gains.k)
         pot = avoidance_potential(X, f.sensing_radius, f.avoidance_radius, allowed=s.allowed)
         return kin + form + float(f.avoidance_gain) * pot
+
+
+def _with_e(c: HoldConstants, e: np.ndarray) -> HoldConstants:
+    """The constants with the window's e_i in place of the tick's."""
+    from dataclasses import replace
+
+    return replace(c, e_tick=e)
 
 
 def unsupported(spec: FleetSpec) -> str:

@@ -36,7 +36,7 @@ from ..mathematics import theory
 from ..mathematics.model_bounds import certified_sigma_max, certified_sigma_min, coriolis_bound
 from .certified import certified_block
 from .engine_check import control_rate
-from .sampled import sampled_block
+from .sampled import run_certificate_reason, sampled_block
 from .sensing_config import sensing_specs
 from .sensing_report import sensing_reason
 
@@ -447,7 +447,13 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
     lam_min, lam_max = theory.gram_spectrum(system.graph.connection_gram())
     mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
                      fleet_kc_certified(system.agents))
-    return sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
+    out = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
+    if out["control_rate"] > 0:
+        why = run_certificate_reason(sc, system)
+        out["run_certificate_plan"] = ("run certificate: not available (" + why + ")" if why else
+                                       "run certificate: every hold is checked tick by tick during the run "
+                                       "(theory.sampled.run_certificate)")
+    return out
 
 
 #: The cell's floors in the theory block (fleet.bodies.cell_checks.cell_floors) and their names in the table.
@@ -501,17 +507,26 @@ def _ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar, sig
 
 
 def sampled_lines(th: dict) -> list[str]:
-    """The sampled-controller line: the guaranteed period against the scenario's."""
+    """The sampled-controller lines: the a-priori period against the scenario's, and the run certificate
+    (after a run: whether every hold was certified; before it, ``fleet check``: whether it will be checked)."""
     sp = th.get("sampled")
     if not sp:
         return []
     h = sp.get("max_period_s")
-    if h is None:
-        return [f"              sampled control: no guaranteed period ({sp.get('condition')})"]
     rate = sp["control_rate"]
     mine = "continuous control" if rate == 0 else f"control_rate {rate:g} Hz (period {1 / rate:.3g} s)"
-    verdict = "meets it" if sp.get("meets") else "does NOT meet it"
-    return [f"              sampled control: avoidance guaranteed for periods <= {h:.3g} s; {mine} {verdict}"]
+    if h is None:
+        out = [f"              sampled control: no a-priori period ({sp.get('condition')})"]
+    else:
+        verdict = "meets it" if sp.get("meets") else "does NOT meet it"
+        out = [f"              sampled control: avoidance guaranteed a priori for periods <= {h:.3g} s; {mine} "
+               f"{verdict}"]
+    rc = sp.get("run_certificate")
+    if rc is not None:
+        out.append("              " + _run_certificate_text(rc))
+    elif sp.get("run_certificate_plan"):
+        out.append("              " + sp["run_certificate_plan"])
+    return out
 
 
 def avoidance_holds(theory_block: dict) -> bool:

@@ -11,6 +11,7 @@ states no period.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -85,6 +86,14 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     return out
 
 
+def _delays(sc) -> tuple[int, int] | None:
+    """(D, D_τ) when every agent's ``[sensing]`` chain is exact but for the same delays, else None."""
+    specs = sensing_specs(sc)
+    pairs = {(s.delay_ticks, s.torque_delay_ticks) for s in specs}
+    exact = all(dataclasses.replace(s, delay_ticks=0, torque_delay_ticks=0, seed=0).ideal for s in specs)
+    return pairs.pop() if exact and len(pairs) == 1 else (0, 0) if not specs else None
+
+
 def run_certificate_reason(sc, system) -> str:
     """Why a sampled run of this scenario gets no run certificate ('' if it gets one)."""
     from ..controller.run_certificate import unsupported
@@ -93,10 +102,9 @@ def run_certificate_reason(sc, system) -> str:
         return "continuous control"
     if sc.cfg.simulation.engine != "pinocchio":
         return "the MuJoCo plant (the hold's model M x'' = tau - g + d is checked on the Pinocchio plant only)"
-    if _latency_ticks(sc) > 0:
-        return "measurement or torque delays (the held torque is computed from the state at the tick)"
-    if not all(s.ideal for s in sensing_specs(sc)):
-        return "the [sensing] chain is not ideal (the bound needs the exact x_k, x'_k)"
+    if _delays(sc) is None:
+        return ("the [sensing] chain is not exact (noise, quantisation or a velocity estimate; delays must be "
+                "the same for every agent): the bound needs the exact, possibly delayed, state")
     if cell_barriers(sc.cfg):
         return f"{', '.join(cell_barriers(sc.cfg))} barriers (their curvature along a hold is not bounded here)"
     if not (system.gains.gravity_compensation or all(a.robot.gravity_free for a in system.agents)):
@@ -104,20 +112,19 @@ def run_certificate_reason(sc, system) -> str:
     return unsupported(system.spec)
 
 
-def hold_disturbance_bounds(system, period: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per agent (e_i, ω_i) of the run certificate: e_i = ρ_i (the assumption ‖e_i(t_k)‖ ≤ ρ_i) plus the
-    jumps d_i can make within one hold (J_i (1 + ⌊h/T_i⌋), T_i the shortest time between jumps) [N], and
-    ω_i = sup‖ḋ_i‖ of the smooth part [N/s]."""
-    e, w = [], []
+def hold_disturbance_bounds(system) -> dict:
+    """The run certificate's disturbance bounds per agent: ``e_tick`` = ρ_i (the assumption
+    ‖e_i(t_k)‖ ≤ ρ_i) [N], ``omega`` = sup‖ḋ_i‖ of the smooth part [N/s], ``jump`` the largest jump [N]
+    and ``jump_interval`` the shortest time between jumps [s] (inf: none)."""
+    out: dict = {"e_tick": [], "omega": [], "jump": [], "jump_interval": []}
     for a in system.agents:
         d = a.disturbance
-        jumps = 0.0
-        if not d.is_continuous:
-            T = d.min_jump_interval()
-            jumps = d.max_jump() * (1.0 + (math.floor(period / T) if T > 0 and np.isfinite(T) else math.inf))
-        e.append(float(a.robust_gain) + jumps)
-        w.append(float(d.sup_rate()))
-    return np.array(e), np.array(w)
+        jumps = not d.is_continuous
+        out["e_tick"].append(float(a.robust_gain))
+        out["omega"].append(float(d.sup_rate()))
+        out["jump"].append(float(d.max_jump()) if jumps else 0.0)
+        out["jump_interval"].append(float(d.min_jump_interval()) if jumps else math.inf)
+    return {k: np.array(v) for k, v in out.items()}
 
 
 def run_certificate(sc, system, period: float):
@@ -128,8 +135,9 @@ def run_certificate(sc, system, period: float):
     why = run_certificate_reason(sc, system)
     if why:
         return why
-    h = float(period)
-    e, w = hold_disturbance_bounds(system, h)
-    if not (np.all(np.isfinite(e)) and np.all(np.isfinite(w))):
+    b = hold_disturbance_bounds(system)
+    if not all(np.all(np.isfinite(b[k])) for k in ("e_tick", "omega", "jump")) or np.any(b["jump_interval"] <= 0):
         return "a disturbance without a finite jump or rate bound"
-    return RunCertificate(system.spec, h, e, w)
+    D, Dt = _delays(sc) or (0, 0)
+    return RunCertificate(system.spec, float(period), b["e_tick"], b["omega"], b["jump"], b["jump_interval"],
+                          delay_ticks=D, torque_delay_ticks=Dt)

@@ -1,28 +1,31 @@
-r"""One hold of the sampled controller, bounded from what the controller knows at its tick.
+r"""The holds of the sampled controller, bounded from what the controller knows at its tick.
 
-Joint space, constant M_i (point masses, prismatic chains), gravity known. On [t_k, t_k + h) the
-torque τ_k is held and M_i ẍ_i = F_i + ε_i(s), with the *known* force F = τ_k − g + d̂_k and the
-unknown residual ε = d(t_k + s) − d̂_k, ‖ε_i(s)‖ ≤ ε̄_i(s) = e_i + ω_i s (e_i bounds the observer
-error at the tick plus the largest jump the hold can meet, ω_i the smooth part's rate). With
-a = M⁻¹F, ẋ(s) = ẋ_k + s a + η(s), ‖η_i(s)‖ ≤ (e_i s + ½ω_i s²)/σ_i, so every agent stays within
+Joint space, constant M_i (point masses, prismatic chains), gravity known. The controller's latest
+measurement is the exact state (x₀, ẋ₀) at t₀ = t_{k−D} (D = the measurement delay in ticks, 0 for
+ideal sensing); over the *window* [t₀, t_{k+1}) of H = D + 1 holds of h [s] the torques applied are
+known to it (the ones it sent, shifted by the torque delay). On hold j, M_i ẍ_i = F_{j,i} + ε_i(s),
+with the *known* force F_j = τ_j − g + d̂_k and the unknown residual ε = d(t₀ + s) − d̂_k,
+‖ε_i(s)‖ ≤ ε̄_i(s) = e_i + ω_i s (e_i: the observer error at the tick, the disturbance's drift over
+the measurement delay and the jumps the window can meet; ω_i the smooth part's rate). With
+a_j = M⁻¹F_j the known motion is u_{j+1} = u_j + h a_j, p_{j+1} = p_j + h u_j + ½h²a_j (u₀ = ẋ₀,
+p₀ = 0), and ẋ(s) = u(s) + η(s), ‖η_i(s)‖ ≤ m_i(s) = (e_i s + ½ω_i s²)/σ_i. So every agent stays within
 
-.. math:: \|x_i(t_k + s) - x_{i,k}\| \le \rho^x_i = h\|\dot x_{i,k}\| + \tfrac12 h^2\|a_i\|
-          + (e_i h^2/2 + \omega_i h^3/6)/\sigma_i \qquad (0 \le s \le h),
+.. math:: \|x_i(t_0 + s) - x_{i,0}\| \le \rho^x_i = \max_j\big(\|p_{j,i}\| + h\|u_{j,i}\|
+          + \tfrac12 h^2\|a_{j,i}\|\big) + \int_0^{Hh} m_i \qquad (0 \le s \le Hh),
 
-and every pair's distance stays ≥ d_ij(t_k) − ρ^y_ij (the *reach floor*), ρ^y_ij = h‖ẋ_{i,k} − ẋ_{j,k}‖ +
-½h²‖a_i − a_j‖ + (the η terms of i and j) ≥ ‖y_ij(t_k + s) − y_ij(t_k)‖, y_ij = x_i − x_j. With
-V = ½ẋᵀMẋ + Φ (V_col of (18)) and G = F + ∇Φ(x_k) (= −bẋ_k − ρ∘u_k for the unsaturated law),
-exactly
+and every pair's distance stays ≥ d_ij(t₀) − ρ^y_ij (the *reach floor*), ρ^y_ij the same bound for
+y_ij = x_i − x_j (the differences of p, u, a, plus both η integrals). With V = ½ẋᵀMẋ + Φ (V_col of
+(18)) and G_j = F_j + ∇Φ(x₀) (= −bẋ₀ − ρ∘u₀ for the unsaturated law without delay), exactly
 
-.. math:: V_{k+1} - V_k = \int_0^h \dot x^T (G + \varepsilon)\,ds
-          + \underbrace{\Phi(x_{k+1}) - \Phi(x_k) - \nabla\Phi(x_k)^T\Delta x}_{\text{Bregman}},
+.. math:: V(t_{k+1}) - V(t_0) = \int_0^{Hh} \dot x^T (G(s) + \varepsilon)\,ds
+          + \underbrace{\Phi(x(t_{k+1})) - \Phi(x_0) - \nabla\Phi(x_0)^T\Delta x}_{\text{Bregman}},
 
-bounded term by term (:func:`hold_bound`): ∫ẋᵀG = hẋ_kᵀG + ½h²aᵀG + ∫ηᵀG; ∫ẋ_iᵀε_i ≤
-‖ẋ_{i,k}‖(e_i h + ½ω_i h²) + (e_i + ω_i h)∫‖ẋ_i − ẋ_{i,k}‖; the Bregman divergence ≤
-½kλ_max(SᵀS)Σ(ρ^x_i)² + ½κΣ_pairs H_ij (ρ^y_ij)², H_ij the barrier's largest curvature at
-distances ≥ the pair's reach floor (:func:`pair_curvature`: the *local* curvature, not the one at
-the a-priori floor). The leading terms −bh‖ẋ_k‖² + hΣ‖ẋ_{i,k}‖(e_i − ρ_i) are the continuous
-law's (19); the rest is O(h²). Summed along a run, V_cert,k+1 = V_cert,k + ΔV̄_k ≥ V_col(t_{k+1}).
+bounded hold by hold (:func:`window_bound`): ∫ẋᵀG_j = h u_jᵀG_j + ½h²a_jᵀG_j + ∫ηᵀG_j;
+∫ẋ_iᵀε_i ≤ (‖u_{j,i}‖ + h‖a_{j,i}‖)∫ε̄_i + ε̄_i(s_{j+1})∫m_i; the Bregman divergence ≤
+½kλ_max(SᵀS)Σ(ρ^x_i)² + ½κΣ_pairs H_ij (ρ^y_ij)², H_ij the barrier's largest curvature at distances ≥
+the pair's reach floor (:func:`pair_curvatures`: the *local* curvature, not the one at the a-priori
+floor). Without delay (H = 1) the leading terms −bh‖ẋ₀‖² + hΣ‖ẋ_{i,0}‖(e_i − ρ_i) are the continuous
+law's (19); the rest is O(h²). V_cert,k+1 = V_col(x₀, ẋ₀) + ΔV̄_k ≥ V_col(t_{k+1}).
 """
 
 from __future__ import annotations
@@ -85,8 +88,8 @@ class HoldConstants:
 
 @dataclass(frozen=True)
 class HoldBound:
-    """One hold's certificate: ``dV`` ≥ V_col(t_k + h) − V_col(t_k) [J], the reach ρ^x_i (N,) [m] and
-    the reach floor [m] (inf when no pair can come within R), its pair (i, j) (or None)."""
+    """A window's certificate: ``dV`` ≥ V_col(t_{k+1}) − V_col(t₀) [J], the reach ρ^x_i (N,) [m] and
+    the reach floor [m] over the window (inf when no pair can come within R), its pair (i, j) (or None)."""
 
     dV: float
     reach: np.ndarray
@@ -111,64 +114,94 @@ def _curvature(f: float, R: float, r: float) -> float:
 
 
 @_jit
-def _hold(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, F, G, reach, out):
-    """The hold bound of the module docstring; writes ρ^x into ``reach`` (N,) and (ΔV̄, floor, i, j)
-    into ``out`` (4,) (floor inf and i = j = −1 when no pair can come within R)."""
+def _window(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, Fs, grad, reach, out):
+    """The window bound of the module docstring: H = len(Fs) holds of h from (X, V); writes ρ^x into
+    ``reach`` (N,) and (ΔV̄, floor, i, j) into ``out`` (4,) (floor inf, i = j = −1: no pair within R)."""
+    H = Fs.shape[0]
     N, n = X.shape
-    A = np.empty((N, n))  # a = M⁻¹F
-    eta = np.empty(N)
+    A = np.empty((H, N, n))  # a_j = M⁻¹F_j
+    U = np.empty((H + 1, N, n))  # u_j: the known velocity at the start of hold j
+    P = np.empty((H + 1, N, n))  # p_j: the known displacement
+    m_int = np.empty(N)  # ∫_0^{Hh} m_i
     total = 0.0
     for i in range(N):
-        vn, an, gn, ag, vg = 0.0, 0.0, 0.0, 0.0, 0.0
         for a in range(n):
-            acc = 0.0
-            for b in range(n):
-                acc += M_inv[i, a, b] * F[i, b]
-            A[i, a] = acc
-            an += acc * acc
-            ag += acc * G[i, a]
-            vn += V[i, a] * V[i, a]
-            gn += G[i, a] * G[i, a]
-            vg += V[i, a] * G[i, a]
-        vn, an, gn = math.sqrt(vn), math.sqrt(an), math.sqrt(gn)
-        eta[i] = (e[i] * h * h / 2.0 + w[i] * h * h * h / 6.0) / sigma[i]  # ∫‖η_i‖ ≥ ‖∫_0^s η_i‖ (s ≤ h)
-        reach[i] = h * vn + 0.5 * h * h * an + eta[i]
-        dv = 0.5 * h * h * an + eta[i]  # ∫‖ẋ_i − ẋ_i,k‖
-        total += h * vg + 0.5 * h * h * ag + gn * eta[i]  # ∫ẋᵀG
-        total += vn * (e[i] * h + 0.5 * w[i] * h * h) + dv * (e[i] + w[i] * h)  # ∫ẋᵀε
+            U[0, i, a] = V[i, a]
+            P[0, i, a] = 0.0
+        for j in range(H):
+            for a in range(n):
+                acc = 0.0
+                for b in range(n):
+                    acc += M_inv[i, a, b] * Fs[j, i, b]
+                A[j, i, a] = acc
+                U[j + 1, i, a] = U[j, i, a] + h * acc
+                P[j + 1, i, a] = P[j, i, a] + h * U[j, i, a] + 0.5 * h * h * acc
+        m_int[i] = (e[i] * (H * h) ** 2 / 2.0 + w[i] * (H * h) ** 3 / 6.0) / sigma[i]
+        far = 0.0
+        for j in range(H):
+            s0, s1 = j * h, (j + 1) * h
+            un, an, gn, ug, ag, pn = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            for a in range(n):
+                g = Fs[j, i, a] + grad[i, a]
+                un += U[j, i, a] * U[j, i, a]
+                an += A[j, i, a] * A[j, i, a]
+                pn += P[j, i, a] * P[j, i, a]
+                gn += g * g
+                ug += U[j, i, a] * g
+                ag += A[j, i, a] * g
+            un, an, gn, pn = math.sqrt(un), math.sqrt(an), math.sqrt(gn), math.sqrt(pn)
+            far = max(far, pn + h * un + 0.5 * h * h * an)
+            mj = (e[i] * (s1 * s1 - s0 * s0) / 2.0 + w[i] * (s1**3 - s0**3) / 6.0) / sigma[i]  # ∫ m_i on hold j
+            total += h * ug + 0.5 * h * h * ag + gn * mj  # ∫ẋᵀG_j
+            total += (un + h * an) * (e[i] * h + w[i] * (s1 * s1 - s0 * s0) / 2.0) + mj * (e[i] + w[i] * s1)  # ∫ẋᵀε
+        reach[i] = far + m_int[i]
         total += 0.5 * k_lam * reach[i] * reach[i]  # the formation's Bregman divergence
     worst, wi, wj = math.inf, -1, -1
     for i in range(N):
-        for j in range(i + 1, N):
-            d2, dv2, da2 = 0.0, 0.0, 0.0
+        for k in range(i + 1, N):
+            d2, far = 0.0, 0.0
             for a in range(n):
-                y = X[i, a] - X[j, a]
+                y = X[i, a] - X[k, a]
                 d2 += y * y
-                y = V[i, a] - V[j, a]
-                dv2 += y * y
-                y = A[i, a] - A[j, a]
-                da2 += y * y
-            rel = h * math.sqrt(dv2) + 0.5 * h * h * math.sqrt(da2) + eta[i] + eta[j]  # ‖y(s) − y_k‖
+            for j in range(H):
+                pn, un, an = 0.0, 0.0, 0.0
+                for a in range(n):
+                    y = P[j, i, a] - P[j, k, a]
+                    pn += y * y
+                    y = U[j, i, a] - U[j, k, a]
+                    un += y * y
+                    y = A[j, i, a] - A[j, k, a]
+                    an += y * y
+                far = max(far, math.sqrt(pn) + h * math.sqrt(un) + 0.5 * h * h * math.sqrt(an))
+            rel = far + m_int[i] + m_int[k]  # ≥ ‖y_ik(t₀ + s) − y_ik(t₀)‖
             f = math.sqrt(d2) - rel
             if f < R:
                 total += 0.5 * kappa * _curvature(f, R, r) * rel * rel  # the pair's Bregman divergence
                 if f < worst:
-                    worst, wi, wj = f, i, j
+                    worst, wi, wj = f, i, k
     out[0], out[1], out[2], out[3] = total, worst, wi, wj
 
 
-def hold_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, F: np.ndarray, G: np.ndarray) -> HoldBound:
-    """The bound of the module docstring for the hold [t_k, t_k + h) (h [s]); compiled
-    (``tests/oracle.py`` keeps the readable numpy form it is checked against).
+def window_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray,
+                 grad: np.ndarray) -> HoldBound:
+    """The bound of the module docstring for the window of ``len(Fs)`` holds of h [s] from the measured
+    state; compiled (``tests/oracle.py`` keeps the readable numpy form it is checked against).
 
     Args:
-        X, V: the tick's positions x_k and velocities ẋ_k, (N, n) [m, m/s].
-        F: the held known force τ_k − g + d̂_k, (N, n) [N].
-        G: F + ∇Φ(x_k), (N, n) [N].
+        X, V: the measured x₀, ẋ₀, (N, n) [m, m/s].
+        Fs: the known forces F_j = τ_j − g + d̂_k of the holds, (H, N, n) [N].
+        grad: ∇Φ(x₀), (N, n) [N].
     """
     reach, out = np.empty(len(X)), np.empty(4)
-    _hold(c.M_inv, c.sigma_min, c.e_tick, c.omega, c.k * c.lam_max, c.kappa, c.R, c.r, float(h),
-          np.ascontiguousarray(X, dtype=float), np.ascontiguousarray(V, dtype=float),
-          np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(G, dtype=float), reach, out)
+    f8 = np.float64
+    _window(c.M_inv, c.sigma_min, c.e_tick, c.omega, c.k * c.lam_max, c.kappa, c.R, c.r, float(h),
+            np.ascontiguousarray(X, dtype=f8), np.ascontiguousarray(V, dtype=f8),
+            np.ascontiguousarray(Fs, dtype=f8).reshape(-1, *np.shape(X)), np.ascontiguousarray(grad, dtype=f8),
+            reach, out)
     pair = None if out[2] < 0 else (int(out[2]), int(out[3]))
     return HoldBound(float(out[0]), reach, float(out[1]), pair)
+
+
+def hold_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, F: np.ndarray, grad: np.ndarray) -> HoldBound:
+    """One hold (no delay): :func:`window_bound` with the single known force F (N, n) [N]."""
+    return window_bound(c, h, X, V, np.asarray(F, dtype=float)[None], grad)
