@@ -60,12 +60,15 @@ class FleetController:
     What is (not) guaranteed: the collision-avoidance and boundedness proofs
     (docs/guarantees.md) are for the continuous-time law. This controller holds τ over each
     control period (zero-order hold), and a hold on the stiff avoidance barrier can inject
-    energy: **for arms and the periods real arms use, avoidance is NOT guaranteed**, only
-    measured. ``theory.sampled.max_period_s`` (``fleet check``) is the period below which a
-    bound on that energy proves avoidance over the run, for point-mass fleets only (constant M;
-    assuming the estimate keeps ‖e_i‖ ≤ ρ_i at the ticks): 175 µs for demos/sampled_fleet.toml,
-    ~1e-10 s (useless) for the paper's fleets, none for arms (task space). Measurement delays
-    are not covered at all.
+    energy: **for arms, avoidance is NOT guaranteed**, only measured. For point-mass fleets
+    (joint space, constant M, no bodies) two certificates exist: ``theory.sampled.max_period_s``,
+    an a-priori period (655 µs for demos/sampled_fleet.toml, ~1e-10 s, useless, for the paper's
+    fleets), and :attr:`certificate`, a
+    :class:`~fleet.controller.run_certificate.RunCertificate` that bounds every coming hold from
+    this tick's measurement and torque (reach floor > r, V_col bound) and so proves avoidance
+    along the run at practical rates (the paper's fleets at 1 kHz), or says at which tick it could
+    not. Both assume the estimate keeps ‖d_i − d̂_i‖ ≤ ρ_i at the ticks (not proved for the
+    discrete observer); the run certificate covers exact but delayed measurements and torques.
 
     Args:
         spec: the fleet as the controller knows it (:class:`~fleet.controller.spec.FleetSpec`: nominal
