@@ -102,6 +102,7 @@ def test_the_run_certificate_bounds_v_col_and_every_distance_at_every_tick_and_a
     assert res.summary["min_distance"] < 1.5  # the barrier acted hard (R = 3, r = 1)
     assert np.allclose(np.asarray(cert.times), t[: len(cert.times)], atol=1e-12)  # every tick is a sample
     assert violations(cert.times, cert.v_cert, t, v_col).size == 0
+    assert np.all(res.arrays["e_norm"] <= np.array(rep["e_tick"]))  # the assumption ‖e_i(t_k)‖ ≤ ρ_i, every tick
     # every distance at t_{k+1} is above hold k's reach floor (pairs beyond R: above R)
     floors = np.array([min(w[-1].floor, 3.0) for w in holds])
     assert np.all(dmin[1 : len(floors) + 1] >= floors[: len(dmin) - 1] - 1e-12)

@@ -87,6 +87,8 @@ def test_the_sampled_demo_runs_at_a_guaranteed_period_and_keeps_its_floor():
     assert s["guarantees_hold"] and th["certified"]["master_error"] is None
     names = {c["name"]: c for c in th["conditions"]}
     assert names["sampled_period_guaranteed"]["holds"]
+    assert "a priori: period" in names["sampled_period_guaranteed"]["reason"]
+    assert sp["run_certificate"]["holds"] and sp["run_certificate"]["reach_floor"] <= s["min_distance"]
     assert names["continuous_control"]["needed_for"] == ["ultimate_bound"]
 
 

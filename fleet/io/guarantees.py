@@ -249,7 +249,7 @@ def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
     cont = Condition("continuous_control", False, f"sampled control at {rate:g} Hz (zero-order hold): the "
                      "proofs of the ultimate bounds are for continuous time",
                      (ULTIMATE,) if sampled_ok else BOTH)
-    if h is None and not rc:
+    if h is None and (not rc or "reason" in rc):  # neither certificate applies: continuous_control says it
         return [cont]
     parts = []
     if h is not None:
