@@ -220,6 +220,7 @@ def window_bound(c, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad
     work = h * np.sum(U[:H] * G) + 0.5 * h * h * np.sum(A * G) + np.sum(_norms(G) * mj)
     resid = np.sum((un + h * an) * (e * h + w * (s1**2 - s0**2) / 2) + mj * (e + w * s1))
     reach = np.max(_norms(P[:H]) + h * un + 0.5 * h * h * an, axis=0) + m_int
+    dvi = m_int + np.sum(h * _norms(U[:H] - U[0][None]) + 0.5 * h * h * an, axis=0)
     breg = 0.5 * c.k * c.lam_max * float(reach @ reach)
     i, k = np.triu_indices(len(X), 1)
     dP, dU, dA = P[:H, i] - P[:H, k], U[:H, i] - U[:H, k], A[:, i] - A[:, k]
@@ -229,8 +230,8 @@ def window_bound(c, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad
     near = floor < c.R
     total = float(work + resid + breg)
     if not np.any(near):
-        return hc.HoldBound(total, reach, math.inf, None)
+        return hc.HoldBound(total, reach, math.inf, None, dvi)
     i, k, floor, rel = i[near], k[near], floor[near], rel[near]
     total += 0.5 * c.kappa * float(hc.pair_curvatures(floor, c.R, c.r)[1] @ rel**2)
     m = int(np.argmin(floor))
-    return hc.HoldBound(total, reach, float(floor[m]), (int(i[m]), int(k[m])))
+    return hc.HoldBound(total, reach, float(floor[m]), (int(i[m]), int(k[m])), dvi)

@@ -35,6 +35,7 @@ def test_the_compiled_window_bound_matches_its_numpy_oracle():
         Fs = rng.normal(scale=10.0, size=(H, N, 2))
         fast, slow = window_bound(c, 0.01, X, V, Fs, grad), oracle.window_bound(c, 0.01, X, V, Fs, grad)
         assert fast.pair == slow.pair and np.allclose(fast.reach, slow.reach, rtol=1e-12)
+        assert np.allclose(fast.dv_int, slow.dv_int, rtol=1e-12)
         assert fast.dV == pytest.approx(slow.dV, rel=1e-10) and fast.floor == pytest.approx(slow.floor, rel=1e-12)
 
 
@@ -102,7 +103,15 @@ def test_the_run_certificate_bounds_v_col_and_every_distance_at_every_tick_and_a
     assert res.summary["min_distance"] < 1.5  # the barrier acted hard (R = 3, r = 1)
     assert np.allclose(np.asarray(cert.times), t[: len(cert.times)], atol=1e-12)  # every tick is a sample
     assert violations(cert.times, cert.v_cert, t, v_col).size == 0
-    assert np.all(res.arrays["e_norm"] <= np.array(rep["e_tick"]))  # the assumption ‖e_i(t_k)‖ ≤ ρ_i, every tick
+    # the discrete observer's recursion bounds ‖d_i(t_k) − d̂_i,k‖ at every tick: nothing assumed
+    assert rep["observer_bound"].startswith("discrete") and rep["e_tick"] is None
+    e_b = np.array(cert.e_ticks)
+    assert np.all(res.arrays["e_norm"][: len(e_b)] <= e_b + 1e-12) and np.max(res.arrays["e_norm"]) > 0.5 * e_b.max()
+    ob, S, wrong_e = cert.observer, cert.observer.e0.copy(), []  # a wrong recursion: the ι∫(q̇ − q̇_k) input dropped
+    for _ in holds:
+        wrong_e.append(S.copy())
+        S = ob.q * S + ob.smooth
+    assert np.any(res.arrays["e_norm"][: len(wrong_e)] > np.array(wrong_e) + 1e-12)
     # every distance at t_{k+1} is above hold k's reach floor (pairs beyond R: above R)
     floors = np.array([min(w[-1].floor, 3.0) for w in holds])
     assert np.all(dmin[1 : len(floors) + 1] >= floors[: len(dmin) - 1] - 1e-12)

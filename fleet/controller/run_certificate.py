@@ -13,10 +13,12 @@ While every reach floor is > r no pair comes within r on any hold: avoidance is 
 to the first tick where a floor is ≤ r or a bound is not finite (``first_failure``). It needs: joint
 space, constant M_i, no body or cell barriers (their curvature is not bounded here), a fixed target,
 exact measurements (delayed by D ticks at most; no noise, quantisation or velocity estimate), the
-torque applied as sent for ≤ h (a late tick is a failure), and ‖d_i(t_k) − d̂_i,k‖ ≤ e_i at the ticks
-(the caller's bound; the discrete observer's error is not analysed: it is the run's assumption), with
-d_i's rate ≤ ω_i and jumps ≤ J_i at least T_i apart. Nothing here knows the plant: on a real arm
-attach it with ``controller.certificate = RunCertificate(...)`` before ``controller.reset``.
+torque applied as sent for ≤ h (a late tick is a failure), d_i's rate ≤ ω_i and jumps ≤ J_i at least
+T_i apart, and ‖d_i(t_k) − d̂_i,k‖ ≤ e_i at the ticks: either the caller's bound e_tick (assumed), or,
+without delays and with the nominal plant, bounded by the recursion of the controller's own discrete
+observer update (:class:`~fleet.mathematics.hold_certificate.DiscreteObserverBound`: nothing assumed).
+Nothing here knows the plant: on a real arm attach it with ``controller.certificate =
+RunCertificate(...)`` before ``controller.reset``.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import numpy as np
 from ..errors import FleetError
 from ..mathematics.avoidance import avoidance_potential
 from ..mathematics.formation import formation_energy
-from ..mathematics.hold_certificate import HoldConstants, window_bound
+from ..mathematics.hold_certificate import DiscreteObserverBound, HoldConstants, window_bound
 from ..mathematics.theory import distance_floor, gram_spectrum
 from .spec import FleetSpec
 
@@ -49,15 +51,18 @@ class RunCertificate:
         delay_ticks, torque_delay_ticks: the measurement and torque delays D, D_τ [ticks]: the measurement
             at tick k is the state at tick max(0, k − D), the torque applied on hold j the one computed at
             tick max(0, j − D_τ) (:mod:`fleet.loop.sensing`'s chain).
+        observer: a :class:`~fleet.mathematics.hold_certificate.DiscreteObserverBound` (no delays only): the
+            observer error at the ticks is then bounded by its recursion, and ``e_tick`` is not used.
 
     Attributes:
         times, v_cert: the ticks t_k [s] and V_cert,k ≥ V_col(t_k) [J] (lists).
+        e_ticks: per certified tick the bound e_i (N,) on ‖d_i(t_k) − d̂_i,k‖ it used [N] (list).
         floor: the smallest reach floor so far [m] (inf while no pair came within reach of R).
         first_failure: (tick index, t_k [s], reason) of the first tick whose hold is not certified, or None.
     """
 
     def __init__(self, spec: FleetSpec, period: float, e_tick, omega, jump=0.0, jump_interval=math.inf,
-                 delay_ticks: int = 0, torque_delay_ticks: int = 0):
+                 delay_ticks: int = 0, torque_delay_ticks: int = 0, observer: DiscreteObserverBound | None = None):
         why = unsupported(spec)
         if why:
             raise FleetError(f"RunCertificate: {why}")
@@ -83,6 +88,9 @@ class RunCertificate:
             raise FleetError(f"RunCertificate: jump_interval must be > 0 [s], got {jump_interval!r}")
         self.spec, self.period = spec, float(period)
         self.delay_ticks, self.torque_delay_ticks = delay_ticks, torque_delay_ticks
+        if observer is not None and (delay_ticks or torque_delay_ticks):
+            raise FleetError("RunCertificate: the discrete observer bound is for undelayed measurements and torques")
+        self.observer = observer
         self._M = [a.robot.mass_matrix(a.q0) for a in spec.agents]
         self.start_empty()
 
@@ -94,6 +102,9 @@ class RunCertificate:
         self._next: float | None = None  # V_cert at the coming tick
         self._last: float | None = None
         self._sent: deque = deque(maxlen=self.delay_ticks + self.torque_delay_ticks + 1)  # τ − g of past ticks
+        self._S = None if self.observer is None else self.observer.e0.copy()  # the recursion's S_k
+        self.e_max = np.zeros(self.spec.N)  # the largest e_i used at a tick [N]
+        self.e_ticks: list[np.ndarray] = []  # the e_i (N,) used at each tick [N]
 
     def start(self, q, v) -> None:
         """V_cert,0 = V_col at the reset measurement (lists of (nv_i,))."""
@@ -123,8 +134,13 @@ class RunCertificate:
         H = k - j0 + 1
         jumps = np.where(np.isfinite(self.jump_interval), self.jump * (1.0 + np.floor(H * h / self.jump_interval)),
                          self.jump)
-        e = c.e_tick + c.omega * (k - j0) * h + jumps  # ‖d(t₀ + s) − d̂_k‖ ≤ e + ω s on the window
+        e_k = c.e_tick if self._S is None else self._S + self.observer.jump_part  # ≥ ‖d(t_k) − d̂_k‖
+        np.maximum(self.e_max, e_k, out=self.e_max)
+        self.e_ticks.append(np.array(e_k))
+        e = e_k + c.omega * (k - j0) * h + jumps  # ‖d(t₀ + s) − d̂_k‖ ≤ e + ω s on the window
         hb = window_bound(_with_e(c, e), h, X, V, Fs, np.asarray(grad, dtype=float))
+        if self._S is not None:
+            self._S = self.observer.step(self._S, hb.dv_int)
         self.floor = min(self.floor, hb.floor)
         if not (math.isfinite(hb.dV) and hb.floor > c.r):
             return self._fail(k, t, f"reach floor {hb.floor:.6g} <= r = {c.r:g} for pair {hb.pair}"
@@ -148,7 +164,10 @@ class RunCertificate:
             "reach_floor": self.floor if math.isfinite(self.floor) else None,
             "energy_floor": distance_floor(vmax, c.R, c.r, c.kappa) if vmax is not None else None,
             "first_failure": None if ff is None else {"tick": ff[0], "t": ff[1], "reason": ff[2]},
-            "e_tick": c.e_tick.tolist(), "omega": c.omega.tolist(), "jump": self.jump.tolist(),
+            "observer_bound": "assumed: ||d_i(t_k) - d_hat_i,k|| <= e_tick_i" if self.observer is None else
+            "discrete recursion of the controller's observer update (nothing assumed)",
+            "e_tick": c.e_tick.tolist() if self.observer is None else None, "e_tick_max": self.e_max.tolist(),
+            "omega": c.omega.tolist(), "jump": self.jump.tolist(),
         }
 
     # ------------------------------------------------------------------ internals

@@ -245,7 +245,8 @@ def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
     rc = sp.get("run_certificate") or {}
     apriori = h is not None and bool(sp.get("meets"))
     run_ok = bool(rc.get("holds"))
-    sampled_ok = (apriori or run_ok) and errs
+    proved_e = run_ok and str(rc.get("observer_bound", "")).startswith("discrete")  # no assumption on e
+    sampled_ok = (apriori and errs) or (run_ok and (errs or proved_e))
     cont = Condition("continuous_control", False, f"sampled control at {rate:g} Hz (zero-order hold): the "
                      "proofs of the ultimate bounds are for continuous time",
                      (ULTIMATE,) if sampled_ok else BOTH)
@@ -256,10 +257,12 @@ def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
         parts.append(f"a priori: period {1 / rate:.3g} s {'<=' if apriori else '>'} guaranteed {h:.3g} s")
     if rc:
         parts.append(_run_certificate_text(rc))
-    if not errs:
-        parts.append("observer errors not within rho at every recorded sample (both bounds' assumption)")
+    if proved_e:
+        parts.append("observer errors at the ticks bounded by the discrete observer's recursion")
+    elif not errs:
+        parts.append("observer errors not within rho at every recorded sample (the bounds' assumption)")
     elif sampled_ok:
-        parts.append("observer errors within rho at the recorded samples")
+        parts.append("observer errors within rho at the recorded samples (assumed at the ticks)")
     return [cont, Condition("sampled_period_guaranteed", sampled_ok, "; ".join(parts) + " (theory.sampled)", (AVOID,))]
 
 

@@ -139,5 +139,39 @@ def run_certificate(sc, system, period: float):
     if not all(np.all(np.isfinite(b[k])) for k in ("e_tick", "omega", "jump")) or np.any(b["jump_interval"] <= 0):
         return "a disturbance without a finite jump or rate bound"
     D, Dt = _delays(sc) or (0, 0)
+    obs = observer_recursion(sc, system, float(period), b) if D == Dt == 0 else None
     return RunCertificate(system.spec, float(period), b["e_tick"], b["omega"], b["jump"], b["jump_interval"],
-                          delay_ticks=D, torque_delay_ticks=Dt)
+                          delay_ticks=D, torque_delay_ticks=Dt, observer=obs)
+
+
+def observer_recursion(sc, system, period: float, b: dict):
+    """The :class:`~fleet.mathematics.hold_certificate.DiscreteObserverBound` of the fleet's observers, or None
+    where it does not apply (an agent without an observer, an observer filter, a non-symmetric L, model
+    error or friction: then the run certificate assumes ‖e_i(t_k)‖ ≤ ρ_i)."""
+    from ..mathematics.hold_certificate import discrete_observer_bound
+    from .observer_filter import observer_filters
+
+    agents = system.agents
+    if any(a.plant is not None or a.friction is not None for a in agents) or any(observer_filters(sc)):
+        return None
+    kinds, gains, iota, smin, smax, e0 = [], [], [], [], [], []
+    for a in agents:
+        obs = a.observer
+        if obs.kind == "advanced":
+            L = np.asarray(obs.L, dtype=float)
+            if not np.allclose(L, L.T, atol=1e-12) or np.linalg.eigvalsh(L)[0] <= 0:
+                return None
+            gains.append(L)
+            iota.append(1.0 if obs.uses_identity_r else 0.0)
+        elif obs.kind == "simple":
+            gains.append(float(obs.s))
+            iota.append(0.0)
+        else:
+            return None
+        kinds.append(obs.kind)
+        ev = np.linalg.eigvalsh(a.robot.mass_matrix(a.q0))
+        smin.append(float(ev[0]))
+        smax.append(float(ev[-1]))
+        e0.append(float(np.linalg.norm(np.asarray(a.disturbance(0.0)) - np.asarray(a.d_hat0))))
+    return discrete_observer_bound(kinds, gains, smin, smax, b["omega"], b["jump"], b["jump_interval"], e0, period,
+                                   iota)

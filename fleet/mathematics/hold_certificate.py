@@ -95,6 +95,7 @@ class HoldBound:
     reach: np.ndarray
     floor: float
     pair: tuple[int, int] | None
+    dv_int: np.ndarray | None = None  # ∫‖ẋ_i − ẋ_i,0‖ over the window (N,) [m]
 
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
@@ -114,9 +115,10 @@ def _curvature(f: float, R: float, r: float) -> float:
 
 
 @_jit
-def _window(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, Fs, grad, reach, out):
+def _window(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, Fs, grad, reach, dvi, out):
     """The window bound of the module docstring: H = len(Fs) holds of h from (X, V); writes ρ^x into
-    ``reach`` (N,) and (ΔV̄, floor, i, j) into ``out`` (4,) (floor inf, i = j = −1: no pair within R)."""
+    ``reach`` (N,), ∫‖ẋ_i − ẋ_i,0‖ over the window into ``dvi`` (N,) and (ΔV̄, floor, i, j) into ``out``
+    (4,) (floor inf, i = j = −1: no pair within R)."""
     H = Fs.shape[0]
     N, n = X.shape
     A = np.empty((H, N, n))  # a_j = M⁻¹F_j
@@ -137,11 +139,12 @@ def _window(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, Fs, grad, reach, ou
                 U[j + 1, i, a] = U[j, i, a] + h * acc
                 P[j + 1, i, a] = P[j, i, a] + h * U[j, i, a] + 0.5 * h * h * acc
         m_int[i] = (e[i] * (H * h) ** 2 / 2.0 + w[i] * (H * h) ** 3 / 6.0) / sigma[i]
-        far = 0.0
+        far, dvi[i] = 0.0, m_int[i]
         for j in range(H):
             s0, s1 = j * h, (j + 1) * h
-            un, an, gn, ug, ag, pn = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            un, an, gn, ug, ag, pn, du = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
             for a in range(n):
+                du += (U[j, i, a] - U[0, i, a]) ** 2
                 g = Fs[j, i, a] + grad[i, a]
                 un += U[j, i, a] * U[j, i, a]
                 an += A[j, i, a] * A[j, i, a]
@@ -151,6 +154,7 @@ def _window(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, Fs, grad, reach, ou
                 ag += A[j, i, a] * g
             un, an, gn, pn = math.sqrt(un), math.sqrt(an), math.sqrt(gn), math.sqrt(pn)
             far = max(far, pn + h * un + 0.5 * h * h * an)
+            dvi[i] += h * math.sqrt(du) + 0.5 * h * h * an
             mj = (e[i] * (s1 * s1 - s0 * s0) / 2.0 + w[i] * (s1**3 - s0**3) / 6.0) / sigma[i]  # ∫ m_i on hold j
             total += h * ug + 0.5 * h * h * ag + gn * mj  # ∫ẋᵀG_j
             total += (un + h * an) * (e[i] * h + w[i] * (s1 * s1 - s0 * s0) / 2.0) + mj * (e[i] + w[i] * s1)  # ∫ẋᵀε
@@ -192,16 +196,73 @@ def window_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, Fs: n
         Fs: the known forces F_j = τ_j − g + d̂_k of the holds, (H, N, n) [N].
         grad: ∇Φ(x₀), (N, n) [N].
     """
-    reach, out = np.empty(len(X)), np.empty(4)
+    reach, dvi, out = np.empty(len(X)), np.empty(len(X)), np.empty(4)
     f8 = np.float64
     _window(c.M_inv, c.sigma_min, c.e_tick, c.omega, c.k * c.lam_max, c.kappa, c.R, c.r, float(h),
             np.ascontiguousarray(X, dtype=f8), np.ascontiguousarray(V, dtype=f8),
             np.ascontiguousarray(Fs, dtype=f8).reshape(-1, *np.shape(X)), np.ascontiguousarray(grad, dtype=f8),
-            reach, out)
+            reach, dvi, out)
     pair = None if out[2] < 0 else (int(out[2]), int(out[3]))
-    return HoldBound(float(out[0]), reach, float(out[1]), pair)
+    return HoldBound(float(out[0]), reach, float(out[1]), pair, dvi)
 
 
 def hold_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, F: np.ndarray, grad: np.ndarray) -> HoldBound:
     """One hold (no delay): :func:`window_bound` with the single known force F (N, n) [N]."""
     return window_bound(c, h, X, V, np.asarray(F, dtype=float)[None], grad)
+
+
+@dataclass(frozen=True)
+class DiscreteObserverBound:
+    r"""The controller's discrete observer error at the ticks, bounded without assuming it (ideal sensing,
+    nominal plant, constant M): e_{k+1} = A e_k + inputs, per agent
+
+    - advanced (:func:`fleet.controller.kernels.observer_prepare`, backward Euler, p = LMq̇ + ιq):
+      (I + hL)e_{k+1} = e_k + (d_{k+1} − d_k) + L∫(d_{k+1} − d) − ι∫(q̇ − q̇_k), so with L symmetric
+      q = 1/(1 + hλ_min(L)), smooth input (ωh + ‖L‖ωh²/2 + ι∫‖q̇ − q̇_k‖)/(1 + hλ_min), jump gain
+      (1 + h‖L‖)/(1 + hλ_min);
+    - simple ((M + hsI)d̂⁺ = M(d̂ + Δp) + hs(g − τ), p = sq̇): (M + hsI)e_{k+1} = Me_k + M(d_{k+1} − d_k)
+      + s∫(d_{k+1} − d), so q = σ_max/(σ_max + hs), smooth input (σ_max ωh + sωh²/2)/(σ_min + hs), jump
+      gain (σ_max + hs)/(σ_min + hs).
+
+    By linearity ‖e_k‖ ≤ S_k + J̄, S_{k+1} = qS_k + (smooth input), S_0 = ‖e(0)‖, and J̄ = gain · J'/(1 − qⁿ)
+    for jumps of J_i at least T_i apart (n = max(1, ⌊T/h⌋) holds; J' = J(1 + ⌊h/T⌋) when T < h): the
+    latest jump decays by q per tick, the ones before by qⁿ more each.
+
+    Attributes (per agent, (N,)): q, smooth (the input per tick without the ι term), iota (ι/(1 + hλ_min),
+    0 for simple), jump_part J̄, e0 = ‖e(0)‖.
+    """
+
+    q: np.ndarray
+    smooth: np.ndarray
+    iota: np.ndarray
+    jump_part: np.ndarray
+    e0: np.ndarray
+
+    def step(self, S: np.ndarray, dv_int: np.ndarray) -> np.ndarray:
+        """S_{k+1} from S_k (N,) and the hold's ∫‖q̇_i − q̇_i,k‖ bounds (N,) [m or rad]."""
+        return self.q * S + self.smooth + self.iota * dv_int
+
+
+def discrete_observer_bound(kinds, gains, sigma_min, sigma_max, omega, jump, jump_interval, e0, h: float,
+                            iota) -> DiscreteObserverBound:
+    """:class:`DiscreteObserverBound` for agents of observer ``kinds`` ("advanced": gains[i] the symmetric L_i
+    (n, n); "simple": gains[i] = s_i) at period h [s]; ``iota`` the ι_i of p (1 for r(q) = q)."""
+    N = len(kinds)
+    q, smooth, io, jp = (np.zeros(N) for _ in range(4))
+    for i, (kind, g) in enumerate(zip(kinds, gains, strict=True)):
+        w, J, T = float(omega[i]), float(jump[i]), float(jump_interval[i])
+        if kind == "advanced":
+            L = np.asarray(g, dtype=float)
+            lam, nrm = float(np.linalg.eigvalsh(L)[0]), float(np.linalg.norm(L, 2))
+            den = 1.0 + h * lam
+            q[i], smooth[i], io[i], gain = 1.0 / den, (w * h + nrm * w * h * h / 2) / den, float(iota[i]) / den, \
+                (1.0 + h * nrm) / den
+        else:
+            s, smax, smin = float(g), float(sigma_max[i]), float(sigma_min[i])
+            q[i], smooth[i], gain = smax / (smax + h * s), (smax * w * h + s * w * h * h / 2) / (smin + h * s), \
+                (smax + h * s) / (smin + h * s)
+        if J > 0:
+            n = max(1, math.floor(T / h)) if math.isfinite(T) else math.inf
+            per_hold = J * (1 + math.floor(h / T)) if T < h else J
+            jp[i] = gain * per_hold / (1.0 - q[i] ** n) if math.isfinite(n) else gain * per_hold
+    return DiscreteObserverBound(q, smooth, io, jp, np.asarray(e0, dtype=float).copy())
