@@ -67,8 +67,9 @@ class FleetController:
     :class:`~fleet.controller.run_certificate.RunCertificate` that bounds every coming hold from
     this tick's measurement and torque (reach floor > r, V_col bound) and so proves avoidance
     along the run at practical rates (the paper's fleets at 1 kHz), or says at which tick it could
-    not. Both assume the estimate keeps ‖d_i − d̂_i‖ ≤ ρ_i at the ticks (not proved for the
-    discrete observer); the run certificate covers exact but delayed measurements and torques.
+    not. The a-priori period assumes the estimate keeps ‖d_i − d̂_i‖ ≤ ρ_i at the ticks; the run
+    certificate proves a bound on it from this controller's discrete observer update (ideal
+    sensing), and covers exact but delayed measurements and torques under that assumption.
 
     Args:
         spec: the fleet as the controller knows it (:class:`~fleet.controller.spec.FleetSpec`: nominal
