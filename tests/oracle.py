@@ -200,7 +200,7 @@ def _norms(A: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("...j,...j->...", A, A))
 
 
-def window_bound(c, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad: np.ndarray):
+def window_bound(c, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad: np.ndarray, e_tick=None):
     """:func:`fleet.mathematics.hold_certificate.window_bound` in numpy (its oracle): the known motion
     (u_j, p_j) hold by hold, then the same terms over arrays."""
     Fs = np.asarray(Fs, dtype=float)
@@ -211,7 +211,7 @@ def window_bound(c, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad
     for j in range(H):
         P[j + 1] = P[j] + h * U[j] + 0.5 * h * h * A[j]
     G = Fs + grad[None]
-    e, w, sig = c.e_tick, c.omega, c.sigma_min
+    e, w, sig = (c.e_tick if e_tick is None else e_tick), c.omega, c.sigma_min
     s0, s1 = h * np.arange(H)[:, None], h * np.arange(1, H + 1)[:, None]  # (H, 1)
     mj = (e * (s1**2 - s0**2) / 2 + w * (s1**3 - s0**3) / 6) / sig  # (H, N): ∫ m_i on hold j
     T = H * h
@@ -229,9 +229,10 @@ def window_bound(c, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad
     floor = _norms(X[i] - X[k]) - rel
     near = floor < c.R
     total = float(work + resid + breg)
+    pot = float(avoidance.avoidance_potential(X, c.R, c.r))
     if not np.any(near):
-        return hc.HoldBound(total, reach, math.inf, None, dvi)
+        return hc.HoldBound(total, reach, math.inf, None, dvi, pot)
     i, k, floor, rel = i[near], k[near], floor[near], rel[near]
     total += 0.5 * c.kappa * float(hc.pair_curvatures(floor, c.R, c.r)[1] @ rel**2)
     m = int(np.argmin(floor))
-    return hc.HoldBound(total, reach, float(floor[m]), (int(i[m]), int(k[m])), dvi)
+    return hc.HoldBound(total, reach, float(floor[m]), (int(i[m]), int(k[m])), dvi, pot)

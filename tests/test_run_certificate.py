@@ -36,6 +36,7 @@ def test_the_compiled_window_bound_matches_its_numpy_oracle():
         fast, slow = window_bound(c, 0.01, X, V, Fs, grad), oracle.window_bound(c, 0.01, X, V, Fs, grad)
         assert fast.pair == slow.pair and np.allclose(fast.reach, slow.reach, rtol=1e-12)
         assert np.allclose(fast.dv_int, slow.dv_int, rtol=1e-12)
+        assert fast.potential == pytest.approx(slow.potential, rel=1e-12)
         assert fast.dV == pytest.approx(slow.dV, rel=1e-10) and fast.floor == pytest.approx(slow.floor, rel=1e-12)
 
 
@@ -73,10 +74,10 @@ def _collision_run(record=None, sensing=None):
         made.append(orig_cert(*args))
         return made[-1]
 
-    def bound(c, h, X, V, Fs, grad):
-        out = orig_bound(c, h, X, V, Fs, grad)
+    def bound(c, h, X, V, Fs, grad, e_tick=None, allow=None):
+        out = orig_bound(c, h, X, V, Fs, grad, e_tick=e_tick, allow=allow)
         if record is not None:
-            record.append((c, X.copy(), V.copy(), np.array(Fs), grad.copy(), out))
+            record.append((dataclasses.replace(c, e_tick=e_tick), X.copy(), V.copy(), np.array(Fs), grad.copy(), out))
         return out
 
     sampled_io.run_certificate, rc_mod.window_bound = capture, bound

@@ -72,11 +72,14 @@ class RunCertificate:
             raise FleetError(f"RunCertificate: delays must be whole numbers of ticks >= 0, got "
                              f"{delay_ticks!r}, {torque_delay_ticks!r}")
         N, n = spec.N, spec.layout.n
-        M_inv, sigma = np.zeros((N, n, n)), np.zeros(N)
+        M_inv, sigma, self._M = np.zeros((N, n, n)), np.zeros(N), np.zeros((N, n, n))
         for i, a in enumerate(spec.agents):
             M = a.robot.mass_matrix(a.q0)
+            self._M[i, : a.nv, : a.nv] = M
             M_inv[i, : a.nv, : a.nv] = np.linalg.inv(M)
             sigma[i] = float(np.linalg.eigvalsh(M)[0])
+        self._edges, self._offsets = list(spec.graph.edges), spec.offsets
+        self._allow = np.ones((N, N), dtype=bool) if spec.allowed is None else np.asarray(spec.allowed, dtype=bool)
         f = spec.formation
         self.constants = HoldConstants(
             M_inv=M_inv, sigma_min=sigma, e_tick=_per_agent(e_tick, N, "e_tick"), omega=_per_agent(omega, N, "omega"),
@@ -91,7 +94,6 @@ class RunCertificate:
         if observer is not None and (delay_ticks or torque_delay_ticks):
             raise FleetError("RunCertificate: the discrete observer bound is for undelayed measurements and torques")
         self.observer = observer
-        self._M = [a.robot.mass_matrix(a.q0) for a in spec.agents]
         self.start_empty()
 
     def start_empty(self) -> None:
@@ -138,14 +140,14 @@ class RunCertificate:
         np.maximum(self.e_max, e_k, out=self.e_max)
         self.e_ticks.append(np.array(e_k))
         e = e_k + c.omega * (k - j0) * h + jumps  # ‖d(t₀ + s) − d̂_k‖ ≤ e + ω s on the window
-        hb = window_bound(_with_e(c, e), h, X, V, Fs, np.asarray(grad, dtype=float))
+        hb = window_bound(c, h, X, V, Fs, np.asarray(grad, dtype=float), e_tick=e, allow=self._allow)
         if self._S is not None:
             self._S = self.observer.step(self._S, hb.dv_int)
         self.floor = min(self.floor, hb.floor)
         if not (math.isfinite(hb.dV) and hb.floor > c.r):
             return self._fail(k, t, f"reach floor {hb.floor:.6g} <= r = {c.r:g} for pair {hb.pair}"
                               if not hb.floor > c.r else "the energy bound is not finite")
-        self._next = self._v_col(X, V) + hb.dV
+        self._next = self._v_col(X, V, hb.potential) + hb.dV
 
     def safe_torque(self, t: float) -> None:
         """The supervisor sent its safe torque at t: that hold is not the law's, and is not certified."""
@@ -175,25 +177,22 @@ class RunCertificate:
         self.first_failure = (k, float(t), reason)
 
     def _rows(self, rows) -> np.ndarray:
+        """(N, n) from per-agent rows (nv_i,), zero-padded."""
+        if self.spec.layout.uniform:
+            return np.array(rows, dtype=float)
         out = np.zeros((self.spec.N, self.spec.layout.n))
         for i, r in enumerate(rows):
             out[i, : len(r)] = r
         return out
 
-    def _v_col(self, X: np.ndarray, V: np.ndarray) -> float:
-        """V_col of (18) at (X, V) with the nominal, constant M_i [J]."""
+    def _v_col(self, X: np.ndarray, V: np.ndarray, pot: float | None = None) -> float:
+        """V_col of (18) at (X, V) with the nominal, constant M_i [J] (``pot``: Σ V_ij at X, if known)."""
         s, f = self.spec, self.spec.formation
-        kin = sum(0.5 * float(V[i, : len(M)] @ M @ V[i, : len(M)]) for i, M in enumerate(self._M))
-        form = formation_energy(X, f.target, s.offsets, list(s.graph.edges), s.gains.k)
-        pot = avoidance_potential(X, f.sensing_radius, f.avoidance_radius, allowed=s.allowed)
+        kin = 0.5 * float(np.einsum("ia,iab,ib->", V, self._M, V))
+        form = formation_energy(X, f.target, self._offsets, self._edges, s.gains.k)
+        if pot is None:
+            pot = avoidance_potential(X, f.sensing_radius, f.avoidance_radius, allowed=s.allowed)
         return kin + form + float(f.avoidance_gain) * pot
-
-
-def _with_e(c: HoldConstants, e: np.ndarray) -> HoldConstants:
-    """The constants with the window's e_i in place of the tick's."""
-    from dataclasses import replace
-
-    return replace(c, e_tick=e)
 
 
 def unsupported(spec: FleetSpec) -> str:

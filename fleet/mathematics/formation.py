@@ -29,10 +29,12 @@ import numpy as np
 
 def formation_energy(X, target, offsets, edges, k: float) -> float:
     r""":math:`\tfrac12 k (\|x_0 - x^*\|^2 + \sum_{(i,j)\in E}\|\tilde x_i - \tilde x_j\|^2)`."""
+    X = np.asarray(X, dtype=float)
     Xt = X - offsets
     e = float(np.sum((X[0] - target) ** 2))
-    for i, j in edges:
-        e += float(np.sum((Xt[i] - Xt[j]) ** 2))
+    if len(edges):
+        ij = np.asarray(edges, dtype=np.intp).reshape(-1, 2)
+        e += float(np.sum((Xt[ij[:, 0]] - Xt[ij[:, 1]]) ** 2))
     return 0.5 * k * e
 
 

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .avoidance_kernel import potential
+
 
 def pair_curvature(d_floor: float, R: float, r: float) -> tuple[float, float]:
     """(max |c|, max ‖∇²V_ij‖) over distances d ∈ [d_floor, R) [1/m², 1/m²] (:func:`pair_curvatures`)."""
@@ -96,6 +98,7 @@ class HoldBound:
     floor: float
     pair: tuple[int, int] | None
     dv_int: np.ndarray | None = None  # ∫‖ẋ_i − ẋ_i,0‖ over the window (N,) [m]
+    potential: float | None = None  # Σ_{i<j} V_ij at x₀ (the allowed pairs)
 
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
@@ -115,10 +118,10 @@ def _curvature(f: float, R: float, r: float) -> float:
 
 
 @_jit
-def _window(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, Fs, grad, reach, dvi, out):
+def _window(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, Fs, grad, allow, reach, dvi, out):
     """The window bound of the module docstring: H = len(Fs) holds of h from (X, V); writes ρ^x into
-    ``reach`` (N,), ∫‖ẋ_i − ẋ_i,0‖ over the window into ``dvi`` (N,) and (ΔV̄, floor, i, j) into ``out``
-    (4,) (floor inf, i = j = −1: no pair within R)."""
+    ``reach`` (N,), ∫‖ẋ_i − ẋ_i,0‖ over the window into ``dvi`` (N,) and (ΔV̄, floor, i, j, Σ V_ij(x₀))
+    into ``out`` (5,) (floor inf, i = j = −1: no pair within R; the sum over the pairs ``allow`` marks)."""
     H = Fs.shape[0]
     N, n = X.shape
     A = np.empty((H, N, n))  # a_j = M⁻¹F_j
@@ -160,13 +163,15 @@ def _window(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, Fs, grad, reach, dv
             total += (un + h * an) * (e[i] * h + w[i] * (s1 * s1 - s0 * s0) / 2.0) + mj * (e[i] + w[i] * s1)  # ∫ẋᵀε
         reach[i] = far + m_int[i]
         total += 0.5 * k_lam * reach[i] * reach[i]  # the formation's Bregman divergence
-    worst, wi, wj = math.inf, -1, -1
+    worst, wi, wj, pot = math.inf, -1, -1, 0.0
     for i in range(N):
         for k in range(i + 1, N):
             d2, far = 0.0, 0.0
             for a in range(n):
                 y = X[i, a] - X[k, a]
                 d2 += y * y
+            if allow[i, k]:
+                pot += potential(d2, R * R, r * r)
             for j in range(H):
                 pn, un, an = 0.0, 0.0, 0.0
                 for a in range(n):
@@ -183,11 +188,11 @@ def _window(M_inv, sigma, e, w, k_lam, kappa, R, r, h, X, V, Fs, grad, reach, dv
                 total += 0.5 * kappa * _curvature(f, R, r) * rel * rel  # the pair's Bregman divergence
                 if f < worst:
                     worst, wi, wj = f, i, k
-    out[0], out[1], out[2], out[3] = total, worst, wi, wj
+    out[0], out[1], out[2], out[3], out[4] = total, worst, wi, wj, pot
 
 
-def window_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray,
-                 grad: np.ndarray) -> HoldBound:
+def window_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad: np.ndarray,
+                 e_tick: np.ndarray | None = None, allow: np.ndarray | None = None) -> HoldBound:
     """The bound of the module docstring for the window of ``len(Fs)`` holds of h [s] from the measured
     state; compiled (``tests/oracle.py`` keeps the readable numpy form it is checked against).
 
@@ -195,15 +200,20 @@ def window_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, Fs: n
         X, V: the measured x₀, ẋ₀, (N, n) [m, m/s].
         Fs: the known forces F_j = τ_j − g + d̂_k of the holds, (H, N, n) [N].
         grad: ∇Φ(x₀), (N, n) [N].
+        e_tick: the window's e_i (N,) in place of ``c.e_tick``.
+        allow: (N, N) bool, the pairs in V_col (default all) for ``potential``.
     """
-    reach, dvi, out = np.empty(len(X)), np.empty(len(X)), np.empty(4)
+    N = len(X)
+    reach, dvi, out = np.empty(N), np.empty(N), np.empty(5)
+    allow = np.ones((N, N), dtype=np.bool_) if allow is None else np.asarray(allow, dtype=np.bool_)
     f8 = np.float64
-    _window(c.M_inv, c.sigma_min, c.e_tick, c.omega, c.k * c.lam_max, c.kappa, c.R, c.r, float(h),
+    e = c.e_tick if e_tick is None else np.asarray(e_tick, dtype=f8)
+    _window(c.M_inv, c.sigma_min, e, c.omega, c.k * c.lam_max, c.kappa, c.R, c.r, float(h),
             np.ascontiguousarray(X, dtype=f8), np.ascontiguousarray(V, dtype=f8),
             np.ascontiguousarray(Fs, dtype=f8).reshape(-1, *np.shape(X)), np.ascontiguousarray(grad, dtype=f8),
-            reach, dvi, out)
+            allow, reach, dvi, out)
     pair = None if out[2] < 0 else (int(out[2]), int(out[3]))
-    return HoldBound(float(out[0]), reach, float(out[1]), pair, dvi)
+    return HoldBound(float(out[0]), reach, float(out[1]), pair, dvi, float(out[4]))
 
 
 def hold_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, F: np.ndarray, grad: np.ndarray) -> HoldBound:
