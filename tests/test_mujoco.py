@@ -273,3 +273,24 @@ def test_running_the_demo_in_the_checkout_leaves_it_clean():
     assert "mujoco: warning:" in done.stderr
     assert not (REPO / "MUJOCO_LOG.TXT").exists()
     assert checkout_state() == before
+
+
+def test_the_sensing_chain_acts_on_mujoco_as_on_pinocchio():
+    """A [sensing] chain (19-bit encoders, differenced velocity, one tick of delay each way, seeded noise)
+    between MuJoCo and the controller: the controller gets what it gets on the Pinocchio plant (the two
+    engines agree to 1e-6 under it), the chain changes the run, and what it measured is recorded."""
+    path = REPO / "demos" / "two_link_fleet.toml"
+    chain = ["sensing.encoder_bits=19", 'sensing.velocity="difference"', "sensing.delay_ticks=1",
+             "sensing.torque_delay_ticks=1", "sensing.position_noise=1e-5", "sensing.seed=3"]
+    pin_run, mj_run = (simulate(load_scenario(path, [*SHORT, *chain, f"simulation.engine={e}"]))
+                       for e in ("pinocchio", "mujoco"))
+    ideal = simulate(load_scenario(path, [*SHORT, "simulation.engine=mujoco"]))
+    gap = float(np.abs(pin_run.arrays["x"] - mj_run.arrays["x"]).max())
+    effect = float(np.abs(mj_run.arrays["x"] - ideal.arrays["x"]).max())
+    assert gap < 1e-6 < 1e-5 < effect, (gap, effect)
+    for qm_mj, qm_pin, q in zip(mj_run.agent_arrays["q_measured"], pin_run.agent_arrays["q_measured"],
+                                mj_run.agent_arrays["q"], strict=True):
+        np.testing.assert_allclose(qm_mj, qm_pin, atol=1e-6)
+        assert np.abs(qm_mj[1:] - q[1:]).max() > 1e-6  # measured late and noisy, not the true q
+    cond = {c["name"]: c for c in mj_run.summary["theory"]["conditions"]}
+    assert not cond["sensing_is_ideal"]["holds"] and not mj_run.summary["sensing"]["ideal"]

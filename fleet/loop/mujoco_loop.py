@@ -11,6 +11,7 @@ controller ticks at every MuJoCo step (1/dt).
 from __future__ import annotations
 
 import math
+from collections import ChainMap
 
 import numpy as np
 
@@ -26,13 +27,15 @@ class MuJoCoSampledPlant(SampledPlant):
         system: the fleet (its :class:`~fleet.plant.spec.PlantSpec` and layout).
         controller: the :class:`~fleet.controller.controller.FleetController` that ticks.
         dt: MuJoCo's timestep [s]; integrator: ``"rk4"`` or ``"semi_implicit_euler"``.
+        chain: the measurement chain (:class:`~fleet.loop.sensing.SensingChain`), or None: exact
+            measurements, torques at once. It reads MuJoCo's state as it reads the Pinocchio plant's.
 
     The distances of the true points are the sampled loop's bookkeeping (nominal kinematics at the
     plant's q, as in :class:`~fleet.loop.sampled.SampledPlant`).
     """
 
-    def __init__(self, system: FleetSystem, controller, dt: float, integrator: str):
-        super().__init__(system, controller)
+    def __init__(self, system: FleetSystem, controller, dt: float, integrator: str, chain=None):
+        super().__init__(system, controller, chain)
         self.mj = MuJoCoPlant(system.plant_spec, system.layout, dt, integrator)
         self._rows = np.zeros((2, *self.held.shape))  # d and q̈ as (N, n) rows for FleetSystem.record
         self._started = False
@@ -65,7 +68,10 @@ class MuJoCoSampledPlant(SampledPlant):
         for i, (d, a) in enumerate(zip(self.mj.D, acc, strict=True)):
             D[i, : len(d)], ACC[i, : len(a)] = d, a
         dy[nv : 2 * nv] = s.flatten(ACC)
-        return dy.copy(), dmin, s.record(y, pts, self.held, D, self.controller.law.d_hat, ACC)
+        info = s.record(y, pts, self.held, D, self.controller.applied_estimates(), ACC)
+        if self.measured is None:
+            return dy.copy(), dmin, info
+        return dy.copy(), dmin, ChainMap({"measured": self.measured}, info)  # type: ignore[arg-type]
 
     def step(self, _target, t: float, y: np.ndarray, h: float, _k1) -> np.ndarray:
         """MuJoCo's step from t to t + h (h = its timestep) with the held torques; the new y."""

@@ -88,14 +88,11 @@ def simulate(
         specs = sensing_specs(sc)
         chain = None if all(s.ideal for s in specs) else SensingChain(specs, [a.plant_robot for a in system.agents],
                                                                         ctrl_every * dt)
-        if mujoco and chain is not None:
-            raise sc.error("sensing", "the [sensing] chain acts on the Pinocchio plant only: remove it, or use "
-                           "simulation.engine = 'pinocchio'")
         ctrl.reset(*(chain.reset(qs, vs) if chain is not None else (qs, vs)))
         if mujoco:
             from .mujoco_loop import MuJoCoSampledPlant
 
-            plant = MuJoCoSampledPlant(system, ctrl, dt, sim.integrator)
+            plant = MuJoCoSampledPlant(system, ctrl, dt, sim.integrator, chain)
             step = plant.step  # type: ignore[assignment]  # MuJoCo steps itself (same signature)
         else:
             from .sampled import SampledPlant
