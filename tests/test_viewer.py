@@ -554,3 +554,30 @@ def test_obstacles_are_drawn_in_the_scene():
     assert objects == {f"/meshcat/cell/{n}" for n in ("table", "ball", "post", "rail", "floor", "fix_hull")}
     moved = {m["path"]: np.array(m["matrix"]).reshape(4, 4).T for m in msgs if m.get("type") == "set_transform"}
     np.testing.assert_allclose(moved["/meshcat/cell/table"][:3, 3], [0.1, 0.2, 0.3])
+
+
+def test_a_moving_target_moves_its_box_in_the_live_scene():
+    """LiveFeed → FleetScene.show(target=x*(t)): the target's box is sent where the target is now, and a
+    sample without a target (a fixed one) leaves it where it was drawn."""
+    from fleet.viewer.feed import LiveFeed
+
+    vis, rec = recording_visualizer()
+    scene = FleetScene(point_masses(), NAMES, R=R_SENSE, r=R_AVOID, edges=EDGES, vis=vis,
+                       target=np.array([1.0, 2.0]))
+    path = vis["target"].path.lower()
+
+    def boxes():
+        return [np.array(c["matrix"]).reshape(4, 4).T[:3, 3] for c in map(umsgpack.unpackb, rec.commands)
+                if c["type"] == "set_transform" and c["path"] == path]
+
+    np.testing.assert_allclose(boxes()[-1], [1.0, 2.0, 0.0])  # where the scene drew it
+    pts = np.array([[0.0, 0.0], [50.0, 0.0], [0.0, 50.0]])
+    feed = LiveFeed(scene, rate=1000.0)
+    try:
+        feed(0.5, list(pts), pts, np.array([4.0, -3.0]))
+    finally:
+        feed.close()  # draws the newest queued sample
+    np.testing.assert_allclose(boxes()[-1], [4.0, -3.0, 0.0])
+    n = len(boxes())
+    scene.show(list(pts), pts, t=1.0, force=True)  # no target given: it stays
+    assert len(boxes()) == n

@@ -53,8 +53,8 @@ class _PipeScene:
         self.stream, self.trace, self.trace_window = stream, trace, trace_window
         self._batch: list = []
 
-    def show(self, qs, points=None, t=None, *, force: bool = False) -> None:
-        self._batch.append((t, qs, points))
+    def show(self, qs, points=None, t=None, *, force: bool = False, target=None) -> None:
+        self._batch.append((t, qs, points, target))
         if force:
             batch, self._batch = self._batch, []
             pickle.dump(batch, self.stream, protocol=pickle.HIGHEST_PROTOCOL)
@@ -76,6 +76,8 @@ class LiveViewer:
         from .live import scene_arguments
 
         robots, names, kwargs = scene_arguments(system)
+        # x*(t) of a moving target ([formation.path]), sent with every sample; None: it stays where drawn
+        self._target_at = system.target_at if system.path is not None and "target" in kwargs else None
         spec = (
             [(str(rb.source.urdf), rb.base.position.tolist(), rb.base.rotation.tolist(), list(rb.locked_joints))
              for rb in robots],
@@ -126,7 +128,7 @@ class LiveViewer:
     def __call__(self, t: float, qs, points) -> None:
         """Queue one sample (the simulator's ``on_sample``)."""
         if self._feed is not None:
-            self._feed(t, qs, points)
+            self._feed(t, qs, points, None if self._target_at is None else self._target_at(t))
 
     def finish(self) -> None:
         """Send the last sample, let the drawing process draw it and exit (idempotent)."""
@@ -249,10 +251,10 @@ def main() -> int:
         while True:
             items, done = inbox.take()
             if items:
-                for t, qs, pts in items[:-1]:
-                    scene.show(qs, pts, t)  # the traces
-                t, qs, pts = items[-1]
-                scene.show(qs, pts, t, force=True)
+                for t, qs, pts, tgt in items[:-1]:
+                    scene.show(qs, pts, t, target=tgt)  # the traces
+                t, qs, pts, tgt = items[-1]
+                scene.show(qs, pts, t, force=True, target=tgt)
             if done:
                 break
     except (EOFError, KeyboardInterrupt):  # the run's process is gone, or Ctrl-C reached us too

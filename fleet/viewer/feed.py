@@ -54,11 +54,12 @@ class LiveFeed:
         self._thread = threading.Thread(target=self._loop, name="fleet-live-viewer", daemon=True)
         self._thread.start()
 
-    def __call__(self, t: float, qs, points) -> None:
-        """Queue one sample (the simulator's ``on_sample`` callback)."""
+    def __call__(self, t: float, qs, points, target=None) -> None:
+        """Queue one sample (the simulator's ``on_sample`` callback; ``target``: x*(t) when it moves)."""
         if self.error is None:
             self._pending.append(
-                (float(t), [np.array(q, dtype=float) for q in qs], None if points is None else np.array(points))
+                (float(t), [np.array(q, dtype=float) for q in qs], None if points is None else np.array(points),
+                 None if target is None else np.array(target, dtype=float))
             )
 
     def _loop(self) -> None:
@@ -73,10 +74,10 @@ class LiveFeed:
             while self._pending:
                 items.append(self._pending.popleft())
             try:
-                for t, qs, pts in self._thinned(items[:-1]):
-                    self.scene.show(qs, pts, t)  # feeds the traces; draws only if due
-                t, qs, pts = items[-1]
-                self.scene.show(qs, pts, t, force=True)
+                for t, qs, pts, tgt in self._thinned(items[:-1]):
+                    self.scene.show(qs, pts, t, target=tgt)  # feeds the traces; draws only if due
+                t, qs, pts, tgt = items[-1]
+                self.scene.show(qs, pts, t, force=True, target=tgt)
                 self.frames_sent += 1
             except Exception as exc:  # noqa: BLE001 - the viewer must never end the run
                 self.error = exc

@@ -368,7 +368,7 @@ class FleetScene:
         return np.concatenate(centers), np.concatenate(radii)
 
     # ------------------------------------------------------------------- live
-    def show(self, qs: Sequence[np.ndarray], points=None, t: float | None = None, *, force=False):
+    def show(self, qs: Sequence[np.ndarray], points=None, t: float | None = None, *, force=False, target=None):
         """Draw one instant: robots at ``qs``, markers at ``points``, traces behind.
 
         Redraws at most ``max_rate`` times per second of wall time (calls in
@@ -380,7 +380,11 @@ class FleetScene:
             points: all avoidance points, shape (P, 3) or (P, 2) (z = 0);
                 ignored (may be None) when the scene tracks ``frames``.
             t: time of this instant [s] for the traces (default: wall clock).
+            target: the master's target x*(t) at this instant, shape (3,) or (2,), when it moves
+                (``[formation.path]``): its box goes there (ignored when the scene has no target).
         """
+        if target is not None and self.target is not None:
+            self.target = as_points3(target, "target").reshape(3)
         q1 = [np.asarray(q, dtype=float)[None] for q in qs]
         p = self.world_points(q1, None if points is None else np.asarray(points)[None])
         now = time.monotonic() if t is None else float(t)
@@ -408,6 +412,12 @@ class FleetScene:
                 continue  # unchanged: each command is a round trip to the server
             self._sent[tr.path] = T
             batch.append(SetTransform(T, self.vis[tr.path].path))
+        if self.target is not None:  # where the master's target is now (it moves with a [formation.path])
+            T = geo.matrix(self.target)
+            sent = self._sent.get("target")
+            if sent is None or not np.allclose(sent, T, rtol=0.0, atol=SAME_POSE * self.r):
+                self._sent["target"] = T
+                batch.append(SetTransform(T, self.vis["target"].path))
         send_many = getattr(self.vis.window, "send_many", None)
         if send_many is not None:
             send_many(batch)  # pipelined: one wait for all replies (fleet.viewer.server)
