@@ -291,3 +291,48 @@ def test_a_trip_in_a_simulated_run_is_recorded_in_the_summary(tmp_path, capsys):
     print_table(res.summary, tmp_path, [])
     line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("supervisor"))
     assert f"{sup['trips']} trips; first at t = " in line and "agent 'a2'" in line
+
+
+def test_the_supervisor_table_sets_its_bounds_and_a_run_uses_them():
+    """[supervisor] max_velocity / jump_margin and [agents.supervisor]: the controller built from the scenario
+    (FleetController.from_scenario, and the one a simulated run ticks) uses them; the 1 m jump of the test above
+    passes with the URDF's 100 m/s and trips with max_velocity = 1 m/s."""
+    raw = point_mass_fleet([[0.0, 0.0], [30.0, 0.0]], duration=0.05, dt=1e-3, simulation={"control_rate": 1000.0},
+                           observer={"type": "simple", "s": 20.0})
+    raw["supervisor"] = {"jump_margin": 0.02, "limit_margin": 0.3}
+    raw["agents"][0]["supervisor"] = {"max_velocity": [1.0, 2.0]}
+    ctrl = FleetController.from_scenario(scenario(raw))
+    sup = ctrl.supervisor
+    np.testing.assert_array_equal(sup.agents[0].vmax, [1.0, 2.0])
+    assert sup.jump_margin == 0.02 and np.all(np.isinf(sup.agents[1].vmax) | (sup.agents[1].vmax > 50))
+    q, v = [np.zeros(2), np.array([30.0, 0.0])], [np.zeros(2), np.zeros(2)]
+    ctrl.reset(q, v)
+    ctrl(H, [q[0] + [1.5e-3 + 0.015, 0.0], q[1]], v)  # within 1 m/s · 1 ms + 0.02
+    assert ctrl.status == "ok"
+    ctrl(2 * H, [q[0] + [0.2, 0.0], q[1]], v)  # 0.18 m in 1 ms: more than 1 m/s allows
+    assert "farther than it can move" in ctrl.fault.reason and ctrl.fault.agent == "a1"
+    # the simulated run ticks the same controller: a sensing jump of 0.1 m trips it there too
+    raw["agents"][0]["sensing"] = {"position_noise": 0.1, "seed": 2}
+    assert simulate(scenario(raw)).summary["supervisor"]["trips"] >= 1
+
+
+@pytest.mark.parametrize(("change", "key", "words"), [
+    ({"agents": {0: {"supervisor": {"max_velocity": [1.0]}}}}, "agents[0].supervisor.max_velocity",
+     "2 numbers for this robot, got 1"),
+    ({"agents": {0: {"supervisor": {"max_velocity": [1.0, -1.0]}}}}, "agents[0].supervisor.max_velocity", "> 0"),
+    ({"supervisor": {"jump_margin": 0.1}, "simulation": {"control_rate": 0.0}}, "supervisor",
+     "simulation.control_rate > 0"),
+])
+def test_a_bad_supervisor_table_is_refused_by_its_key(change, key, words):
+    from fleet.errors import ScenarioError
+
+    raw = point_mass_fleet([[0.0, 0.0], [30.0, 0.0]], duration=0.05, dt=1e-3, simulation={"control_rate": 1000.0})
+    for name, value in change.items():
+        if name == "agents":
+            for i, extra in value.items():
+                raw["agents"][i].update(extra)
+        else:
+            raw[name] = {**raw.get(name, {}), **value}
+    with pytest.raises(ScenarioError) as err:
+        build_system(scenario(raw))
+    assert key in str(err.value) and words in str(err.value), str(err.value)

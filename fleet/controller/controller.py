@@ -51,7 +51,7 @@ import numpy as np
 from ..errors import FleetError
 from .law import FleetLaw
 from .spec import FleetSpec
-from .supervisor import Fault, Supervisor
+from .supervisor import JUMP_MARGIN, LIMIT_MARGIN, Fault, Supervisor
 
 
 class FleetController:
@@ -72,6 +72,8 @@ class FleetController:
             robots, graph, gains, formation, observers); nothing of the plant.
         filters: per agent ``observer.filter_hz`` [Hz] (0: apply d̂ itself); default none.
         max_velocity: the supervisor's velocity bound per agent (None: the URDF limits).
+        jump_margin, limit_margin: the supervisor's Δ_jump and latch margin beyond the URDF limits [rad or m]
+            (:class:`~fleet.controller.supervisor.Supervisor`; the scenario's ``[supervisor]`` table).
 
     Attributes:
         spec: the :class:`~fleet.controller.spec.FleetSpec` (``ctrl.spec.agents[i].robot`` is agent i's model).
@@ -79,7 +81,8 @@ class FleetController:
         supervisor: the :class:`~fleet.controller.supervisor.Supervisor`; ``faults`` its trips.
     """
 
-    def __init__(self, spec: FleetSpec, filters: Sequence[float] | None = None, max_velocity=None):
+    def __init__(self, spec: FleetSpec, filters: Sequence[float] | None = None, max_velocity=None,
+                 jump_margin: float = JUMP_MARGIN, limit_margin: float = LIMIT_MARGIN):
         if not isinstance(spec, FleetSpec):
             raise FleetError(f"FleetController takes a FleetSpec (fleet.io.fleet_spec.build_fleet_spec), got "
                              f"{type(spec).__name__}")
@@ -99,7 +102,8 @@ class FleetController:
         self._DF = np.zeros(self.law.d_hat.shape)  # the filtered estimates d̂_f (rows of filtered agents)
         self._filtered = np.flatnonzero(self.filters > 0)
         self.supervisor = Supervisor([a.name for a in agents], [a.robot for a in agents], spec.gains.b,
-                                     max_velocity=max_velocity)
+                                     max_velocity=max_velocity, jump_margin=jump_margin,
+                                     limit_margin=limit_margin)
         self._shapes = [(a.name, (a.nq,), (a.nv,)) for a in agents]
         self._lim = np.full(self._DF.shape, np.inf)  # effort limits (N, n), for the filtered torques
         for i, a in enumerate(agents):
@@ -115,9 +119,12 @@ class FleetController:
         from ..io.fleet_spec import build_fleet_spec
         from ..io.observer_filter import observer_filters
         from ..io.scenario import Scenario, load_scenario
+        from ..io.supervisor_config import supervisor_options
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return cls(build_fleet_spec(sc)[0], filters=observer_filters(sc, simulated=False))
+        spec = build_fleet_spec(sc)[0]
+        return cls(spec, filters=observer_filters(sc, simulated=False),
+                   **supervisor_options(sc, spec.robots, simulated=False))
 
     # ------------------------------------------------------------ description
     @property

@@ -35,6 +35,7 @@ from .observer_filter import observer_filters
 from .resources import memory_budget
 from .scenario import Scenario
 from .sensing_config import check_latency
+from .supervisor_config import supervisor_options
 
 __all__ = ["base_placement", "build_fleet_spec", "build_plant_spec", "build_system"]
 
@@ -89,6 +90,7 @@ def build_system(sc: Scenario) -> tuple[FleetSystem, dict]:
             info["observers"][i]["model_error"] = True
     _check_stiffness(sc, spec.agents, spec.gains)
     observer_filters(sc)  # refused in a continuous run
+    supervisor_options(sc, spec.robots)  # idem; per-joint bounds of the right length
     check_latency(sc, spec.agents, spec.gains.b)  # the guard of a sampled run ([sensing] refused in a continuous one)
     system = FleetSystem(spec, plant_spec)
     _check_memory(sc, system)

@@ -144,6 +144,20 @@ class SensingOverride(Section):
     seed: NonNegativeInt | None = None
 
 
+class SupervisorCfg(Section):
+    """The sampled controller's supervisor (``[supervisor]``; docs/controller.md, docs/scenarios.md)."""
+
+    max_velocity: PositiveFloat | None = None  # [rad/s or m/s] every joint; default: the URDF velocity limits
+    jump_margin: NonNegativeFloat | None = None  # [rad or m] Δ_jump of the jump test; default 0.05
+    limit_margin: NonNegativeFloat | None = None  # [rad or m] beyond its URDF limits a joint latches; default 0.1
+
+
+class SupervisorOverride(Section):
+    """Per-agent ``[agents.supervisor]``: this agent's velocity bound (a number, or one per joint)."""
+
+    max_velocity: PositiveFloat | Vector | None = None
+
+
 class ConstantCfg(Section):
     type: Literal["constant"]
     value: Number | Vector
@@ -225,6 +239,7 @@ class AgentCfg(Section):
     d_hat0: Vector | None = None
     plant: PlantCfg | None = None  # model error of this agent's plant (default: the nominal robot)
     sensing: SensingOverride | None = None  # this agent's measurement chain (default: [sensing])
+    supervisor: SupervisorOverride | None = None  # this agent's velocity bound (default: [supervisor])
 
 
 class BodyPairCfg(Section):
@@ -266,3 +281,4 @@ class ScenarioCfg(Section):
     self_collision: SelfCollisionCfg | None = None  # each robot's own links; default off
     joint_limits: JointLimitsCfg | None = None  # joint-limit barriers; default off
     sensing: SensingCfg | None = None  # measurement and actuation chain (sampled runs); default ideal
+    supervisor: SupervisorCfg | None = None  # the sampled controller's supervisor; default its constants

@@ -67,9 +67,10 @@ def simulate(
     if sampled:  # the loop closes through the controller's own law: no second FleetLaw
         from ..controller.controller import FleetController
         from ..io.observer_filter import observer_filters
+        from ..io.supervisor_config import supervisor_options
 
         filters = observer_filters(sc)
-        ctrl = FleetController(system.spec, filters=filters)
+        ctrl = FleetController(system.spec, filters=filters, **supervisor_options(sc, system.spec.robots))
         system.close_through(ctrl.law)
     y = system.initial_state()
     system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
