@@ -35,9 +35,27 @@ EDGES = [(0, 1), (1, 2)]
 
 # ------------------------------------------------------------------ helpers
 def commands(html: str) -> list[dict]:
-    """Every Meshcat command of a replay page, decoded, in page order."""
-    found = re.findall(r'fleetCommand\("([A-Za-z0-9+/=]+)"\)', html)
-    return [umsgpack.unpackb(base64.b64decode(c)) for c in found]
+    """Every Meshcat command of a replay page, decoded, in page order: what its fleetCommand, fleetKeep and
+    fleetCopy lines hand to the viewer (a copy is its kept command with the patch applied, as the page does)."""
+    import copy
+    import json
+
+    out, kept = [], {}
+    for m in re.finditer(r'(?P<kind>fleetCommand|fleetKeep)\("(?P<b64>[A-Za-z0-9+/=]+)"(?:, (?P<key>\d+))?\);\n'
+                         r'|fleetCopy\((?P<src>\d+), (?P<patch>.*)\);\n', html):
+        if m["b64"] is not None:
+            cmd = umsgpack.unpackb(base64.b64decode(m["b64"]))
+            if m["kind"] == "fleetKeep":
+                kept[m["key"]] = copy.deepcopy(cmd)
+        else:
+            cmd = copy.deepcopy(kept[m["src"]])
+            for keys, value in json.loads(m["patch"]):
+                node = cmd
+                for k in keys[:-1]:
+                    node = node[k]
+                node[keys[-1]] = value
+        out.append(cmd)
+    return out
 
 
 def server_commands(html: str) -> list[dict]:
@@ -581,3 +599,36 @@ def test_a_moving_target_moves_its_box_in_the_live_scene():
     n = len(boxes())
     scene.show(list(pts), pts, t=1.0, force=True)  # no target given: it stays
     assert len(boxes()) == n
+
+
+def test_a_repeated_mesh_is_written_once_and_its_copy_is_the_command_patched():
+    """static.command_lines: the second of two set_object commands with the same mesh bytes (other path,
+    colour and uuids) becomes fleetCopy(first, patch); the patch applied to the first decoded command gives
+    the second exactly. A different mesh, or a small command, is written in full."""
+    import json as _json
+
+    import meshcat.geometry as mg
+
+    from fleet.viewer import static
+
+    rng = np.random.default_rng(0)
+    verts = rng.normal(size=(3000, 3)).astype(np.float32)  # ~36 kB of vertex data: above SHARE_MIN_BYTES
+    vis, rec = recording_visualizer()
+    for name, colour in (("a1", 0x1F77B4), ("a2", 0xFF7F0E)):
+        vis[f"fleet/{name}/link"].set_object(mg.PointsGeometry(verts.T), mg.PointsMaterial(color=colour))
+    vis["fleet/a3/link"].set_object(mg.PointsGeometry(verts.T[:, ::-1].copy()), mg.PointsMaterial())
+    vis["fleet/a4/dot"].set_object(mg.Sphere(0.1), mg.MeshLambertMaterial(color=0x2CA02C))
+    vis["fleet/a5/dot"].set_object(mg.Sphere(0.1), mg.MeshLambertMaterial(color=0xD62728))
+    lines = static.command_lines(rec.commands)
+    assert lines[0].startswith('fleetKeep("') and lines[0].endswith(", 0);\n")
+    assert lines[1].startswith("fleetCopy(0, ")
+    assert [line.split("(")[0] for line in lines[2:]] == ["fleetCommand"] * 3  # other mesh; small commands
+    patch = _json.loads(lines[1][len("fleetCopy(0, "):-len(");\n")])
+    copy = umsgpack.unpackb(rec.commands[0])
+    for keys, value in patch:
+        node = copy
+        for k in keys[:-1]:
+            node = node[k]
+        node[keys[-1]] = value
+    assert copy == umsgpack.unpackb(rec.commands[1])
+    assert len(lines[1]) < 0.05 * len(lines[0])

@@ -32,7 +32,7 @@ from ..robot.placement import Placement
 from . import geometry as geo
 from .geometry import segment_poses, solid
 from .scene import TARGET_COLOR, FleetScene, Track, is_planar
-from .static import command_bytes, html_page, page_overhead, recording_visualizer
+from .static import command_bytes, html_page, recording_visualizer
 
 MIN_FRAMES = 2
 MESH_SHARE = 0.6  # meshes (and meshcat) over this share of max_bytes are decimated to fit it
@@ -128,7 +128,7 @@ def write_replay(
         highlight = _closest_pair(vis, closest_bodies, len(t), scene.r)
         static = list(rec.commands)
         legend = [(name, geo.agent_color(k), " (master)" if k == 0 else "") for k, name in enumerate(scene.names)]
-        size = page_overhead(legend=legend) + sum(command_bytes(len(c)) for c in static)
+        size = len(html_page(static, legend=legend).encode("utf-8"))  # repeated meshes are written once
         return scene, vis, static, legend, size, highlight, pts, scene.tracked(pts)
 
     detail = 1.0

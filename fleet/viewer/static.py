@@ -9,13 +9,22 @@ order, decoding them synchronously (meshcat's own ``static_html`` uses
 asynchronous ``fetch`` calls whose order is not guaranteed, and an animation
 must be bound after the objects it moves exist). No network access is needed
 to open the page.
+
+A large ``set_object`` that repeats an earlier one but for plain values (its path, the
+agent's colours, the uuids meshcat draws at random) is not written twice: the page keeps
+the first one decoded (``fleetKeep``) and replays a structured clone of it with those values
+patched in (``fleetCopy``). Three UR5s then carry their meshes once (a replay of
+``demos/ur5_fleet.toml``: 7.9 MB before, 3.3 MB after).
 """
 
 from __future__ import annotations
 
 import base64
 import functools
+import hashlib
 import html
+import json
+import math
 from pathlib import Path
 
 import meshcat
@@ -28,7 +37,24 @@ function fleetCommand(s) {
   for (let i = 0; i < b.length; i++) a[i] = b.charCodeAt(i);
   viewer.handle_command_bytearray(a);
 }
+const fleetKept = {};
+function fleetKeep(s, key) {
+  const handle = viewer.handle_command;
+  viewer.handle_command = function (cmd) { fleetKept[key] = structuredClone(cmd); handle.call(viewer, cmd); };
+  try { fleetCommand(s); } finally { viewer.handle_command = handle; }
+}
+function fleetCopy(key, patch) {
+  const cmd = structuredClone(fleetKept[key]);
+  for (const [keys, value] of patch) {
+    let o = cmd;
+    for (let i = 0; i < keys.length - 1; i++) o = o[keys[i]];
+    o[keys[keys.length - 1]] = value;
+  }
+  viewer.handle_command(cmd);
+}
 """
+
+SHARE_MIN_BYTES = 20_000  # set_object commands at least this large are written once if they repeat
 
 _PAGE = """<!DOCTYPE html>
 <html>
@@ -79,9 +105,13 @@ def recording_visualizer() -> tuple[meshcat.Visualizer, RecordingWindow]:
     return meshcat.Visualizer(window=window), window
 
 
+def _b64(packed: bytes) -> str:
+    return base64.b64encode(packed).decode("ascii")
+
+
 def command_js(packed: bytes) -> str:
     """The page's JavaScript line replaying one packed command."""
-    return f'fleetCommand("{base64.b64encode(packed).decode("ascii")}");\n'
+    return f'fleetCommand("{_b64(packed)}");\n'
 
 
 def legend_html(entries) -> str:
@@ -96,17 +126,76 @@ def legend_html(entries) -> str:
     return f'\n<div id="fleet-legend">{rows}</div>'
 
 
+def _payload_key(cmd) -> str | None:
+    """A digest of a decoded command's binary payloads (meshes, vertex arrays), None if it has none."""
+    h, found = hashlib.sha256(), False
+
+    def walk(x) -> None:
+        nonlocal found
+        if isinstance(x, dict):
+            for k, v in x.items():
+                h.update(str(k).encode())
+                walk(v)
+        elif isinstance(x, list):
+            h.update(b"[%d" % len(x))
+            for v in x:
+                walk(v)
+        elif isinstance(x, bytes | umsgpack.Ext):
+            found = True
+            h.update(x if isinstance(x, bytes) else b"%d" % x.type + x.data)
+
+    walk(cmd)
+    return h.hexdigest() if found else None
+
+
+def _patch(a, b, keys: list, out: list) -> bool:
+    """Append to ``out`` every (key path, value of b) where b differs from a in a plain value (str, int,
+    finite float, bool); False if they differ in anything else (structure, binary payloads)."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and list(a) == list(b) and all(_patch(a[k], b[k], [*keys, k], out) for k in a)
+    if isinstance(a, list):
+        return (isinstance(b, list) and len(a) == len(b)
+                and all(_patch(x, y, [*keys, i], out) for i, (x, y) in enumerate(zip(a, b, strict=True))))
+    if type(a) is not type(b):
+        return False
+    if a == b:
+        return True
+    if isinstance(b, str | bool | int) or (isinstance(b, float) and math.isfinite(b)):
+        out.append((keys, b))
+        return True
+    return False
+
+
+def command_lines(commands: list[bytes]) -> list[str]:
+    """The page's JavaScript lines for ``commands``: each one's :func:`command_js`, except a large
+    ``set_object`` repeating an earlier one but for plain values, which becomes a ``fleetCopy`` of it
+    (module docstring)."""
+    lines: list[str] = []
+    kept: dict[str, tuple[int, dict]] = {}  # payload digest -> (line of the first, its decoded command)
+    commands_first: dict[int, bytes] = {}  # line -> packed command of each first one
+    for packed in commands:
+        cmd = umsgpack.unpackb(packed) if len(packed) >= SHARE_MIN_BYTES else None
+        key = _payload_key(cmd) if isinstance(cmd, dict) and cmd.get("type") == "set_object" else None
+        patch: list = []
+        if key is not None and key in kept and _patch(kept[key][1], cmd, [], patch):
+            first = kept[key][0]
+            lines[first] = f'fleetKeep("{_b64(commands_first[first])}", {first});\n'
+            text = json.dumps(patch, separators=(",", ":")).replace("<", "\\u003c")  # never a "</script>"
+            lines.append(f"fleetCopy({first}, {text});\n")
+            continue
+        if key is not None and key not in kept:
+            kept[key] = (len(lines), cmd)
+            commands_first[len(lines)] = packed
+        lines.append(command_js(packed))
+    return lines
+
+
 def html_page(commands: list[bytes], title: str = "fleet replay", legend=()) -> str:
     """A self-contained page that replays ``commands`` (packed msgpack) in order, with an
-    optional legend (see :func:`legend_html`)."""
-    body = "".join(command_js(c) for c in commands)
+    optional legend (see :func:`legend_html`); repeated meshes are written once (:func:`command_lines`)."""
+    body = "".join(command_lines(commands))
     return _PAGE.format(title=html.escape(title), bundle=_bundle(), decoder=_DECODER, commands=body,
                         legend=legend_html(legend))
-
-
-def page_overhead(title: str = "fleet replay", legend=()) -> int:
-    """Size in bytes of :func:`html_page` with no command."""
-    return len(html_page([], title, legend).encode("utf-8"))
 
 
 def command_bytes(packed_size: int) -> int:
