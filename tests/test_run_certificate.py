@@ -168,3 +168,32 @@ def test_the_certificate_refuses_what_it_does_not_cover_and_reports_failures():
     near.start(q2, v)
     near.tick(0.0, q2, [np.array([5.0, 0.0]), np.array([-5.0, 0.0])], z, z, z, z)
     assert "reach floor" in near.report()["first_failure"]["reason"]
+
+
+def test_a_controller_on_its_own_loop_carries_the_certificate_like_a_real_arm():
+    """No simulator: the caller integrates two point masses exactly under the held torque (d = 0, no
+    observer, so e = 0) and feeds the controller; the certificate attached to it bounds the V_col the
+    caller computes from the public formulas at every tick."""
+    from fleet.mathematics.avoidance import avoidance_potential
+    from fleet.mathematics.formation import formation_energy
+
+    h = 0.01
+    raw = point_mass_fleet([[0.0, 0.0], [2.5, 0.0]], R=3.0, r=1.0, b=1.0, k=2.0, observer={"type": "none"})
+    raw["agents"][1]["offset"] = [2.5, 0.0]
+    ctrl = fleet.FleetController.from_scenario(scenario(raw))
+    ctrl.certificate = rc_mod.RunCertificate(ctrl.spec, h, 0.0, 0.0)
+    spec = ctrl.spec
+    M = np.array([a.robot.mass_matrix(a.q0) for a in spec.agents])
+    X, V = np.array([[0.0, 0.0], [2.5, 0.0]]), np.array([[4.0, 0.0], [-4.0, 0.0]])
+    ctrl.reset(list(X), list(V))
+    v_col = []
+    for k in range(60):
+        tau = np.array(ctrl(k * h, list(X), list(V)))
+        v_col.append(0.5 * float(np.einsum("ia,iab,ib->", V, M, V))
+                     + formation_energy(X, spec.formation.target, spec.offsets, list(spec.graph.edges), spec.gains.k)
+                     + avoidance_potential(X, 3.0, 1.0))
+        a = np.linalg.solve(M, tau[..., None])[..., 0]  # constant over the hold: exact
+        X, V = X + h * V + 0.5 * h * h * a, V + h * a
+    cert = ctrl.certificate
+    assert cert.report()["holds"] and min(np.linalg.norm(np.diff(X, axis=0)), cert.floor) > 1.0
+    assert np.all(np.array(v_col) <= np.array(cert.v_cert) + 1e-9) and cert.floor < 2.0  # the barrier acted
