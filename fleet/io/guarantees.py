@@ -36,7 +36,7 @@ from ..mathematics import theory
 from ..mathematics.model_bounds import certified_sigma_max, certified_sigma_min, coriolis_bound
 from .certified import certified_block
 from .engine_check import control_rate
-from .sampled import run_certificate_reason, sampled_block
+from .sampled import latency_ticks, run_certificate_reason, sampled_block
 from .sensing_config import sensing_specs
 from .sensing_report import sensing_reason
 
@@ -453,9 +453,11 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
     out = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
     if out["control_rate"] > 0:
         why = run_certificate_reason(sc, system)
+        delayed = latency_ticks(sc) > 0
         out["run_certificate_plan"] = ("run certificate: not available (" + why + ")" if why else
                                        "run certificate: every hold is checked tick by tick during the run "
-                                       "(theory.sampled.run_certificate)")
+                                       "(theory.sampled.run_certificate)" + ("; with the delays the observer "
+                                       "error at the ticks is assumed <= rho" if delayed else ""))
     return out
 
 

@@ -44,7 +44,7 @@ def sampled_constants(sc, system, infos, covers, v_bar: float, lam_min: float, l
     )
 
 
-def _latency_ticks(sc) -> int:
+def latency_ticks(sc) -> int:
     """The largest measurement + torque delay [ticks] of any agent's ``[sensing]`` chain (0: none)."""
     return max((s.delay_ticks + s.torque_delay_ticks for s in sensing_specs(sc)), default=0)
 
@@ -54,7 +54,7 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     rate = control_rate(sc.cfg.simulation)  # 1/dt on MuJoCo at control_rate = 0
     out: dict = {"max_period_s": None, "control_rate": rate, "control_period_s": 1.0 / rate if rate > 0 else 0.0,
                  "meets": None, "latency_included": False}
-    if _latency_ticks(sc) > 0:
+    if latency_ticks(sc) > 0:
         out["condition"] = "none: measurement or torque delays (the bound covers the hold, not latency)"
         return out
     if not all(s.ideal for s in sensing_specs(sc)):
@@ -105,11 +105,14 @@ def run_certificate_reason(sc, system) -> str:
     if _delays(sc) is None:
         return ("the [sensing] chain is not exact (noise, quantisation or a velocity estimate; delays must be "
                 "the same for every agent): the bound needs the exact, possibly delayed, state")
+    why = unsupported(system.spec)
+    if why:
+        return why
     if cell_barriers(sc.cfg):
-        return f"{', '.join(cell_barriers(sc.cfg))} barriers (their curvature along a hold is not bounded here)"
+        return f"cell barriers: {', '.join(cell_barriers(sc.cfg))} (their curvature along a hold is not bounded here)"
     if not (system.gains.gravity_compensation or all(a.robot.gravity_free for a in system.agents)):
         return "gravity not compensated"
-    return unsupported(system.spec)
+    return ""
 
 
 def hold_disturbance_bounds(system) -> dict:
