@@ -71,8 +71,9 @@ class HoldConstants:
     Attributes:
         M_inv: M_i⁻¹, (N, n, n) (rows and columns beyond nv_i zero).
         sigma_min: λ_min(M_i), (N,) [kg].
-        e_tick: e_i ≥ ‖d_i(t) − d̂_i,k‖ at s = 0⁺: the observer error bound at the tick plus the largest
-            jump of d_i one hold can meet, (N,) [N].
+        e_tick: e_i with ‖d_i(t₀ + s) − d̂_i,k‖ ≤ e_i + ω_i s on the window: the observer error bound at
+            the tick, the drift over the measurement delay and the jumps the window can meet, (N,) [N]
+            (:func:`window_bound` takes a tick's own in its ``e_tick`` argument).
         omega: ω_i ≥ ‖ḋ_i‖ of the smooth part, (N,) [N/s].
         k: formation stiffness. lam_max: λ_max(SᵀS). kappa: κ. R, r: the barrier's radii [m].
     """
