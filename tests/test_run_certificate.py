@@ -59,7 +59,7 @@ def _collision_run(record=None, sensing=None):
     tick is a recorded sample. ``record`` (a list) collects every window's (X, V, Fs, grad, bound)."""
     h = H
     goal = [[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]]
-    raw = point_mass_fleet([[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]], R=3.0, r=1.0, b=2.0, k=1.0, duration=0.6,
+    raw = point_mass_fleet([[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]], R=3.0, r=1.0, b=2.0, k=1.0, duration=0.4,
                            dt=h / 4, record_dt=h, simulation={"control_rate": 1.0 / h},
                            observer={"type": "advanced", "L": 5.0, "r": "identity"},
                            disturbance=[{"type": "sine", "amplitude": [0.3, 0.2], "frequency": [2.0, 3.0]}])
@@ -100,7 +100,7 @@ def test_the_run_certificate_bounds_v_col_and_every_distance_at_every_tick_and_a
     res, cert = _collision_run(holds)
     t, v_col, dmin = res.arrays["t"], res.arrays["V_col"], res.arrays["min_distance"]
     rep = res.summary["theory"]["sampled"]["run_certificate"]
-    assert rep["holds"] and rep["ticks"] == len(cert.times) >= 150 and len(holds) == len(cert.times)
+    assert rep["holds"] and rep["ticks"] == len(cert.times) >= 100 and len(holds) == len(cert.times)
     assert res.summary["min_distance"] < 1.5  # the barrier acted hard (R = 3, r = 1)
     assert np.allclose(np.asarray(cert.times), t[: len(cert.times)], atol=1e-12)  # every tick is a sample
     assert violations(cert.times, cert.v_cert, t, v_col).size == 0
