@@ -288,7 +288,7 @@ def test_certified_sigma_min_is_below_the_mass_matrix_eigenvalues(name):
     rng = np.random.default_rng(5)
     eig = np.linalg.eigvalsh(np.array([rb.mass_matrix(rb.random_configuration(rng)) for _ in range(300)]))[:, 0]
     assert sig is not None and 0 < sig <= eig.min()
-    assert sig >= 0.5 * eig.min()  # the bisection stops within 20 % of a centre value (not trivially small)
+    assert sig >= 0.9 * eig.min()  # 0.95 × an attained value (fleet/mathematics/sigma_min.py): not trivially small
 
 
 def test_certified_sigma_min_gives_up_on_a_six_joint_arm():

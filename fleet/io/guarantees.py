@@ -180,7 +180,7 @@ def mass_bounds(ms: MassSample, sigma_certified: float | None = None, kc_certifi
     pairs = (("sigma_min", sigma_min_certified), ("sigma_max", sigma_certified), ("k_C", kc_certified))
     which = [n for n, v in pairs if v is not None]
     if len(which) == 3:
-        return theory.MassBounds(bottom, top, kc, False, "certified for every q: sigma_min (Lipschitz bisection), "
+        return theory.MassBounds(bottom, top, kc, False, "certified for every q: sigma_min (articulated-body pivots), "
                                  "sigma_max (tr M), k_C (dM/dq bounds)", certified=True)
     return theory.MassBounds(
         bottom, top, kc, False,
@@ -190,14 +190,21 @@ def mass_bounds(ms: MassSample, sigma_certified: float | None = None, kc_certifi
     )
 
 
+#: certified σ_min per robot model, for the process: the search runs once per model, however many
+#: runs, checks and tests read it (key: name, URDF, locked joints, armature)
+_SIGMA_MIN_CACHE: dict = {}
+SIGMA_MIN_BOXES = 1000  # the search's budget per robot model (fleet/mathematics/sigma_min.py)
+
+
 def fleet_sigma_min_certified(agents) -> float | None:
     """min_i of the certified σ_min,i (None if some agent's is not certified)."""
-    by_robot: dict = {}  # one search per distinct robot model (name, URDF, locked joints)
+    vals = []
     for a in agents:
-        key = (a.robot.name, str(a.robot.source.urdf), tuple(a.robot.locked_joints))
-        if key not in by_robot:
-            by_robot[key] = certified_sigma_min(a.robot, max_evaluations=1000)
-    vals = list(by_robot.values())
+        key = (a.robot.name, str(a.robot.source.urdf), tuple(a.robot.locked_joints),
+               tuple(np.asarray(a.robot.model.armature, dtype=float)))
+        if key not in _SIGMA_MIN_CACHE:
+            _SIGMA_MIN_CACHE[key] = certified_sigma_min(a.robot, max_evaluations=SIGMA_MIN_BOXES)
+        vals.append(_SIGMA_MIN_CACHE[key])
     known = [v for v in vals if v is not None]
     return min(known) if len(known) == len(vals) and known else None
 

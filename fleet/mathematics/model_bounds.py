@@ -22,6 +22,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .sigma_min import certify_sigma_min
+
+SIGMA_MIN_FACTOR = 0.95  # the certified σ_min is ≥ this × a value λ_min(M(q)) attains
+
 
 def _joint_kind(jm) -> str | None:
     name = jm.shortname()
@@ -153,47 +157,18 @@ def mass_derivative_bounds(model: pin.Model) -> np.ndarray | None:
 def certified_sigma_min(robot, max_evaluations: int = 4000) -> float | None:
     r"""σ_min ≤ λ_min(M(q)) for every q within the joint limits, or None when not proved.
 
-    M does not depend on the first joint (moving the whole chain about or along its axis is a
-    rigid motion), so the search is over q_2..q_n. On a box with centre q_c and half-widths w,
-    Weyl's inequality and ‖∂M/∂q_k‖ ≤ T_k (:func:`mass_derivative_bounds`) give
-    λ_min(M(q)) ≥ λ_min(M(q_c)) − Σ_k T_k w_k. Boxes are bisected, lowest bound first, until the
-    bound is within 20 % of the lowest centre value, or ``max_evaluations`` (None then, unless
-    the armature alone gives min_j armature_j > 0). Exact for all-prismatic chains. Joints
-    without finite limits range over [−π, π]; nq ≠ nv (continuous joints) is not covered.
+    Exact for all-prismatic chains (M constant). Revolute trees: the articulated-body
+    branch-and-bound of :mod:`fleet.mathematics.sigma_min` (M(q) ≻ tI ⟺ every pivot of the
+    recursion with armature −t is positive, proved per box of angles, t = 0.95 × the smallest
+    λ_min(M) met), over at most ``max_evaluations`` boxes; None past it or for other joints (then
+    min_j armature_j when > 0, which M ⪰ diag(armature) always gives).
     """
     model = robot.model
     kinds = [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
     armature = float(np.min(model.armature)) if model.nv else 0.0
     if kinds and all(k == "prismatic" for k in kinds):
         return float(np.linalg.eigvalsh(robot.mass_matrix(pin.neutral(model)))[0])
-    T = mass_derivative_bounds(model)
-    if T is None or model.nq != model.nv:
+    res = certify_sigma_min(model, factor=SIGMA_MIN_FACTOR, max_boxes=max_evaluations)
+    if res is None or res.bound is None:
         return armature if armature > 0 else None
-    lo = np.where(np.isfinite(model.lowerPositionLimit), model.lowerPositionLimit, -np.pi)[1:]
-    hi = np.where(np.isfinite(model.upperPositionLimit), model.upperPositionLimit, np.pi)[1:]
-    q0 = pin.neutral(model)
-
-    def bound(a, b):
-        q = q0.copy()
-        q[1:] = 0.5 * (a + b)
-        lam = float(np.linalg.eigvalsh(robot.mass_matrix(q))[0])
-        return lam - float(np.sum(T[1:] * 0.5 * (b - a))), lam
-
-    boxes = [(*bound(lo, hi), lo, hi)]
-    evals = 1
-    while evals < max_evaluations:
-        boxes.sort(key=lambda x: x[0])
-        low, centre, a, b = boxes[0]
-        best_centre = min(x[1] for x in boxes)
-        if low >= 0.8 * best_centre:
-            return max(low, armature)
-        boxes.pop(0)
-        if not len(a):
-            return max(low, armature)
-        j = int(np.argmax((b - a) * T[1:]))
-        mid = 0.5 * (a[j] + b[j])
-        b1, a2 = b.copy(), a.copy()
-        b1[j], a2[j] = mid, mid
-        boxes += [(*bound(a, b1), a, b1), (*bound(a2, b), a2, b)]
-        evals += 2
-    return armature if armature > 0 else None
+    return max(res.bound, armature)
