@@ -85,7 +85,8 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
     """The ``theory.certified`` dict (docs/guarantees.md, "The certificate"); ``xi`` is ‖ξ(t)‖ (T,)."""
     m_master, m_form, m_xi = measured_late(system, arrays, xi)
     out: dict = {"master_error": None, "formation_error": None, "state_error": None, "from_time": None,
-                 "from_time_reason": "limit statement: Barbalat gives X' -> 0 without a rate",
+                 "from_time_reason": ("limit statement: int b|X'|^2 dt <= V_bar bounds how long |X'| is large, not "
+                                      "when it stops being large; no rate (docs/guarantees.md)"),
                  "measured": {"master_error_late_max": m_master, "formation_error_late_max": m_form,
                               "xi_norm_late_max": m_xi}}
     has_bodies = sc.cfg.bodies is not None and sc.cfg.bodies.enabled
