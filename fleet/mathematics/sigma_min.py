@@ -19,11 +19,13 @@ subtree rigidly and changes nothing). X_c(θ) = Rot(δ)Rot(θ_c)P_c with Rot(x) 
 R the rotation about the axis a_c, δ = θ − θ_c, P_c the fixed placement. With
 Rot(δ) = I + sB₁ + uB₂ (s = sin δ, u = 1 − cos δ, B₁ = −diag([a]×, [a]×), B₂ = diag([a]×², [a]×²))
 
-.. math:: Rot(δ)^T L Rot(δ) - L = s K_1 + u K_2 + s^2 K_3 + s u K_4 + u^2 K_5 \succeq
-          -\textstyle\sum_k \bar c_k |K_k| =: -E(L, w),
+.. math:: Rot(δ)^T L Rot(δ) - L = s K_1 + u K_2 + s^2 K_3 + s u K_4 + u^2 K_5
+          = s K_1 + u (K_2 + 2K_3) + s u K_4 + u^2 (K_5 - K_3) \succeq
+          -\textstyle\sum_k \bar c_k |K'_k| =: -E(L, w)
 
+(s² = 2u − u²; K₂ + 2K₃ is the second derivative at δ = 0, where the two cancel),
 |K| = (K²)^{1/2} the matrix absolute value (cK ⪰ −|c||K|) and c̄_k the largest |coefficient| for
-|δ| ≤ w. So X_c(θ)ᵀL_cX_c(θ) ⪰ P_cᵀRot(θ_c)ᵀ(L_c − E(L_c, w_c))Rot(θ_c)P_c for the whole interval:
+|δ| ≤ w. The root's pivot reads these terms as scalars yᵀK'_ky (y its axis in the child's frame). So X_c(θ)ᵀL_cX_c(θ) ⪰ P_cᵀRot(θ_c)ᵀ(L_c − E(L_c, w_c))Rot(θ_c)P_c for the whole interval:
 one matrix per level, and each level sees one angle (no product of intervals).
 
 **The search** keeps t = ``factor`` × (the smallest λ_min(M(q_c)) met so far: a value M attains),
@@ -118,22 +120,24 @@ def _abs(K: np.ndarray) -> np.ndarray:
 
 
 def _rotation_terms(L: np.ndarray, axis: np.ndarray) -> list[np.ndarray]:
-    """K₁..K₅ of Rot(δ)ᵀLRot(δ) − L = sK₁ + uK₂ + s²K₃ + suK₄ + u²K₅, each (B, 6, 6)."""
+    """K₁, K₂ + 2K₃, K₄, K₅ − K₃ of Rot(δ)ᵀLRot(δ) − L = sK₁ + uK₂ + s²K₃ + suK₄ + u²K₅, regrouped
+    with s² = 2u − u² (K₂ + 2K₃ is the second derivative at δ = 0: the terms cancel), each (B, 6, 6)."""
     A = _cross(axis)
     B1, B2 = np.zeros((6, 6)), np.zeros((6, 6))
     B1[:3, :3] = B1[3:, 3:] = -A
     B2[:3, :3] = B2[3:, 3:] = A @ A
     LB1, LB2 = L @ B1, L @ B2
     cross = B1.T @ LB2
-    return [LB1 + np.swapaxes(LB1, -1, -2), LB2 + np.swapaxes(LB2, -1, -2), B1.T @ LB1,
-            cross + np.swapaxes(cross, -1, -2), B2.T @ LB2]
+    K3 = B1.T @ LB1
+    return [LB1 + np.swapaxes(LB1, -1, -2), LB2 + np.swapaxes(LB2, -1, -2) + 2 * K3,
+            cross + np.swapaxes(cross, -1, -2), B2.T @ LB2 - K3]
 
 
 def _coefficient_bounds(w: np.ndarray) -> list[np.ndarray]:
-    """Largest |s|, u, s², |s|u, u² over |δ| ≤ w (s = sin δ, u = 1 − cos δ), each shape (B,)."""
+    """Largest |s|, u, |s|u, u² over |δ| ≤ w (s = sin δ, u = 1 − cos δ), each shape (B,)."""
     s = np.sin(np.minimum(w, np.pi / 2))
     u = 1 - np.cos(np.minimum(w, np.pi))
-    return [s, u, s * s, s * u, u * u]
+    return [s, u, s * u, u * u]
 
 
 def _rotation_loss(L: np.ndarray, axis: np.ndarray, w: np.ndarray) -> np.ndarray:
