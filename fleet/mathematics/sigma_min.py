@@ -25,8 +25,9 @@ Rot(δ) = I + sB₁ + uB₂ (s = sin δ, u = 1 − cos δ, B₁ = −diag([a]×,
 
 (s² = 2u − u²; K₂ + 2K₃ is the second derivative at δ = 0, where the two cancel),
 |K| = (K²)^{1/2} the matrix absolute value (cK ⪰ −|c||K|) and c̄_k the largest |coefficient| for
-|δ| ≤ w. The root's pivot reads these terms as scalars yᵀK'_ky (y its axis in the child's frame). So X_c(θ)ᵀL_cX_c(θ) ⪰ P_cᵀRot(θ_c)ᵀ(L_c − E(L_c, w_c))Rot(θ_c)P_c for the whole interval:
-one matrix per level, and each level sees one angle (no product of intervals).
+|δ| ≤ w. So X_c(θ)ᵀL_cX_c(θ) ⪰ P_cᵀRot(θ_c)ᵀ(L_c − E(L_c, w_c))Rot(θ_c)P_c for the whole
+interval: one matrix per level, and each level sees one angle (no product of intervals). A root's
+pivot reads the terms as scalars yᵀK'_ky instead (y its axis in the child's frame: only it loses).
 
 **The search** keeps t = ``factor`` × (the smallest λ_min(M(q_c)) met so far: a value M attains),
 halves a failing box along its widest angle, and returns t once every box passes (None past
