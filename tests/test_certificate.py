@@ -291,9 +291,10 @@ def test_certified_sigma_min_is_below_the_mass_matrix_eigenvalues(name):
     assert sig >= 0.9 * eig.min()  # 0.95 × an attained value (fleet/mathematics/sigma_min.py): not trivially small
 
 
-def test_certified_sigma_min_gives_up_on_a_six_joint_arm():
+def test_certified_sigma_min_is_none_past_its_budget():
     from fleet.mathematics.model_bounds import certified_sigma_min
 
+    # a UR5 needs ~14 400 boxes (fleet/mathematics/sigma_min.py); 200 do not prove it
     assert certified_sigma_min(fleet.Robot.load("ur5"), max_evaluations=200) is None
 
 

@@ -71,7 +71,8 @@ def test_the_rotation_loss_bounds_every_rotation_within_the_half_width():
             assert np.linalg.eigvalsh(R.T @ L @ R - L + E)[0] >= -1e-12
 
 
-@pytest.mark.parametrize("name,locked", [("two_link_arm", ()), ("ur5", ("wrist_1_joint", *WRIST))])
+@pytest.mark.parametrize("name,locked", [("two_link_arm", ()), ("ur5", ("wrist_1_joint", *WRIST)),
+                                         ("ur5", ("elbow_joint",))])
 def test_certified_sigma_min_is_below_lambda_min_and_near_the_attained_minimum(name, locked):
     rb = _robot(name, locked)
     res = _search(name, locked)
@@ -90,6 +91,15 @@ def test_the_search_cannot_prove_a_level_above_an_attained_value():
     assert res.bound is None and res.boxes > 2000
 
 
-def test_the_search_gives_up_within_its_budget_on_the_six_joint_ur5():
-    res = sm.certify_sigma_min(_robot("ur5").model, max_boxes=300)
+def test_the_search_stops_at_its_budget_and_says_so():
+    res = sm.certify_sigma_min(_robot("kinova").model, max_boxes=300)
     assert res.bound is None and res.boxes > 300 and res.attained > 0
+
+
+@pytest.mark.slow
+def test_the_six_joint_ur5_is_certified_near_its_sampled_minimum():
+    rb = _robot("ur5")
+    res = sm.certify_sigma_min(rb.model, factor=0.95, max_boxes=20_000)  # ~14 400 boxes, ~4.5 s
+    rng = np.random.default_rng(7)
+    eig = np.array([np.linalg.eigvalsh(rb.mass_matrix(rb.random_configuration(rng)))[0] for _ in range(500)])
+    assert res.bound is not None and res.bound <= eig.min() <= 1.01 * res.attained

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mathematics import theory
-from ..mathematics.model_bounds import certified_sigma_max, certified_sigma_min, coriolis_bound
+from ..mathematics.model_bounds import certified_sigma_max, certified_sigma_min, coriolis_bound, sigma_min_covered
 from .certified import certified_block
 from .engine_check import control_rate
 from .sampled import sampled_block
@@ -193,20 +193,24 @@ def mass_bounds(ms: MassSample, sigma_certified: float | None = None, kc_certifi
 #: certified σ_min per robot model, for the process: the search runs once per model, however many
 #: runs, checks and tests read it (key: name, URDF, locked joints, armature)
 _SIGMA_MIN_CACHE: dict = {}
-SIGMA_MIN_BOXES = 1000  # the search's budget per robot model (fleet/mathematics/sigma_min.py)
+SIGMA_MIN_BOXES = 20_000  # the search's budget per robot model (a UR5 needs 14 367: ~4.5 s)
 
 
 def fleet_sigma_min_certified(agents) -> float | None:
-    """min_i of the certified σ_min,i (None if some agent's is not certified)."""
+    """min_i of the certified σ_min,i (None if some agent's is not certified: models the search does not
+    cover are looked at first, so a fleet with one of them pays for no search)."""
+    if not all(sigma_min_covered(a.robot) for a in agents):
+        return None
     vals = []
     for a in agents:
         key = (a.robot.name, str(a.robot.source.urdf), tuple(a.robot.locked_joints),
                tuple(np.asarray(a.robot.model.armature, dtype=float)))
         if key not in _SIGMA_MIN_CACHE:
             _SIGMA_MIN_CACHE[key] = certified_sigma_min(a.robot, max_evaluations=SIGMA_MIN_BOXES)
+        if _SIGMA_MIN_CACHE[key] is None:
+            return None
         vals.append(_SIGMA_MIN_CACHE[key])
-    known = [v for v in vals if v is not None]
-    return min(known) if len(known) == len(vals) and known else None
+    return min(vals) if vals else None
 
 
 def fleet_kc_certified(agents) -> float | None:
@@ -335,7 +339,8 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     eta = _paper_eta(infos)
     ms = sample_mass(system.agents, agent_arrays.get("q") if T else None)
     sig_cert = fleet_sigma_certified(system.agents)
-    sig_min_cert = None if ms.constant else fleet_sigma_min_certified(system.agents)
+    # σ_min enters only the joint-space bounds (state_bound, the ultimate bound): search only there
+    sig_min_cert = None if ms.constant or not system.joint_space else fleet_sigma_min_certified(system.agents)
     mb = mass_bounds(ms, sig_cert, fleet_kc_certified(system.agents), sig_min_cert)
     sampled = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
     sampled["observer_errors_within_rho"] = _errors_within_rho(system, arrays) if "e_norm" in arrays else False

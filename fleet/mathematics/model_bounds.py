@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .sigma_min import certify_sigma_min
+from .sigma_min import Tree, certify_sigma_min
 
 SIGMA_MIN_FACTOR = 0.95  # the certified σ_min is ≥ this × a value λ_min(M(q)) attains
 
@@ -152,6 +152,15 @@ def mass_derivative_bounds(model: pin.Model) -> np.ndarray | None:
             di = 2.0 * lam if kinds[k] == "revolute" else 0.0
             T[k] += 2.0 * m * np.sqrt(dv2) * jv + 2.0 * lam * np.sqrt(dw2) * jw + di * jw * jw
     return T[1:]
+
+
+def sigma_min_covered(robot) -> bool:
+    """Whether :func:`certified_sigma_min` can prove anything for ``robot``: all-prismatic chains,
+    revolute trees (:class:`fleet.mathematics.sigma_min.Tree`), or a positive armature."""
+    model = robot.model
+    kinds = [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
+    return bool((kinds and all(k == "prismatic" for k in kinds)) or Tree.from_model(model) is not None
+                or (model.nv and float(np.min(model.armature)) > 0))
 
 
 def certified_sigma_min(robot, max_evaluations: int = 4000) -> float | None:

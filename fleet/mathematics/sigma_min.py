@@ -30,7 +30,7 @@ interval: one matrix per level, and each level sees one angle (no product of int
 pivot reads the terms as scalars yᵀK'_ky instead (y its axis in the child's frame: only it loses).
 
 **The search** keeps t = ``factor`` × (the smallest λ_min(M(q_c)) met so far: a value M attains),
-halves a failing box along its widest angle, and returns t once every box passes (None past
+halves a failing box along the angle whose width costs its margin most, and returns t once every box passes (None past
 ``max_boxes``). The answer is a proved lower bound within ``factor`` of an attained value. Floating
 point: a pivot passes only above 10⁻⁹ × (its S_iᵀ𝕄S_i scale), far above the rounding of 6×6 products.
 """
@@ -142,9 +142,18 @@ def _coefficient_bounds(w: np.ndarray) -> list[np.ndarray]:
 
 
 def _rotation_loss(L: np.ndarray, axis: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """E(L, w) ⪰ 0 with Rot(δ)ᵀLRot(δ) − L ⪰ −E for every |δ| ≤ w, shape (B, 6, 6)."""
-    return sum(c[:, None, None] * _abs(k) for c, k in
-               zip(_coefficient_bounds(w), _rotation_terms(L, axis), strict=True))
+    """E(L, w) ⪰ 0 with Rot(δ)ᵀLRot(δ) − L ⪰ −E for every |δ| ≤ w, shape (B, 6, 6): |K| for the
+    terms whose coefficient changes sign (s, su), the negative part K⁻ for those ≥ 0 (u, u²)."""
+    s, u, su, uu = _coefficient_bounds(w)
+    K1, K2, K4, K5 = _rotation_terms(L, axis)
+    return (s[:, None, None] * _abs(K1) + su[:, None, None] * _abs(K4)
+            + u[:, None, None] * _negative_part(K2) + uu[:, None, None] * _negative_part(K5))
+
+
+def _negative_part(K: np.ndarray) -> np.ndarray:
+    """K⁻ ⪰ 0 with K ⪰ −K⁻ (symmetric K, (B, 6, 6)): the negative eigenvalues' part."""
+    lam, U = np.linalg.eigh(0.5 * (K + np.swapaxes(K, -1, -2)))
+    return np.einsum("bij,bj,bkj->bik", U, np.maximum(-lam, 0.0), U)
 
 
 def _quadratic_low(L: np.ndarray, axis: np.ndarray, w: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -152,8 +161,10 @@ def _quadratic_low(L: np.ndarray, axis: np.ndarray, w: np.ndarray, y: np.ndarray
     :func:`_rotation_loss` (only this direction loses), for the pivots of root joints."""
     def quad(K):
         return np.einsum("bi,bij,bj->b", y, K, y)
-    return quad(L) - sum(c * np.abs(quad(k)) for c, k in
-                         zip(_coefficient_bounds(w), _rotation_terms(L, axis), strict=True))
+    s, u, su, uu = _coefficient_bounds(w)
+    k1, k2, k4, k5 = (quad(k) for k in _rotation_terms(L, axis))
+    return (quad(L) - s * np.abs(k1) - su * np.abs(k4) + u * np.minimum(k2, 0.0)
+            + uu * np.minimum(k5, 0.0))
 
 
 def pivots_positive(tree: Tree, centre: np.ndarray, half: np.ndarray, t: float) -> np.ndarray:
@@ -216,9 +227,13 @@ def certify_sigma_min(model: pin.Model, factor: float = 0.95, max_boxes: int = 2
         for x in c:
             q = _configuration(model, q0, tree.angles, x)
             attained = min(attained, float(np.linalg.eigvalsh(pin.crba(model, data, q))[0]))
-        failing = ~pivots_positive(tree, c, w, factor * attained) if d else np.zeros(len(c), dtype=bool)
-        if failing.any():
-            stack.append(_split(c[failing], w[failing]))
+        if not d:
+            continue
+        t = factor * attained
+        margin = pivot_margin(tree, c, w, t)
+        bad = margin <= 0
+        if bad.any():
+            stack.append(_split(tree, c[bad], w[bad], t, margin[bad]))
     return SigmaMinResult(factor * attained, attained, boxes)
 
 
@@ -234,9 +249,15 @@ def _configuration(model: pin.Model, q0: np.ndarray, joints, angles) -> np.ndarr
     return q
 
 
-def _split(c: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Halve each box along its widest angle."""
-    j = np.argmax(w, axis=1)
+def _split(tree: Tree, c: np.ndarray, w: np.ndarray, t: float, margin: np.ndarray):
+    """Halve each failing box along the angle whose width costs its margin most (the gain when that
+    half-width alone is set to 0: one test per angle), shapes (2B, d)."""
+    gains = np.empty_like(w)
+    for k in range(w.shape[1]):
+        wk = w.copy()
+        wk[:, k] = 0.0
+        gains[:, k] = pivot_margin(tree, c, wk, t) - margin
+    j = np.argmax(gains, axis=1)
     idx = np.arange(len(c))
     w2 = w.copy()
     w2[idx, j] *= 0.5
