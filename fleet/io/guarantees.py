@@ -167,7 +167,7 @@ def mass_bounds(ms: MassSample, sigma_certified: float | None = None, kc_certifi
 
     ``sigma_certified``, ``kc_certified``: σ̄ and k_C that hold for every q
     (:mod:`fleet.mathematics.model_bounds`), used in place of the sampled ones when given;
-    σ_min stays sampled for arms.
+    ``sigma_min_certified`` likewise (:mod:`fleet.mathematics.sigma_min`; None: σ_min stays sampled).
     """
     if not ms.sigma_min > 0:
         return None
