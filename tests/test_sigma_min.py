@@ -16,8 +16,8 @@ WRIST = ["wrist_2_joint", "wrist_3_joint"]
 
 
 @functools.cache
-def _robot(name: str, locked: tuple[str, ...] = ()):
-    return fleet.Robot.load(name, locked_joints=list(locked))
+def _robot(name: str, locked: tuple[str, ...] = (), armature: float = 0.0):
+    return fleet.Robot.load(name, locked_joints=list(locked), armature=armature)
 
 
 @functools.cache
@@ -32,10 +32,10 @@ def _lambda_min(rb, tree, angles: np.ndarray) -> np.ndarray:
                      for x in angles])
 
 
-@pytest.mark.parametrize("name", ["ur5", "kinova"])
-def test_the_pivot_test_at_a_point_is_exactly_the_eigenvalue_test(name):
-    # zero-width boxes: D_i > 0 for every i ⟺ λ_min(M(q)) > t (the pivots of M − tI)
-    rb = _robot(name)
+@pytest.mark.parametrize("name,armature", [("ur5", 0.0), ("ur5", 0.01), ("kinova", 0.0)])
+def test_the_pivot_test_at_a_point_is_exactly_the_eigenvalue_test(name, armature):
+    # zero-width boxes: D_i > 0 for every i ⟺ λ_min(M(q)) > t (the pivots of M − tI, armature included)
+    rb = _robot(name, (), armature)
     tree = sm.Tree.from_model(rb.model)
     rng = np.random.default_rng(3)
     x = rng.uniform(tree.lower, tree.upper, (40, len(tree.angles)))
