@@ -20,19 +20,22 @@ R the rotation about the axis a_c, δ = θ − θ_c, P_c the fixed placement. Wi
 Rot(δ) = I + sB₁ + uB₂ (s = sin δ, u = 1 − cos δ, B₁ = −diag([a]×, [a]×), B₂ = diag([a]×², [a]×²))
 
 .. math:: Rot(δ)^T L Rot(δ) - L = s K_1 + u K_2 + s^2 K_3 + s u K_4 + u^2 K_5
-          = s K_1 + u (K_2 + 2K_3) + s u K_4 + u^2 (K_5 - K_3) \succeq
-          -\textstyle\sum_k \bar c_k |K'_k| =: -E(L, w)
+          = s K_1 + u (K_2 + 2K_3) + s u K_4 + u^2 (K_5 - K_3)
+          \succeq -\big(\bar s|K_1| + \bar s\bar u|K_4| + \bar u(K_2 + 2K_3)^- + \bar u^2(K_5 - K_3)^-\big)
+          =: -E(L, w)
 
-(s² = 2u − u²; K₂ + 2K₃ is the second derivative at δ = 0, where the two cancel),
-|K| = (K²)^{1/2} the matrix absolute value (cK ⪰ −|c||K|) and c̄_k the largest |coefficient| for
+(s² = 2u − u²; K₂ + 2K₃ is the second derivative at δ = 0, where the two cancel):
+|K| = (K²)^{1/2} the matrix absolute value where the coefficient changes sign (cK ⪰ −|c||K|), K⁻
+the negative part where it is ≥ 0, s̄ = sin min(w, π/2) and ū = 1 − cos min(w, π) the largest for
 |δ| ≤ w. So X_c(θ)ᵀL_cX_c(θ) ⪰ P_cᵀRot(θ_c)ᵀ(L_c − E(L_c, w_c))Rot(θ_c)P_c for the whole
 interval: one matrix per level, and each level sees one angle (no product of intervals). A root's
 pivot reads the terms as scalars yᵀK'_ky instead (y its axis in the child's frame: only it loses).
 
 **The search** keeps t = ``factor`` × (the smallest λ_min(M(q_c)) met so far: a value M attains),
-halves a failing box along the angle whose width costs its margin most, and returns t once every box passes (None past
-``max_boxes``). The answer is a proved lower bound within ``factor`` of an attained value. Floating
-point: a pivot passes only above 10⁻⁹ × (its S_iᵀ𝕄S_i scale), far above the rounding of 6×6 products.
+halves a failing box along the angle whose width costs its margin most (the margin gained when that
+half-width alone is 0), and returns t once every box passes (None past ``max_boxes``). The answer
+is a proved lower bound within ``factor`` of an attained value. Floating point: the recursion and the eigendecompositions are not rounded outward; a pivot passes only above
+10⁻⁹ × its scale S_iᵀ𝕄_iS_i, far above their rounding (~10⁻¹⁵ relative).
 """
 
 from __future__ import annotations
