@@ -34,8 +34,9 @@ pivot reads the terms as scalars yᵀK'_ky instead (y its axis in the child's fr
 **The search** keeps t = ``factor`` × (the smallest λ_min(M(q_c)) met so far: a value M attains),
 halves a failing box along the angle whose width costs its margin most (the margin gained when that
 half-width alone is 0), and returns t once every box passes (None past ``max_boxes``). The answer
-is a proved lower bound within ``factor`` of an attained value. Floating point: the recursion and the eigendecompositions are not rounded outward; a pivot passes only above
-10⁻⁹ × its scale S_iᵀ𝕄_iS_i, far above their rounding (~10⁻¹⁵ relative).
+is a proved lower bound within ``factor`` of an attained value. Floating point: the recursion and
+the eigendecompositions are not rounded outward; a pivot passes only above 10⁻⁹ × its scale
+S_iᵀ𝕄_iS_i, far above their rounding (~10⁻¹⁵ relative).
 """
 
 from __future__ import annotations
