@@ -304,6 +304,17 @@ def control(
 
 
 @_jit
+def control_bound(b, pi, pj, saturated, which):  # pragma: no cover - compiled
+    """:func:`control` with the law's own buffers bound once (:class:`fleet.mathematics.bound_call.Bound`).
+
+    ``b.args`` = (head, mid, tail, params): the arguments before ``pi``, between ``pj`` and ``saturated``,
+    after ``saturated``, and a tuple of :class:`LawParameters` as plain tuples, of which entry ``which`` is used.
+    """
+    head, mid, tail, params = b.args
+    return control(*head, pi, pj, *mid, saturated, *tail, *params[which])
+
+
+@_jit
 def _p(V, Q, MK, kind, coef, L, i, out):  # pragma: no cover - compiled
     """p_i(q_i, q̇_i) into out (n,): L M q̇ + ι q (advanced), s q̇ (simple), 0 (none)."""
     n = V.shape[1]

@@ -33,6 +33,7 @@ import numpy as np
 import scipy.sparse
 
 from ..mathematics.avoidance import PairSearch
+from ..mathematics.bound_call import bind, entry
 from ..mathematics.observers import AdvancedObserver, SimpleObserver
 from . import kernels
 
@@ -274,7 +275,10 @@ class FleetLaw:
                                self._coef, self._L), (self._AM, self._RHS, self._BM, self._POLD))
         self._args_finish = (self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM,
                              self._RHS, self._BM, self._POLD, self._DL, self._DH, self._P)
+        self._which = {key: k for k, key in enumerate(self._par)}  # (rate, external) -> entry of the bound tuple
+        self._bound = bind(*self._args_control, tuple(tuple(p) for p in self._par.values()))
         none = np.zeros(0, dtype=np.int64)
+        self._control_call = entry(kernels.control_bound, self._bound, none, none, self._saturated, 0)
         self._control(none, none, np.zeros_like(self._saturated))
         kernels.observer_rate(self._V, self._MK, self._NLE, self._DH, self._TAU, self._kind, self.nv, self._coef,
                               self._L, np.zeros_like(self._DR))
@@ -284,8 +288,8 @@ class FleetLaw:
         self._OUT[...], self._DL[...] = saved
 
     def _control(self, pi, pj, saturated, rate: bool = False) -> float:
-        head, mid, tail = self._args_control  # (V, Q, DL, MK, kind, coef, L, points), (tracked, ..., lim), (EXT, ...)
-        return kernels.control(*head, pi, pj, *mid, saturated, *tail, *self._par[rate, self._motion is not None])
+        # the bound (V, Q, DL, MK, kind, coef, L, points), (tracked, ..., lim), (EXT, ...) and parameters
+        return self._control_call(self._bound, pi, pj, saturated, self._which[rate, self._motion is not None])
 
     # ---------------------------------------------------------------- target
     @property

@@ -420,7 +420,8 @@ class PairSearch:
         keep = _keep(i, j, self._owner, self._allowed)
         if keep is not None:
             i, j = i[keep], j[keep]
-        self._I, self._J = i, j
+        # C-contiguous int64, always: the law's compiled call is typed once for these (bound_call.entry)
+        self._I, self._J = np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64)
         self.candidates = len(i)
 
     def _rebuild(self, pts: np.ndarray) -> None:

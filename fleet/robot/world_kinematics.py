@@ -60,6 +60,8 @@ import numpy as np
 import pinocchio as pin
 from numba import typed, types
 
+from ..mathematics.bound_call import bind, entry
+
 _jit = numba.njit(cache=True, nogil=True, boundscheck=False)
 _VIEW = types.Array(types.float64, 2, "A")
 
@@ -136,6 +138,12 @@ def gather(views, agents, slots, frames, frame_t, frame_support, bodies, body_ma
             if support[s, c0 + c]:
                 G[i, c] -= (fx * jacobians[0, c0 + c] + fy * jacobians[1, c0 + c] + fz * jacobians[2, c0 + c]
                             + mx * jacobians[3, c0 + c] + my * jacobians[4, c0 + c] + mz * jacobians[5, c0 + c])
+
+
+@_jit
+def gather_bound(b):  # pragma: no cover - compiled
+    """:func:`gather` with its arguments bound (:class:`fleet.mathematics.bound_call.Bound`): one object per call."""
+    gather(*b.args)
 
 
 def _support(model: pin.Model, joint: int) -> np.ndarray:
@@ -263,6 +271,7 @@ class FleetKinematics:
         self._args = (self._list, self._agents, self._slots, self._frames, self._frame_t, self._frame_support,
                       self._bodies, self._body_mass, self._body_lever, self._gravity_world, self.rotations,
                       self.origins, self.jacobians, self.MK, self.points, self.point_jacobians, self.support, self.G)
+        self._bind()
         self.live = True
         self.live = self.check()
 
@@ -293,6 +302,11 @@ class FleetKinematics:
             out.append(vi["translation"][j])
         return out
 
+    def _bind(self) -> None:
+        """Bind :func:`gather`'s arguments once (one boxed object a call instead of 18 arguments)."""
+        self._bound = bind(*self._args)
+        self._gather = entry(gather_bound, self._bound)
+
     def slot(self, agent: int, joint: int) -> int:
         """The row of agent ``agent``'s joint ``joint`` in ``rotations``/``origins`` (joint 0: the world slot)."""
         return self.world_slot if joint == 0 else self._slot[(agent, int(joint))]
@@ -309,7 +323,8 @@ class FleetKinematics:
             self._list = self._view_list([rb.world_pass(q, v, mass=m)[1] if act else None for rb, q, v, m, act in
                                           zip(self.robots, self._qs, self._vs, self._mass, self.active, strict=True)])
             self._args = (self._list, *self._args[1:])
-        gather(*self._args)
+            self._bind()
+        self._gather(self._bound)
 
     def check(self, rng: np.random.Generator | None = None) -> bool:
         """Whether the gathered arrays equal independent Pinocchio calls (to 1e-12) at two configurations.
