@@ -49,6 +49,7 @@ import numba
 import numpy as np
 
 from ..mathematics.avoidance_kernel import coefficient
+from ..robot.world_kinematics import gather
 
 #: Observer kinds of :func:`control` and :func:`observer` (the ``kind`` array).
 NONE, SIMPLE, ADVANCED = 0, 1, 2
@@ -312,6 +313,14 @@ def control_bound(b, pi, pj, saturated, which):  # pragma: no cover - compiled
     """
     head, mid, tail, params = b.args
     return control(*head, pi, pj, *mid, saturated, *tail, *params[which])
+
+
+@_jit
+def measured_control(kin, b, pi, pj, saturated, which):  # pragma: no cover - compiled
+    """The kinematics pass's copies (:func:`fleet.robot.world_kinematics.gather`, its arguments bound in
+    ``kin``) and then :func:`control_bound`, in one call (:meth:`fleet.controller.law.FleetLaw.evaluate`)."""
+    gather(*kin.args)
+    return control_bound(b, pi, pj, saturated, which)
 
 
 @_jit

@@ -280,6 +280,15 @@ class FleetLaw:
         none = np.zeros(0, dtype=np.int64)
         self._control_call = entry(kernels.control_bound, self._bound, none, none, self._saturated, 0)
         self._control(none, none, np.zeros_like(self._saturated))
+        # measure() and torques() as one compiled call: when nothing runs between the kinematics pass and
+        # the law (no other nominal jobs, no barriers, constant pairs), see evaluate()
+        self._fused = None
+        if (self._kin_run is not None and not self._measure_jobs and self._body_path is None
+                and self._cell_state is None and self._coal_bodies is None and self._pairs.method == "brute"):
+            pi, pj = self._pairs.pairs(self._points)
+            self._kin_jobs = self.kinematics.jobs
+            self._fused = (entry(kernels.measured_control, self.kinematics.bound, self._bound, pi, pj,
+                                 self._saturated, 0), pi, pj)
         kernels.observer_rate(self._V, self._MK, self._NLE, self._DH, self._TAU, self._kind, self.nv, self._coef,
                               self._L, np.zeros_like(self._DR))
         saved = self._OUT.copy(), self._DL.copy()
@@ -422,6 +431,23 @@ class FleetLaw:
         """
         pi, pj = self._pairs.pairs(self._points)
         return self._control(pi, pj, self._saturated if count else np.zeros_like(self._saturated), bool(rate))
+
+    def evaluate(self, count: bool = True, rate: bool = False) -> float:
+        """:meth:`measure` and then :meth:`torques` (``count``, ``rate``); returns what :meth:`torques` returns.
+
+        Where nothing runs between the kinematics pass and the law (no other nominal calls, no barriers,
+        the brute-force pair list, no moving target's feedforward), the pass's copies and the law are one
+        compiled call (:func:`fleet.controller.kernels.measured_control`).
+        """
+        fused = self._fused
+        if fused is None or self._motion is not None or not self.kinematics.live:
+            self.measure()
+            return self.torques(count, rate)
+        for job in self._kin_jobs:
+            job()
+        call, pi, pj = fused
+        return call(self.kinematics.bound, self._bound, pi, pj, self._saturated if count else
+                    np.zeros_like(self._saturated), self._which[bool(rate), False])
 
     def tick_prepare(self, h: float) -> None:
         """First half of the observers' update over a control tick of h [s] (:func:`~.kernels.observer_prepare`):

@@ -224,12 +224,13 @@ class FleetSystem:
         law, plant = self.law, self.plant
         nq_t, nv_t = self.nq_total, self.nv_total
         dy_buf = np.zeros(3 * nv_t)
-        load, measure, torques = self.load, law.measure, law.torques
+        load, evaluate = self.load, law.evaluate
         set_state, apply, accel = plant.set_state, plant.apply, plant.acceleration
         TAU, DR, DH, points = law.tau, law.delta_rate, law.d_hat, law.points
         copyto, concatenate = np.copyto, np.concatenate
         uniform, flat = self.layout.uniform, self.layout.flat_index
         ACC = plant.ACC
+        acc_flat, dr_flat = ACC.reshape(-1), DR.reshape(-1)  # views, once
         _kernels().warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
         path, ff = self.path, self.feedforward
 
@@ -238,12 +239,11 @@ class FleetSystem:
                 law.set_target(*path(t), feedforward=ff)
             load(y)  # the measurement: the plant's (q, q̇) -> the controller's input (and δ)
             set_state(y)  # the plant's own state
-            measure()
-            dmin = torques(True, True)  # τ and δ̇: the controller
+            dmin = evaluate(True, True)  # the nominal terms, τ and δ̇: the controller
             apply(TAU)  # the controller's τ -> the plant's input
             accel(t)  # q̈: the plant
             if uniform:
-                dy = concatenate((y[nq_t : nq_t + nv_t], ACC.reshape(-1), DR.reshape(-1)))
+                dy = concatenate((y[nq_t : nq_t + nv_t], acc_flat, dr_flat))
             else:
                 dy = dy_buf.copy()
                 copyto(dy[:nv_t], y[nq_t : nq_t + nv_t])

@@ -307,6 +307,17 @@ class FleetKinematics:
         self._bound = bind(*self._args)
         self._gather = entry(gather_bound, self._bound)
 
+    @property
+    def bound(self):
+        """:func:`gather`'s arguments (a :class:`fleet.mathematics.bound_call.Bound`), for a compiled caller
+        that runs the copies itself right after :attr:`jobs` (only while :attr:`live`)."""
+        return self._bound
+
+    @property
+    def jobs(self) -> tuple:
+        """The pass's Pinocchio calls (one per active agent), without the copies."""
+        return tuple(self._jobs)
+
     def slot(self, agent: int, joint: int) -> int:
         """The row of agent ``agent``'s joint ``joint`` in ``rotations``/``origins`` (joint 0: the world slot)."""
         return self.world_slot if joint == 0 else self._slot[(agent, int(joint))]
