@@ -225,8 +225,9 @@ class FleetSystem:
         nq_t, nv_t = self.nq_total, self.nv_total
         dy_buf = np.zeros(3 * nv_t)
         load, evaluate = self.load, law.evaluate
-        set_state, apply, accel = plant.set_state, plant.apply, plant.acceleration
+        set_state = plant.set_state
         TAU, DR, DH, points = law.tau, law.delta_rate, law.d_hat, law.points
+        drive = plant.driver(TAU)  # the controller's τ -> the plant's input, and q̈
         copyto, concatenate = np.copyto, np.concatenate
         uniform, flat = self.layout.uniform, self.layout.flat_index
         ACC = plant.ACC
@@ -240,8 +241,7 @@ class FleetSystem:
             load(y)  # the measurement: the plant's (q, q̇) -> the controller's input (and δ)
             set_state(y)  # the plant's own state
             dmin = evaluate(True, True)  # the nominal terms, τ and δ̇: the controller
-            apply(TAU)  # the controller's τ -> the plant's input
-            accel(t)  # q̈: the plant
+            drive(t)  # the controller's τ -> the plant's input; q̈: the plant
             if uniform:
                 dy = concatenate((y[nq_t : nq_t + nv_t], acc_flat, dr_flat))
             else:

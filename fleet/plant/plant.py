@@ -147,6 +147,34 @@ class Plant:
         """The torques (N, n) that act on the plant until the next call (the drives' input)."""
         np.copyto(self.TAU, tau)
 
+    def driver(self, tau: np.ndarray):
+        """A callable ``drive(t)`` = :meth:`apply` of ``tau`` (the caller's (N, n) buffer, read at every call)
+        and then :meth:`acceleration` at t; returns ``ACC``. With every disturbance a sine and no friction,
+        the copy, d(t) and τ + d are one compiled call (:func:`fleet.plant.sines.sine_drive`)."""
+        flat = tau.reshape(-1) if tau.shape == self.TAU.shape and tau.flags.c_contiguous else None
+        if self._sines is None or self._friction or flat is None or not np.shares_memory(flat, tau):
+            def drive(t: float) -> np.ndarray:
+                self.apply(tau)
+                return self.acceleration(t)
+
+            return drive
+        from ..mathematics.bound_call import bind, entry
+        from .sines import sine_drive_bound
+
+        bound = bind(flat, self.TAU.reshape(-1), self.TD.reshape(-1), self.D.reshape(-1), *self._sines)
+        call, jobs = entry(sine_drive_bound, bound, 0.0, True), tuple(self._aba)
+
+        def drive_sines(t: float) -> np.ndarray:
+            new = t != self._d_time
+            call(bound, t, new)
+            if new:
+                self._d_time = t
+            for job in jobs:
+                job()
+            return self.ACC
+
+        return drive_sines
+
     def _aba_jobs(self) -> list:
         """Callables writing ACC_i = aba_i(q_i, q̇_i, TD_i); runs of agents sharing one model are batched."""
         out: list = []
