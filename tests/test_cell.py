@@ -351,3 +351,32 @@ def test_joint_limits_without_a_bodies_table_build_and_keep_the_start_potential_
     q0 = [np.asarray(a.q0) for a in system.agents]
     pot = float(system.bodies.potential(q0))
     assert np.isfinite(pot) and pot == 0.0  # the corners of the square (±50) are far inside ±100
+
+
+@pytest.mark.parametrize("demo", ["ur5_fleet", "mixed_fleet"])
+def test_the_law_binds_the_cell_to_its_kinematics_pass(demo):
+    """The controller's one compiled call of the cell's barriers on its own kinematics pass
+    (CellBarriers.bind_pass) gives the torques and the info of the barriers' unbound path, at seeded states
+    (uniform rows: forces straight into the law's buffer; the mixed fleet's padded rows: copied)."""
+    sc = load_scenario(DEMOS / f"{demo}.toml", ["self_collision={enabled = true}", "simulation.duration=0.01"])
+    system, _ = build_system(sc)
+    law = system.law
+    assert law._cell_run is not None
+    y0 = system.initial_state()
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        y = y0.copy()
+        y[: system.nq_total] += rng.uniform(-0.3, 0.3, system.nq_total)
+        system.load(y)
+        law.measure()
+        law.torques(count=False)
+        tau, info = law.tau.copy(), law.body_info
+        run, law._cell_run = law._cell_run, None  # the unbound path: JointState copies and generalized_forces
+        try:
+            law.measure()
+            law.torques(count=False)
+            assert np.allclose(law.tau, tau, rtol=0.0, atol=1e-12 * (1.0 + np.abs(tau).max()))
+            assert law.body_info.potential == pytest.approx(info.potential, rel=1e-12, abs=1e-300)
+            assert law.body_info.min_distance == info.min_distance
+        finally:
+            law._cell_run = run

@@ -69,6 +69,15 @@ class CellBarriers:
                "self": self.self_collision, "joint_limits": self.joint_limits}
         return {k: v for k, v in out.items() if v is not None}
 
+    def bind_pass(self, rotations: np.ndarray, origins: np.ndarray, jacobians: np.ndarray, slots: np.ndarray,
+                  q_flat: np.ndarray, tau: np.ndarray):
+        """A callable ``run()`` writing :meth:`generalized_forces` (all agents, flat (Σ nv,)) into ``tau`` from a
+        controller's kinematics pass in one compiled call (``run.info()``: its :class:`BodyInfo`), or None
+        where the classes are not all compiled (see :meth:`fleet.bodies.cell_kernel.FusedCell.bind_pass`)."""
+        if self._fused is None or not self._fused.binds():
+            return None
+        return self._fused.bind_pass(rotations, origins, jacobians, slots, q_flat, tau)
+
     def generalized_forces(self, qs: Sequence[np.ndarray], state: JointState | None = None
                            ) -> tuple[list[np.ndarray], BodyInfo]:
         """Per agent Σ over every class of κ ∂V/∂q_i (nv_i,), and the inter-robot :class:`BodyInfo`

@@ -47,6 +47,12 @@ def cell_forces(Rot, Tr, J, slot, ends, cen, rho, rad, support, cols,
     return limit_forces(q_flat, q_index, v_column, limit, side, jR, jr, jk, tau, jout)
 
 
+@_jit
+def cell_forces_bound(b):  # pragma: no cover - compiled
+    """:func:`cell_forces` with every argument bound once (:class:`fleet.mathematics.bound_call.Bound`)."""
+    return cell_forces(*b.args)
+
+
 class FusedCell:
     """:meth:`CellBarriers.generalized_forces <fleet.bodies.cell.CellBarriers.generalized_forces>` through
     :func:`cell_forces`: one kinematics pass, one compiled call, then coal for mesh obstacles and the
@@ -97,7 +103,7 @@ class FusedCell:
         self._act = cell_forces(st.rotation, st.origin, st.jacobian, cp.slot, cp.ends, cp.cen, cp.rho, cp.rad,
                                 cp.support, cp.cols, *self.b, *self.b_out, *self.s, *self.s_out, *self.o, *self.o_out,
                                 q_flat, *self.j, self.j_out, tau)
-        total = self.b_out[3][POTENTIAL] + self.s_out[3][POTENTIAL] + self.o_out[2][POTENTIAL] + self.j_out[2]
+        total = self._potential()
         self._coal = {}
         oa = cell.obstacles
         if oa is not None and len(oa._mesh):  # meshes through coal, on the same joint state
@@ -110,9 +116,50 @@ class FusedCell:
             tau += t3
             self._coal["obstacle_points"] = pi
             total += pi.potential
-        info = cp.info(self.b_out[3], self.b[0], self.b[1]) if cell.inter_robot else NO_PAIR
         forces = [tau[a:b] for a, b in cell._offsets]
-        return forces, BodyInfo(info.min_distance, info.closest, float(total), info.candidates, info.active)
+        return forces, self._body_info(total)
+
+    def _potential(self) -> float:
+        """Σ over the compiled classes of the last call's potentials."""
+        return float(self.b_out[3][POTENTIAL] + self.s_out[3][POTENTIAL] + self.o_out[2][POTENTIAL] + self.j_out[2])
+
+    def _body_info(self, total: float) -> BodyInfo:
+        """The inter-robot :class:`BodyInfo` of the last call, its potential ``total`` (every class's)."""
+        info = self.cp.info(self.b_out[3], self.b[0], self.b[1]) if self.cell.inter_robot else NO_PAIR
+        return BodyInfo(info.min_distance, info.closest, float(total), info.candidates, info.active)
+
+    def binds(self) -> bool:
+        """Whether :meth:`bind_pass` applies: every class is compiled (no mesh obstacle, no agent's points)."""
+        oa = self.cell.obstacles
+        return oa is None or (not len(oa._mesh) and oa.points is None)
+
+    def bind_pass(self, rotations: np.ndarray, origins: np.ndarray, jacobians: np.ndarray, slots: np.ndarray,
+                  q_flat: np.ndarray, tau: np.ndarray):
+        """A callable ``run()`` computing what :meth:`__call__` computes, in one compiled call on a
+        controller's kinematics pass, every argument bound once (only where :meth:`binds`).
+
+        Args:
+            rotations, origins, jacobians: the pass's arrays (:class:`fleet.robot.world_kinematics.FleetKinematics`),
+                read at every call.
+            slots: per slot of the bodies' numbering (:meth:`BodyAvoidance.joints`, then the world) its row
+                in ``rotations`` / ``origins``.
+            q_flat: (Σ nq,) the concatenated q of the agents, read at every call (the joint limits).
+            tau: (Σ nv,) written: Σ over every class of κ ∂V/∂q.
+
+        ``run.info()`` is the :class:`BodyInfo` the last ``run()`` would have returned.
+        """
+        from ..mathematics.bound_call import bind, entry
+
+        cp = self.cp
+        slot = np.ascontiguousarray(np.asarray(slots, dtype=np.int64)[cp.slot])
+        q = q_flat if self.j[0].shape[0] else np.zeros(0)
+        bound = bind(rotations, origins, jacobians, slot, cp.ends, cp.cen, cp.rho, cp.rad, cp.support, cp.cols,
+                     *self.b, *self.b_out, *self.s, *self.s_out, *self.o, *self.o_out, q, *self.j, self.j_out, tau)
+        return _BoundRun(self, entry(cell_forces_bound, bound), bound)
+
+    def ran(self, act: int) -> None:
+        """Record a bound call's result (the limits within their barrier; no coal term ran)."""
+        self._act, self._coal = act, {}
 
     def infos(self) -> dict:
         """Each class's info of the last call, from the kernels' stats (see ``CellBarriers.last``)."""
@@ -157,3 +204,20 @@ class FusedCell:
             else:
                 last["joint_limits"] = JointLimitInfo(float("inf"), None, 0.0, 0)
         return last
+
+
+class _BoundRun:
+    """:meth:`FusedCell.bind_pass`'s callable."""
+
+    __slots__ = ("_fused", "_call", "_bound")
+
+    def __init__(self, fused: FusedCell, call, bound):
+        self._fused, self._call, self._bound = fused, call, bound
+
+    def __call__(self) -> None:
+        self._fused.ran(self._call(self._bound))
+
+    def info(self) -> BodyInfo:
+        """The last call's :class:`BodyInfo` (its potential every class's)."""
+        f = self._fused
+        return f._body_info(f._potential())

@@ -142,6 +142,8 @@ class FleetLaw:
         """The last evaluation's :class:`fleet.bodies.BodyInfo` (None without body avoidance)."""
         if self._body_path is not None:
             return self._body_path.info()
+        if self._cell_run is not None:
+            return self._cell_run.info()
         return self._coal_info
 
     def terms(self) -> dict[str, np.ndarray]:
@@ -253,6 +255,8 @@ class FleetLaw:
         self._coal_bodies = self.bodies if self.bodies is not None and bodies is None else None
         self._coal_info = None
         self._cell_state = None
+        self._cell_run = None  # the cell's barriers bound to the pass (every class compiled)
+        self._cell_rows: list = []  # padded rows: (EXT row, the bound forces' slice) per agent
         self._cell_barriers = self.bodies
         if cell_bodies is not None:  # the cell's joint state: the pass's rows in the bodies' slot order
             from ..bodies.info import JointState
@@ -261,6 +265,14 @@ class FleetLaw:
             remap = [kin.slot(i, j) for i, js in enumerate(cell_bodies.joints()) for j in js] + [kin.world_slot]
             self._cell_map = np.array(remap, dtype=np.intp)
             self._cell_state = JointState(kin.rotations[self._cell_map], kin.origins[self._cell_map], kin.jacobians)
+            # one compiled call on the pass; its forces straight into EXT (uniform rows) or copied into its rows
+            flat = self._EXT.reshape(-1) if self.uniform else np.zeros(int(self.nv.sum()))
+            self._cell_run = self.bodies.bind_pass(kin.rotations, kin.origins, kin.jacobians, self._cell_map,
+                                                   self._qflat, flat)
+            if self._cell_run is not None and not self.uniform:
+                ends = np.cumsum([0, *self.nv])
+                self._cell_rows = [(self._EXT[i, : ends[i + 1] - ends[i]], flat[ends[i] : ends[i + 1]])
+                                   for i in range(self.N)]
 
     def _warm_up(self) -> None:
         """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations.
@@ -402,6 +414,10 @@ class FleetLaw:
             if self._body_rows is not None:
                 for dst, src in self._body_rows:
                     np.copyto(dst, src)
+        elif self._cell_run is not None:
+            self._cell_run()
+            for dst, src in self._cell_rows:
+                np.copyto(dst, src)
         elif self._cell_state is not None:
             st, kin = self._cell_state, self.kinematics
             np.take(kin.rotations, self._cell_map, axis=0, out=st.rotation)
