@@ -159,3 +159,9 @@ def capsule_forces(Rot, Tr, slot, ends, cen, rho, rad, pa, pb, thr, Rp, rp, gp, 
         _apply(J, support, cols, a, wit[k, 0], m * nx, m * ny, m * nz, 1.0, tau)
         _apply(J, support, cols, b, wit[k, 1], m * nx, m * ny, m * nz, -1.0, tau)
     stats[MIN_D], stats[ARGMIN], stats[POTENTIAL], stats[CANDIDATES], stats[ACTIVE] = best, arg, pot, cand, act
+
+
+@_jit
+def capsule_forces_bound(b):  # pragma: no cover - compiled
+    """:func:`capsule_forces` with every argument bound once (:class:`fleet.mathematics.bound_call.Bound`)."""
+    capsule_forces(*b.args)

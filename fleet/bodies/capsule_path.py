@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING
 import coal
 import numpy as np
 
-from .capsule_kernel import ACTIVE, ARGMIN, CANDIDATES, MIN_D, POTENTIAL, capsule_forces
+from ..mathematics.bound_call import bind, entry
+from .capsule_kernel import ACTIVE, ARGMIN, CANDIDATES, MIN_D, POTENTIAL, capsule_forces, capsule_forces_bound
 from .info import BodyInfo, JointState
 
 if TYPE_CHECKING:
@@ -92,6 +93,8 @@ class CapsulePath:
         kin = kinematics  # brute force: every argument of the kernel is fixed, bound once
         self._brute_call = (kin.rotations, kin.origins, *self._args, self.I, self.J, self.thr, self.R, self.r, self.g,
                             kin.jacobians, self.support, self.cols, self.tau, self.dist, self.witnesses, self.stats)
+        self._brute_bound = bind(*self._brute_call)  # one object a call (fleet.mathematics.bound_call)
+        self._brute_entry = entry(capsule_forces_bound, self._brute_bound)
         self.evaluate()  # compile (or load from Numba's cache) the kernel now
 
     def _pairs(self):
@@ -119,7 +122,7 @@ class CapsulePath:
             self.evaluate()
             return self.tau.copy(), self.dist.copy(), self.witnesses.copy(), self.pairs, self.stats.copy()
         if self.brute:
-            capsule_forces(*self._brute_call)
+            self._brute_entry(self._brute_bound)
             return
         kin = self.kin
         A, B, thr, R, r, g = self._pairs()
