@@ -294,3 +294,25 @@ def test_the_plant_and_the_controller_each_own_their_state():
     np.testing.assert_array_equal(law.points, points)
     np.testing.assert_array_equal(plant.Q, moved[: system.nq_total].reshape(plant.Q.shape))
     assert not np.shares_memory(plant.Q, law.points) and not np.shares_memory(plant.TAU, law.tau)
+
+
+def test_evaluate_is_measure_then_torques_in_one_call(rng):
+    """FleetLaw.evaluate (the kinematics copies and the law in one compiled call) gives bit for bit what
+    measure() then torques() give: τ, d̂, δ̇ and the clipped-torque counts, at seeded states."""
+    system = _arm_system(ADVANCED)
+    law = system.law
+    assert law._fused is not None  # the fused path is the one exercised here
+    y0 = system.initial_state()
+    for _ in range(3):
+        y = y0 + 0.2 * rng.standard_normal(y0.shape)
+        system.load(y)
+        s0 = law.saturated.copy()
+        d1 = law.evaluate(True, True)
+        out1 = (law.tau.copy(), law.d_hat.copy(), law.delta_rate.copy(), law.saturated - s0)
+        s0 = law.saturated.copy()
+        law.measure()
+        d2 = law.torques(True, True)
+        out2 = (law.tau.copy(), law.d_hat.copy(), law.delta_rate.copy(), law.saturated - s0)
+        assert d1 == d2
+        for a, b in zip(out1, out2, strict=True):
+            np.testing.assert_array_equal(a, b)
