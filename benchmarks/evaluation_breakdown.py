@@ -39,10 +39,14 @@ def main(name: str) -> None:
         steps.append((f"other nominal terms ({len(law._measure_jobs)} jobs)", lambda: [j() for j in law._measure_jobs]))
     if law._body_path is not None:
         steps.append(("body avoidance (one compiled call)", law._body_path.evaluate))
-    steps += [("law (14) and δ̇: pair search and kernel (FleetLaw.torques)", lambda: law.torques(True, True)),
-              ("τ into the plant (Plant.apply)", lambda: plant.apply(law.tau)),
-              ("plant: q̈ (Plant.acceleration, d(t) cached)", lambda: plant.acceleration(0.1)),
-              ("plant: d(t) at a new t", lambda: (setattr(plant, "_d_time", -1.0), plant.disturbance(0.1))),
+    steps += [("law (14) and δ̇: pair search and kernel (FleetLaw.torques)", lambda: law.torques(True, True))]
+    if law._fused is not None:
+        steps.append(("  (gather and law fused, one compiled call, as FleetLaw.evaluate runs them: "
+                      "not in the sum)", lambda: law._fused[0](kin.bound, law._bound, law._fused[1], law._fused[2],
+                                                              law._saturated, law._which[True, False])))
+    drive = plant.driver(law.tau)
+    steps += [("τ into the plant, d(t) cached, and q̈ (Plant.driver, as FleetSystem.rates)", lambda: drive(0.1)),
+              ("  the same at a new t (d(t) evaluated)", lambda: (setattr(plant, "_d_time", -1.0), drive(0.1))),
               ("state update of RK4's stages (FleetSystem.advance)", lambda: system.advance(y, y, 1e-3))]
     rows = [(label, cpu_us(call)) for label, call in steps]
     whole = cpu_us(lambda: rates(0.1, y))
@@ -50,7 +54,7 @@ def main(name: str) -> None:
     print(f"| step ({name}, {system.N} agents) | µs (CPU) |\n|---|---:|")
     for label, us in rows:
         print(f"| {label} | {us:.2f} |")
-    print(f"| sum of the steps | {sum(us for _, us in rows):.2f} |")
+    print(f"| sum of the steps | {sum(us for label, us in rows if not label.startswith('  ')):.2f} |")
     print(f"| **one evaluation (FleetSystem.rates)** | **{whole:.2f}** |")
     print(f"| floor (per agent aba + computeRNEADerivatives + frame Jacobian) | {1e6 * floor['cpu']:.2f} |")
     print(f"| evaluation / floor | {whole / (1e6 * floor['cpu']):.2f} |")

@@ -32,4 +32,4 @@ def sine_drive(tau: np.ndarray, TAU: np.ndarray, TD: np.ndarray, D: np.ndarray, 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def sine_drive_bound(b, t: float, new: bool) -> None:  # pragma: no cover
     """:func:`sine_drive` with its arrays bound once (:class:`fleet.mathematics.bound_call.Bound`)."""
-    sine_drive(*b.args, t, new)
+    sine_drive(*b.args, t, new)  # type: ignore[call-arg]  # (mypy reads the Dispatcher, not the function)
