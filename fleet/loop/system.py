@@ -224,7 +224,8 @@ class FleetSystem:
         law, plant = self.law, self.plant
         nq_t, nv_t = self.nq_total, self.nv_total
         dy_buf = np.zeros(3 * nv_t)
-        load, evaluate = self.load, law.evaluate
+        load = law.load_state if law.uniform else self.load  # uniform rows: what self.load(y) calls, directly
+        evaluate = law.evaluate
         set_state = plant.set_state
         TAU, DR, DH, points = law.tau, law.delta_rate, law.d_hat, law.points
         drive = plant.driver(TAU)  # the controller's τ -> the plant's input, and q̈
