@@ -4,7 +4,7 @@ A tick is what a real-time loop calls at every control period: ``tau =
 controller(t, q_list, v_list)`` — measurement in, the observers advanced over
 the last period, law (14), torques out. Each case builds the controller of a
 fleet, resets it, and times ``LATENCY_TICKS`` (10⁵) consecutive ticks at 50
-different measured states (cycled), each tick on its own
+different measured states (cycled, on a closed path that the supervisor passes), each tick on its own
 (``time.perf_counter_ns`` before and after the call, about 0.1 µs of the
 number), as a real-time loop sees them: the **median**, the **99th
 percentile** and the **maximum** latency, and the mean CPU time per tick, with
@@ -42,6 +42,7 @@ TICK_P99_TARGET = 1.5  # 99th percentile / median, the same two cases
 TICK_64_AIM_S = 1e-3  # [s] one tick of 64 UR5s
 LATENCY_TICKS = 100_000  # ticks timed one by one per case (issue 18: at least 10⁵)
 QUICK_TICKS = 2000
+N_STATES = 50  # measured states, cycled
 WARM_TICKS = 500  # untimed ticks first (caches, branch predictors, the allocator's pools)
 
 
@@ -69,9 +70,14 @@ def run_tick_case(name: str, repository: Callable, quick: bool = False) -> dict:
     q0, v0 = ctrl.initial_state
     rng = np.random.default_rng(0)
     states = []
-    for _ in range(50):  # measured states near the start: small joint moves, random velocities
-        qs = [a.robot.integrate(q, 0.02 * rng.normal(size=a.nv)) for a, q in zip(system.agents, q0, strict=True)]
-        states.append((qs, [0.1 * rng.normal(size=a.nv) for a in system.agents]))
+    # measured states near the start on a closed path: joint moves of ±0.02 rad, velocities of ±0.1 rad/s with
+    # seeded phases; consecutive states (1 ms apart, cycled) move 2.5 mrad at most, which the supervisor's jump
+    # screen passes (independent random states jumped 0.05-0.08 rad a tick: every tick tripped it)
+    phases = [rng.uniform(0.0, 2.0 * np.pi, size=a.nv) for a in system.agents]
+    for k in range(N_STATES):
+        s = 2.0 * np.pi * k / N_STATES
+        qs = [a.robot.integrate(q, 0.02 * np.sin(s + ph)) for a, q, ph in zip(system.agents, q0, phases, strict=True)]
+        states.append((qs, [0.1 * np.cos(s + ph) for ph in phases]))
     ctrl.reset(*states[0])
     y = np.concatenate([*states[0][0], *states[0][1], np.zeros(system.nv_total)])
     floors = [floor_per_evaluation(system, y)]
