@@ -357,21 +357,22 @@ def test_joint_limits_without_a_bodies_table_build_and_keep_the_start_potential_
 def test_the_law_binds_the_cell_to_its_kinematics_pass(demo):
     """The controller's one compiled call of the cell's barriers on its own kinematics pass
     (CellBarriers.bind_pass) gives the torques and the info of the barriers' unbound path, at seeded states
-    (uniform rows: forces straight into the law's buffer; the mixed fleet's padded rows: copied)."""
+    (uniform rows: forces straight into the law's buffer, fused with the gather and the law in
+    FleetLaw.evaluate; the mixed fleet's padded rows: copied)."""
     sc = load_scenario(DEMOS / f"{demo}.toml", ["self_collision={enabled = true}", "simulation.duration=0.01"])
     system, _ = build_system(sc)
     law = system.law
-    assert law._cell_run is not None
+    assert law._cell_run is not None and (law._fused_cell is not None) == (demo == "ur5_fleet")
     y0 = system.initial_state()
     rng = np.random.default_rng(3)
     for _ in range(3):
         y = y0.copy()
         y[: system.nq_total] += rng.uniform(-0.3, 0.3, system.nq_total)
         system.load(y)
-        law.measure()
-        law.torques(count=False)
+        law.evaluate(count=False)  # uniform rows: the pass's copies, the cell and the law in one compiled call
         tau, info = law.tau.copy(), law.body_info
         run, law._cell_run = law._cell_run, None  # the unbound path: JointState copies and generalized_forces
+        fused, law._fused_cell = law._fused_cell, None
         try:
             law.measure()
             law.torques(count=False)
@@ -379,4 +380,4 @@ def test_the_law_binds_the_cell_to_its_kinematics_pass(demo):
             assert law.body_info.potential == pytest.approx(info.potential, rel=1e-12, abs=1e-300)
             assert law.body_info.min_distance == info.min_distance
         finally:
-            law._cell_run = run
+            law._cell_run, law._fused_cell = run, fused

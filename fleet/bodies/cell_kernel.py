@@ -217,6 +217,15 @@ class _BoundRun:
     def __call__(self) -> None:
         self._fused.ran(self._call(self._bound))
 
+    @property
+    def bound(self):
+        """The bound arguments of :func:`cell_forces` (for a compiled caller that records :meth:`ran`)."""
+        return self._bound
+
+    def ran(self, act: int) -> None:
+        """Record a compiled caller's result of :func:`cell_forces` (the limits within their barrier)."""
+        self._fused.ran(act)
+
     def info(self) -> BodyInfo:
         """The last call's :class:`BodyInfo` (its potential every class's)."""
         f = self._fused

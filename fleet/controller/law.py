@@ -301,6 +301,15 @@ class FleetLaw:
             self._kin_jobs = self.kinematics.jobs
             self._fused = (entry(kernels.measured_control, self.kinematics.bound, self._bound, pi, pj,
                                  self._saturated, 0), pi, pj)
+        self._fused_cell = None  # the same with the cell's barriers bound in between (uniform rows)
+        if (self._kin_run is not None and not self._measure_jobs and self._cell_run is not None and self.uniform
+                and self._pairs.method == "brute"):
+            from .barrier_kernels import measured_cell_control
+
+            pi, pj = self._pairs.pairs(self._points)
+            self._kin_jobs = self.kinematics.jobs
+            self._fused_cell = (entry(measured_cell_control, self.kinematics.bound, self._cell_run.bound, self._bound,
+                                      pi, pj, self._saturated, 0), pi, pj)
         kernels.observer_rate(self._V, self._MK, self._NLE, self._DH, self._TAU, self._kind, self.nv, self._coef,
                               self._L, np.zeros_like(self._DR))
         saved = self._OUT.copy(), self._DL.copy()
@@ -453,8 +462,19 @@ class FleetLaw:
 
         Where nothing runs between the kinematics pass and the law (no other nominal calls, no barriers,
         the brute-force pair list, no moving target's feedforward), the pass's copies and the law are one
-        compiled call (:func:`fleet.controller.kernels.measured_control`).
+        compiled call (:func:`fleet.controller.kernels.measured_control`); with the cell's barriers bound to
+        the pass (uniform rows) the barriers run in the same call
+        (:func:`fleet.controller.barrier_kernels.measured_cell_control`).
         """
+        if self._fused_cell is not None and self._motion is None and self.kinematics.live:
+            for job in self._kin_jobs:
+                job()
+            call, pi, pj = self._fused_cell
+            dmin, act = call(self.kinematics.bound, self._cell_run.bound, self._bound, pi, pj,
+                             self._saturated if count else np.zeros_like(self._saturated),
+                             self._which[bool(rate), False])
+            self._cell_run.ran(act)
+            return dmin
         fused = self._fused
         if fused is None or self._motion is not None or not self.kinematics.live:
             self.measure()
