@@ -48,7 +48,8 @@ def main() -> None:
         t[0] += 1e-3
         ctrl(t[0], q, v)
 
-    steps = [("load the measurement (FleetController._load)", lambda: ctrl._load(q, v)),
+    steps = [("measurement: shapes checked and loaded (FleetController._arrays, FleetLaw.load_agents)",
+              lambda: law.load_agents(*ctrl._arrays(q, v))),
              ("observers, first half (tick_prepare)", lambda: law.tick_prepare(1e-3))]
     kin = law.kinematics
     steps.append((f"kinematics pass: {len(kin._jobs)} × computeRNEADerivatives", lambda: [j() for j in kin._jobs]))
@@ -69,7 +70,7 @@ def main() -> None:
     for label, us in rows:
         print(f"| {label} | {us:.2f} |")
     print(f"| sum of the steps | {sum(us for _, us in rows):.2f} |")
-    print(f"| **one tick** | **{whole:.2f}** |")
+    print(f"| **one tick** (with the supervisor's screen and checks, not listed) | **{whole:.2f}** |")
     print(f"| floor (3 × aba + computeRNEADerivatives + frame Jacobian) | {1e6 * floor['cpu']:.2f} |")
     print(f"| tick / floor | {whole / (1e6 * floor['cpu']):.2f} |")
 

@@ -426,6 +426,19 @@ def observer_finish(V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, PP):
             PP[i, a] = p[a]
 
 
+@_jit
+def observer_prepare_bound(b, h):  # pragma: no cover - compiled
+    """:func:`observer_prepare` with the law's buffers bound once: ``b.args`` = (the arguments before h, after)."""
+    head, tail = b.args
+    observer_prepare(*head, h, *tail)
+
+
+@_jit
+def observer_finish_bound(b):  # pragma: no cover - compiled
+    """:func:`observer_finish` with every argument bound once (:class:`fleet.mathematics.bound_call.Bound`)."""
+    observer_finish(*b.args)
+
+
 # ------------------------------------------------------------- integrator updates
 # The Euclidean updates of fleet.loop.integrators (every agent with nq = nv), with the
 # same floating-point operations as their numpy forms, in one call each.

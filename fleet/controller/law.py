@@ -287,6 +287,10 @@ class FleetLaw:
                                self._coef, self._L), (self._AM, self._RHS, self._BM, self._POLD))
         self._args_finish = (self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM,
                              self._RHS, self._BM, self._POLD, self._DL, self._DH, self._P)
+        self._prepare_bound = bind(*self._args_prepare)
+        self._prepare_call = entry(kernels.observer_prepare_bound, self._prepare_bound, 0.0)
+        self._finish_bound = bind(*self._args_finish)
+        self._finish_call = entry(kernels.observer_finish_bound, self._finish_bound)
         self._which = {key: k for k, key in enumerate(self._par)}  # (rate, external) -> entry of the bound tuple
         self._bound = bind(*self._args_control, tuple(tuple(p) for p in self._par.values()))
         none = np.zeros(0, dtype=np.int64)
@@ -488,13 +492,13 @@ class FleetLaw:
     def tick_prepare(self, h: float) -> None:
         """First half of the observers' update over a control tick of h [s] (:func:`~.kernels.observer_prepare`):
         call with the tick's measurement, model terms and commanded ``TAU`` still loaded."""
-        head, tail = self._args_prepare  # (V, MK, NLE, DH, P, TAU, kind, nv, coef, L), (AM, RHS, BM, POLD)
-        kernels.observer_prepare(*head, float(h), *tail)
+        # the bound (V, MK, NLE, DH, P, TAU, kind, nv, coef, L), (AM, RHS, BM, POLD)
+        self._prepare_call(self._prepare_bound, float(h))
 
     def tick_finish(self) -> None:
         """Second half (:func:`fleet.controller.kernels.observer_finish`): call after loading and :meth:`measure` of the
         next measurement; writes δ⁺ into ``DL``."""
-        kernels.observer_finish(*self._args_finish)  # (V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, P)
+        self._finish_call(self._finish_bound)  # the bound (V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, P)
 
     def delta_step(self, h: float) -> None:
         """Advance ``DL`` over a tick of h [s] with the loaded measurement and ``TAU`` held throughout (Δp = 0)."""
