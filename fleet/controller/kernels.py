@@ -49,6 +49,7 @@ import numba
 import numpy as np
 
 from ..mathematics.avoidance_kernel import coefficient
+from ..robot.world_kinematics import gather
 
 #: Observer kinds of :func:`control` and :func:`observer` (the ``kind`` array).
 NONE, SIMPLE, ADVANCED = 0, 1, 2
@@ -304,6 +305,25 @@ def control(
 
 
 @_jit
+def control_bound(b, pi, pj, saturated, which):  # pragma: no cover - compiled
+    """:func:`control` with the law's own buffers bound once (:class:`fleet.mathematics.bound_call.Bound`).
+
+    ``b.args`` = (head, mid, tail, params): the arguments before ``pi``, between ``pj`` and ``saturated``,
+    after ``saturated``, and a tuple of :class:`LawParameters` as plain tuples, of which entry ``which`` is used.
+    """
+    head, mid, tail, params = b.args
+    return control(*head, pi, pj, *mid, saturated, *tail, *params[which])
+
+
+@_jit
+def measured_control(kin, b, pi, pj, saturated, which):  # pragma: no cover - compiled
+    """The kinematics pass's copies (:func:`fleet.robot.world_kinematics.gather`, its arguments bound in
+    ``kin``) and then :func:`control_bound`, in one call (:meth:`fleet.controller.law.FleetLaw.evaluate`)."""
+    gather(*kin.args)
+    return control_bound(b, pi, pj, saturated, which)
+
+
+@_jit
 def _p(V, Q, MK, kind, coef, L, i, out):  # pragma: no cover - compiled
     """p_i(q_i, q̇_i) into out (n,): L M q̇ + ι q (advanced), s q̇ (simple), 0 (none)."""
     n = V.shape[1]
@@ -404,6 +424,19 @@ def observer_finish(V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, PP):
             DL[i, a] = x[a] - p[a]
             DH[i, a] = x[a]
             PP[i, a] = p[a]
+
+
+@_jit
+def observer_prepare_bound(b, h):  # pragma: no cover - compiled
+    """:func:`observer_prepare` with the law's buffers bound once: ``b.args`` = (the arguments before h, after)."""
+    head, tail = b.args
+    observer_prepare(*head, h, *tail)
+
+
+@_jit
+def observer_finish_bound(b):  # pragma: no cover - compiled
+    """:func:`observer_finish` with every argument bound once (:class:`fleet.mathematics.bound_call.Bound`)."""
+    observer_finish(*b.args)
 
 
 # ------------------------------------------------------------- integrator updates

@@ -33,6 +33,7 @@ import numpy as np
 import scipy.sparse
 
 from ..mathematics.avoidance import PairSearch
+from ..mathematics.bound_call import bind, entry
 from ..mathematics.observers import AdvancedObserver, SimpleObserver
 from . import kernels
 
@@ -147,6 +148,8 @@ class FleetLaw:
         """The last evaluation's :class:`fleet.bodies.BodyInfo` (None without body avoidance)."""
         if self._body_path is not None:
             return self._body_path.info()
+        if self._cell_run is not None:
+            return self._cell_run.info()
         return self._coal_info
 
     def terms(self) -> dict[str, np.ndarray]:
@@ -258,6 +261,8 @@ class FleetLaw:
         self._coal_bodies = self.bodies if self.bodies is not None and bodies is None else None
         self._coal_info = None
         self._cell_state = None
+        self._cell_run = None  # the cell's barriers bound to the pass (every class compiled)
+        self._cell_rows: list = []  # padded rows: (EXT row, the bound forces' slice) per agent
         self._cell_barriers = self.bodies
         if cell_bodies is not None:  # the cell's joint state: the pass's rows in the bodies' slot order
             from ..bodies.info import JointState
@@ -266,6 +271,14 @@ class FleetLaw:
             remap = [kin.slot(i, j) for i, js in enumerate(cell_bodies.joints()) for j in js] + [kin.world_slot]
             self._cell_map = np.array(remap, dtype=np.intp)
             self._cell_state = JointState(kin.rotations[self._cell_map], kin.origins[self._cell_map], kin.jacobians)
+            # one compiled call on the pass; its forces straight into EXT (uniform rows) or copied into its rows
+            flat = self._EXT.reshape(-1) if self.uniform else np.zeros(int(self.nv.sum()))
+            self._cell_run = self.bodies.bind_pass(kin.rotations, kin.origins, kin.jacobians, self._cell_map,
+                                                   self._qflat, flat)
+            if self._cell_run is not None and not self.uniform:
+                ends = np.cumsum([0, *self.nv])
+                self._cell_rows = [(self._EXT[i, : ends[i + 1] - ends[i]], flat[ends[i] : ends[i + 1]])
+                                   for i in range(self.N)]
 
     def _warm_up(self) -> None:
         """Compile (or load from Numba's cache) the kernels now, with the argument types of the evaluations.
@@ -280,8 +293,33 @@ class FleetLaw:
                                self._coef, self._L), (self._AM, self._RHS, self._BM, self._POLD))
         self._args_finish = (self._V, self._Q, self._MK, self._kind, self.nv, self._coef, self._L, self._AM,
                              self._RHS, self._BM, self._POLD, self._DL, self._DH, self._P)
+        self._prepare_bound = bind(*self._args_prepare)
+        self._prepare_call = entry(kernels.observer_prepare_bound, self._prepare_bound, 0.0)
+        self._finish_bound = bind(*self._args_finish)
+        self._finish_call = entry(kernels.observer_finish_bound, self._finish_bound)
+        self._which = {key: k for k, key in enumerate(self._par)}  # (rate, external) -> entry of the bound tuple
+        self._bound = bind(*self._args_control, tuple(tuple(p) for p in self._par.values()))
         none = np.zeros(0, dtype=np.int64)
+        self._control_call = entry(kernels.control_bound, self._bound, none, none, self._saturated, 0)
         self._control(none, none, np.zeros_like(self._saturated))
+        # measure() and torques() as one compiled call: when nothing runs between the kinematics pass and
+        # the law (no other nominal jobs, no barriers, constant pairs), see evaluate()
+        self._fused = None
+        if (self._kin_run is not None and not self._measure_jobs and self._body_path is None
+                and self._cell_state is None and self._coal_bodies is None and self._pairs.method == "brute"):
+            pi, pj = self._pairs.pairs(self._points)
+            self._kin_jobs = self.kinematics.jobs
+            self._fused = (entry(kernels.measured_control, self.kinematics.bound, self._bound, pi, pj,
+                                 self._saturated, 0), pi, pj)
+        self._fused_cell = None  # the same with the cell's barriers bound in between (uniform rows)
+        if (self._kin_run is not None and not self._measure_jobs and self._cell_run is not None and self.uniform
+                and self._pairs.method == "brute"):
+            from .barrier_kernels import measured_cell_control
+
+            pi, pj = self._pairs.pairs(self._points)
+            self._kin_jobs = self.kinematics.jobs
+            self._fused_cell = (entry(measured_cell_control, self.kinematics.bound, self._cell_run.bound, self._bound,
+                                      pi, pj, self._saturated, 0), pi, pj)
         kernels.observer_rate(self._V, self._MK, self._NLE, self._DH, self._TAU, self._kind, self.nv, self._coef,
                               self._L, np.zeros_like(self._DR))
         saved = self._OUT.copy(), self._DL.copy()
@@ -290,8 +328,8 @@ class FleetLaw:
         self._OUT[...], self._DL[...] = saved
 
     def _control(self, pi, pj, saturated, rate: bool = False) -> float:
-        head, mid, tail = self._args_control  # (V, Q, DL, MK, kind, coef, L, points), (tracked, ..., lim), (EXT, ...)
-        return kernels.control(*head, pi, pj, *mid, saturated, *tail, *self._par[rate, self._motion is not None])
+        # the bound (V, Q, DL, MK, kind, coef, L, points), (tracked, ..., lim), (EXT, ...) and parameters
+        return self._control_call(self._bound, pi, pj, saturated, self._which[rate, self._motion is not None])
 
     # ---------------------------------------------------------------- target
     @property
@@ -395,6 +433,10 @@ class FleetLaw:
             if self._body_rows is not None:
                 for dst, src in self._body_rows:
                     np.copyto(dst, src)
+        elif self._cell_run is not None:
+            self._cell_run()
+            for dst, src in self._cell_rows:
+                np.copyto(dst, src)
         elif self._cell_state is not None:
             st, kin = self._cell_state, self.kinematics
             np.take(kin.rotations, self._cell_map, axis=0, out=st.rotation)
@@ -425,16 +467,44 @@ class FleetLaw:
         pi, pj = self._pairs.pairs(self._points)
         return self._control(pi, pj, self._saturated if count else np.zeros_like(self._saturated), bool(rate))
 
+    def evaluate(self, count: bool = True, rate: bool = False) -> float:
+        """:meth:`measure` and then :meth:`torques` (``count``, ``rate``); returns what :meth:`torques` returns.
+
+        Where nothing runs between the kinematics pass and the law (no other nominal calls, no barriers,
+        the brute-force pair list, no moving target's feedforward), the pass's copies and the law are one
+        compiled call (:func:`fleet.controller.kernels.measured_control`); with the cell's barriers bound to
+        the pass (uniform rows) the barriers run in the same call
+        (:func:`fleet.controller.barrier_kernels.measured_cell_control`).
+        """
+        if self._fused_cell is not None and self._motion is None and self.kinematics.live:
+            for job in self._kin_jobs:
+                job()
+            call, pi, pj = self._fused_cell
+            dmin, act = call(self.kinematics.bound, self._cell_run.bound, self._bound, pi, pj,
+                             self._saturated if count else np.zeros_like(self._saturated),
+                             self._which[bool(rate), False])
+            self._cell_run.ran(act)
+            return dmin
+        fused = self._fused
+        if fused is None or self._motion is not None or not self.kinematics.live:
+            self.measure()
+            return self.torques(count, rate)
+        for job in self._kin_jobs:
+            job()
+        call, pi, pj = fused
+        return call(self.kinematics.bound, self._bound, pi, pj, self._saturated if count else
+                    np.zeros_like(self._saturated), self._which[bool(rate), False])
+
     def tick_prepare(self, h: float) -> None:
         """First half of the observers' update over a control tick of h [s] (:func:`~.kernels.observer_prepare`):
         call with the tick's measurement, model terms and commanded ``TAU`` still loaded."""
-        head, tail = self._args_prepare  # (V, MK, NLE, DH, P, TAU, kind, nv, coef, L), (AM, RHS, BM, POLD)
-        kernels.observer_prepare(*head, float(h), *tail)
+        # the bound (V, MK, NLE, DH, P, TAU, kind, nv, coef, L), (AM, RHS, BM, POLD)
+        self._prepare_call(self._prepare_bound, float(h))
 
     def tick_finish(self) -> None:
         """Second half (:func:`fleet.controller.kernels.observer_finish`): call after loading and :meth:`measure` of the
         next measurement; writes δ⁺ into ``DL``."""
-        kernels.observer_finish(*self._args_finish)  # (V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, P)
+        self._finish_call(self._finish_bound)  # the bound (V, Q, MK, kind, nv, coef, L, AM, RHS, BM, POLD, DL, DH, P)
 
     def delta_step(self, h: float) -> None:
         """Advance ``DL`` over a tick of h [s] with the loaded measurement and ``TAU`` held throughout (Δp = 0)."""
