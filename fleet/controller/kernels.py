@@ -474,8 +474,22 @@ def sie_update(y, k1, h, nv):  # pragma: no cover - compiled
     return out
 
 
+@_jit
+def all_finite(a):  # pragma: no cover - compiled
+    """True if no entry of the 1-D array ``a`` is NaN or ±inf (the simulator's divergence check of ẏ).
+
+    Compiled on purpose: the BLAS ``k1 @ zeros`` it replaces cost 0.3 µs on its own but slowed the
+    Pinocchio calls after it by 2–8 µs per step on this machine (docs/benchmarks.md, third pass)."""
+    for i in range(a.shape[0]):
+        if not math.isfinite(a[i]):
+            return False
+    return True
+
+
 def warm_up_updates(y: np.ndarray, nv: int) -> None:
-    """Compile (or load) :func:`axpy`, :func:`rk4_finish` and :func:`sie_update` for states like y (float64, 1-D)."""
+    """Compile (or load) :func:`axpy`, :func:`rk4_finish`, :func:`sie_update` and :func:`all_finite` for states
+    like y (float64, 1-D)."""
+    all_finite(y)
     axpy(y, y, 0.0)
     rk4_finish(y, y, y, y, y, 0.0)
     sie_update(y, y, 0.0, nv)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..controller.kernels import all_finite
 from ..errors import SimulationError
 from ..io.build import build_system
 from ..io.scenario import Scenario, load_scenario
@@ -74,7 +75,7 @@ def simulate(
         system.close_through(ctrl.law)
     y = system.initial_state()
     system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
-    zeros = np.zeros(3 * system.nv_total)  # k1 @ zeros is 0 when k1 is finite, NaN otherwise
+    all_finite(y)  # compile (or load) the divergence check before the clock starts
     min_close = math.inf
     status, error = "completed", None
     evaluations = 0
@@ -114,7 +115,7 @@ def simulate(
             evaluations += 1
             if dmin < min_close:
                 min_close = dmin
-            if not math.isfinite(k1 @ zeros):  # NaN or inf anywhere in k1 (and only then)
+            if not all_finite(k1):  # NaN or inf anywhere in k1 (and only then)
                 raise _diverged(system, t, y, k1)
             if record:
                 if np.max(np.abs(y)) > limit:  # a blow-up that is still finite
