@@ -9,6 +9,11 @@ generalised forces into ``tau``. It is the same mathematics as calling each term
 (every equation stays in its kernel); one dispatch from Python instead of four is what it
 saves (:class:`~fleet.bodies.cell.CellBarriers` uses it when every body is a capsule or a
 sphere). Empty pair, obstacle or limit arrays switch a class off.
+
+Numba's on-disk cache of :func:`cell_forces` is keyed on this file alone, not on the kernels it
+inlines: a change to :mod:`~fleet.bodies.capsule_kernel`, :mod:`~fleet.bodies.obstacle_kernel` or
+:mod:`~fleet.bodies.joint_limits` must come with a change here (or the cache cleared), or a stale
+compiled copy keeps running (the obstacle broad phase of issue 21's third pass).
 """
 
 from __future__ import annotations

@@ -108,15 +108,16 @@ def convex_closest(kind, dim, a, b, s_out, p_out):
 
 
 @_jit
-def box_closest(h, a, b, s_out, p_out):
+def box_closest(h, a, b, s_out, p_out, ts):
     r"""Closest points of segment [a, b] and the box [-h, h] (its frame): exact, piece by piece.
+
+    ``ts``: scratch (≥ 8,) for the piece boundaries (the caller's, so that no call allocates).
 
     Between consecutive parameters where :math:`e(t) = a + t(b - a)` crosses a face plane
     :math:`x_k = \pm h_k`, each axis is below, inside or above its slab throughout, so
     :math:`f^2(t) = \sum_{\text{outside}} (e_k(t) - c_k)^2` is one quadratic
     :math:`A t^2 + B t + C`; its minimum on the piece is at :math:`-B/2A` clamped.
     """
-    ts = np.empty(8)
     n = 0
     ts[n] = 0.0
     n += 1
@@ -176,8 +177,10 @@ def _apply(J, support, cols, body, p, fx, fy, fz, tau):
 
 
 @_jit
-def _closest(kind, oR, op, dim, e0, e1, sb, so, tmp):
-    """Closest points s_b (body axis) and s_o (obstacle surface or axis), world; returns the obstacle's radius."""
+def _closest(kind, oR, op, dim, e0, e1, sb, so, tmp, ts):
+    """Closest points s_b (body axis) and s_o (obstacle surface or axis), world; returns the obstacle's radius.
+
+    ``tmp`` (4, 3) and ``ts`` (8,): scratch."""
     if kind == HALFSPACE:  # oR[:, 2] is the outward normal, op a point of the plane
         s0 = oR[0, 2] * (e0[0] - op[0]) + oR[1, 2] * (e0[1] - op[1]) + oR[2, 2] * (e0[2] - op[2])
         s1 = oR[0, 2] * (e1[0] - op[0]) + oR[1, 2] * (e1[1] - op[1]) + oR[2, 2] * (e1[2] - op[2])
@@ -201,7 +204,7 @@ def _closest(kind, oR, op, dim, e0, e1, sb, so, tmp):
         a[r] = oR[0, r] * (e0[0] - op[0]) + oR[1, r] * (e0[1] - op[1]) + oR[2, r] * (e0[2] - op[2])
         b[r] = oR[0, r] * (e1[0] - op[0]) + oR[1, r] * (e1[1] - op[1]) + oR[2, r] * (e1[2] - op[2])
     if kind == BOX:
-        box_closest(dim, a, b, s_l, p_l)
+        box_closest(dim, a, b, s_l, p_l, ts)
     else:
         convex_closest(kind, dim, a, b, s_l, p_l)
     for r in range(3):
@@ -232,17 +235,14 @@ def obstacle_forces(Rot, Tr, slot, ends, cen, rho, rad, bodies, kind, oR, op, di
     n_obs = kind.shape[0]
     e0, e1, c = np.empty(3), np.empty(3), np.empty(3)
     sb, so = np.empty(3), np.empty(3)
-    tmp = np.empty((4, 3))
+    tmp, ts = np.empty((4, 3)), np.empty(8)
     best, arg, pot, cand, act = math.inf, -1, 0.0, 0, 0
     for m in range(bodies.shape[0]):
         bd = bodies[m]
         k = slot[bd]
         for r in range(3):
-            e0[r] = (Rot[k, r, 0] * ends[bd, 0, 0] + Rot[k, r, 1] * ends[bd, 0, 1] + Rot[k, r, 2] * ends[bd, 0, 2]
-                     + Tr[k, r])
-            e1[r] = (Rot[k, r, 0] * ends[bd, 1, 0] + Rot[k, r, 1] * ends[bd, 1, 1] + Rot[k, r, 2] * ends[bd, 1, 2]
-                     + Tr[k, r])
             c[r] = Rot[k, r, 0] * cen[bd, 0] + Rot[k, r, 1] * cen[bd, 1] + Rot[k, r, 2] * cen[bd, 2] + Tr[k, r]
+        placed = False  # the axis ends, placed at the body's first candidate (most bodies have none)
         for o in range(n_obs):
             p = m * n_obs + o
             dist[p] = math.inf
@@ -252,7 +252,14 @@ def obstacle_forces(Rot, Tr, slot, ends, cen, rho, rad, bodies, kind, oR, op, di
             if kd == HALFSPACE:
                 gap = (oR[o, 0, 2] * (c[0] - op[o, 0]) + oR[o, 1, 2] * (c[1] - op[o, 1])
                        + oR[o, 2, 2] * (c[2] - op[o, 2])) - rho[bd]
-            elif kd == BOX or kd == CYLINDER:  # the bounding centre's distance to the solid itself
+            elif kd == BOX:  # the bounding centre's distance to the box: clamp each coordinate (as _project)
+                g2 = 0.0
+                for r in range(3):
+                    x = (oR[o, 0, r] * (c[0] - op[o, 0]) + oR[o, 1, r] * (c[1] - op[o, 1])
+                         + oR[o, 2, r] * (c[2] - op[o, 2]))
+                    g2 += (x - min(max(x, -dim[o, r]), dim[o, r])) ** 2
+                gap = math.sqrt(g2) - rho[bd]
+            elif kd == CYLINDER:  # the bounding centre's distance to the solid itself
                 for r in range(3):
                     tmp[0, r] = (oR[o, 0, r] * (c[0] - op[o, 0]) + oR[o, 1, r] * (c[1] - op[o, 1])
                                  + oR[o, 2, r] * (c[2] - op[o, 2]))
@@ -265,7 +272,14 @@ def obstacle_forces(Rot, Tr, slot, ends, cen, rho, rad, bodies, kind, oR, op, di
             if gap >= Rp[o]:
                 continue
             cand += 1
-            a_o = _closest(kd, oR[o], op[o], dim[o], e0, e1, sb, so, tmp)
+            if not placed:
+                for r in range(3):
+                    e0[r] = (Rot[k, r, 0] * ends[bd, 0, 0] + Rot[k, r, 1] * ends[bd, 0, 1]
+                             + Rot[k, r, 2] * ends[bd, 0, 2] + Tr[k, r])
+                    e1[r] = (Rot[k, r, 0] * ends[bd, 1, 0] + Rot[k, r, 1] * ends[bd, 1, 1]
+                             + Rot[k, r, 2] * ends[bd, 1, 2] + Tr[k, r])
+                placed = True
+            a_o = _closest(kd, oR[o], op[o], dim[o], e0, e1, sb, so, tmp, ts)
             nx, ny, nz = sb[0] - so[0], sb[1] - so[1], sb[2] - so[2]
             s = math.sqrt(nx * nx + ny * ny + nz * nz)
             if kd == HALFSPACE:  # signed: below the plane is negative

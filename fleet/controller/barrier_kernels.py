@@ -4,6 +4,8 @@ Imported only when a law's cell barriers are bound to its kinematics pass
 (:meth:`fleet.bodies.cell.CellBarriers.bind_pass`): the same three kernels as their own calls, in order
 — :func:`fleet.robot.world_kinematics.gather`, :func:`fleet.bodies.cell_kernel.cell_forces` (its forces
 into the law's ``EXT``), :func:`fleet.controller.kernels.control` — with one dispatch instead of three.
+Numba caches this call keyed on this file only: change it too when a kernel it inlines changes
+(see :mod:`fleet.bodies.cell_kernel`).
 """
 
 from __future__ import annotations
