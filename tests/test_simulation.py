@@ -190,3 +190,16 @@ def test_finite_blow_up_is_reported_as_divergence(tmp_path):
     assert res.status == "diverged"
     assert "divergence_limit" in res.error and "'a1'" in res.error
     assert res.summary["collision_free"] is False
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_divergence_check_of_the_rates_finds_any_non_finite_entry(bad):
+    """The loop's ``all_finite`` is False exactly when some entry is NaN or ±inf (wherever it sits)."""
+    from fleet.controller.kernels import all_finite
+
+    k = np.linspace(-1e300, 1e300, 12)
+    assert all_finite(k) and all_finite(np.zeros(0))
+    for i in (0, 5, 11):
+        kb = k.copy()
+        kb[i] = bad
+        assert not all_finite(kb)
