@@ -478,8 +478,9 @@ def sie_update(y, k1, h, nv):  # pragma: no cover - compiled
 def all_finite(a):  # pragma: no cover - compiled
     """True if no entry of the 1-D array ``a`` is NaN or ±inf (the simulator's divergence check of ẏ).
 
-    Compiled on purpose: the BLAS ``k1 @ zeros`` it replaces cost 0.3 µs on its own but slowed the
-    Pinocchio calls after it by 2–8 µs per step on this machine (docs/benchmarks.md, third pass)."""
+    Compiled on purpose: the BLAS ``k1 @ zeros`` it replaces costs 0.6 µs in a tight loop, but inside the
+    simulator's loop it made a ur5_4 step 2.6 µs (semi-implicit Euler) to 7.6 µs (RK4) slower, against
+    0.3 µs for this check (measured on this project's machine; docs/benchmarks.md, third pass)."""
     for i in range(a.shape[0]):
         if not math.isfinite(a[i]):
             return False
