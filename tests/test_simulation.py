@@ -203,3 +203,15 @@ def test_divergence_check_of_the_rates_finds_any_non_finite_entry(bad):
         kb = k.copy()
         kb[i] = bad
         assert not all_finite(kb)
+
+
+def test_blow_up_check_is_the_largest_magnitude_against_the_limit():
+    """``any_beyond(y, L)`` is ``max |y_i| > L`` for finite y, seeded random states either side of L."""
+    from fleet.controller.kernels import any_beyond
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        y = rng.normal(scale=10.0, size=30)
+        L = float(np.max(np.abs(y)))
+        assert not any_beyond(y, L) and any_beyond(y, np.nextafter(L, 0.0))
+        assert any_beyond(y, 0.5 * L) == (np.max(np.abs(y)) > 0.5 * L)

@@ -487,10 +487,21 @@ def all_finite(a):  # pragma: no cover - compiled
     return True
 
 
+@_jit
+def any_beyond(a, limit):  # pragma: no cover - compiled
+    """True if some entry of the 1-D array ``a`` has ``|a_i| > limit`` (the simulator's blow-up check of y;
+    ``np.max(np.abs(y)) > limit`` for a finite y, at 0.3 instead of 2.4 µs for a ur5_4 state)."""
+    for i in range(a.shape[0]):
+        if abs(a[i]) > limit:
+            return True
+    return False
+
+
 def warm_up_updates(y: np.ndarray, nv: int) -> None:
-    """Compile (or load) :func:`axpy`, :func:`rk4_finish`, :func:`sie_update` and :func:`all_finite` for states
-    like y (float64, 1-D)."""
+    """Compile (or load) :func:`axpy`, :func:`rk4_finish`, :func:`sie_update`, :func:`all_finite` and
+    :func:`any_beyond` for states like y (float64, 1-D)."""
     all_finite(y)
+    any_beyond(y, 1.0)
     axpy(y, y, 0.0)
     rk4_finish(y, y, y, y, y, 0.0)
     sie_update(y, y, 0.0, nv)

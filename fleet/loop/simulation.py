@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..controller.kernels import all_finite
+from ..controller.kernels import all_finite, any_beyond
 from ..errors import SimulationError
 from ..io.build import build_system
 from ..io.scenario import Scenario, load_scenario
@@ -75,7 +75,7 @@ def simulate(
         system.close_through(ctrl.law)
     y = system.initial_state()
     system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
-    all_finite(y)  # compile (or load) the divergence check before the clock starts
+    all_finite(y), any_beyond(y, sim.divergence_limit)  # compile (or load) the checks before the clock starts
     min_close = math.inf
     status, error = "completed", None
     evaluations = 0
@@ -118,7 +118,7 @@ def simulate(
             if not all_finite(k1):  # NaN or inf anywhere in k1 (and only then)
                 raise _diverged(system, t, y, k1)
             if record:
-                if np.max(np.abs(y)) > limit:  # a blow-up that is still finite
+                if any_beyond(y, limit):  # a blow-up that is still finite
                     raise _blew_up(system, t, y, limit)
                 rec.add(t, y, info[0])
                 if on_sample is not None:
