@@ -13,6 +13,7 @@ from helpers import DEMOS, point_mass_fleet, scenario
 
 import fleet
 from fleet.mathematics import certificate as cert
+from fleet.mathematics import intervals
 from fleet.mathematics.avoidance import pair_gradient_coefficient
 from fleet.mathematics.intervals import Interval
 from fleet.mathematics.limit_set import LimitSetProblem, _evaluate, _layout, _seeds, limit_set_bound
@@ -33,6 +34,22 @@ def test_interval_operations_enclose_their_values_at_random_points():
         assert np.all(P.reciprocal().contains(1.0 / p)) and np.all(P.sqrt().contains(np.sqrt(p)))
         assert np.all((A * 2.5 - 1.0).contains(x * 2.5 - 1.0))
     assert np.all(Interval(np.array([-1.0]), np.array([2.0])).square().lo == 0.0)
+
+
+def test_compiled_outward_rounding_is_numpys_nextafter_bit_for_bit():
+    """The intervals' one-ulp steps (compiled) equal np.nextafter on every class of double."""
+    rng = np.random.default_rng(1)
+    big, tiny = np.finfo(float).max, np.finfo(float).tiny
+    edge = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, -5e-324, tiny, -tiny, big, -big, 1.0, -2.0, 1e-310]
+    x = np.concatenate([edge, rng.normal(size=4000) * 10.0 ** rng.integers(-320, 300, 4000)])
+    for step, towards in ((intervals._down, -np.inf), (intervals._up, np.inf)):
+        with np.errstate(over="ignore"):
+            want = np.nextafter(x, towards)
+        cases = [(x, want), (x.reshape(-1, 2), want.reshape(-1, 2)), (x[::-3], want[::-3]), (x[:5], want[:5])]
+        for arg, ref in cases:  # 1-D, 2-D, strided, below the compiled path's size
+            got = step(arg)
+            assert got.shape == ref.shape
+            np.testing.assert_array_equal(got.view(np.int64), ref.view(np.int64))  # NaN included
 
 
 def test_the_gradients_sum_to_the_master_term_the_pair_terms_cancel():

@@ -21,17 +21,52 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 _INF = np.inf
+_TINY = 5e-324  # the smallest positive subnormal: nextafter(±0, ±inf)
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _step(x, out, up):  # pragma: no cover - compiled
+    """out = np.nextafter(x, +inf if up else -inf) elementwise, x and out 1-D contiguous float64.
+
+    Bit for bit the same as numpy's: a finite nonzero double one ulp further from zero has its
+    bit pattern (as int64, sign apart) one higher, one ulp closer to zero one lower; zeros step
+    to ±5e-324, ∓inf towards ±inf to ∓max, NaN and the infinity stepped towards stay.
+    """
+    xb = x.view(np.int64)
+    ob = out.view(np.int64)
+    for k in range(x.shape[0]):
+        v = x[k]
+        if v != v or (up and v == np.inf) or (not up and v == -np.inf):
+            out[k] = v
+        elif v == 0.0:
+            out[k] = _TINY if up else -_TINY
+        elif (v > 0.0) == up:  # away from zero
+            ob[k] = xb[k] + 1
+        else:
+            ob[k] = xb[k] - 1
+
+
+def _outward(x, up: bool):
+    """One ulp towards ±inf (np.nextafter), compiled: the branch-and-bound's hot spot (~3x numpy's)."""
+    a = np.asarray(x, dtype=float)
+    if a.size < 64:  # the compiled call's overhead (~1 µs) outweighs numpy's loop
+        return np.nextafter(a, _INF if up else -_INF)
+    flat = np.ascontiguousarray(a).ravel()
+    out = np.empty_like(flat)
+    _step(flat, out, up)
+    return out.reshape(a.shape)
 
 
 def _down(x):
-    return np.nextafter(x, -_INF)
+    return _outward(x, False)
 
 
 def _up(x):
-    return np.nextafter(x, _INF)
+    return _outward(x, True)
 
 
 @dataclass(frozen=True)
@@ -73,8 +108,10 @@ class Interval:
             c = float(other)
             a, b = self.lo * c, self.hi * c
             return Interval(_down(np.minimum(a, b)), _up(np.maximum(a, b)))
-        p = np.stack([self.lo * other.lo, self.lo * other.hi, self.hi * other.lo, self.hi * other.hi])
-        return Interval(_down(p.min(axis=0)), _up(p.max(axis=0)))
+        a, b = self.lo * other.lo, self.lo * other.hi
+        c, d = self.hi * other.lo, self.hi * other.hi
+        lo = np.minimum(np.minimum(a, b), np.minimum(c, d))
+        return Interval(_down(lo), _up(np.maximum(np.maximum(a, b), np.maximum(c, d))))
 
     __rmul__ = __mul__
 
