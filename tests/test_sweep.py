@@ -231,19 +231,19 @@ def test_runs_that_raise_are_failed_rows_and_are_retried(client, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("allowed_failures", [0, 3])
-def test_a_worker_killed_mid_sweep(tmp_path, allowed_failures):
+def test_a_worker_killed_mid_sweep(client, tmp_path, allowed_failures):
     """Kill a busy worker process after the first row: with allowed-failures 3 Dask reruns
     its task elsewhere; with 0 the task is a failed row (KilledWorker). Either way every
-    run is exactly one row, and a rerun completes the failed ones."""
-    from distributed import Client
-
+    run is exactly one row, and a rerun completes the failed ones. (The module's cluster,
+    its scheduler's ``allowed_failures`` set for the test; its nanny restarts the worker.)"""
     out = tmp_path / "sweep"
     spec = _spec(seeds="0:4")
     killed = []
-    with (
-        _cluster(**{"distributed.scheduler.allowed-failures": allowed_failures}) as cluster,
-        Client(cluster) as c,
-    ):
+    c = client
+    c.wait_for_workers(2, timeout=120)  # the worker a previous test killed is back
+    scheduler = c.cluster.scheduler
+    default, scheduler.allowed_failures = scheduler.allowed_failures, allowed_failures
+    try:
         pids = c.run(os.getpid)
 
         def kill_busy_worker(row):
@@ -265,6 +265,8 @@ def test_a_worker_killed_mid_sweep(tmp_path, allowed_failures):
             assert report.counts == {"completed": 8 - len(failed), "failed": len(failed)}
             again = run_sweep(spec, out, client=c)
             assert again.counts == {"completed": len(failed)}
+    finally:
+        scheduler.allowed_failures = default
     csv = _assert_once(out, spec)
     assert (csv["status"] == "completed").all()
 
