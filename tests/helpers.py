@@ -6,6 +6,7 @@ The oracles here are written from the paper / SPEC formulas, independently of
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
@@ -22,6 +23,20 @@ _SCRIPT = Path(sysconfig.get_path("scripts")) / "fleet"
 FLEET_CMD = (str(_SCRIPT),) if _SCRIPT.is_file() else (sys.executable, "-m", "fleet")
 PAPER_SIMPLE = DEMOS / "paper_simple_do.toml"
 PAPER_ADVANCED = DEMOS / "paper_advanced_do.toml"
+
+
+@functools.cache
+def shipped_demo_run(name: str):
+    """(scenario, result) of ``demos/<name>.toml`` run in full as shipped, once per test session.
+
+    Several test files check different claims on the same full demo run (minutes of CPU
+    between them); they share this one. Treat the result as read-only.
+    """
+    from fleet.io.scenario import load_scenario
+    from fleet.loop.simulation import simulate
+
+    sc = load_scenario(DEMOS / f"{name}.toml")
+    return sc, simulate(sc)
 
 
 # ------------------------------------------------------------------ scenarios

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import shipped_demo_run
 
 from fleet.cli.main import main
 from fleet.errors import ScenarioError
@@ -28,7 +29,7 @@ ARM_DEMOS = [
 
 @pytest.fixture(scope="module", params=ARM_DEMOS)
 def demo_run(request):
-    return request.param, simulate(load_scenario(DEMOS / f"{request.param}.toml"))
+    return request.param, shipped_demo_run(request.param)[1]
 
 
 def test_arm_demo_is_collision_free_and_gathers(demo_run):

@@ -18,7 +18,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from helpers import DEMOS
+from helpers import DEMOS, shipped_demo_run
 
 from fleet.bench.reference import CELL_OFF
 from fleet.bodies.checks import body_distance_series, body_summary
@@ -72,8 +72,7 @@ def test_arm_demo_bodies_never_within_r_body(name, short_runs):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ARM_DEMOS)
 def test_arm_demo_full_run_bodies_never_within_r_body(name):
-    sc = load_scenario(DEMOS / f"{name}.toml")
-    res = simulate(sc)
+    sc, res = shipped_demo_run(name)
     assert res.ok, res.summary["error"]
     _check_bodies_apart(sc, res)
 

@@ -12,7 +12,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from helpers import DEMOS
+from helpers import DEMOS, shipped_demo_run
 
 from fleet.bodies.cell_checks import joint_limit_summary
 from fleet.io.build import build_system
@@ -175,7 +175,7 @@ def test_lyapunov_with_every_barrier_never_increases(seed):
 def test_cell_demos_full_run_keep_every_class_clear(name):
     """The demos with their tables: every class above its radius at every recorded sample, and the floors of
     the theory block below what the run measured."""
-    sc, res = _run(DEMOS / f"{name}.toml")
+    sc, res = shipped_demo_run(name)
     assert res.ok, res.summary["error"]
     s = res.summary
     assert s["collision_free"] is True
