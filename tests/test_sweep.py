@@ -334,7 +334,9 @@ def test_summary_figure_copes_with_failed_and_unbounded_runs():
 
 # -------------------------------------------------------------------- command line
 @pytest.mark.slow
-def test_fleet_sweep_command(tmp_path, capsys):
+def test_fleet_sweep_command(client, tmp_path, capsys):
+    """The command on the module's cluster (``--scheduler``); its own local cluster
+    (``--workers``) is started by the real ``fleet sweep`` processes of the Ctrl-C tests."""
     out = tmp_path / "cli"
     argv = [
         "sweep",
@@ -343,8 +345,8 @@ def test_fleet_sweep_command(tmp_path, capsys):
         "control.b=10,20",
         "--seeds",
         "0:2",
-        "--workers",
-        "2",
+        "--scheduler",
+        client.scheduler.address,
         "--out",
         str(out),
         *sum((["--set", s] for s in SHORT), []),
