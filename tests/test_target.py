@@ -239,13 +239,15 @@ def test_fleet_run_along_a_path_draws_the_target(tmp_path):
 
     wp = "[[0.0, 0.3, -0.4], [0.1, 0.3, -0.4], [0.4, 0.5, -0.2]]"
     sc = _scenario(tmp_path, formation="", extra=PATH.format(interp="linear", wp=wp))
+    from fleet.cli.main import main
+
     env = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}
-    for name, extra in (("moving", []), ("fixed", ["--set", "formation.path.waypoints=[[0.0, 0.3, -0.4], "
-                                                           "[0.5, 0.3, -0.4]]"])):
-        proc = subprocess.run([sys.executable, "-m", "fleet", "run", sc.source, "--out", str(tmp_path / name),
-                               "--set", "simulation.duration=0.5", *extra], capture_output=True, text=True,
-                              env=env, timeout=300)
-        assert proc.returncode == 0, proc.stderr
+    argv = ["run", sc.source, "--set", "simulation.duration=0.5"]
+    proc = subprocess.run([sys.executable, "-m", "fleet", *argv, "--out", str(tmp_path / "moving")],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    fixed = ["--set", "formation.path.waypoints=[[0.0, 0.3, -0.4], [0.5, 0.3, -0.4]]"]
+    assert main([*argv, "--out", str(tmp_path / "fixed"), "--quiet", *fixed]) == 0  # in-process: same command
     assert (tmp_path / "moving" / "figures" / "target.png").stat().st_size > 10_000
     assert not (tmp_path / "fixed" / "figures" / "target.png").exists()  # a path that does not move: no figure
 
