@@ -150,6 +150,29 @@ def test_issue_cases_refused_by_check_with_their_key(capsys, override, key):
     assert f"{key}:" in err and str(UR5) in err
 
 
+DEMO = Path(__file__).resolve().parents[1] / "demos"
+
+
+@pytest.mark.parametrize(("demo", "override", "key"), [
+    ("paper_simple_do", "observer.robust_gain=1e308", "observer.robust_gain"),
+    ("ur5_square_path", "formation.path.waypoints=[[0.0, 0.1, 0.0, 0.3], [3.0, 1e200, 0.0, 0.3]]",
+     "formation.path.waypoints"),
+    ("cell_fixture", "obstacles[0].size=[1e200, 2.0, 0.05]", "obstacles[0]"),
+    ("cell_fixture", "obstacles[0].sensing_radius=1e300", "obstacles[0].sensing_radius"),  # was blamed on [bodies]
+    ("cell_fixture", "self_collision.sensing_radius=1e100", "self_collision.sensing_radius"),
+    ("cell_fixture", "self_collision.gain=1e300", "self_collision.gain"),
+])
+def test_overflowing_values_are_refused_by_check_and_run_on_their_key(tmp_path, capsys, demo, override, key):
+    """Values that once diverged (exit 1) or were blamed on another key: exit 2 from both commands, one line."""
+    path = str(DEMO / f"{demo}.toml")
+    rc, err = _cli(capsys, ["check", path, "--set", override])
+    assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert f"{key}:" in err and path in err
+    rc_run, err_run = _cli(capsys, ["run", path, "--out", str(tmp_path / "r"), "--no-plots", "--quiet",
+                                    "--set", override])
+    assert rc_run == 2 and err_run.strip() == err.strip()
+
+
 def test_plant_joint_of_another_type_is_refused(tmp_path, capsys):
     """A plant URDF whose joint has the nominal's name but is prismatic where the nominal is revolute."""
     src = Path(__file__).resolve().parents[1] / "robots" / "two_link_arm.urdf"

@@ -332,6 +332,17 @@ def test_summary_figure_copes_with_failed_and_unbounded_runs():
     assert [t.get_text() for t in fig.axes[2].get_xticklabels()] == ["b=5", "b=20"]
 
 
+def test_a_zero_observer_bound_gives_no_ratio_rather_than_a_division_by_zero():
+    from fleet.sweep.worker import summary_columns
+
+    base = {"status": "completed", "collision_free": True, "min_distance": 11.0, "avoidance_radius": 10.0,
+            "sensing_radius": 15.0, "formation_error_final": 0.1, "sim_time_s": 1.0, "steps": 10, "wall_time_s": 0.1}
+    row = summary_columns({**base, "observer_error_late_max": [0.0, 0.2], "observer_error_bound": [0.0, 0.4]})
+    assert row["observer_error_ratio"] == 0.5 and row["observer_within_bound"] is True  # agent 0 (bound 0) left out
+    row = summary_columns({**base, "observer_error_late_max": [0.0], "observer_error_bound": [0.0]})
+    assert row["observer_error_ratio"] is None and row["observer_within_bound"] is None
+
+
 # -------------------------------------------------------------------- command line
 @pytest.mark.slow
 def test_fleet_sweep_command(client, tmp_path, capsys):

@@ -29,6 +29,9 @@ OBSTACLE_SIZES: dict[str, tuple[str, ...]] = {
     "mesh": ("mesh",),
 }
 _SIZE_KEYS = ("size", "radius", "length", "normal", "mesh", "urdf")
+#: Largest |length| [m] an obstacle's size, radius, length or position may have: a cell is metres across,
+#: and the distance and barrier computations square lengths (1e200 m overflowed there).
+MAX_LENGTH = 1e6
 
 
 class ObstacleCfg(Section):
@@ -60,6 +63,11 @@ class ObstacleCfg(Section):
         extra = [k for k in _SIZE_KEYS if k not in need and getattr(self, k) is not None]
         if extra:
             raise ValueError(f"a {shape} takes only {', '.join(need)}, not {', '.join(extra)}")
+        for key in ("size", "radius", "length", "position"):
+            v = getattr(self, key)
+            if v is not None and max(map(abs, v if isinstance(v, list) else [v])) > MAX_LENGTH:
+                raise ValueError(f"{key} = {v} [m] is out of range: an obstacle's size, radius, length and position "
+                                 f"lie within ±{MAX_LENGTH:g} m (a cell is metres across; a halfspace is a floor)")
         if self.normal is not None and sum(x * x for x in self.normal) <= 0.0:
             raise ValueError("a halfspace normal must be a non-zero vector")
         return self

@@ -187,7 +187,7 @@ def _check_energies(sc, system, y0: np.ndarray, qs, points: np.ndarray) -> dict[
             raise sc.error("formation.avoidance_gain", f"κ Σ V_ij at the start is not finite with κ = "
                            f"{system.kappa:g}; use a smaller avoidance_gain")
     if system.bodies is not None:
-        terms["bodies.gain"] = _check_bodies(sc, system, qs)
+        key, terms[key] = _check_bodies(sc, system, qs)
     with np.errstate(all="ignore"):
         total = system.lyapunov(y0)
     if not _finite(total):  # each term is finite, their sum is not
@@ -202,32 +202,57 @@ def _largest_term(sc, terms: dict[str, float], why: str) -> ScenarioError:
                     "lower it (V_col(0) must stay well below 1e300 for the guarantees' bounds to be finite)")
 
 
-def _check_bodies(sc, system, qs) -> float:
+def _barrier_classes(sc) -> list[tuple[str, float | None, float | None, float]]:
+    """(key, R, r, κ) of ``[bodies]`` and of each cell table ([[obstacles]], [self_collision],
+    [joint_limits]); a radius or gain a table leaves unset is the one of ``[bodies]``."""
     b = sc.cfg.bodies
-    if b is None:  # only the cell's barriers (obstacles, own links, joint limits): their keys checked by the cell
+
+    def own(cfg, name):
+        v = getattr(cfg, name, None)
+        return float(v) if v is not None else (float(getattr(b, name)) if b is not None else None)
+
+    out = [("bodies", float(b.sensing_radius), float(b.avoidance_radius), float(b.gain))] if b is not None else []
+    out += [(f"obstacles[{k}]", own(o, "sensing_radius"), own(o, "avoidance_radius"), own(o, "gain") or 1.0)
+            for k, o in enumerate(sc.cfg.obstacles)]
+    s = sc.cfg.self_collision
+    if s is not None and s.enabled:
+        out.append(("self_collision", own(s, "sensing_radius"), own(s, "avoidance_radius"), own(s, "gain") or 1.0))
+    j = sc.cfg.joint_limits
+    if j is not None and j.enabled:
+        out.append(("joint_limits", None, None, float(j.gain)))  # radii in [rad]: margin, clearance
+    return out
+
+
+def _check_bodies(sc, system, qs) -> tuple[str, float]:
+    """(key, Σ κ V of every body barrier at the start), the key the one that scales it most; a
+    radius or gain that overflows is refused on its own key (an obstacle's, not ``[bodies]``'s)."""
+    classes = _barrier_classes(sc)
+    for key, R, r, _ in classes:
+        if R is None or r is None:
+            continue
         with np.errstate(all="ignore"):
-            pot = float(system.bodies.potential(qs))
-        if not _finite(pot):
-            raise sc.error("joint_limits" if sc.cfg.joint_limits is not None else "obstacles",
-                           f"the cell's barrier potential at the start is not finite ({pot}); "
-                           "start farther from the obstacles and joint limits")
-        return pot
-    R, r = np.float64(b.sensing_radius), np.float64(b.avoidance_radius)
-    with np.errstate(all="ignore"):
-        ok = _finite(R * R - r * r) and _finite((R * R - r * r) ** 2)
-    if not ok:
-        raise sc.error("bodies.sensing_radius", f"R_body = {R:g} is too large: (R² − r²)² in the body barrier is "
-                       "not finite; use R_body well below 1e75 [m]")
+            ok = _finite((np.float64(R) ** 2 - np.float64(r) ** 2) ** 2)
+        if not ok:
+            raise sc.error(f"{key}.sensing_radius", f"sensing_radius = {R:g} [m] is too large: (R² − r²)² in "
+                           "the body barrier is not finite; use a sensing_radius well below 1e75 [m]")
     with np.errstate(all="ignore"):
         try:
-            pot = system.bodies.potential(qs)
+            pot = float(system.bodies.potential(qs))
         except (ArithmeticError, ValueError, np.linalg.LinAlgError):
             pot = math.nan
+    key, _, _, gain = max(classes, key=lambda c: c[3])  # the largest gain scales the potential most
     if not _finite(pot):
-        raise sc.error("bodies.sensing_radius" if float(b.gain) <= 1.0 else "bodies.gain",
-                       f"the body barrier Σ κ_b V at the start is not finite with R_body = {R:g}, "
-                       f"gain = {float(b.gain):g}; use a smaller sensing_radius or gain")
-    return float(pot)
+        if gain > 1.0:
+            raise sc.error(f"{key}.gain", f"the body barrier Σ κ_b V at the start is not finite ({pot}) with "
+                           f"{key}.gain = {gain:g}; use a smaller gain")
+        radii = [c for c in classes if c[1] is not None]
+        if radii:
+            key, R, _, _ = max(radii, key=lambda c: c[1])
+            raise sc.error(f"{key}.sensing_radius", f"the body barrier Σ κ_b V at the start is not finite "
+                           f"({pot}) with {key}.sensing_radius = {R:g} [m]; use a smaller sensing_radius")
+        raise sc.error("joint_limits", f"the cell's barrier potential at the start is not finite ({pot}); "
+                       "start farther from the joint limits")
+    return f"{key}.gain", pot
 
 
 #: Observer numbers the report squares and sums over agents, and the key behind each when not 'auto'.
