@@ -1,6 +1,6 @@
 """The paper's claims (Section III, IV) on its two demos and on random fleets.
 
-Each demo is simulated once per module (RK4, dt = 1 ms, as shipped) and every
+Each demo is simulated once per session (RK4, dt = 1 ms, as shipped; helpers.shipped_demo_run) and every
 claim is checked on that one result:
 
 - no pair ever closer than r (Fig. 3; Lemmas 2, 3),
@@ -26,23 +26,21 @@ from helpers import (
     point_mass_fleet,
     random_connected_edges,
     scenario,
+    shipped_demo_run,
     stacked,
 )
 
-from fleet.io.scenario import load_scenario
 from fleet.loop.simulation import simulate
 
 
 @pytest.fixture(scope="module")
 def simple_run():
-    sc = load_scenario(PAPER_SIMPLE)
-    return sc, simulate(sc)
+    return shipped_demo_run(PAPER_SIMPLE.stem)
 
 
 @pytest.fixture(scope="module")
 def advanced_run():
-    sc = load_scenario(PAPER_ADVANCED)
-    return sc, simulate(sc)
+    return shipped_demo_run(PAPER_ADVANCED.stem)
 
 
 @pytest.fixture(params=["simple", "advanced"])

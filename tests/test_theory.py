@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers import DEMOS, PAPER_ADVANCED, PAPER_SIMPLE, point_mass_fleet, scenario
+from helpers import DEMOS, PAPER_ADVANCED, PAPER_SIMPLE, point_mass_fleet, scenario, shipped_demo_run
 
 import fleet
 from fleet.cli.run import print_table
@@ -44,7 +44,7 @@ def _bisect(f, lo, hi, n=200):
 # ------------------------------------------------------------------ the paper's demos
 @pytest.fixture(scope="module", params=[PAPER_SIMPLE, PAPER_ADVANCED], ids=["simple", "advanced"])
 def paper(request):
-    return fleet.simulate(fleet.load_scenario(request.param))
+    return shipped_demo_run(request.param.stem)[1]
 
 
 def test_paper_r_bar_is_the_lyapunov_floor_and_the_run_respects_it(paper):

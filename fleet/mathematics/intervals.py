@@ -51,11 +51,11 @@ def _step(x, out, up):  # pragma: no cover - compiled
 
 
 def _outward(x, up: bool):
-    """One ulp towards ±inf (np.nextafter), compiled: the branch-and-bound's hot spot (~3x numpy's)."""
-    a = np.asarray(x, dtype=float)
+    """One ulp towards ±inf (np.nextafter), compiled for large arrays: the branch-and-bound's hot spot."""
+    a = x if type(x) is np.ndarray and x.dtype == np.float64 else np.asarray(x, dtype=float)
     if a.size < 64:  # the compiled call's overhead (~1 µs) outweighs numpy's loop
         return np.nextafter(a, _INF if up else -_INF)
-    flat = np.ascontiguousarray(a).ravel()
+    flat = a.ravel() if a.flags.c_contiguous else np.ascontiguousarray(a).ravel()
     out = np.empty_like(flat)
     _step(flat, out, up)
     return out.reshape(a.shape)
