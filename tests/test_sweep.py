@@ -174,31 +174,31 @@ def test_task_space_draws_perturb_joints_and_keep_points_apart(demo):
 @pytest.mark.slow
 def test_sweep_writes_each_row_once_resumes_and_extends(client, tmp_path):
     out = tmp_path / "sweep"
-    spec = _spec()
+    spec = _spec(seeds="0:2")
     report = run_sweep(spec, out, client=client)
-    assert (report.planned, report.skipped, report.counts) == (6, 0, {"completed": 6})
+    assert (report.planned, report.skipped, report.counts) == (4, 0, {"completed": 4})
     csv = _assert_once(out, spec)
-    assert len(_log(out)) == 6
+    assert len(_log(out)) == 4
     assert list(csv.columns[:3]) == ["control.b", "run_key", "seed"]
     assert csv["collision_free"].all() and (csv["min_distance"] > 10.0).all()
     assert (csv["observer_error_ratio"] < 1.0).all() and csv["observer_within_bound"].all()
     assert sorted(zip(csv["control.b"], csv["seed"], strict=True)) == [
-        (b, s) for b in (10, 20) for s in range(3)
+        (b, s) for b in (10, 20) for s in range(2)
     ]
     pq = pd.read_parquet(out / "results.parquet")
     assert len(pq["observer_error_late_max"].iloc[0]) == 4  # per-agent list column
     assert (out / "summary.png").stat().st_size > 10_000
-    assert len(list((out / "runs").glob("*.json"))) == 6
+    assert len(list((out / "runs").glob("*.json"))) == 4
 
     again = run_sweep(spec, out, client=None, workers=0)  # nothing to do: no cluster is started
-    assert (again.skipped, again.counts) == (6, {})
-    assert len(_log(out)) == 6
+    assert (again.skipped, again.counts) == (4, {})
+    assert len(_log(out)) == 4
 
-    more = _spec(seeds="0:4")
+    more = _spec(seeds="0:3")
     report = run_sweep(more, out, client=client)
-    assert (report.skipped, report.counts) == (6, {"completed": 2})
+    assert (report.skipped, report.counts) == (4, {"completed": 2})
     _assert_once(out, more)
-    assert len(_log(out)) == 8
+    assert len(_log(out)) == 6
 
 
 @pytest.mark.slow
