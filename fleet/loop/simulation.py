@@ -67,9 +67,10 @@ def simulate(
     if sampled:  # the loop closes through the controller's own law: no second FleetLaw
         from ..controller.controller import FleetController
         from ..io.observer_filter import observer_filters
+        from ..io.supervisor_config import supervisor_options
 
         filters = observer_filters(sc)
-        ctrl = FleetController(system.spec, filters=filters)
+        ctrl = FleetController(system.spec, filters=filters, **supervisor_options(sc, system.spec.robots))
         system.close_through(ctrl.law)
     y = system.initial_state()
     system.prepare()  # build the evaluator (compile, check its batched calls) before the clock starts
@@ -88,14 +89,11 @@ def simulate(
         specs = sensing_specs(sc)
         chain = None if all(s.ideal for s in specs) else SensingChain(specs, [a.plant_robot for a in system.agents],
                                                                         ctrl_every * dt)
-        if mujoco and chain is not None:
-            raise sc.error("sensing", "the [sensing] chain acts on the Pinocchio plant only: remove it, or use "
-                           "simulation.engine = 'pinocchio'")
         ctrl.reset(*(chain.reset(qs, vs) if chain is not None else (qs, vs)))
         if mujoco:
             from .mujoco_loop import MuJoCoSampledPlant
 
-            plant = MuJoCoSampledPlant(system, ctrl, dt, sim.integrator)
+            plant = MuJoCoSampledPlant(system, ctrl, dt, sim.integrator, chain)
             step = plant.step  # type: ignore[assignment]  # MuJoCo steps itself (same signature)
         else:
             from .sampled import SampledPlant
