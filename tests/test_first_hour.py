@@ -356,7 +356,7 @@ class _Recorder:
     def __init__(self):
         self.samples, self.forced = [], []
 
-    def show(self, qs, points=None, t=None, *, force=False):
+    def show(self, qs, points=None, t=None, *, force=False, target=None):
         (self.forced if force else self.samples).append(t)
 
 
