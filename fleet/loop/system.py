@@ -224,12 +224,15 @@ class FleetSystem:
         law, plant = self.law, self.plant
         nq_t, nv_t = self.nq_total, self.nv_total
         dy_buf = np.zeros(3 * nv_t)
-        load, measure, torques = self.load, law.measure, law.torques
-        set_state, apply, accel = plant.set_state, plant.apply, plant.acceleration
+        load = law.load_state if law.uniform else self.load  # uniform rows: what self.load(y) calls, directly
+        evaluate = law.evaluate
+        set_state = plant.set_state
         TAU, DR, DH, points = law.tau, law.delta_rate, law.d_hat, law.points
+        drive = plant.driver(TAU)  # the controller's τ -> the plant's input, and q̈
         copyto, concatenate = np.copyto, np.concatenate
         uniform, flat = self.layout.uniform, self.layout.flat_index
         ACC = plant.ACC
+        acc_flat, dr_flat = ACC.reshape(-1), DR.reshape(-1)  # views, once
         _kernels().warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
         path, ff = self.path, self.feedforward
 
@@ -238,12 +241,10 @@ class FleetSystem:
                 law.set_target(*path(t), feedforward=ff)
             load(y)  # the measurement: the plant's (q, q̇) -> the controller's input (and δ)
             set_state(y)  # the plant's own state
-            measure()
-            dmin = torques(True, True)  # τ and δ̇: the controller
-            apply(TAU)  # the controller's τ -> the plant's input
-            accel(t)  # q̈: the plant
+            dmin = evaluate(True, True)  # the nominal terms, τ and δ̇: the controller
+            drive(t)  # the controller's τ -> the plant's input; q̈: the plant
             if uniform:
-                dy = concatenate((y[nq_t : nq_t + nv_t], ACC.reshape(-1), DR.reshape(-1)))
+                dy = concatenate((y[nq_t : nq_t + nv_t], acc_flat, dr_flat))
             else:
                 dy = dy_buf.copy()
                 copyto(dy[:nv_t], y[nq_t : nq_t + nv_t])
