@@ -141,6 +141,8 @@ def test_diverging_run_stops_with_time_and_agent_and_keeps_its_samples():
     assert s["sim_time_s"] == pytest.approx(t_div)
     assert 0 < len(res.t) < 201 and res.t[-1] <= t_div + 1e-12
     assert np.all(np.isfinite(res.arrays["x"][:5]))
+    cert = s["theory"]["certified"]  # a limit the run never reached: closed forms, no branch-and-bound
+    assert cert["branch_and_bound"] is None and "did not complete" in cert["reason"]
 
 
 def test_interrupted_run_keeps_its_samples():

@@ -113,7 +113,7 @@ def certified_block(sc, system, infos, covers, arrays, *, v_bar: float, lam_min:
     if dims > BNB_MAX_DIMENSION or not search:
         why_closed = (f"closed forms only: {dims} coordinates are more than the branch-and-bound searches "
                       f"({BNB_MAX_DIMENSION})" if search else "closed forms only: no branch-and-bound asked "
-                      "(fleet check's report at t = 0)")
+                      "(fleet check's report at t = 0, or a run that did not complete)")
         out.update(guaranteed=bool(guaranteed), master_error=mu, formation_error=F,
                    state_error=F / math.sqrt(lam_min), master_closed_form=mu, formation_closed_form=F,
                    pair_floor=d_a, branch_and_bound=None, error_budgets=[float(b) for b in B],

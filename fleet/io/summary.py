@@ -58,7 +58,10 @@ def make_summary(sc, system, extra, arrays, agent_arrays, **run) -> dict:
     sim_time = run["sim_time"]
     x = arrays["x"]
     spread = float(np.max(np.linalg.norm(x[-1] - x[-1][0], axis=1))) if T else math.nan
-    theory = theory_report(sc, system, infos, arrays, agent_arrays, min_distance=min_dist, status=run["status"])
+    # a run that diverged or was interrupted gets the closed forms only: its summary is written at once,
+    # not after a branch-and-bound of seconds (6.6 s for control.k = 1e6) for a limit it never reached
+    theory = theory_report(sc, system, infos, arrays, agent_arrays, min_distance=min_dist, status=run["status"],
+                           search=run["status"] == "completed")
     bodies = extra.get("bodies")  # body avoidance (fleet.bodies): checked at every sample by all-pairs distances
     body_entry, bodies_clear = None, True
     if bodies is not None:
