@@ -141,6 +141,8 @@ def test_diverging_run_stops_with_time_and_agent_and_keeps_its_samples():
     assert s["sim_time_s"] == pytest.approx(t_div)
     assert 0 < len(res.t) < 201 and res.t[-1] <= t_div + 1e-12
     assert np.all(np.isfinite(res.arrays["x"][:5]))
+    cert = s["theory"]["certified"]  # a limit the run never reached: closed forms, no branch-and-bound
+    assert cert["branch_and_bound"] is None and "did not complete" in cert["reason"]
 
 
 def test_interrupted_run_keeps_its_samples():
@@ -190,3 +192,28 @@ def test_finite_blow_up_is_reported_as_divergence(tmp_path):
     assert res.status == "diverged"
     assert "divergence_limit" in res.error and "'a1'" in res.error
     assert res.summary["collision_free"] is False
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_divergence_check_of_the_rates_finds_any_non_finite_entry(bad):
+    """The loop's ``all_finite`` is False exactly when some entry is NaN or ±inf (wherever it sits)."""
+    from fleet.controller.kernels import all_finite
+
+    k = np.linspace(-1e300, 1e300, 12)
+    assert all_finite(k) and all_finite(np.zeros(0))
+    for i in (0, 5, 11):
+        kb = k.copy()
+        kb[i] = bad
+        assert not all_finite(kb)
+
+
+def test_blow_up_check_is_the_largest_magnitude_against_the_limit():
+    """``any_beyond(y, L)`` is ``max |y_i| > L`` for finite y, seeded random states either side of L."""
+    from fleet.controller.kernels import any_beyond
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        y = rng.normal(scale=10.0, size=30)
+        L = float(np.max(np.abs(y)))
+        assert not any_beyond(y, L) and any_beyond(y, np.nextafter(L, 0.0))
+        assert any_beyond(y, 0.5 * L) == (np.max(np.abs(y)) > 0.5 * L)

@@ -174,31 +174,31 @@ def test_task_space_draws_perturb_joints_and_keep_points_apart(demo):
 @pytest.mark.slow
 def test_sweep_writes_each_row_once_resumes_and_extends(client, tmp_path):
     out = tmp_path / "sweep"
-    spec = _spec()
+    spec = _spec(seeds="0:2")
     report = run_sweep(spec, out, client=client)
-    assert (report.planned, report.skipped, report.counts) == (6, 0, {"completed": 6})
+    assert (report.planned, report.skipped, report.counts) == (4, 0, {"completed": 4})
     csv = _assert_once(out, spec)
-    assert len(_log(out)) == 6
+    assert len(_log(out)) == 4
     assert list(csv.columns[:3]) == ["control.b", "run_key", "seed"]
     assert csv["collision_free"].all() and (csv["min_distance"] > 10.0).all()
     assert (csv["observer_error_ratio"] < 1.0).all() and csv["observer_within_bound"].all()
     assert sorted(zip(csv["control.b"], csv["seed"], strict=True)) == [
-        (b, s) for b in (10, 20) for s in range(3)
+        (b, s) for b in (10, 20) for s in range(2)
     ]
     pq = pd.read_parquet(out / "results.parquet")
     assert len(pq["observer_error_late_max"].iloc[0]) == 4  # per-agent list column
     assert (out / "summary.png").stat().st_size > 10_000
-    assert len(list((out / "runs").glob("*.json"))) == 6
+    assert len(list((out / "runs").glob("*.json"))) == 4
 
     again = run_sweep(spec, out, client=None, workers=0)  # nothing to do: no cluster is started
-    assert (again.skipped, again.counts) == (6, {})
-    assert len(_log(out)) == 6
+    assert (again.skipped, again.counts) == (4, {})
+    assert len(_log(out)) == 4
 
-    more = _spec(seeds="0:4")
+    more = _spec(seeds="0:3")
     report = run_sweep(more, out, client=client)
-    assert (report.skipped, report.counts) == (6, {"completed": 2})
+    assert (report.skipped, report.counts) == (4, {"completed": 2})
     _assert_once(out, more)
-    assert len(_log(out)) == 8
+    assert len(_log(out)) == 6
 
 
 @pytest.mark.slow
@@ -231,19 +231,19 @@ def test_runs_that_raise_are_failed_rows_and_are_retried(client, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("allowed_failures", [0, 3])
-def test_a_worker_killed_mid_sweep(tmp_path, allowed_failures):
+def test_a_worker_killed_mid_sweep(client, tmp_path, allowed_failures):
     """Kill a busy worker process after the first row: with allowed-failures 3 Dask reruns
     its task elsewhere; with 0 the task is a failed row (KilledWorker). Either way every
-    run is exactly one row, and a rerun completes the failed ones."""
-    from distributed import Client
-
+    run is exactly one row, and a rerun completes the failed ones. (The module's cluster,
+    its scheduler's ``allowed_failures`` set for the test; its nanny restarts the worker.)"""
     out = tmp_path / "sweep"
     spec = _spec(seeds="0:4")
     killed = []
-    with (
-        _cluster(**{"distributed.scheduler.allowed-failures": allowed_failures}) as cluster,
-        Client(cluster) as c,
-    ):
+    c = client
+    c.wait_for_workers(2, timeout=120)  # the worker a previous test killed is back
+    scheduler = c.cluster.scheduler
+    default, scheduler.allowed_failures = scheduler.allowed_failures, allowed_failures
+    try:
         pids = c.run(os.getpid)
 
         def kill_busy_worker(row):
@@ -265,6 +265,8 @@ def test_a_worker_killed_mid_sweep(tmp_path, allowed_failures):
             assert report.counts == {"completed": 8 - len(failed), "failed": len(failed)}
             again = run_sweep(spec, out, client=c)
             assert again.counts == {"completed": len(failed)}
+    finally:
+        scheduler.allowed_failures = default
     csv = _assert_once(out, spec)
     assert (csv["status"] == "completed").all()
 
@@ -330,9 +332,22 @@ def test_summary_figure_copes_with_failed_and_unbounded_runs():
     assert [t.get_text() for t in fig.axes[2].get_xticklabels()] == ["b=5", "b=20"]
 
 
+def test_a_zero_observer_bound_gives_no_ratio_rather_than_a_division_by_zero():
+    from fleet.sweep.worker import summary_columns
+
+    base = {"status": "completed", "collision_free": True, "min_distance": 11.0, "avoidance_radius": 10.0,
+            "sensing_radius": 15.0, "formation_error_final": 0.1, "sim_time_s": 1.0, "steps": 10, "wall_time_s": 0.1}
+    row = summary_columns({**base, "observer_error_late_max": [0.0, 0.2], "observer_error_bound": [0.0, 0.4]})
+    assert row["observer_error_ratio"] == 0.5 and row["observer_within_bound"] is True  # agent 0 (bound 0) left out
+    row = summary_columns({**base, "observer_error_late_max": [0.0], "observer_error_bound": [0.0]})
+    assert row["observer_error_ratio"] is None and row["observer_within_bound"] is None
+
+
 # -------------------------------------------------------------------- command line
 @pytest.mark.slow
-def test_fleet_sweep_command(tmp_path, capsys):
+def test_fleet_sweep_command(client, tmp_path, capsys):
+    """The command on the module's cluster (``--scheduler``); its own local cluster
+    (``--workers``) is started by the real ``fleet sweep`` processes of the Ctrl-C tests."""
     out = tmp_path / "cli"
     argv = [
         "sweep",
@@ -341,8 +356,8 @@ def test_fleet_sweep_command(tmp_path, capsys):
         "control.b=10,20",
         "--seeds",
         "0:2",
-        "--workers",
-        "2",
+        "--scheduler",
+        client.scheduler.address,
         "--out",
         str(out),
         *sum((["--set", s] for s in SHORT), []),
