@@ -180,3 +180,25 @@ def test_diverged_run_with_non_finite_tail(tmp_path):
 def test_single_agent_run(tmp_path):
     run = planar_run(n=1, samples=100)
     assert all(p.is_file() for p in plot_run(run, tmp_path))
+
+
+def test_the_lyapunov_panel_of_a_sampled_run_names_its_bounds():
+    """A sampled run: V_col(0) is labelled the continuous-time law's bound, and a run certificate that
+    holds draws its V_cert,max; a continuous run has neither note."""
+    import matplotlib.pyplot as plt
+
+    from fleet.plots.bounds import _lyapunov_panel
+
+    ctx = type("Ctx", (), {"t": np.linspace(0.0, 1.0, 11), "stride": 1})()
+    v = np.linspace(2.0, 1.0, 11)
+    labels = {}
+    for name, th in (("continuous", {"V_col_bound": 2.0}),
+                     ("sampled", {"V_col_bound": 2.0, "sampled": {"control_rate": 1000.0, "run_certificate": {
+                         "holds": True, "V_cert_max": 2.0000004}}})):
+        fig, ax = plt.subplots()
+        _lyapunov_panel(ctx, ax, th, v)
+        labels[name] = [t.get_text() for t in ax.get_legend().get_texts()]
+        plt.close(fig)
+    assert not any("continuous-time" in x or "certificate" in x for x in labels["continuous"])
+    assert any("continuous-time law" in x for x in labels["sampled"])
+    assert any("run certificate" in x and "2.000000" in x for x in labels["sampled"])

@@ -40,9 +40,9 @@ def _xi(ctx: _Context) -> np.ndarray | None:
     return state_norm(x, [np.asarray(a, dtype=float) for a in vs], target, off)
 
 
-def _hline(ax: Axes, value, color: str, ls: str, label: str) -> None:
+def _hline(ax: Axes, value, color: str, ls: str, label: str, digits: int = 3) -> None:
     if value is not None and np.isfinite(value) and value > 0:
-        ax.axhline(float(value), color=color, ls=ls, lw=1.4, label=f"{label} = {float(value):.3g}")
+        ax.axhline(float(value), color=color, ls=ls, lw=1.4, label=f"{label} = {float(value):.{digits}g}")
 
 
 def _state_panel(ctx: _Context, ax: Axes, th: dict) -> None:
@@ -85,7 +85,14 @@ def _lyapunov_panel(ctx: _Context, ax: Axes, th: dict, v: np.ndarray | None) -> 
     ax.plot(t[::s], v[::s], color="C0", lw=1.6, label=r"$V_{col}(t)$ (18)")
     w = th.get("transient_energy") or 0.0
     label = r"bound $V_{col}(0) + W$" if w > 0 else r"bound $V_{col}(0)$"
+    sampled = th.get("sampled") or {}
+    cert = sampled.get("run_certificate") or {}
+    if sampled.get("control_rate"):  # a zero-order hold: V_col(0) bounds the continuous law, not this run
+        label += " (continuous-time law)"
     _hline(ax, th.get("V_col_bound"), "red", "-", label)
+    if cert.get("holds") and cert.get("V_cert_max") is not None:
+        _hline(ax, cert["V_cert_max"], "black", "--",
+               r"run certificate: $V_{col}$ at every tick $\leq V_{cert,max}$", digits=7)
     if w > 0:
         _hline(ax, th.get("V_col_initial"), "grey", ":", r"$V_{col}(0)$ (the transient can exceed it)")
     pos = v[np.isfinite(v) & (v > 0)]
