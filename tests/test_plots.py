@@ -201,4 +201,4 @@ def test_the_lyapunov_panel_of_a_sampled_run_names_its_bounds():
         plt.close(fig)
     assert not any("continuous-time" in x or "certificate" in x for x in labels["continuous"])
     assert any("continuous-time law" in x for x in labels["sampled"])
-    assert any("run certificate" in x and "2.000000" in x for x in labels["sampled"])
+    assert any("run certificate" in x and "2.0000004" in x for x in labels["sampled"])

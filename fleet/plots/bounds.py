@@ -92,7 +92,7 @@ def _lyapunov_panel(ctx: _Context, ax: Axes, th: dict, v: np.ndarray | None) -> 
     _hline(ax, th.get("V_col_bound"), "red", "-", label)
     if cert.get("holds") and cert.get("V_cert_max") is not None:
         _hline(ax, cert["V_cert_max"], "black", "--",
-               r"run certificate: $V_{col}$ at every tick $\leq V_{cert,max}$", digits=7)
+               r"run certificate: $V_{col}$ at every tick $\leq V_{cert,max}$", digits=10)
     if w > 0:
         _hline(ax, th.get("V_col_initial"), "grey", ":", r"$V_{col}(0)$ (the transient can exceed it)")
     pos = v[np.isfinite(v) & (v > 0)]
