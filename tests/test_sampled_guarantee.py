@@ -90,6 +90,12 @@ def test_the_sampled_demo_runs_at_a_guaranteed_period_and_keeps_its_floor():
     assert "a priori: period" in names["sampled_period_guaranteed"]["reason"]
     assert sp["run_certificate"]["holds"] and sp["run_certificate"]["reach_floor"] <= s["min_distance"]
     assert names["continuous_control"]["needed_for"] == ["ultimate_bound"]
+    # the state bound of a sampled run is read at the level its certificate proves, not at V̄
+    from fleet.mathematics.theory import state_bound
+
+    level = max(th["V_col_bound"], sp["run_certificate"]["V_cert_max"])
+    assert "run certificate" in th["state_bound_basis"]
+    assert th["state_bound"] == state_bound(level, 1.0, th["lambda_min_StS"], th["mass_bounds"]["sigma_min"])
 
 
 def sampled_constants_of_run(sc, summary: dict):

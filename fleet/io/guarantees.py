@@ -388,6 +388,8 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
                    "Cartesian forces [N] to joint torques [N m]: not reported in task space")
     out["body_floor"] = _body_floor(sc, v_bar)
     out.update(_ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar, sig_min_cert))
+    if out.get("state_bound") is not None:
+        out.update(_state_bound_basis(sc, sampled, v_bar, k, lam_min, mb.sigma_min))
     guaranteed = all(c.holds for c in conds if AVOID in c.needed_for)
     out["sampled"] = sampled
     xi = _joint_state(system, arrays, agent_arrays) if T else None
@@ -402,6 +404,24 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     }
     out["conditions"] = [c.as_dict() for c in conds]
     return out
+
+
+def _state_bound_basis(sc, sampled: dict, v_bar: float, k: float, lam_min: float, sigma_min: float) -> dict:
+    """``state_bound`` = √(2V/min(σ_min, kλ_min)) at the level V its run is proved to keep, and that basis:
+    V̄ (the continuous law: V_col(t) ≤ V̄ for all t); a sampled run's run certificate (V_col ≤ V_cert,max at
+    every tick) or its a-priori period (V_col ≤ 2V̄ at the ticks); none (null) for a sampled run with neither."""
+    if control_rate(sc.cfg.simulation) == 0:
+        return {"state_bound_basis": "V_col(t) <= V_bar for all t (the continuous-time law)"}
+    rc = sampled.get("run_certificate") or {}
+    if rc.get("holds") and rc.get("V_cert_max") is not None:
+        level = max(v_bar, float(rc["V_cert_max"]))
+        return {"state_bound": theory.state_bound(level, k, lam_min, sigma_min),
+                "state_bound_basis": "the run certificate: V_col <= V_cert_max at every tick (sampled control)"}
+    if sampled.get("meets") and sampled.get("max_period_s") is not None:
+        return {"state_bound": theory.state_bound(2.0 * v_bar, k, lam_min, sigma_min),
+                "state_bound_basis": "the a-priori sampled bound: V_col <= 2 V_bar at the ticks"}
+    return {"state_bound": None,
+            "state_bound_basis": "none: sampled control with neither a met a-priori period nor a run certificate"}
 
 
 def _errors_within_rho(system, arrays) -> bool:
@@ -576,7 +596,10 @@ def table_lines(summary: dict) -> list[str]:
     else:
         ok = th.get("ultimate_bound_guaranteed")
         state = "guaranteed" if ok else "NOT guaranteed, " + th["ultimate_bound_reason"]
-        lines.append(f"              ultimate bound ||xi|| <= {ub:.4g} ({state}); for all t: {th['state_bound']:.4g}")
+        sb, basis = th.get("state_bound"), str(th.get("state_bound_basis", ""))
+        when = (f"for all t: {sb:.4g}" if sb is not None and "tick" not in basis else
+                f"at every tick: {sb:.4g}" if sb is not None else f"for all t: none ({basis})")
+        lines.append(f"              ultimate bound ||xi|| <= {ub:.4g} ({state}); {when}")
     cert = th.get("certified") or {}
     if cert.get("master_error") is not None:
         ms = cert["measured"]
