@@ -166,3 +166,25 @@ def test_the_fast_gather_is_live_for_a_fleet_with_cos_sin_joints():
     kin = system.law.kinematics
     assert any(r.nq != r.nv for r in kin.robots)
     assert kin.live and kin.check()
+
+
+def test_gravity_from_the_subtrees_equals_the_sum_over_bodies():
+    """g(q) per subtree (the RNEA pass's composite inertias) against per body (no mass terms: a Jacobian pass)
+    and ``computeGeneralizedGravity``, on a revolute, an unaligned revolute and a prismatic robot."""
+    rng = np.random.default_rng(7)
+    base = Placement.from_rpy([0.3, 0.1, 0.2], [0.1, 0.2, 0.3])
+    for name in ("ur5", "two_link_arm", "robots/point_mass_3d.urdf"):
+        rb = Robot.load(name, base=base)
+        q, v = rb.neutral(), np.zeros(rb.nv)
+        q2, v2 = q.copy(), v.copy()
+        subtree = FleetKinematics([rb], [q], [v], mass=[True], gravity=[True])
+        bodies = FleetKinematics([rb], [q2], [v2], mass=[False], gravity=[True])
+        assert subtree.live and bodies.live
+        assert len(subtree._subtree_terms) == rb.nv and not bodies._subtree_terms  # the two paths
+        for _ in range(5):
+            _random([rb], [q], [v], rng)
+            q2[...] = q
+            subtree.run()
+            bodies.run()
+            _close(subtree.G[0], bodies.G[0])
+            _close(subtree.G[0], pin.computeGeneralizedGravity(rb.model, rb.model.createData(), q))

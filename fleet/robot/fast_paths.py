@@ -140,7 +140,10 @@ class FastPaths:
 
         Returns ``(job, views)``: ``views`` holds numpy views of the ``Data`` members the job overwrites in
         place — ``"J"`` (6, nv), ``"M"`` and ``"dM"`` (nv, nv, with ``mass``), ``"rotation"`` and
-        ``"translation"`` (per joint 0..njoints-1: (3, 3) and (3, 1)). They are for
+        ``"translation"`` (per joint 0..njoints-1: (3, 3) and (3, 1)), and where the pass is the world
+        model's RNEA derivatives (``mass``, nq = nv) ``"lever"`` (per joint: (3, 1), the world centre of mass
+        :math:`c_j` of the subtree of joint j, from the composite inertias ``oYcrb`` that pass leaves;
+        their masses are constant, ``subtree_masses``). They are for
         :class:`fleet.robot.world_kinematics.FleetKinematics` only, which copies them out right after
         the job and checks when it is built that they follow the ``Data``; nothing else may keep them.
         """
@@ -169,6 +172,8 @@ class FastPaths:
         if mass:
             mdata = data0w if nq_eq_nv else self._data0
             views["M"], views["dM"] = mdata.M, mdata.dtau_dq
+            if nq_eq_nv:
+                views["lever"] = [data0w.oYcrb[j].lever[:, None] for j in range(model0w.njoints)]
         return job, views
 
     def world_model(self) -> pin.Model:

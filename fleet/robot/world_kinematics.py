@@ -41,7 +41,14 @@ in **one compiled call** (:func:`gather`), into arrays this object owns:
 
   the gradient of the potential energy :math:`-\sum_b m_b \vec g \cdot c_b`
   (``computeGeneralizedGravity`` is the oracle, ``tests/test_world_kinematics.py``),
-  so that g(q) costs no Pinocchio call of its own.
+  so that g(q) costs no Pinocchio call of its own. Gathering the bodies b that
+  column c of joint j moves into the subtree of j, of constant mass
+  :math:`m_j = \sum_{b \in j} m_b` and world centre of mass :math:`c_j`, the same sum
+  reads :math:`g_c = -(m_j \vec g \cdot J_v[:, c] + (c_j \times m_j \vec g) \cdot J_\omega[:, c])`.
+  Where the pass is the world model's ``computeRNEADerivatives`` it leaves
+  :math:`c_j` in its composite inertias (``oYcrb[j].lever``), and g(q) is one such
+  *term* per joint read from them; elsewhere one term per body, its centre from its
+  joint's placement. :func:`gather` sums the terms, each over its columns.
 
 The copies read numpy views of the ``Data`` members (taken once, kept inside this
 module, read only right after the pass that refreshed them); every number that
@@ -67,8 +74,8 @@ _VIEW = types.Array(types.float64, 2, "A")
 
 
 @_jit
-def gather(views, agents, slots, frames, frame_t, frame_support, bodies, body_mass, body_lever, gravity_world,
-           rotations, origins, jacobians, MK, points, point_jacobians, support, G):  # pragma: no cover - compiled
+def gather(views, agents, slots, frames, frame_t, frame_support, terms, term_mass, term_lever, gravity_world,
+           rotations, origins, jacobians, MK, points, point_jacobians, term_columns, G):  # pragma: no cover - compiled
     r"""Copy one pass's results out of the robots' ``Data`` (see the module docstring).
 
     Args:
@@ -78,9 +85,11 @@ def gather(views, agents, slots, frames, frame_t, frame_support, bodies, body_ma
         slots: (S, 3) int64 per slot: view of R (3, 3), view of o (3, 1), agent.
         frames: (P, 3) int64 per tracked frame: its row in ``points``, its joint's slot, agent.
         frame_t: (P, 3) ``{}^j t_f``; frame_support: (P, n) int64, 1 where column c moves the frame.
-        bodies: (Bg, 2) int64 per body of the gravity terms: its joint's slot, agent; body_mass (Bg,) [kg],
-            body_lever (Bg, 3) its centre of mass in its joint frame; gravity_world (N, 3) [m/s²].
-        support: (S + 1, Σ nv) bool; G: (N, n) the gravity torques' rows (written for agents with bodies).
+        terms: (T, 3) int64 per gravity term (module docstring): the view of its subtree's world centre of
+            mass (3, 1) or -1 for a body's term, its joint's slot (a body's term), agent; term_mass (T,) [kg];
+            term_lever (T, 3) a body's centre of mass in its joint frame; gravity_world (N, 3) [m/s²].
+        term_columns: (T, Σ nv) bool, the columns each term acts on (a body's: those that move it; a
+            subtree's: its joint's own); G: (N, n) the gravity torques' rows (written for agents with terms).
     """
     n = MK.shape[2]
     for a in range(agents.shape[0]):
@@ -124,18 +133,22 @@ def gather(views, agents, slots, frames, frame_t, frame_support, bodies, body_ma
         if agents[a, 6]:
             for c in range(n):
                 G[agents[a, 5], c] = 0.0
-    for b in range(bodies.shape[0]):
-        s, a = bodies[b, 0], bodies[b, 1]
-        m = body_mass[b]
-        lx, ly, lz = body_lever[b, 0], body_lever[b, 1], body_lever[b, 2]
-        px = rotations[s, 0, 0] * lx + rotations[s, 0, 1] * ly + rotations[s, 0, 2] * lz + origins[s, 0]
-        py = rotations[s, 1, 0] * lx + rotations[s, 1, 1] * ly + rotations[s, 1, 2] * lz + origins[s, 1]
-        pz = rotations[s, 2, 0] * lx + rotations[s, 2, 1] * ly + rotations[s, 2, 2] * lz + origins[s, 2]
+    for b in range(terms.shape[0]):
+        w, s, a = terms[b, 0], terms[b, 1], terms[b, 2]
+        m = term_mass[b]
+        if w >= 0:  # a subtree's centre of mass, from the pass's composite inertias
+            cv = views[w]
+            px, py, pz = cv[0, 0], cv[1, 0], cv[2, 0]
+        else:  # a body's, placed by its joint
+            lx, ly, lz = term_lever[b, 0], term_lever[b, 1], term_lever[b, 2]
+            px = rotations[s, 0, 0] * lx + rotations[s, 0, 1] * ly + rotations[s, 0, 2] * lz + origins[s, 0]
+            py = rotations[s, 1, 0] * lx + rotations[s, 1, 1] * ly + rotations[s, 1, 2] * lz + origins[s, 1]
+            pz = rotations[s, 2, 0] * lx + rotations[s, 2, 1] * ly + rotations[s, 2, 2] * lz + origins[s, 2]
         fx, fy, fz = m * gravity_world[a, 0], m * gravity_world[a, 1], m * gravity_world[a, 2]
         mx, my, mz = py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx  # p × m g
         c0, k, i = agents[a, 3], agents[a, 4], agents[a, 5]
         for c in range(k):
-            if support[s, c0 + c]:
+            if term_columns[b, c0 + c]:
                 G[i, c] -= (fx * jacobians[0, c0 + c] + fy * jacobians[1, c0 + c] + fz * jacobians[2, c0 + c]
                             + mx * jacobians[3, c0 + c] + my * jacobians[4, c0 + c] + mz * jacobians[5, c0 + c])
 
@@ -193,12 +206,23 @@ class FleetKinematics:
         self.models = [rb.world_model() for rb in self.robots]
         gravity = [False] * N if gravity is None else [bool(g) for g in gravity]
         heavy = [[j for j in range(1, m.njoints) if m.inertias[j].mass > 0.0] for m in self.models]
-        for i in range(N):
-            if gravity[i]:
-                wanted[i].update(heavy[i])
         for i, fs in enumerate(frames):
             wanted[i].update(int(self.models[i].frames[f].parentJoint) for f in fs)
             wanted[i].discard(0)
+        # an agent with nothing to place (no mass terms, frames or joints) gets no pass: its columns stay 0
+        self.active = [bool(mass[i] or frames[i] or wanted[i] or gravity[i]) for i in range(N)]
+        self._jobs: list = []
+        self._views: list[dict | None] = []
+        for i, rb in enumerate(self.robots):
+            job, views = rb.world_pass(qs[i], vs[i], mass=mass[i]) if self.active[i] else (None, None)
+            if job is not None:
+                self._jobs.append(job)
+            self._views.append(views)
+        # g(q) per subtree where the pass leaves the subtrees' centres of mass, else per body (module docstring)
+        subtree = [gravity[i] and views is not None and "lever" in views for i, views in enumerate(self._views)]
+        for i in range(N):
+            if gravity[i] and not subtree[i]:
+                wanted[i].update(heavy[i])
         nvs = [m.nv for m in self.models]
         self.v_offsets = np.cumsum([0, *nvs]).astype(np.int64)
         n = max(nvs) if MK is None else MK.shape[2]
@@ -222,16 +246,7 @@ class FleetKinematics:
         self.support = np.zeros((S + 1, int(self.v_offsets[-1])), dtype=bool)
         for s, (i, j) in enumerate(slot_list):
             self.support[s, self.v_offsets[i] : self.v_offsets[i + 1]] = _support(self.models[i], j)
-        # an agent with nothing to place (no mass terms, frames or joints) gets no pass: its columns stay 0
-        self.active = [bool(mass[i] or frames[i] or wanted[i] or gravity[i]) for i in range(N)]
         self._gravity = gravity
-        self._jobs: list = []
-        self._views: list[dict | None] = []
-        for i, rb in enumerate(self.robots):
-            job, views = rb.world_pass(qs[i], vs[i], mass=mass[i]) if self.active[i] else (None, None)
-            if job is not None:
-                self._jobs.append(job)
-            self._views.append(views)
         self._agents = np.zeros((N, 7), dtype=np.int64)
         self._slots = np.zeros((S, 3), dtype=np.int64)
         self._slot_list, self._mass = slot_list, mass
@@ -252,25 +267,43 @@ class FleetKinematics:
         self._frames = np.array(fr, dtype=np.int64).reshape(-1, 3)
         self._frame_t = np.array(ft, dtype=float).reshape(-1, 3)
         self._frame_support = np.array(fsup, dtype=np.int64).reshape(-1, n)
-        # g(q) = -Σ_b m_b J_{c_b}ᵀ g_world over the bodies' centres of mass c_b (see gather)
-        gb, gm, gl, gw = [], [], [], np.zeros((N, 3))
+        # g(q) = -Σ_c over the terms (a subtree or a body: mass m, world centre of mass p) of J_pᵀ m g_world
+        gt, gm, gl, gw = [], [], [], np.zeros((N, 3))
+        self._subtree_terms: list[tuple[int, int, int]] = []  # (term, agent, joint): their views in _view_list
+        cols = []
         for i in range(N):
             if not gravity[i]:
                 continue
             base = np.array(self.robots[i].model.gravity.linear)  # gravity in the base frame
             gw[i] = np.array(self.robots[i].base.rotation) @ base
+            m, lo = self.models[i], self.v_offsets[i]
+            if subtree[i]:
+                for j, mj in enumerate(subtree_masses(m)):
+                    if j == 0 or mj <= 0.0:
+                        continue
+                    self._subtree_terms.append((len(gt), i, j))
+                    gt.append((-1, self.world_slot, i))  # its view is set by _view_list
+                    gm.append(mj)
+                    gl.append(np.zeros(3))
+                    col = np.zeros(int(self.v_offsets[-1]), dtype=bool)
+                    col[lo + m.joints[j].idx_v : lo + m.joints[j].idx_v + m.joints[j].nv] = True
+                    cols.append(col)
+                continue
             for j in heavy[i]:
-                gb.append((self._slot[(i, j)], i))
-                gm.append(float(self.models[i].inertias[j].mass))
-                gl.append(np.array(self.models[i].inertias[j].lever))
-        self._bodies = np.array(gb, dtype=np.int64).reshape(-1, 2)
-        self._body_mass = np.array(gm, dtype=float)
-        self._body_lever = np.array(gl, dtype=float).reshape(-1, 3)
+                gt.append((-1, self._slot[(i, j)], i))
+                gm.append(float(m.inertias[j].mass))
+                gl.append(np.array(m.inertias[j].lever))
+                cols.append(self.support[self._slot[(i, j)]])
+        self._terms = np.array(gt, dtype=np.int64).reshape(-1, 3)
+        self._term_mass = np.array(gm, dtype=float)
+        self._term_lever = np.array(gl, dtype=float).reshape(-1, 3)
+        self._term_columns = np.array(cols, dtype=bool).reshape(-1, int(self.v_offsets[-1]))
         self._gravity_world = gw
         self._list = self._view_list(self._views)
         self._args = (self._list, self._agents, self._slots, self._frames, self._frame_t, self._frame_support,
-                      self._bodies, self._body_mass, self._body_lever, self._gravity_world, self.rotations,
-                      self.origins, self.jacobians, self.MK, self.points, self.point_jacobians, self.support, self.G)
+                      self._terms, self._term_mass, self._term_lever, self._gravity_world, self.rotations,
+                      self.origins, self.jacobians, self.MK, self.points, self.point_jacobians, self._term_columns,
+                      self.G)
         self._bind()
         self.live = True
         self.live = self.check()
@@ -300,6 +333,9 @@ class FleetKinematics:
             self._slots[s] = (len(out), len(out) + 1, i)
             out.append(vi["rotation"][j])
             out.append(vi["translation"][j])
+        for t, i, j in self._subtree_terms:
+            self._terms[t, 0] = len(out)
+            out.append(views[i]["lever"][j])  # type: ignore[index]
         return out
 
     def _bind(self) -> None:
@@ -390,6 +426,14 @@ class FleetKinematics:
                 ok &= _close(self.MK[i, :k, :k], rb.mass_matrix(q))
                 ok &= _close(self.MK[i, n : n + k, :k], rb.mass_matrix_jacobian(q, v))
         return bool(ok)
+
+
+def subtree_masses(model: pin.Model) -> np.ndarray:
+    """(njoints,) [kg] the mass of the subtree of each joint (its body and all below): constant in q."""
+    out = np.array([model.inertias[j].mass for j in range(model.njoints)], dtype=float)
+    for j in range(model.njoints - 1, 0, -1):  # a parent's id is below its children's
+        out[model.parents[j]] += out[j]
+    return out
 
 
 def _close(a: np.ndarray, b) -> bool:
