@@ -217,3 +217,41 @@ def test_blow_up_check_is_the_largest_magnitude_against_the_limit():
         L = float(np.max(np.abs(y)))
         assert not any_beyond(y, L) and any_beyond(y, np.nextafter(L, 0.0))
         assert any_beyond(y, 0.5 * L) == (np.max(np.abs(y)) > 0.5 * L)
+
+
+@pytest.mark.parametrize("extra", [["simulation.duration=0.5"], ["control.k=1e6", "simulation.dt=0.01"]])
+def test_semi_implicit_euler_without_assembled_rates_is_the_same_run(extra, monkeypatch):
+    """The loop's fused step (``FleetSystem.sie_stepper``) against the step from ``rates``' ẏ: the same run
+    bit for bit, a diverging one included (same time, message, samples and evaluation count)."""
+    from fleet.io.build import build_system
+    from fleet.loop.system import FleetSystem
+
+    sc = load_scenario(PAPER_SIMPLE, [*SHORT, "simulation.integrator=semi_implicit_euler", *extra])
+    assert build_system(sc)[0].sie_stepper() is not None  # the fleet takes the fused step
+    fused = simulate(sc)
+    monkeypatch.setattr(FleetSystem, "sie_stepper", lambda self: None)
+    plain = simulate(sc)
+    assert fused.status == plain.status and fused.error == plain.error
+    assert (fused.status == "diverged") == ("control.k=1e6" in extra)
+    _assert_same_run(fused, plain)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_fused_semi_implicit_euler_step_is_the_step_and_refuses_non_finite_rates(bad):
+    """``sie_next(y, a, d, h, nv)`` equals ``sie_update(y, [q̇ of y, a, d], h, nv)`` bit for bit, and is None
+    exactly when an entry of that ẏ is NaN or ±inf."""
+    from fleet.controller.kernels import sie_next, sie_update
+
+    rng = np.random.default_rng(5)
+    nv, h = 4, 1e-3
+    y, a, d = rng.normal(size=3 * nv), rng.normal(size=nv), rng.normal(size=nv)
+    k1 = np.concatenate([y[nv : 2 * nv], a, d])
+    np.testing.assert_array_equal(sie_next(y, a, d, h, nv), sie_update(y, k1, h, nv))
+    np.testing.assert_array_equal(sie_update(y, k1, h, nv)[:nv], y[:nv] + h * (k1[:nv] + h * a))
+    for which, i in ((0, nv + 1), (1, 0), (2, nv - 1)):  # a bad q̇ (in y), q̈, δ̇
+        args = [y.copy(), a.copy(), d.copy()]
+        args[which][i] = bad
+        assert sie_next(*args, h, nv) is None
+    y_bad_q = y.copy()
+    y_bad_q[0] = bad  # q is not part of ẏ: still a step (and not finite)
+    assert sie_next(y_bad_q, a, d, h, nv) is not None

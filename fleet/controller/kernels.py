@@ -463,14 +463,35 @@ def rk4_finish(y, k1, k2, k3, k4, h):  # pragma: no cover - compiled
 
 
 @_jit
-def sie_update(y, k1, h, nv):  # pragma: no cover - compiled
-    """Semi-implicit Euler on y = [q, q̇, δ]: ``y + h k1``, then q += h² q̈ (q moves with the new q̇)."""
-    out = np.empty_like(y)
-    for i in range(y.shape[0]):
-        out[i] = k1[i] * h + y[i]
+def _sie_into(out, y, v, a, d, h, nv):  # pragma: no cover - compiled
+    r"""Semi-implicit Euler on y = [q, q̇, δ] with ẏ = [v, a, d] (each (nv,); q Euclidean, nq = nv):
+    :math:`\dot q^+ = \dot q + h a`, :math:`q^+ = q + h (v + h a)`, :math:`\delta^+ = \delta + h d`, into out.
+    Written as ``(v h + q) + h² a`` (the order every caller had: results unchanged to the last bit)."""
     hh = h * h
     for i in range(nv):
-        out[i] += hh * k1[nv + i]
+        out[i] = v[i] * h + y[i] + hh * a[i]
+        out[nv + i] = a[i] * h + y[nv + i]
+        out[2 * nv + i] = d[i] * h + y[2 * nv + i]
+
+
+@_jit
+def sie_update(y, k1, h, nv):  # pragma: no cover - compiled
+    """Semi-implicit Euler (:func:`_sie_into`) from ``k1 = ẏ``, as a new array."""
+    out = np.empty_like(y)
+    _sie_into(out, y, k1[:nv], k1[nv : 2 * nv], k1[2 * nv :], h, nv)
+    return out
+
+
+@_jit
+def sie_next(y, a, d, h, nv):  # pragma: no cover - compiled
+    """Semi-implicit Euler (:func:`_sie_into`) from the evaluation's buffers: ẏ = [y's q̇, a, d] is never
+    assembled. A new array, or ``None`` if an entry of ẏ is NaN or ±inf (what :func:`all_finite` of
+    ẏ says)."""
+    for i in range(nv):
+        if not (math.isfinite(y[nv + i]) and math.isfinite(a[i]) and math.isfinite(d[i])):
+            return None
+    out = np.empty_like(y)
+    _sie_into(out, y, y[nv : 2 * nv], a, d, h, nv)
     return out
 
 
@@ -498,10 +519,12 @@ def any_beyond(a, limit):  # pragma: no cover - compiled
 
 
 def warm_up_updates(y: np.ndarray, nv: int) -> None:
-    """Compile (or load) :func:`axpy`, :func:`rk4_finish`, :func:`sie_update`, :func:`all_finite` and
-    :func:`any_beyond` for states like y (float64, 1-D)."""
+    """Compile (or load) :func:`axpy`, :func:`rk4_finish`, :func:`sie_update`, :func:`sie_next`,
+    :func:`all_finite` and :func:`any_beyond` for states like y (float64, 1-D)."""
     all_finite(y)
     any_beyond(y, 1.0)
     axpy(y, y, 0.0)
     rk4_finish(y, y, y, y, y, 0.0)
     sie_update(y, y, 0.0, nv)
+    if y.shape[0] == 3 * nv:
+        sie_next(y, y[:nv], y[:nv], 0.0, nv)

@@ -102,8 +102,11 @@ def simulate(
             plant = SampledPlant(system, ctrl, chain)
     target = plant or system  # what the integrator steps
     rates, more_evals = target.rates, EVALS_PER_STEP[sim.integrator] - 1
+    fused = None  # semi-implicit Euler with ẏ never assembled (FleetSystem.sie_stepper): the same steps
     if plant is None:
         rates = system.prepare()  # the evaluator behind system.rates, without the wrapper's call
+        if sim.integrator == "semi_implicit_euler":
+            fused = system.sie_stepper()
     limit = sim.divergence_limit
     try:
         for n in range(steps + 1):
@@ -111,11 +114,17 @@ def simulate(
             record = n % every == 0
             if plant is not None and n % ctrl_every == 0:
                 plant.tick(t, y)
-            k1, dmin, *info = rates(t, y, record)
+            if fused is not None:
+                y_next, dmin, *info = fused(t, y, dt, record)
+            else:
+                k1, dmin, *info = rates(t, y, record)
             evaluations += 1
             if dmin < min_close:
                 min_close = dmin
-            if not all_finite(k1):  # NaN or inf anywhere in k1 (and only then)
+            if fused is not None:
+                if y_next is None:  # NaN or inf in ẏ: the same evaluation again, for the report
+                    raise _diverged(system, t, y, rates(t, y)[0])
+            elif not all_finite(k1):  # NaN or inf anywhere in k1 (and only then)
                 raise _diverged(system, t, y, k1)
             if record:
                 if any_beyond(y, limit):  # a blow-up that is still finite
@@ -127,7 +136,7 @@ def simulate(
                     progress(t)
             if n == steps:
                 break
-            y = step(target, t, y, dt, k1)
+            y = y_next if fused is not None else step(target, t, y, dt, k1)
             evaluations += more_evals
             done = n + 1
     except SimulationError as exc:

@@ -111,6 +111,7 @@ class FleetSystem:
         self._ends: list[int] | None = None  # record(): the agents' ends in the flat vectors (set on first use)
         self._plant: Plant | None = None
         self._rates = None
+        self._sie_step = None
         N, n, nq_t, nv_t = lay.N, lay.n, lay.nq_total, lay.nv_total
         rows = np.full(N * n, nq_t + 2 * nv_t, dtype=np.intp)  # padded entries gather a 0 after y
         rows[lay.flat_index] = nq_t + np.arange(nv_t)
@@ -219,8 +220,19 @@ class FleetSystem:
             self._rates = self._build_rates()
         return self._rates
 
+    def sie_stepper(self):
+        """One semi-implicit Euler step of the continuous closed loop with ẏ never assembled, or ``None``
+        (rows not uniform, or configurations with nq ≠ nv: step :meth:`rates` instead).
+
+        ``step(t, y, h, record=False) -> (y_next, dmin[, record])``: the evaluation of :meth:`rates` at
+        (t, y), then ``y_next`` = :func:`fleet.loop.integrators.semi_implicit_euler_step` of its ẏ, bit for
+        bit (:func:`fleet.controller.kernels.sie_next`), or ``None`` if ẏ has a NaN or ±inf entry (call
+        :meth:`rates` for it)."""
+        self.prepare()
+        return self._sie_step
+
     def _build_rates(self):
-        """:meth:`rates` as one closure over the buffers."""
+        """:meth:`rates` as one closure over the buffers (and :meth:`sie_stepper`'s)."""
         law, plant = self.law, self.plant
         nq_t, nv_t = self.nq_total, self.nv_total
         dy_buf = np.zeros(3 * nv_t)
@@ -254,6 +266,21 @@ class FleetSystem:
                 return dy, dmin
             return dy, dmin, self.record(y, points, TAU, plant.D, DH, ACC)
 
+        sie_next = _kernels().sie_next
+
+        def sie_step(t: float, y: np.ndarray, h: float, record: bool = False):
+            if path is not None:  # the evaluation exactly as in rates (uniform rows) ...
+                law.set_target(*path(t), feedforward=ff)
+            load(y)
+            set_state(y)
+            dmin = evaluate(True, True)
+            drive(t)
+            y_next = sie_next(y, acc_flat, dr_flat, h, nv_t)  # ... and the step from ẏ = [q̇, q̈, δ̇] of its buffers
+            if not record:
+                return y_next, dmin
+            return y_next, dmin, self.record(y, points, TAU, plant.D, DH, ACC)
+
+        self._sie_step = sie_step if uniform and self.euclidean else None
         return rates
 
     def record(self, y, points, TAU, D, DH, ACC) -> EvaluationRecord:
