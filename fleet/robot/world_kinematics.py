@@ -178,7 +178,8 @@ class FleetKinematics:
         joints: per agent the joint ids whose world placements are wanted (besides the frames' joints).
         mass: per agent whether the pass computes M and ∂(M q̇)/∂q (into ``MK[row]``).
         frames: per agent its tracked frame ids (their rows in ``points``: in order, agent by agent).
-        gravity: per agent whether g(q) is computed (into ``G[row]``; every joint with mass gets a slot).
+        gravity: per agent whether g(q) is computed (into ``G[row]``; from the subtrees where the pass leaves
+            them, else every joint with mass gets a slot).
         MK: (N, 2n, n) the caller's mass-term rows (default: arrays of this object's own, as for the next).
         points, point_jacobians: (P, 3) and (P, 6, n) the caller's frame outputs.
         G: (N, n) the caller's gravity rows.
