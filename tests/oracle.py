@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from fleet.mathematics import avoidance
+from fleet.mathematics import hold_certificate as hc
 from fleet.mathematics.observers import AdvancedObserver, SimpleObserver
 
 
@@ -190,3 +191,48 @@ def feedforward(robot, frame, q, v, xd, xdd, b, rho, eps, damping):
                                        xd, xdd, damping)
     tau = robot.mass_matrix(q) @ qdd + robot.coriolis_matrix(q, v) @ qd + b * qd
     return tau + robust_term(v, rho, eps) - robust_term(v - qd, rho, eps)
+
+
+# --- the holds of the sampled controller, readable: the oracle of fleet.mathematics.hold_certificate
+
+
+def _norms(A: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("...j,...j->...", A, A))
+
+
+def window_bound(c, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad: np.ndarray, e_tick=None):
+    """:func:`fleet.mathematics.hold_certificate.window_bound` in numpy (its oracle): the known motion
+    (u_j, p_j) hold by hold, then the same terms over arrays."""
+    Fs = np.asarray(Fs, dtype=float)
+    H = len(Fs)
+    A = np.einsum("iab,jib->jia", c.M_inv, Fs)  # (H, N, n)
+    U = np.concatenate([V[None], V[None] + h * np.cumsum(A, axis=0)])  # u_0 .. u_H
+    P = np.zeros_like(U)
+    for j in range(H):
+        P[j + 1] = P[j] + h * U[j] + 0.5 * h * h * A[j]
+    G = Fs + grad[None]
+    e, w, sig = (c.e_tick if e_tick is None else e_tick), c.omega, c.sigma_min
+    s0, s1 = h * np.arange(H)[:, None], h * np.arange(1, H + 1)[:, None]  # (H, 1)
+    mj = (e * (s1**2 - s0**2) / 2 + w * (s1**3 - s0**3) / 6) / sig  # (H, N): ∫ m_i on hold j
+    T = H * h
+    m_int = (e * T**2 / 2 + w * T**3 / 6) / sig
+    un, an = _norms(U[:H]), _norms(A)
+    work = h * np.sum(U[:H] * G) + 0.5 * h * h * np.sum(A * G) + np.sum(_norms(G) * mj)
+    resid = np.sum((un + h * an) * (e * h + w * (s1**2 - s0**2) / 2) + mj * (e + w * s1))
+    reach = np.max(_norms(P[:H]) + h * un + 0.5 * h * h * an, axis=0) + m_int
+    dvi = m_int + np.sum(h * _norms(U[:H] - U[0][None]) + 0.5 * h * h * an, axis=0)
+    breg = 0.5 * c.k * c.lam_max * float(reach @ reach)
+    i, k = np.triu_indices(len(X), 1)
+    dP, dU, dA = P[:H, i] - P[:H, k], U[:H, i] - U[:H, k], A[:, i] - A[:, k]
+    far = np.max(_norms(dP) + h * _norms(dU) + 0.5 * h * h * _norms(dA), axis=0)
+    rel = far + m_int[i] + m_int[k]
+    floor = _norms(X[i] - X[k]) - rel
+    near = floor < c.R
+    total = float(work + resid + breg)
+    pot = float(avoidance.avoidance_potential(X, c.R, c.r))
+    if not np.any(near):
+        return hc.HoldBound(total, reach, math.inf, None, dvi, pot)
+    i, k, floor, rel = i[near], k[near], floor[near], rel[near]
+    total += 0.5 * c.kappa * float(hc.pair_curvatures(floor, c.R, c.r)[1] @ rel**2)
+    m = int(np.argmin(floor))
+    return hc.HoldBound(total, reach, float(floor[m]), (int(i[m]), int(k[m])), dvi, pot)

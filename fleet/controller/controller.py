@@ -60,12 +60,16 @@ class FleetController:
     What is (not) guaranteed: the collision-avoidance and boundedness proofs
     (docs/guarantees.md) are for the continuous-time law. This controller holds τ over each
     control period (zero-order hold), and a hold on the stiff avoidance barrier can inject
-    energy: **for arms and the periods real arms use, avoidance is NOT guaranteed**, only
-    measured. ``theory.sampled.max_period_s`` (``fleet check``) is the period below which a
-    bound on that energy proves avoidance over the run, for point-mass fleets only (constant M;
-    assuming the estimate keeps ‖e_i‖ ≤ ρ_i at the ticks): 175 µs for demos/sampled_fleet.toml,
-    ~1e-10 s (useless) for the paper's fleets, none for arms (task space). Measurement delays
-    are not covered at all.
+    energy: **for arms, avoidance is NOT guaranteed**, only measured. For point-mass fleets
+    (joint space, constant M, no bodies) two certificates exist: ``theory.sampled.max_period_s``,
+    an a-priori period (655 µs for demos/sampled_fleet.toml, ~1e-10 s, useless, for the paper's
+    fleets), and :attr:`certificate`, a
+    :class:`~fleet.controller.run_certificate.RunCertificate` that bounds every coming hold from
+    this tick's measurement and torque (reach floor > r, V_col bound) and so proves avoidance
+    along the run at practical rates (the paper's fleets at 1 kHz), or says at which tick it could
+    not. The a-priori period assumes the estimate keeps ‖d_i − d̂_i‖ ≤ ρ_i at the ticks; the run
+    certificate proves a bound on it from this controller's discrete observer update (ideal
+    sensing), and covers exact but delayed measurements and torques under that assumption.
 
     Args:
         spec: the fleet as the controller knows it (:class:`~fleet.controller.spec.FleetSpec`: nominal
@@ -112,6 +116,8 @@ class FleetController:
         self._impulse: np.ndarray | None = None  # ∫ τ_sent dt since the last good tick, after a bad one
         self._tick_t = 0.0  # time of the last tick, good or bad [s]
         self._safe: list[np.ndarray] | None = None  # the safe torques sent at the last tick, if any
+        #: a :class:`~fleet.controller.run_certificate.RunCertificate` checking every tick's hold, or None
+        self.certificate = None
 
     @classmethod
     def from_scenario(cls, scenario) -> FleetController:
@@ -186,6 +192,8 @@ class FleetController:
         self._DF[...] = law.d_hat
         sup.start(t, q, v)
         self._impulse, self._safe, self._tick_t = None, None, float(t)
+        if self.certificate is not None:
+            self.certificate.start(q, v)
 
     def __call__(self, t: float, q: Sequence, v: Sequence) -> list[np.ndarray]:
         """Torques for measured configurations q (list of (nq_i,)) and velocities v (list of (nv_i,)) at t [s].
@@ -233,6 +241,8 @@ class FleetController:
             sup.trip(t, *fault, latch=True)
             return self._send_safe()
         self._safe = None
+        if self.certificate is not None:  # the coming hold, from what this tick knows
+            self.certificate.tick(t, q, v, law.tau, law.terms()["g"], self.applied_estimates(), law.potential_gradient)
         return law.tau_rows()
 
     @property
@@ -275,6 +285,8 @@ class FleetController:
     def _send_safe(self) -> list[np.ndarray]:
         """The supervisor's safe torques, remembered as sent (the observers' held torque)."""
         self._safe = self.supervisor.safe_torques()
+        if self.certificate is not None:
+            self.certificate.safe_torque(self._tick_t)
         if self._impulse is None and self._sent:  # the law's torque was held from its tick until now
             self._hold(self._rows(self.law.tau), self._tick_t - self._last_good())
         return [s.copy() for s in self._safe]

@@ -36,7 +36,7 @@ from ..mathematics import theory
 from ..mathematics.model_bounds import certified_sigma_max, certified_sigma_min, coriolis_bound, sigma_min_covered
 from .certified import certified_block
 from .engine_check import control_rate
-from .sampled import sampled_block
+from .sampled import latency_ticks, run_certificate_reason, sampled_block
 from .sensing_config import sensing_specs
 from .sensing_report import sensing_reason
 
@@ -244,24 +244,49 @@ def _boundary_layer(system, v_arrays) -> Condition:
 
 
 def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
-    """continuous_control (rate 0); for a zero-order hold at a period the sampled bound covers, with
-    the observer errors measured within ρ_i (the bound's assumption), avoidance needs only
-    ``sampled_period_guaranteed`` and continuous_control is needed for the ultimate bound alone."""
+    """continuous_control (rate 0); for a zero-order hold, ``sampled_period_guaranteed`` holds when the
+    a-priori period covers the scenario's, or the run certificate held at every tick (either with the
+    observer errors measured within ρ_i, both bounds' assumption); then avoidance needs it and
+    continuous_control is needed for the ultimate bound alone. The reason says which one holds."""
     if rate == 0:
         return [Condition("continuous_control", True, "continuous-time control law")]
     sp = sampled or {}
     h = sp.get("max_period_s")
-    sampled_ok = h is not None and bool(sp.get("meets")) and bool(sp.get("observer_errors_within_rho"))
+    errs = bool(sp.get("observer_errors_within_rho"))
+    rc = sp.get("run_certificate") or {}
+    apriori = h is not None and bool(sp.get("meets"))
+    run_ok = bool(rc.get("holds"))
+    proved_e = run_ok and str(rc.get("observer_bound", "")).startswith("discrete")  # no assumption on e
+    sampled_ok = (apriori and errs) or (run_ok and (errs or proved_e))
     cont = Condition("continuous_control", False, f"sampled control at {rate:g} Hz (zero-order hold): the "
                      "proofs of the ultimate bounds are for continuous time",
                      (ULTIMATE,) if sampled_ok else BOTH)
-    if h is None:
+    if h is None and (not rc or "reason" in rc):  # neither certificate applies: continuous_control says it
         return [cont]
-    why = (f"period {1 / rate:.3g} s <= guaranteed {h:.3g} s, observer errors within rho at the recorded samples"
-           if sampled_ok
-           else f"period {1 / rate:.3g} s > guaranteed {h:.3g} s" if not sp.get("meets")
-           else "observer errors not within rho at every sample (the sampled bound's assumption)")
-    return [cont, Condition("sampled_period_guaranteed", sampled_ok, why + " (theory.sampled)", (AVOID,))]
+    parts = []
+    if h is not None:
+        parts.append(f"a priori: period {1 / rate:.3g} s {'<=' if apriori else '>'} guaranteed {h:.3g} s")
+    if rc:
+        parts.append(_run_certificate_text(rc))
+    if proved_e:
+        parts.append("observer errors at the ticks bounded by the discrete observer's recursion")
+    elif not errs:
+        parts.append("observer errors not within rho at every recorded sample (the bounds' assumption)")
+    elif sampled_ok:
+        parts.append("observer errors within rho at the recorded samples (assumed at the ticks)")
+    return [cont, Condition("sampled_period_guaranteed", sampled_ok, "; ".join(parts) + " (theory.sampled)", (AVOID,))]
+
+
+def _run_certificate_text(rc: dict) -> str:
+    """One phrase on the run certificate: held at every tick (its floors), where it failed, or why there is none."""
+    if "reason" in rc:
+        return f"no run certificate ({rc['reason']})"
+    if rc.get("holds"):
+        floor = rc["reach_floor"]
+        return (f"run certificate: every one of {rc['ticks']} holds certified (reach floor "
+                f"{'none within R' if floor is None else f'{floor:.6g}'}, V_col <= {rc['V_cert_max']:.6g})")
+    ff = rc.get("first_failure") or {}
+    return f"run certificate FAILED at tick {ff.get('tick')} (t = {ff.get('t', 0):.6g} s): {ff.get('reason')}"
 
 
 def _loop_conditions(sc, system, ms: MassSample, status: str, sampled: dict | None = None) -> list[Condition]:
@@ -318,7 +343,7 @@ def _paper_eta(infos: list[dict]) -> float | None:
 
 
 def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dict, *,
-                  min_distance: float, status: str, search: bool = True) -> dict:
+                  min_distance: float, status: str, search: bool = True, run_certificate: dict | None = None) -> dict:
     """The ``theory`` block of the summary (keys in docs/guarantees.md); ``search=False`` gives the
     certified block's closed forms only (no branch-and-bound: fleet check's report at t = 0)."""
     N, R, r, kap = system.N, system.R, system.r, system.kappa
@@ -344,6 +369,8 @@ def theory_report(sc, system, infos: list[dict], arrays: dict, agent_arrays: dic
     mb = mass_bounds(ms, sig_cert, fleet_kc_certified(system.agents), sig_min_cert)
     sampled = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
     sampled["observer_errors_within_rho"] = _errors_within_rho(system, arrays) if "e_norm" in arrays else False
+    if run_certificate is not None:  # the sampled run's tick-by-tick certificate (fleet.controller.run_certificate)
+        sampled["run_certificate"] = run_certificate
     conds = _conditions(sc, system, covers, W, ms, mb, agent_arrays.get("v"), status=status,
                         min_distance=min_distance, r_bar=r_bar, sampled=sampled)
     out = {
@@ -435,7 +462,15 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
     lam_min, lam_max = theory.gram_spectrum(system.graph.connection_gram())
     mb = mass_bounds(sample_mass(system.agents, None), fleet_sigma_certified(system.agents),
                      fleet_kc_certified(system.agents))
-    return sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
+    out = sampled_block(sc, system, infos, covers, v_bar=v_bar, lam_min=lam_min, lam_max=lam_max, mb=mb)
+    if out["control_rate"] > 0:
+        why = run_certificate_reason(sc, system)
+        delayed = latency_ticks(sc) > 0
+        out["run_certificate_plan"] = ("run certificate: not available (" + why + ")" if why else
+                                       "run certificate: every hold is checked tick by tick during the run "
+                                       "(theory.sampled.run_certificate)" + ("; with the delays the observer "
+                                       "error at the ticks is assumed <= rho" if delayed else ""))
+    return out
 
 
 #: The cell's floors in the theory block (fleet.bodies.cell_checks.cell_floors) and their names in the table.
@@ -489,17 +524,26 @@ def _ultimate(system, covers, conds, mb, ms, lam_min, lam_max, c3, g, v_bar, sig
 
 
 def sampled_lines(th: dict) -> list[str]:
-    """The sampled-controller line: the guaranteed period against the scenario's."""
+    """The sampled-controller lines: the a-priori period against the scenario's, and the run certificate
+    (after a run: whether every hold was certified; before it, ``fleet check``: whether it will be checked)."""
     sp = th.get("sampled")
     if not sp:
         return []
     h = sp.get("max_period_s")
-    if h is None:
-        return [f"              sampled control: no guaranteed period ({sp.get('condition')})"]
     rate = sp["control_rate"]
     mine = "continuous control" if rate == 0 else f"control_rate {rate:g} Hz (period {1 / rate:.3g} s)"
-    verdict = "meets it" if sp.get("meets") else "does NOT meet it"
-    return [f"              sampled control: avoidance guaranteed for periods <= {h:.3g} s; {mine} {verdict}"]
+    if h is None:
+        out = [f"              sampled control: no a-priori period ({sp.get('condition')})"]
+    else:
+        verdict = "meets it" if sp.get("meets") else "does NOT meet it"
+        out = [f"              sampled control: avoidance guaranteed a priori for periods <= {h:.3g} s; {mine} "
+               f"{verdict}"]
+    rc = sp.get("run_certificate")
+    if rc is not None:
+        out.append("              " + _run_certificate_text(rc))
+    elif sp.get("run_certificate_plan"):
+        out.append("              " + sp["run_certificate_plan"])
+    return out
 
 
 def avoidance_holds(theory_block: dict) -> bool:

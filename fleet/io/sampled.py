@@ -11,6 +11,9 @@ states no period.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 
 from ..mathematics import theory
@@ -41,7 +44,7 @@ def sampled_constants(sc, system, infos, covers, v_bar: float, lam_min: float, l
     )
 
 
-def _latency_ticks(sc) -> int:
+def latency_ticks(sc) -> int:
     """The largest measurement + torque delay [ticks] of any agent's ``[sensing]`` chain (0: none)."""
     return max((s.delay_ticks + s.torque_delay_ticks for s in sensing_specs(sc)), default=0)
 
@@ -51,7 +54,7 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     rate = control_rate(sc.cfg.simulation)  # 1/dt on MuJoCo at control_rate = 0
     out: dict = {"max_period_s": None, "control_rate": rate, "control_period_s": 1.0 / rate if rate > 0 else 0.0,
                  "meets": None, "latency_included": False}
-    if _latency_ticks(sc) > 0:
+    if latency_ticks(sc) > 0:
         out["condition"] = "none: measurement or torque delays (the bound covers the hold, not latency)"
         return out
     if not all(s.ideal for s in sensing_specs(sc)):
@@ -81,3 +84,97 @@ def sampled_block(sc, system, infos, covers, *, v_bar: float, lam_min: float, la
     if g.max_period_s is not None:
         out["meets"] = bool(rate > 0 and 1.0 / rate <= g.max_period_s) or rate == 0
     return out
+
+
+def _delays(sc) -> tuple[int, int] | None:
+    """(D, D_τ) when every agent's ``[sensing]`` chain is exact but for the same delays, else None."""
+    specs = sensing_specs(sc)
+    pairs = {(s.delay_ticks, s.torque_delay_ticks) for s in specs}
+    exact = all(dataclasses.replace(s, delay_ticks=0, torque_delay_ticks=0, seed=0).ideal for s in specs)
+    return pairs.pop() if exact and len(pairs) == 1 else (0, 0) if not specs else None
+
+
+def run_certificate_reason(sc, system) -> str:
+    """Why a sampled run of this scenario gets no run certificate ('' if it gets one)."""
+    from ..controller.run_certificate import unsupported
+
+    if control_rate(sc.cfg.simulation) <= 0:
+        return "continuous control"
+    if sc.cfg.simulation.engine != "pinocchio":
+        return "the MuJoCo plant (the hold's model M x'' = tau - g + d is checked on the Pinocchio plant only)"
+    if _delays(sc) is None:
+        return ("the [sensing] chain is not exact (noise, quantisation or a velocity estimate; delays must be "
+                "the same for every agent): the bound needs the exact, possibly delayed, state")
+    why = unsupported(system.spec)
+    if why:
+        return why
+    if cell_barriers(sc.cfg):
+        return f"cell barriers: {', '.join(cell_barriers(sc.cfg))} (their curvature along a hold is not bounded here)"
+    if not (system.gains.gravity_compensation or all(a.robot.gravity_free for a in system.agents)):
+        return "gravity not compensated"
+    return ""
+
+
+def hold_disturbance_bounds(system) -> dict:
+    """The run certificate's disturbance bounds per agent: ``e_tick`` = ρ_i (the assumption
+    ‖e_i(t_k)‖ ≤ ρ_i) [N], ``omega`` = sup‖ḋ_i‖ of the smooth part [N/s], ``jump`` the largest jump [N]
+    and ``jump_interval`` the shortest time between jumps [s] (inf: none)."""
+    out: dict = {"e_tick": [], "omega": [], "jump": [], "jump_interval": []}
+    for a in system.agents:
+        d = a.disturbance
+        jumps = not d.is_continuous
+        out["e_tick"].append(float(a.robust_gain))
+        out["omega"].append(float(d.sup_rate()))
+        out["jump"].append(float(d.max_jump()) if jumps else 0.0)
+        out["jump_interval"].append(float(d.min_jump_interval()) if jumps else math.inf)
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def run_certificate(sc, system, period: float):
+    """The :class:`~fleet.controller.run_certificate.RunCertificate` of a sampled run whose controller ticks
+    every ``period`` [s], or the reason there is none (a str)."""
+    from ..controller.run_certificate import RunCertificate
+
+    why = run_certificate_reason(sc, system)
+    if why:
+        return why
+    b = hold_disturbance_bounds(system)
+    if not all(np.all(np.isfinite(b[k])) for k in ("e_tick", "omega", "jump")) or np.any(b["jump_interval"] <= 0):
+        return "a disturbance without a finite jump or rate bound"
+    D, Dt = _delays(sc) or (0, 0)
+    obs = observer_recursion(sc, system, float(period), b) if D == Dt == 0 else None
+    return RunCertificate(system.spec, float(period), b["e_tick"], b["omega"], b["jump"], b["jump_interval"],
+                          delay_ticks=D, torque_delay_ticks=Dt, observer=obs)
+
+
+def observer_recursion(sc, system, period: float, b: dict):
+    """The :class:`~fleet.mathematics.hold_certificate.DiscreteObserverBound` of the fleet's observers, or None
+    where it does not apply (an agent without an observer, an observer filter, a non-symmetric L, model
+    error or friction: then the run certificate assumes ‖e_i(t_k)‖ ≤ ρ_i)."""
+    from ..mathematics.hold_certificate import discrete_observer_bound
+    from .observer_filter import observer_filters
+
+    agents = system.agents
+    if any(a.plant is not None or a.friction is not None for a in agents) or any(observer_filters(sc)):
+        return None
+    kinds, gains, iota, smin, smax, e0 = [], [], [], [], [], []
+    for a in agents:
+        obs = a.observer
+        if obs.kind == "advanced":
+            L = np.asarray(obs.L, dtype=float)
+            if not np.allclose(L, L.T, atol=1e-12) or np.linalg.eigvalsh(L)[0] <= 0:
+                return None
+            gains.append(L)
+            iota.append(1.0 if obs.uses_identity_r else 0.0)
+        elif obs.kind == "simple":
+            gains.append(float(obs.s))
+            iota.append(0.0)
+        else:
+            return None
+        kinds.append(obs.kind)
+        ev = np.linalg.eigvalsh(a.robot.mass_matrix(a.q0))
+        smin.append(float(ev[0]))
+        smax.append(float(ev[-1]))
+        e0.append(float(np.linalg.norm(np.asarray(a.disturbance(0.0)) - np.asarray(a.d_hat0))))
+    return discrete_observer_bound(kinds, gains, smin, smax, b["omega"], b["jump"], b["jump_interval"], e0, period,
+                                   iota)

@@ -90,6 +90,11 @@ def simulate(
         specs = sensing_specs(sc)
         chain = None if all(s.ideal for s in specs) else SensingChain(specs, [a.plant_robot for a in system.agents],
                                                                         ctrl_every * dt)
+        from ..io.sampled import run_certificate
+
+        cert = run_certificate(sc, system, ctrl_every * dt)  # checked tick by tick on the controller side
+        if not isinstance(cert, str):
+            ctrl.certificate = cert
         ctrl.reset(*(chain.reset(qs, vs) if chain is not None else (qs, vs)))
         if mujoco:
             from .mujoco_loop import MuJoCoSampledPlant
@@ -152,7 +157,8 @@ def simulate(
     if ctrl is not None:  # the sampled controller's supervisor and sensing chain, for the summary
         sup = ctrl.supervisor
         extra = {**extra, "supervisor": {"trips": sup.trips, "faults": ctrl.faults[:20]},
-                 "sensing": (specs, filters, ctrl_every * dt)}
+                 "sensing": (specs, filters, ctrl_every * dt),
+                 "run_certificate": cert.report() if not isinstance(cert, str) else {"holds": False, "reason": cert}}
     arrays, agent = rec.arrays()
     summary = make_summary(
         sc,
