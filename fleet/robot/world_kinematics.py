@@ -269,7 +269,10 @@ class FleetKinematics:
         self._frame_t = np.array(ft, dtype=float).reshape(-1, 3)
         self._frame_support = np.array(fsup, dtype=np.int64).reshape(-1, n)
         # g(q) = -Σ_c over the terms (a subtree or a body: mass m, world centre of mass p) of J_pᵀ m g_world
-        gt, gm, gl, gw = [], [], [], np.zeros((N, 3))
+        gt: list[tuple[int, int, int]] = []
+        gm: list[float] = []
+        gl: list[np.ndarray] = []
+        gw = np.zeros((N, 3))
         self._subtree_terms: list[tuple[int, int, int]] = []  # (term, agent, joint): their views in _view_list
         cols = []
         for i in range(N):
