@@ -18,6 +18,9 @@ import importlib
 from typing import TYPE_CHECKING
 
 from .errors import FleetError, RobotError, ScenarioError, SimulationError
+from .kernel_cache import configure as _configure_kernel_cache
+
+_configure_kernel_cache()  # Numba's cache, one directory per version of the kernels' sources (kernel_cache)
 
 _LAZY = {
     "FleetController": "controller",
