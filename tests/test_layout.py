@@ -93,7 +93,8 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_every_module_lives_in_a_concept_subpackage():
     top = sorted(p.stem for p in PACKAGE.glob("*.py"))
-    assert top == ["__init__", "__main__", "arrays", "errors"], top
+    # package-wide infrastructure only: the array helpers, the errors, and where Numba caches the kernels
+    assert top == ["__init__", "__main__", "arrays", "errors", "kernel_cache"], top
     for name in SUBPACKAGES:
         init = PACKAGE / name / "__init__.py"
         assert init.is_file() and ast.get_docstring(ast.parse(init.read_text())), name
