@@ -52,17 +52,24 @@ def _writable(directory: Path) -> bool:
         return False
 
 
+def cache_root(package: Path = PACKAGE) -> Path:
+    """Where fleet keeps what it computes once per version: the package's ``__pycache__`` when writable,
+    else ``$XDG_CACHE_HOME/fleet`` (default ``~/.cache/fleet``)."""
+    local = package / "__pycache__"
+    if _writable(local):
+        return local
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fleet"
+
+
 def cache_dir(package: Path = PACKAGE, digest: str | None = None) -> Path:
     """``<cache root>/numba-<digest>`` (module docstring); removes other versions' directories in the
     package's own ``__pycache__``."""
     name = PREFIX + (digest or source_digest(package))
-    local = package / "__pycache__"
-    if _writable(local):
-        for old in local.glob(PREFIX + "*"):
+    root = cache_root(package)
+    if root == package / "__pycache__":
+        for old in root.glob(PREFIX + "*"):
             if old.name != name and old.is_dir():
                 shutil.rmtree(old, ignore_errors=True)
-        return local / name
-    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fleet"
     return root / name
 
 

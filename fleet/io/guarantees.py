@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import FleetError
 from ..mathematics import theory
 from ..mathematics.model_bounds import certified_sigma_max, certified_sigma_min, coriolis_bound, sigma_min_covered
+from .bound_cache import cached_sigma_min
 from .certified import certified_block
 from .engine_check import control_rate
 from .sampled import latency_ticks, run_certificate_reason, sampled_block
@@ -205,8 +206,10 @@ def fleet_sigma_min_certified(agents) -> float | None:
     for a in agents:
         key = (a.robot.name, str(a.robot.source.urdf), tuple(a.robot.locked_joints),
                tuple(np.asarray(a.robot.model.armature, dtype=float)))
-        if key not in _SIGMA_MIN_CACHE:
-            _SIGMA_MIN_CACHE[key] = certified_sigma_min(a.robot, max_evaluations=SIGMA_MIN_BOXES)
+        if key not in _SIGMA_MIN_CACHE:  # then on disk, per model and version of the search (bound_cache)
+            _SIGMA_MIN_CACHE[key] = cached_sigma_min(
+                a.robot.model, SIGMA_MIN_BOXES,
+                lambda rb=a.robot: certified_sigma_min(rb, max_evaluations=SIGMA_MIN_BOXES))
         if _SIGMA_MIN_CACHE[key] is None:
             return None
         vals.append(_SIGMA_MIN_CACHE[key])
