@@ -92,8 +92,7 @@ def test_targets_are_checked_only_where_measured():
         {"case": "paper_advanced", "name": "paper_advanced/sie", "integrator": "semi_implicit_euler",
          "overhead_ratio": 3.0, "sim_time_s": 20.0, "wall_time_s": 0.7},
     ]
-    quick = bench.check_targets(rows, quick=True)
-    assert [t["met"] for t in quick] == [True]
+    assert bench.check_targets(rows, quick=True) == []  # the smoke test's short runs measure no target
     full = bench.check_targets(rows, quick=False)
     assert [t["met"] for t in full] == [True, False]
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import PAPER_SIMPLE, point_mass_fleet, scenario, stacked
+from helpers import PAPER_SIMPLE, REPO, point_mass_fleet, scenario, stacked
 
 from fleet.io.scenario import load_scenario
 from fleet.loop.simulation import simulate
@@ -255,3 +255,44 @@ def test_fused_semi_implicit_euler_step_is_the_step_and_refuses_non_finite_rates
     y_bad_q = y.copy()
     y_bad_q[0] = bad  # q is not part of ẏ: still a step (and not finite)
     assert sie_next(y_bad_q, a, d, h, nv) is not None
+
+
+_CLOCK_CHECK = """
+import sys, time
+from numba.core.registry import CPUDispatcher
+import fleet.loop.simulation as sim_mod
+from fleet.io.scenario import load_scenario
+
+def signatures():
+    return {f"{n}.{a}": set(o.signatures) for n, m in list(sys.modules.items()) if n.startswith("fleet.") and m
+            for a, o in list(vars(m).items()) if isinstance(o, CPUDispatcher)}
+
+marks, real = [], time.perf_counter
+class Clock:
+    def __getattr__(self, name):
+        return getattr(time, name)
+    def perf_counter(self):
+        marks.append(signatures())
+        return real()
+sim_mod.time = Clock()
+sim_mod.simulate(load_scenario(sys.argv[1], ["simulation.duration=0.02", *sys.argv[2:]]))
+start, end = marks[0], marks[-1]
+print(sorted(k for k in end if end[k] - start.get(k, set())))
+"""
+
+
+@pytest.mark.parametrize(("demo", "extra"), [
+    ("paper_advanced_do.toml", ["simulation.control_rate=1000.0"]),  # sampled, with the run certificate
+    ("ur5_fleet.toml", ["simulation.integrator=semi_implicit_euler"]),  # the fused SIE step, bodies and cell
+    ("two_link_fleet.toml", []),  # RK4
+])
+def test_nothing_is_compiled_while_the_clock_runs(demo, extra):
+    """wall_time_s is the loop's: every kernel the loop calls is compiled (or loaded from the cache) before
+    the clock starts, in a fresh process (no kernel typed yet). On a cold cache the first tick of a sampled
+    run had compiled the certificate's and the supervisor's kernels inside the clock (1.7 s of a 0.02 s run)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _CLOCK_CHECK, str(REPO / "demos" / demo), *extra],
+                         capture_output=True, text=True, check=True, timeout=300)
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout + out.stderr

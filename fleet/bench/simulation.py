@@ -367,15 +367,17 @@ def run_case(case: BenchCase, integrator: str, quick: bool) -> dict:
 
 
 def check_targets(rows: list[dict], quick: bool) -> list[dict]:
-    """The issue's targets that the measured rows speak to (times only for full runs)."""
-    out = []
+    """The issue's targets that the measured rows speak to; none for ``--quick``: its 50-step runs are
+    dominated by per-run costs (ur5_4/sie: 6× the floor warm, 250× on a cold Numba cache), so their
+    ratios say nothing about the target (a smoke test, not a measurement)."""
+    out: list[dict] = []
+    if quick:
+        return out
     for r in rows:
         if r["case"].startswith("ur5_"):
             out.append({"target": f"{r['name']}: overhead ratio <= {UR5_RATIO_TARGET}",
                         "value": r["overhead_ratio"], "met": r["overhead_ratio"] <= UR5_RATIO_TARGET,
                         "cpu_ratio": r.get("cpu_overhead_ratio", math.nan)})
-        if quick:
-            continue
         if r["case"] == "paper_advanced" and abs(r["sim_time_s"] - 20.0) < 1e-9:
             limit = PAPER_ADVANCED_WALL_TARGET[r["integrator"]]
             out.append({"target": f"{r['name']}: 20 s in <= {limit} s wall", "value": r["wall_time_s"],

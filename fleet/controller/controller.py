@@ -108,6 +108,7 @@ class FleetController:
         self.supervisor = Supervisor([a.name for a in agents], [a.robot for a in agents], spec.gains.b,
                                      max_velocity=max_velocity, jump_margin=jump_margin,
                                      limit_margin=limit_margin)
+        self.supervisor.check_torques(self.law.tau)  # compile (or load) its check now, not at the first tick
         self._shapes = [(a.name, (a.nq,), (a.nv,)) for a in agents]
         self._lim = np.full(self._DF.shape, np.inf)  # effort limits (N, n), for the filtered torques
         for i, a in enumerate(agents):

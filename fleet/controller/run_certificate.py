@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import FleetError
 from ..mathematics.avoidance import avoidance_potential
 from ..mathematics.formation import formation_energy
-from ..mathematics.hold_certificate import DiscreteObserverBound, HoldConstants, window_bound
+from ..mathematics.hold_certificate import DiscreteObserverBound, HoldConstants, warm_up, window_bound
 from ..mathematics.theory import distance_floor, gram_spectrum
 from .spec import FleetSpec
 
@@ -95,6 +95,7 @@ class RunCertificate:
             raise FleetError("RunCertificate: the discrete observer bound is for undelayed measurements and torques")
         self.observer = observer
         self.start_empty()
+        warm_up(self.constants, self.period)  # compile (or load) the bound now, not at the first tick
 
     def start_empty(self) -> None:
         self.times: list[float] = []

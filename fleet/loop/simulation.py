@@ -79,7 +79,6 @@ def simulate(
     min_close = math.inf
     status, error = "completed", None
     evaluations = 0
-    wall0, cpu0 = time.perf_counter(), time.thread_time()
     done = 0
     plant: SampledPlant | MuJoCoSampledPlant | None = None
     if ctrl is not None:
@@ -113,6 +112,7 @@ def simulate(
         if sim.integrator == "semi_implicit_euler":
             fused = system.sie_stepper()
     limit = sim.divergence_limit
+    wall0, cpu0 = time.perf_counter(), time.thread_time()  # the loop alone: set-up and compilation are before it
     try:
         for n in range(steps + 1):
             t = n * dt

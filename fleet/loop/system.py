@@ -246,6 +246,8 @@ class FleetSystem:
         ACC = plant.ACC
         acc_flat, dr_flat = ACC.reshape(-1), DR.reshape(-1)  # views, once
         _kernels().warm_up_updates(np.zeros(nq_t + 2 * nv_t), nv_t)
+        if nq_t == nv_t:  # and the fused step with these very buffers (δ̇ is a read-only view: its own type)
+            _kernels().sie_next(np.zeros(3 * nv_t), acc_flat, dr_flat, 0.0, nv_t)
         path, ff = self.path, self.feedforward
 
         def rates(t: float, y: np.ndarray, record: bool = False):

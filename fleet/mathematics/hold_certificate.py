@@ -208,13 +208,24 @@ def window_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, Fs: n
     reach, dvi, out = np.empty(N), np.empty(N), np.empty(5)
     allow = np.ones((N, N), dtype=np.bool_) if allow is None else np.asarray(allow, dtype=np.bool_)
     f8 = np.float64
-    e = c.e_tick if e_tick is None else np.asarray(e_tick, dtype=f8)
+    e = c.e_tick if e_tick is None else np.array(e_tick, dtype=f8)
+    # fresh, writable, C-ordered copies: one compiled signature whatever the caller holds (a read-only view
+    # of ∇Φ would otherwise compile another one at the first tick of a run)
     _window(c.M_inv, c.sigma_min, e, c.omega, c.k * c.lam_max, c.kappa, c.R, c.r, float(h),
-            np.ascontiguousarray(X, dtype=f8), np.ascontiguousarray(V, dtype=f8),
-            np.ascontiguousarray(Fs, dtype=f8).reshape(-1, *np.shape(X)), np.ascontiguousarray(grad, dtype=f8),
+            np.array(X, dtype=f8, order="C"), np.array(V, dtype=f8, order="C"),
+            np.array(Fs, dtype=f8, order="C").reshape(-1, *np.shape(X)), np.array(grad, dtype=f8, order="C"),
             allow, reach, dvi, out)
     pair = None if out[2] < 0 else (int(out[2]), int(out[3]))
     return HoldBound(float(out[0]), reach, float(out[1]), pair, dvi, float(out[4]))
+
+
+def warm_up(c: HoldConstants, h: float) -> None:
+    """Compile (or load from Numba's cache) the kernel of :func:`window_bound` for these constants, so that a
+    run's first tick does not (N agents 10 R apart, at rest; the result is not used)."""
+    N, n = c.M_inv.shape[:2]
+    far = np.zeros((N, n))
+    far[:, 0] = 10.0 * c.R * np.arange(N)
+    window_bound(c, h, far, np.zeros((N, n)), np.zeros((1, N, n)), np.zeros((N, n)))
 
 
 def hold_bound(c: HoldConstants, h: float, X: np.ndarray, V: np.ndarray, F: np.ndarray, grad: np.ndarray) -> HoldBound:
