@@ -8,19 +8,9 @@ prints a Markdown table).
 from __future__ import annotations
 
 import sys
-import time
 
+from benchmarks.timing import cpu_us
 from fleet.bench import simulation as bench
-
-
-def cpu_us(call, n: int = 5000, repeats: int = 7) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        c0 = time.thread_time()
-        for _ in range(n):
-            call()
-        best = min(best, (time.thread_time() - c0) / n)
-    return 1e6 * best
 
 
 def main(name: str) -> None:

@@ -9,24 +9,14 @@ is compared with a whole tick timed the same way (the rest is the glue of ``__ca
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
+from benchmarks.timing import cpu_us
 from fleet.bench.simulation import floor_per_evaluation, repository
 from fleet.bench.ticks import _scenario
 from fleet.controller.controller import FleetController
 from fleet.io.build import build_system
-
-
-def cpu_us(call, n: int = 5000, repeats: int = 7) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        c0 = time.thread_time()
-        for _ in range(n):
-            call()
-        best = min(best, (time.thread_time() - c0) / n)
-    return 1e6 * best
 
 
 def main() -> None:

@@ -178,10 +178,16 @@ def bench_demo_bodies(quick: bool = False, demo: str = "ur5_fleet") -> dict:
         row[key] = {"eval_initial_us": 1e6 * cpu0, "eval_close_us": 1e6 * cpu1,
                     "run_us_per_evaluation": 1e6 * run.cpu_time_s / max(run.summary["evaluations"], 1),
                     "run_sim_time_s": run.summary["sim_time_s"], "run_cpu_time_s": run.cpu_time_s}
-    for m in ("eval_initial_us", "eval_close_us", "run_us_per_evaluation"):
-        row[f"ratio_{m.removesuffix('_us')}"] = row["on"][m] / row["off"][m]
+    add_ratios(row, "off")
     row["met"] = max(row["ratio_eval_close"], row["ratio_run_us_per_evaluation"]) <= BODIES_RATIO_TARGET
     return row
+
+
+def add_ratios(row: dict, base: str) -> None:
+    """``row["ratio_<m>"]`` = on / ``base`` for each measure m of a demo row (one evaluation at y0 and at the
+    closest approach, the run's time per evaluation)."""
+    for m in ("eval_initial_us", "eval_close_us", "run_us_per_evaluation"):
+        row[f"ratio_{m.removesuffix('_us')}"] = row["on"][m] / row[base][m]
 
 
 def format_demo_row(r: dict) -> str:

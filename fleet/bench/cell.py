@@ -23,6 +23,7 @@ import sys
 import numpy as np
 
 from ..io.scenario import load_scenario
+from .bodies import add_ratios
 from .reference import CELL_OFF
 from .simulation import repository, tight_loop
 
@@ -59,8 +60,7 @@ def bench_demo_cell(quick: bool = False, demo: str = "mixed_fleet") -> dict:
         s = min(runs, key=lambda r: r.summary["wall_time_s"]).summary
         row[key] = {"eval_initial_us": 1e6 * cpu0, "eval_close_us": 1e6 * cpu1,
                     "run_us_per_evaluation": 1e6 * s["wall_time_s"] / max(s["evaluations"], 1)}
-    for m in ("eval_initial_us", "eval_close_us", "run_us_per_evaluation"):
-        row[f"ratio_{m.removesuffix('_us')}"] = row["on"][m] / row["bodies_only"][m]
+    add_ratios(row, "bodies_only")
     # the budget is judged on the CPU time of one evaluation (best of 9 tight loops) at the closest approach:
     # a run's wall time per evaluation swings by ±30 % on the shared machine (0.76 to 1.29 measured in a row)
     row["met"] = row["ratio_eval_close"] <= CELL_RATIO_TARGET
