@@ -13,8 +13,8 @@ to open the page.
 A large ``set_object`` that repeats an earlier one but for plain values (its path, the
 agent's colours, the uuids meshcat draws at random) is not written twice: the page keeps
 the first one decoded (``fleetKeep``) and replays a structured clone of it with those values
-patched in (``fleetCopy``). Three UR5s then carry their meshes once (a replay of
-``demos/ur5_fleet.toml``: 7.9 MB before, 3.3 MB after).
+patched in (``fleetCopy``). Three UR5s then carry their meshes once (a 16-frame replay
+of ``demos/ur5_fleet.toml``: 7.9 MB before, 3.3 MB after; its full run's 241 frames: 4.2 MB).
 """
 
 from __future__ import annotations
