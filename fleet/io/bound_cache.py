@@ -47,18 +47,32 @@ def _read(path: Path) -> dict:
 def cached_sigma_min(model, budget: int, compute: Callable[[], float | None],
                      root: Path | None = None) -> float | None:
     """``compute()`` (a certified σ_min or None) through the disk cache (module docstring)."""
+    return cached_bound(model, budget, "sigma_min", compute, root)
+
+
+def _valid(v) -> bool:
+    """A stored bound: None (not proved), a finite number > 0, or a list of them."""
+    if v is None:
+        return True
+    vals = v if isinstance(v, list) else [v]
+    return bool(vals) and all(isinstance(x, float) and math.isfinite(x) and x > 0 for x in vals)
+
+
+def cached_bound(model, budget: int, name: str, compute: Callable, root: Path | None = None):
+    """``compute()`` (a certified bound of ``model``: a number, a list of numbers or None) through the disk
+    cache under ``name`` (module docstring); lists come back as lists."""
     path = (root or cache_root()) / FILE
     key = model_key(model, budget)
     entry = _read(path).get(key)
-    if isinstance(entry, dict) and "sigma_min" in entry:
-        v = entry["sigma_min"]
-        if v is None or (isinstance(v, float) and math.isfinite(v) and v > 0):
-            return v
+    if isinstance(entry, dict) and name in entry and _valid(entry[name]):
+        return entry[name]
     value = compute()
+    if value is not None and not isinstance(value, float):
+        value = [float(x) for x in value]
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         data = _read(path)  # another process may have added entries meanwhile
-        data[key] = {"sigma_min": value}
+        data.setdefault(key, {})[name] = value
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".sigma_min.", suffix=".json")
         try:
             with os.fdopen(fd, "w") as f:

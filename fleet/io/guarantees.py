@@ -33,11 +33,12 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mathematics import theory
-from ..mathematics.model_bounds import certified_sigma_max, certified_sigma_min, coriolis_bound, sigma_min_covered
-from .bound_cache import cached_sigma_min
+from ..mathematics.model_bounds import (certified_inverse_diagonal, certified_sigma_max, certified_sigma_min,
+                                        coriolis_bound, sigma_min_covered)
+from .bound_cache import cached_bound, cached_sigma_min
 from .certified import certified_block
 from .engine_check import control_rate
-from .sampled import latency_ticks, run_certificate_reason, sampled_block
+from .sampled import energy_route, latency_ticks, run_certificate_reason, sampled_block
 from .sensing_config import sensing_specs
 from .sensing_report import sensing_reason
 
@@ -195,6 +196,7 @@ def mass_bounds(ms: MassSample, sigma_certified: float | None = None, kc_certifi
 #: runs, checks and tests read it (key: name, URDF, locked joints, armature)
 _SIGMA_MIN_CACHE: dict = {}
 SIGMA_MIN_BOXES = 20_000  # the search's budget per robot model (a UR5 needs 14 367: ~4.5 s)
+INVERSE_DIAGONAL_BOXES = 20_000  # per joint and level of certified_inverse_diagonal
 
 
 def fleet_sigma_min_certified(agents) -> float | None:
@@ -204,16 +206,36 @@ def fleet_sigma_min_certified(agents) -> float | None:
         return None
     vals = []
     for a in agents:
-        key = (a.robot.name, str(a.robot.source.urdf), tuple(a.robot.locked_joints),
-               tuple(np.asarray(a.robot.model.armature, dtype=float)))
-        if key not in _SIGMA_MIN_CACHE:  # then on disk, per model and version of the search (bound_cache)
-            _SIGMA_MIN_CACHE[key] = cached_sigma_min(
-                a.robot.model, SIGMA_MIN_BOXES,
-                lambda rb=a.robot: certified_sigma_min(rb, max_evaluations=SIGMA_MIN_BOXES))
-        if _SIGMA_MIN_CACHE[key] is None:
+        v = agent_sigma_min_certified(a)
+        if v is None:
             return None
-        vals.append(_SIGMA_MIN_CACHE[key])
+        vals.append(v)
     return min(vals) if vals else None
+
+
+def agent_inverse_diagonal_certified(agent) -> list | None:
+    """γ (nv,) ≥ sup_q (M(q)⁻¹)_kk of one agent's robot (None if not proved), cached per process and on disk."""
+    rb = agent.robot
+    if not sigma_min_covered(rb):
+        return None
+    key = ("inverse_diagonal", rb.name, str(rb.source.urdf), tuple(rb.locked_joints),
+           tuple(np.asarray(rb.model.armature, dtype=float)))
+    if key not in _SIGMA_MIN_CACHE:
+        _SIGMA_MIN_CACHE[key] = cached_bound(rb.model, INVERSE_DIAGONAL_BOXES, "inverse_diagonal",
+                                             lambda: certified_inverse_diagonal(rb, INVERSE_DIAGONAL_BOXES))
+    return _SIGMA_MIN_CACHE[key]
+
+
+def agent_sigma_min_certified(agent) -> float | None:
+    """The certified σ_min of one agent's robot (None if not proved), cached per process and on disk."""
+    rb = agent.robot
+    if not sigma_min_covered(rb):
+        return None
+    key = (rb.name, str(rb.source.urdf), tuple(rb.locked_joints), tuple(np.asarray(rb.model.armature, dtype=float)))
+    if key not in _SIGMA_MIN_CACHE:  # then on disk, per model and version of the search (bound_cache)
+        _SIGMA_MIN_CACHE[key] = cached_sigma_min(
+            rb.model, SIGMA_MIN_BOXES, lambda: certified_sigma_min(rb, max_evaluations=SIGMA_MIN_BOXES))
+    return _SIGMA_MIN_CACHE[key]
 
 
 def fleet_kc_certified(agents) -> float | None:
@@ -260,7 +282,8 @@ def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
     apriori = h is not None and bool(sp.get("meets"))
     run_ok = bool(rc.get("holds"))
     proved_e = run_ok and str(rc.get("observer_bound", "")).startswith("discrete")  # no assumption on e
-    sampled_ok = (apriori and errs) or (run_ok and (errs or proved_e))
+    reach = run_ok and rc.get("kind") == "reach"  # the observer's error does not enter the reach bound
+    sampled_ok = (apriori and errs) or (run_ok and (errs or proved_e or reach))
     cont = Condition("continuous_control", False, f"sampled control at {rate:g} Hz (zero-order hold): the "
                      "proofs of the ultimate bounds are for continuous time",
                      (ULTIMATE,) if sampled_ok else BOTH)
@@ -271,7 +294,9 @@ def _control_conditions(rate: float, sampled: dict | None) -> list[Condition]:
         parts.append(f"a priori: period {1 / rate:.3g} s {'<=' if apriori else '>'} guaranteed {h:.3g} s")
     if rc:
         parts.append(_run_certificate_text(rc))
-    if proved_e:
+    if reach:
+        parts.append("the observer's error does not enter it (the joints' travel is bounded from ||d|| <= d_sup)")
+    elif proved_e:
         parts.append("observer errors at the ticks bounded by the discrete observer's recursion")
     elif not errs:
         parts.append("observer errors not within rho at every recorded sample (the bounds' assumption)")
@@ -284,6 +309,11 @@ def _run_certificate_text(rc: dict) -> str:
     """One phrase on the run certificate: held at every tick (its floors), where it failed, or why there is none."""
     if "reason" in rc:
         return f"no run certificate ({rc['reason']})"
+    if rc.get("holds") and rc.get("kind") == "reach":
+        fl = rc.get("reach_floors") or {}
+        parts = ", ".join(f"{k} {v:.4g}" for k, v in fl.items() if v is not None)
+        return (f"run certificate (reach): every one of {rc['ticks']} holds certified, nothing within its radius "
+                f"(reach floors: {parts or 'none'})")
     if rc.get("holds"):
         floor = rc["reach_floor"]
         return (f"run certificate: every one of {rc['ticks']} holds certified (reach floor "
@@ -310,7 +340,13 @@ def _loop_conditions(sc, system, ms: MassSample, status: str, sampled: dict | No
         Condition("run_completed", status == "completed", f"run {status}"),
     ]
     if rate > 0:  # the [sensing] chain of a sampled run (fleet.io.sensing_report)
-        out.insert(2, Condition("sensing_is_ideal", *sensing_reason(sensing_specs(sc))))
+        ideal, why = sensing_reason(sensing_specs(sc))
+        rc = (sampled or {}).get("run_certificate") or {}
+        if not ideal and rc.get("holds") and rc.get("kind") == "reach":  # it bounds the delayed windows itself
+            out.insert(2, Condition("sensing_is_ideal", False, why + "; avoidance is proved by the reach "
+                                    "certificate over the delayed windows", (ULTIMATE,)))
+        else:
+            out.insert(2, Condition("sensing_is_ideal", ideal, why))
     return out
 
 
@@ -489,10 +525,16 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
     if out["control_rate"] > 0:
         why = run_certificate_reason(sc, system)
         delayed = latency_ticks(sc) > 0
-        out["run_certificate_plan"] = ("run certificate: not available (" + why + ")" if why else
-                                       "run certificate: every hold is checked tick by tick during the run "
-                                       "(theory.sampled.run_certificate)" + ("; with the delays the observer "
-                                       "error at the ticks is assumed <= rho" if delayed else ""))
+        if why:
+            plan = "run certificate: not available (" + why + ")"
+        elif not energy_route(sc, system):
+            plan = ("run certificate (reach): every hold's joint travel and every distance of the cell are checked "
+                    "tick by tick during the run (theory.sampled.run_certificate; docs/guarantees.md)")
+        else:
+            plan = ("run certificate: every hold is checked tick by tick during the run "
+                    "(theory.sampled.run_certificate)" + ("; with the delays the observer error at the ticks is "
+                                                           "assumed <= rho" if delayed else ""))
+        out["run_certificate_plan"] = plan
     return out
 
 

@@ -96,8 +96,6 @@ def _delays(sc) -> tuple[int, int] | None:
 
 def run_certificate_reason(sc, system) -> str:
     """Why a sampled run of this scenario gets no run certificate ('' if it gets one)."""
-    from ..controller.run_certificate import unsupported
-
     if control_rate(sc.cfg.simulation) <= 0:
         return "continuous control"
     if sc.cfg.simulation.engine != "pinocchio":
@@ -105,14 +103,56 @@ def run_certificate_reason(sc, system) -> str:
     if _delays(sc) is None:
         return ("the [sensing] chain is not exact (noise, quantisation or a velocity estimate; delays must be "
                 "the same for every agent): the bound needs the exact, possibly delayed, state")
+    if energy_route(sc, system):
+        return ""
+    return reach_reason(system)
+
+
+def energy_route(sc, system) -> bool:
+    """Whether the energy certificate (:class:`~fleet.controller.run_certificate.RunCertificate`: joint space,
+    constant M, no barriers but the points', a fixed target, gravity compensated) covers the fleet; else the
+    reach certificate (:class:`~fleet.controller.reach_certificate.ReachCertificate`) is tried."""
+    from ..controller.run_certificate import unsupported
+
+    return not (unsupported(system.spec) or cell_barriers(sc.cfg)) and bool(
+        system.gains.gravity_compensation or all(a.robot.gravity_free for a in system.agents))
+
+
+def reach_reason(system) -> str:
+    """Why the reach certificate does not cover the fleet ('' if it does)."""
+    from ..controller.reach_certificate import unsupported
+
+    off = [a.name for a in system.agents if a.plant is not None or a.friction is not None]
+    if off:
+        return (f"model error or friction on {', '.join(off)} (the joints' travel is bounded with the "
+                "controller's model)")
     why = unsupported(system.spec)
     if why:
         return why
-    if cell_barriers(sc.cfg):
-        return f"cell barriers: {', '.join(cell_barriers(sc.cfg))} (their curvature along a hold is not bounded here)"
-    if not (system.gains.gravity_compensation or all(a.robot.gravity_free for a in system.agents)):
-        return "gravity not compensated"
+    for a in system.agents:
+        if not math.isfinite(float(a.disturbance.sup_norm())):
+            return f"{a.name}: a disturbance without a finite bound on ||d(t)||"
     return ""
+
+
+def arm_constants(system) -> list | str:
+    """Per agent the :class:`~fleet.mathematics.reach_bound.ArmConstants` of the reach certificate (the
+    certified σ_min and sup (M⁻¹)_kk, L_g of :mod:`fleet.mathematics.model_bounds`, d̄_i = sup‖d_i(t)‖),
+    or why some agent has none (a str)."""
+    from ..mathematics.model_bounds import gravity_jacobian_bound
+    from ..mathematics.reach_bound import ArmConstants
+    from .guarantees import agent_inverse_diagonal_certified, agent_sigma_min_certified
+
+    out = []
+    for a in system.agents:
+        sigma, gamma = agent_sigma_min_certified(a), agent_inverse_diagonal_certified(a)
+        L_g = gravity_jacobian_bound(a.robot.model)
+        if sigma is None or gamma is None or L_g is None:
+            what = "sigma_min" if sigma is None else "sup (M^-1)_kk" if gamma is None else "the gravity Jacobian"
+            return f"{a.name}: {what} of {a.robot.name} is not certified (docs/guarantees.md)"
+        out.append(ArmConstants(sigma=float(sigma), gamma=np.asarray(gamma, dtype=float), L_g=float(L_g),
+                                d_sup=float(a.disturbance.sup_norm())))
+    return out
 
 
 def hold_disturbance_bounds(system) -> dict:
@@ -133,11 +173,18 @@ def hold_disturbance_bounds(system) -> dict:
 def run_certificate(sc, system, period: float):
     """The :class:`~fleet.controller.run_certificate.RunCertificate` of a sampled run whose controller ticks
     every ``period`` [s], or the reason there is none (a str)."""
+    from ..controller.reach_certificate import ReachCertificate
     from ..controller.run_certificate import RunCertificate
 
     why = run_certificate_reason(sc, system)
     if why:
         return why
+    if not energy_route(sc, system):
+        D, Dt = _delays(sc) or (0, 0)
+        constants = arm_constants(system)
+        if isinstance(constants, str):
+            return constants
+        return ReachCertificate(system.spec, float(period), constants, delay_ticks=D, torque_delay_ticks=Dt)
     b = hold_disturbance_bounds(system)
     if not all(np.all(np.isfinite(b[k])) for k in ("e_tick", "omega", "jump")) or np.any(b["jump_interval"] <= 0):
         return "a disturbance without a finite jump or rate bound"

@@ -181,3 +181,96 @@ def certified_sigma_min(robot, max_evaluations: int = 4000) -> float | None:
     if res is None or res.bound is None:
         return armature if armature > 0 else None
     return max(res.bound, armature)
+
+
+def _levers_to(model: pin.Model, joint: int, rho: float, kinds, travel) -> np.ndarray:
+    """ℓ (nv,) of :func:`point_levers` for points within ρ [m] of joint ``joint``'s frame origin."""
+    ell = np.zeros(model.nv)
+    length, j = float(rho), joint
+    while j > 0:  # from the point's joint up to the root: ℓ_j = ρ + Σ_{m below j} (‖t_m‖ + travel_m)
+        v = model.joints[j].idx_v
+        ell[v] = length if kinds[j] == "revolute" else 1.0
+        length += float(np.linalg.norm(model.jointPlacements[j].translation)) + travel[j]
+        j = model.parents[j]
+    return ell
+
+
+def point_levers(model: pin.Model, joint: int, rho: float) -> np.ndarray | None:
+    r"""ℓ (nv,) with ‖p(t) − p(0)‖ ≤ Σ_k ℓ_k ∫₀ᵗ|q̇_k| for every point p rigidly attached to joint
+    ``joint``'s frame within ρ [m] of its origin, along every motion q(·) [m/rad or 1] (None for
+    unsupported joints or unbounded prismatic travel).
+
+    ṗ = Σ_k q̇_k J_k(p): a revolute joint k on the path from the root moves p by a_k × (p − o_k), of norm
+    ≤ ‖p − o_k‖ ≤ ρ + Σ_{m between k and the joint} (‖t_m‖ + travel_m) (t_m the fixed placement of
+    joint m in its parent, travel_m the largest |q_m| of a prismatic joint m: the triangle inequality
+    along the chain, true for every q); a prismatic one by its unit axis (ℓ_k = 1). Joints off the
+    path do not move p (ℓ_k = 0). ``joint = 0`` (the universe: fixed to the base) gives ℓ = 0.
+    """
+    kt = _kinds_and_travels(model)
+    if kt is None or not np.all(np.isfinite(kt[1])):
+        return None
+    return _levers_to(model, int(joint), float(rho), *kt)
+
+
+def gravity_jacobian_bound(model: pin.Model) -> float | None:
+    r"""L_g ≥ ‖∂g/∂q‖₂ for every q [N·m/rad], so ‖g(q') − g(q)‖ ≤ L_g ∫‖q̇‖ along any motion from q
+    to q' (None for unsupported joints or unbounded prismatic travel).
+
+    g = ∇U with U(q) = −Σ_l m_l γᵀc_l(q) (γ the model's gravity), so ∂g/∂q = ∇²U, and for joints j ⪯ k on
+    the path to body l (j nearer the root): a revolute j turns the free vector ∂c_l/∂q_k rigidly, so
+    ‖∂²c_l/∂q_j∂q_k‖ = ‖a_j × ∂c_l/∂q_k‖ ≤ ‖∂c_l/∂q_k‖ ≤ ℓ_kl (revolute k: ‖a_k × (c_l − o_k)‖) or 1
+    (prismatic k); a prismatic j translates it, which changes nothing: 0. Hence
+    |∇²U_jk| ≤ ‖γ‖ Σ_l m_l w_jkl =: H̄_jk and, H̄ being entrywise ≥ |∇²U|, ‖∇²U‖₂ ≤ ‖H̄‖₂ = λ_max(H̄).
+    ℓ_kl is the centre-of-mass lever of :func:`_chain_lengths`.
+    """
+    kt = _kinds_and_travels(model)
+    if kt is None or not np.all(np.isfinite(kt[1])):
+        return None
+    kinds, travel = kt
+    H = np.zeros((model.nv, model.nv))
+    for body in range(1, model.njoints):
+        m = float(model.inertias[body].mass)
+        if m == 0.0:
+            continue
+        chain, ell = _chain_lengths(model, body, kinds, travel)  # root first
+        for pj, j in enumerate(chain):
+            if kinds[j] != "revolute":
+                continue
+            for k in chain[pj:]:
+                w = ell[k] if kinds[k] == "revolute" else 1.0
+                a, b = model.joints[j].idx_v, model.joints[k].idx_v
+                H[a, b] += m * w
+                if a != b:
+                    H[b, a] += m * w
+    gamma = float(np.linalg.norm(model.gravity.linear))
+    return float(gamma * np.linalg.eigvalsh(H)[-1]) if model.nv else 0.0
+
+
+INVERSE_DIAGONAL_FACTORS = (0.7, 0.45)  # the levels tried, each a fraction of the attained value (UR5: 20 s)
+
+
+def certified_inverse_diagonal(robot, max_evaluations: int = 12_000) -> np.ndarray | None:
+    r"""γ (nv,) with (M(q)⁻¹)_kk ≤ γ_k for every q within the joint limits [1/(kg m²) or 1/kg], or None.
+
+    Exact for constant M (all-prismatic chains). Revolute trees: per joint the pivot search of
+    :func:`fleet.mathematics.sigma_min.certify_inverse_diagonal`, at the first of
+    :data:`INVERSE_DIAGONAL_FACTORS` it proves within ``max_evaluations`` boxes (γ_k = 1/s_k).
+    """
+    from .sigma_min import certify_inverse_diagonal
+
+    model = robot.model
+    kinds = [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
+    if kinds and all(k == "prismatic" for k in kinds):
+        return np.diag(np.linalg.inv(robot.mass_matrix(pin.neutral(model)))).copy()
+    out = np.empty(model.nv)
+    for k in range(model.nv):
+        for f in INVERSE_DIAGONAL_FACTORS:
+            res = certify_inverse_diagonal(model, k, factor=f, max_boxes=max_evaluations)
+            if res is None:
+                return None
+            if res.bound is not None and res.bound > 0:
+                out[k] = 1.0 / res.bound
+                break
+        else:
+            return None
+    return out

@@ -177,10 +177,12 @@ def pivots_positive(tree: Tree, centre: np.ndarray, half: np.ndarray, t: float) 
     return pivot_margin(tree, centre, half, t) > 0
 
 
-def pivot_margin(tree: Tree, centre: np.ndarray, half: np.ndarray, t: float) -> np.ndarray:
+def pivot_margin(tree: Tree, centre: np.ndarray, half: np.ndarray, t) -> np.ndarray:
     """min_i (D_i − 10⁻⁹ scale_i)/scale_i over the box's proved pivot bounds, shape (B,): > 0 proves
-    M(q) ≻ tI on the box (scale_i = S_iᵀ𝕄_iS_i + armature_i)."""
+    M(q) ≻ tI on the box (scale_i = S_iᵀ𝕄_iS_i + armature_i). ``t`` a scalar, or per tree joint (n,)
+    (index 0 unused): then M(q) ≻ diag(t_1..t_n), the recursion with armature_i − t_i."""
     B, n = centre.shape[0], len(tree.parents)
+    shift = np.broadcast_to(np.asarray(t, dtype=float), (n,))
     col = {k: a for a, k in enumerate(tree.angles)}
     IA = np.broadcast_to(tree.inertias, (B, n, 6, 6)).copy()
     root_pivot = np.zeros((B, n))  # root joints: Σ_c lower bounds of S_pᵀX_cᵀL_cX_cS_p (scalars)
@@ -190,7 +192,7 @@ def pivot_margin(tree: Tree, centre: np.ndarray, half: np.ndarray, t: float) -> 
         S[3:] = tree.axes[i]
         IS = IA[:, i] @ S  # (B, 6)
         scale = float(S @ tree.inertias[i] @ S) + tree.armature[i]
-        D = IS @ S + root_pivot[:, i] + tree.armature[i] - t
+        D = IS @ S + root_pivot[:, i] + tree.armature[i] - shift[i]
         scale = max(scale, 1e-300)
         margin = np.minimum(margin, D / scale - PIVOT_MARGIN)
         p = tree.parents[i]
@@ -216,6 +218,29 @@ def certify_sigma_min(model: pin.Model, factor: float = 0.95, max_boxes: int = 2
     tree = Tree.from_model(model)
     if tree is None:
         return None
+    return _certify(model, tree, lambda M: float(np.linalg.eigvalsh(M)[0]), np.ones(len(tree.parents)), factor,
+                    max_boxes, chunk)
+
+
+def certify_inverse_diagonal(model: pin.Model, k: int, factor: float = 0.95, max_boxes: int = 20_000,
+                             chunk: int = 1024) -> SigmaMinResult | None:
+    r"""A proved ``bound`` s ≤ 1/(M(q)⁻¹)_kk for every q, i.e. (M(q)⁻¹)_kk ≤ 1/s (velocity index k).
+
+    M − s e_ke_kᵀ ≻ 0 ⟺ 1 − s e_kᵀM⁻¹e_k > 0 (Schur complement), and M − s e_ke_kᵀ is M with joint k's
+    armature lowered by s: the same pivot test as σ_min with the shift on one joint only, at
+    s = ``factor`` × the smallest 1/(M(q_c)⁻¹)_kk met. None for joints the tree does not cover."""
+    tree = Tree.from_model(model)
+    if tree is None or not 0 <= k < model.nv:
+        return None
+    joint = next(j for j in range(1, model.njoints) if model.joints[j].idx_v == k)
+    direction = np.zeros(len(tree.parents))
+    direction[joint] = 1.0
+    return _certify(model, tree, lambda M: 1.0 / float(np.linalg.inv(M)[k, k]), direction, factor, max_boxes, chunk)
+
+
+def _certify(model: pin.Model, tree: Tree, measure, direction: np.ndarray, factor: float, max_boxes: int,
+             chunk: int) -> SigmaMinResult:
+    """The search of the module docstring for M(q) ≻ t·diag(direction), t = factor × min ``measure(M(q_c))``."""
     data, q0 = model.createData(), pin.neutral(model)
     d = len(tree.angles)
     stack = [(0.5 * (tree.lower + tree.upper)[None, :], 0.5 * (tree.upper - tree.lower)[None, :])]
@@ -230,10 +255,10 @@ def certify_sigma_min(model: pin.Model, factor: float = 0.95, max_boxes: int = 2
             return SigmaMinResult(None, attained, boxes)
         for x in c:
             q = _configuration(model, q0, tree.angles, x)
-            attained = min(attained, float(np.linalg.eigvalsh(pin.crba(model, data, q))[0]))
+            attained = min(attained, measure(pin.crba(model, data, q)))
         if not d:
             continue
-        t = factor * attained
+        t = factor * attained * direction
         margin = pivot_margin(tree, c, w, t)
         bad = margin <= 0
         if bad.any():

@@ -183,6 +183,11 @@ def _distances(ctx: _Context) -> Figure:
     handles += _body_distance(ax, ctx)
     if cell:
         _cell_panel(axes[1, 0], ctx)
+    floors = _reach_floors(ctx)
+    for key, colour in (("points", "C1"), ("bodies", "k")):
+        if floors.get(key) is not None:
+            handles.append(ax.axhline(floors[key], color=colour, lw=1.0, ls=(0, (1, 3)),
+                                      label=f"{key}: certified floor {floors[key]:.3g} (run certificate)"))
     if ctx.r:
         handles.append(ax.axhline(ctx.r, color="red", lw=1.8, label="r (avoidance radius)"))
     if ctx.R:
@@ -199,6 +204,13 @@ def _distances(ctx: _Context) -> Figure:
     ax.legend(handles=handles, fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
               ncol=2 if len(handles) > 18 else 1)
     return fig
+
+
+def _reach_floors(ctx: _Context) -> dict:
+    """The reach certificate's floors per class (points, bodies, obstacles, ...) when it held, else {}: every
+    distance of the run stayed above them, proved hold by hold (docs/guarantees.md)."""
+    rc = ((ctx.run.summary.get("theory") or {}).get("sampled") or {}).get("run_certificate") or {}
+    return dict(rc.get("reach_floors") or {}) if rc.get("holds") and rc.get("kind") == "reach" else {}
 
 
 def _body_distance(ax: Axes, ctx: _Context) -> list:
@@ -236,6 +248,10 @@ def _cell_panel(ax: Axes, ctx: _Context) -> None:
         out += ax.plot(ctx.t, d, color=colour, lw=1.4, ls="-", label=f"{label} (stand-ins)")
         if entry.get("avoidance_radius"):
             out.append(ax.axhline(entry["avoidance_radius"], color=colour, lw=1.0, ls="--", label=rname))
+        floor = _reach_floors(ctx).get({"min_obstacle_distance": "obstacles", "min_self_distance": "self"}[key])
+        if floor is not None:
+            out.append(ax.axhline(floor, color=colour, lw=1.0, ls=(0, (1, 3)),
+                                  label=f"certified floor {floor:.3g} (run certificate)"))
         if math.isfinite(entry.get("value", math.inf)) and entry.get("agent"):
             who = ":".join(str(v if not isinstance(v, list) else "–".join(v)) for v in (entry[n] for n in names))
             out += ax.plot(entry["time"], entry["value"], "v", color=colour, ms=7, zorder=5, clip_on=False,

@@ -1,0 +1,360 @@
+r"""A tick-by-tick certificate for the sampled controller on arms: no pair of anything comes within its
+avoidance radius during any hold (task or joint space, M(q), bodies, obstacles, own links, joint limits).
+
+At tick k the controller's measurement is the exact state (q₀, q̇₀) at t₀ = t_{max(0, k−D)} (D the
+measurement delay; ideal sensing: D = 0), and the torques held on the H = k − j₀ + 1 holds of the window
+[t₀, t_{k+1}] are the ones it sent (shifted by the torque delay D_τ). For each agent
+:func:`fleet.mathematics.reach_bound.joint_travel` bounds every joint's travel ∫|q̇_k| ≤ B_k over the
+window from the model's certified constants (σ_min, ‖∂M/∂q_k‖, k_C, the gravity Jacobian) and the
+disturbance's sup ‖d_i(t)‖ ≤ d̄_i, through the kinetic energy (Coriolis-free) — the observer's estimate
+is not used, so nothing is assumed about it.
+A point within ρ of a joint frame then moves at most ℓ·B
+(:func:`fleet.mathematics.model_bounds.point_levers`), and every distance between two sets that move
+at most δ_a and δ_b stays ≥ d(t₀) − δ_a − δ_b (the triangle inequality: no smoothness of the distance
+is needed, so capsule pairs whose closest features switch are covered). With d(t₀) measured exactly by
+an independent path (Pinocchio's placements and coal, as the summary's checks do), each class has a
+*reach floor* per window:
+
+- avoidance points (task space: the tracked and extra frames; joint space: x_i = q_i) of different agents;
+- bodies of different robots (``[bodies]``), bodies and points against obstacles, own-link pairs
+  (``[self_collision]``);
+- bounded joints against their limits (the clearance of ``[joint_limits]``, else the limit itself).
+
+While every floor is above its radius nothing touches anything on any hold: avoidance is *proved for the
+run* up to ``first_failure``. It needs: the plant is the controller's model (no friction, no model error),
+exact measurements (delayed by D ticks at most), the torque applied as sent for ≤ h (a late tick fails),
+‖d_i(t)‖ ≤ d̄_i, and robots with one-dof revolute or prismatic joints of bounded travel. It bounds no
+energy, so it gives no V_col bound (``V_cert_max`` null).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+
+from ..errors import FleetError
+from ..mathematics.model_bounds import point_levers
+from ..mathematics.reach_bound import ArmConstants, joint_travel
+from .spec import FleetSpec
+
+TICK_SLACK = 1e-9  # [s] a tick counts as on time up to this clock round-off
+
+
+@dataclass(frozen=True)
+class _Class:
+    """One class of distances: its name, the radius its floor must stay above (per distance), and for each
+    distance the two movers (rows of the fleet's lever table, −1: static)."""
+
+    name: str
+    r: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+
+
+class ReachCertificate:
+    """The certificate of the module docstring for a fleet at control period ``period`` [s].
+
+    Args:
+        spec: the fleet.
+        period: h, the longest time a torque is held [s].
+        constants: per agent the :class:`~fleet.mathematics.reach_bound.ArmConstants`.
+        delay_ticks, torque_delay_ticks: D, D_τ [ticks] (:mod:`fleet.loop.sensing`'s chain).
+
+    Attributes:
+        times: the ticks t_k [s]. tick_floors: per certified tick the smallest floor of each class of
+            :attr:`classes`, then the joint limits' (inf: none); travel: per certified tick B (Σ nv,).
+        floors: per class the smallest reach floor so far [m or rad] (dict).
+        margins: per class the smallest floor − radius so far.
+        first_failure: (tick index, t_k [s], reason) of the first tick whose window is not certified, or None.
+    """
+
+    def __init__(self, spec: FleetSpec, period: float, constants, delay_ticks: int = 0, torque_delay_ticks: int = 0):
+        why = unsupported(spec)
+        if why:
+            raise FleetError(f"ReachCertificate: {why}")
+        if not (math.isfinite(period) and period > 0):
+            raise FleetError(f"ReachCertificate: the period must be a finite number > 0 [s], got {period!r}")
+        if not all(isinstance(d, int) and d >= 0 for d in (delay_ticks, torque_delay_ticks)):
+            raise FleetError(f"ReachCertificate: delays must be whole numbers of ticks >= 0, got "
+                             f"{delay_ticks!r}, {torque_delay_ticks!r}")
+        if len(constants) != spec.N:
+            raise FleetError(f"ReachCertificate: {spec.N} agents, {len(constants)} sets of constants")
+        self.spec, self.period = spec, float(period)
+        self.constants: tuple[ArmConstants, ...] = tuple(constants)
+        self.delay_ticks, self.torque_delay_ticks = delay_ticks, torque_delay_ticks
+        self._build_movers()
+        self.start_empty()
+
+    # ------------------------------------------------------------------ set-up
+    def _build_movers(self) -> None:
+        """The lever table: one row ℓ (Σ nv,) per mover (point, body), and the classes of distances."""
+        spec = self.spec
+        self._voff = np.cumsum([0] + [a.nv for a in spec.agents])
+        rows: list[np.ndarray] = []
+
+        def mover(agent: int, joint: int, rho: float) -> int:
+            ell = np.zeros(self._voff[-1])
+            lv = point_levers(spec.agents[agent].robot.model, joint, rho)
+            ell[self._voff[agent]: self._voff[agent + 1]] = lv
+            rows.append(ell)
+            return len(rows) - 1
+
+        self.classes: list[_Class] = []
+        own = spec.layout.point_owner
+        if spec.joint_space:
+            self._point_rows = None
+        else:
+            pr = []
+            for i, a in enumerate(spec.agents):
+                model = a.robot.model
+                for f in a.frame_ids:
+                    fr = model.frames[f]
+                    pr.append(mover(i, int(fr.parentJoint), float(np.linalg.norm(fr.placement.translation))))
+            self._point_rows = np.array(pr, dtype=np.intp)
+        P = len(own)
+        allow = np.ones((spec.N, spec.N), dtype=bool) if spec.allowed is None else np.asarray(spec.allowed, bool)
+        pi, pj = np.triu_indices(P, 1)
+        keep = (own[pi] != own[pj]) & allow[own[pi], own[pj]]
+        self._pi, self._pj = pi[keep], pj[keep]
+        r = float(spec.formation.avoidance_radius)
+        if spec.joint_space:  # x_i = q_i: the mover is the agent (its δ is ‖B_i‖₂, see tick)
+            pa, pb = own[self._pi], own[self._pj]
+        else:
+            pa, pb = self._point_rows[self._pi], self._point_rows[self._pj]
+        self.classes.append(_Class("points", np.full(len(self._pi), r), pa, pb))
+
+        b = spec.bodies
+        cell = b if b is not None and hasattr(b, "terms") else None
+        bodies = cell.bodies if cell is not None else b
+        self._bodies, self._obstacles, self._self, self._limits = None, None, None, None
+        body_rows = np.zeros(0, dtype=np.intp)
+        if bodies is not None:
+            owner = bodies.pairs.owner
+            body_rows = np.array([mover(int(owner[k]), int(bodies.joint[k]),
+                                        float(np.linalg.norm(bodies.centre[k]) + bodies.radii[k]))
+                                  for k in range(len(owner))], dtype=np.intp)
+            if cell is None or cell.inter_robot:
+                self._bodies = bodies
+                I, J = bodies.pairs.I, bodies.pairs.J
+                self.classes.append(_Class("bodies", bodies.pairs.r[I, J].astype(float), body_rows[I], body_rows[J]))
+        if cell is not None and cell.obstacles is not None:
+            oa = self._obstacles = cell.obstacles
+            movers = list(body_rows[oa.moving])
+            if oa.points is not None:
+                for i, f in oa.points.points:
+                    fr = spec.agents[i].robot.model.frames[spec.agents[i].robot.frame_id(f)]
+                    movers.append(mover(i, int(fr.parentJoint), float(np.linalg.norm(fr.placement.translation))))
+            n_obs = len(oa.obstacles)
+            m = np.repeat(np.array(movers, dtype=np.intp), n_obs)
+            self.classes.append(_Class("obstacles", np.tile(oa.r, len(movers)).astype(float), m,
+                                       np.full(len(m), -1, dtype=np.intp)))
+        if cell is not None and cell.self_collision is not None:
+            sa = self._self = cell.self_collision
+            self.classes.append(_Class("self", np.full(len(sa.I), sa.r), body_rows[sa.I], body_rows[sa.J]))
+        from ..bodies.joint_limits import bounded_joints
+
+        self._lims = bounded_joints(spec.robots)
+        self._fids = [a.frame_ids for a in spec.agents]
+        self._geometry = None
+        if bodies is not None:  # the independent geometry path of the summary's checks, built once
+            from ..bodies.checks import GeometryPlacements
+
+            self._geometry = [GeometryPlacements(kin) for kin in bodies.kinematics]
+            self._shapes, self._body_rows = bodies.shapes, body_rows
+            local = np.concatenate([kin.local for kin in bodies.kinematics])  # shape frames in joint frames
+            self._c_shape = np.einsum("bji,bj->bi", local[:, :3, :3], bodies.centre - local[:, :3, 3])
+            self._rho = np.asarray(bodies.radii, dtype=float)
+            self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
+            self._req.enable_signed_distance = True
+            from ..bodies.obstacles import GJK_TOLERANCE
+
+            self._req_obs = coal.DistanceRequest()  # as ObstacleAvoidance.distances: boxes go through GJK
+            self._req_obs.enable_signed_distance = True
+            self._req_obs.gjk_tolerance = self._req_obs.epa_tolerance = GJK_TOLERANCE
+            obs = cell.obstacles.obstacles if cell is not None and cell.obstacles is not None else ()
+            self._obstacle_shapes = [(ob.shape, ob.transform) for ob in obs]
+        clearance = cell.joint_limits.clearance if cell is not None and cell.joint_limits is not None else 0.0
+        self._clearance = float(clearance)
+        self._lever = np.array(rows).reshape(-1, self._voff[-1])
+
+    def start_empty(self) -> None:
+        self.times: list[float] = []
+        self.floors: dict[str, float] = {c.name: math.inf for c in self.classes}
+        self.floors["joint_limits"] = math.inf
+        self.margins: dict[str, float] = dict.fromkeys(self.floors, math.inf)
+        self.first_failure: tuple[int, float, str] | None = None
+        self._last: float | None = None
+        self._started = False
+        self._sent: deque = deque(maxlen=self.delay_ticks + self.torque_delay_ticks + 1)
+        self.max_travel = 0.0  # the largest B_k over the run [rad or m]
+        self.tick_floors: list[np.ndarray] = []  # per certified tick: each class's smallest floor, then the limits'
+        self.travel: list[np.ndarray] = []  # per certified tick: B (Σ nv,), the joints' travel bound [rad or m]
+        self.max_energy = 0.0  # the largest bound on ‖M^{1/2}q̇‖ over a window [√(kg m²) rad/s]
+
+    def start(self, q, v) -> None:
+        """Reset at the controller's reset measurement (lists of (nq_i,), (nv_i,))."""
+        self.start_empty()
+        self._started = True
+
+    # ------------------------------------------------------------------ per tick
+    def tick(self, t: float, q, v, tau: np.ndarray, g: np.ndarray, d_hat=None, grad=None) -> None:
+        """Certify the window that ends with the hold starting at t [s]: q, v the measurement received now
+        (lists per agent), τ (N, n) the torque just computed and g (N, n) = g(q) at the measurement."""
+        if not self._started:
+            raise FleetError("ReachCertificate.start(q, v) before the first tick")
+        k = len(self.times)
+        self.times.append(float(t))
+        self._sent.append(np.asarray(tau, dtype=float).copy())
+        if self.first_failure is not None:
+            return
+        if self._last is not None and t - self._last > self.period + TICK_SLACK:
+            return self._fail(k, t, f"the torque was held {t - self._last:.6g} s > the period {self.period:g} s")
+        self._last = float(t)
+        j0 = max(0, k - self.delay_ticks)
+        sent = list(self._sent)
+        Fs = [sent[max(0, j - self.torque_delay_ticks) - k - 1] for j in range(j0, k + 1)]
+        T = (k - j0 + 1) * self.period
+        g = np.asarray(g, dtype=float)
+        B = np.empty(self._voff[-1])
+        for i, a in enumerate(self.spec.agents):
+            nv = a.nv
+            F = np.array([f[i, :nv] - g[i, :nv] for f in Fs])
+            tr = joint_travel(self.constants[i], a.robot.mass_matrix(q[i]), np.asarray(v[i], dtype=float), F, T)
+            if not math.isfinite(tr.energy):
+                return self._fail(k, t, f"no bound on the travel of {a.name}'s joints over the window "
+                                  "(L_g T^2 / sigma >= 1)")
+            B[self._voff[i]: self._voff[i + 1]] = tr.B
+            self.max_energy = max(self.max_energy, tr.energy)
+        self.max_travel = max(self.max_travel, float(B.max(initial=0.0)))
+        delta = np.append(self._lever @ B, 0.0)  # the last entry: a static partner (index −1)
+        self.travel.append(B)
+        row = np.full(len(self.classes) + 1, np.inf)
+        self.tick_floors.append(row)
+        for ci, (c, d) in enumerate(zip(self.classes, self._distances(q, delta), strict=True)):
+            if not len(d):
+                continue
+            if c.name == "points" and self.spec.joint_space:  # ‖q_i(t) − q_i(t₀)‖ ≤ ‖B_i‖₂ (|Δq_k| ≤ B_k)
+                dq = np.array([np.linalg.norm(B[self._voff[i]: self._voff[i + 1]]) for i in range(self.spec.N)])
+                floor = d - dq[c.a] - dq[c.b]
+            else:
+                floor = d - delta[c.a] - delta[c.b]
+            m = floor - c.r
+            w = int(np.argmin(m))
+            row[ci] = float(floor.min())
+            self.floors[c.name] = min(self.floors[c.name], float(floor[w]))
+            self.margins[c.name] = min(self.margins[c.name], float(m[w]))
+            if not m[w] > 0.0:
+                return self._fail(k, t, f"{c.name}: reach floor {floor[w]:.6g} <= {c.r[w]:g} ({self._name(c, w)})")
+        if self._lims:
+            s = np.array([b.side * (float(q[b.agent][b.q_index]) - b.limit) - B[b.v_column] for b in self._lims])
+            w = int(np.argmin(s))
+            row[-1] = float(s[w])
+            self.floors["joint_limits"] = min(self.floors["joint_limits"], float(s[w]))
+            self.margins["joint_limits"] = min(self.margins["joint_limits"], float(s[w]) - self._clearance)
+            if not s[w] > self._clearance:
+                b = self._lims[w]
+                return self._fail(k, t, f"joint_limits: reach floor {s[w]:.6g} <= {self._clearance:g} "
+                                  f"({self.spec.agents[b.agent].name} {b.joint})")
+
+    def safe_torque(self, t: float) -> None:
+        """The supervisor sent its safe torque at t: that hold is not the law's, and is not certified."""
+        if self.first_failure is None:
+            self._fail(len(self.times), t, "the supervisor's safe torque (not the law) was held")
+
+    def report(self) -> dict:
+        """``theory.sampled.run_certificate`` (docs/guarantees.md, "The reach certificate")."""
+        ff = self.first_failure
+
+        def num(x):
+            return x if math.isfinite(x) else None
+
+        floors = {c: num(f) for c, f in self.floors.items() if c != "joint_limits" or self._lims}
+        return {
+            "kind": "reach", "holds": ff is None and bool(self.times), "period_s": self.period,
+            "ticks": len(self.times), "delay_ticks": self.delay_ticks, "torque_delay_ticks": self.torque_delay_ticks,
+            "V_cert_max": None, "V_cert_final": None,
+            "reach_floor": floors.get("points"), "reach_floors": floors,
+            "reach_margins": {c: num(m) for c, m in self.margins.items() if c in floors},
+            "max_joint_travel": self.max_travel, "max_energy_bound": self.max_energy,
+            "first_failure": None if ff is None else {"tick": ff[0], "t": ff[1], "reason": ff[2]},
+            "observer_bound": "not used: the joints' travel is bounded from ||d_i(t)|| <= d_sup_i",
+            "d_sup": [c.d_sup for c in self.constants],
+        }
+
+    # ------------------------------------------------------------------ internals
+    def _fail(self, k: int, t: float, reason: str) -> None:
+        self.first_failure = (k, float(t), reason)
+
+    def _distances(self, q, delta: np.ndarray) -> list[np.ndarray]:
+        """The distances of every class at the measured q, in the order of :attr:`classes` [m]: points by
+        forward kinematics; bodies by Pinocchio's geometry placements and coal (the summary's path), where a
+        pair's bounding spheres leave it within reach of its sensing radius R (movers' reach ``delta``);
+        elsewhere the spheres' gap, a lower bound that keeps the floor ≥ R."""
+        spec, out = self.spec, []
+        qs = [np.asarray(qi, dtype=float) for qi in q]
+        if spec.joint_space:
+            X = np.array(qs)
+        else:
+            X = np.concatenate([a.robot._points(qs[i], self._fids[i]) for i, a in enumerate(spec.agents)])
+        out.append(np.linalg.norm(X[self._pi] - X[self._pj], axis=1))
+        if self._geometry is None:
+            return out
+        H = np.concatenate([g(qi) for g, qi in zip(self._geometry, qs, strict=True)])
+        tf = [coal.Transform3s(h[:3, :3], h[:3, 3]) for h in H]
+        cw = np.einsum("bij,bj->bi", H[:, :3, :3], self._c_shape) + H[:, :3, 3]
+        shapes, req, res = self._shapes, self._req, self._res
+        move = delta[self._body_rows]  # how far each body can move over the window [m]
+
+        def pairs(I, J, R):
+            gap = np.linalg.norm(cw[I] - cw[J], axis=1) - self._rho[I] - self._rho[J]  # ≤ the distance
+            d = gap.copy()
+            for k in np.flatnonzero(gap - move[I] - move[J] < R):
+                a, b = int(I[k]), int(J[k])
+                res.clear()
+                d[k] = coal.distance(shapes[a], tf[a], shapes[b], tf[b], req, res)
+            return d
+
+        if self._bodies is not None:
+            p = self._bodies.pairs
+            out.append(pairs(p.I, p.J, p.R[p.I, p.J]))
+        if self._obstacles is not None:
+            oa = self._obstacles
+            d = np.empty((len(oa.moving), len(oa.obstacles)))
+            for m, b in enumerate(oa.moving.tolist()):
+                for o, (shape, place) in enumerate(self._obstacle_shapes):
+                    res.clear()
+                    d[m, o] = coal.distance(shapes[b], tf[b], shape, place, self._req_obs, res)
+            if oa.points is not None and oa.points.points:
+                d = np.vstack([d, oa.points.distances(qs)])
+            out.append(d.ravel())
+        if self._self is not None:
+            sa = self._self
+            out.append(pairs(sa.I, sa.J, np.full(len(sa.I), sa.R)))
+        return out
+
+    def _name(self, c: _Class, w: int) -> str:
+        if c.name == "points":
+            own = self.spec.layout.point_owner
+            return f"points {self._pi[w]} of {self.spec.agents[own[self._pi[w]]].name} and {self._pj[w]} of " \
+                   f"{self.spec.agents[own[self._pj[w]]].name}"
+        if c.name == "bodies":
+            return self._bodies.pairs.describe(int(self._bodies.pairs.I[w]), int(self._bodies.pairs.J[w]))
+        if c.name == "obstacles":
+            row, o = divmod(w, len(self._obstacles.obstacles))
+            agent, body, obs = self._obstacles.row_name(row, o)
+            return f"{self.spec.agents[agent].name} {body} - {obs}"
+        return f"pair {w}"
+
+
+def unsupported(spec: FleetSpec) -> str:
+    """Why the reach certificate does not cover this fleet ('' if it does)."""
+    for a in spec.agents:
+        if point_levers(a.robot.model, 0, 0.0) is None:
+            return f"{a.name}: a joint with nv > 1 or a prismatic joint without finite limits"
+        if spec.joint_space and a.nq != a.nv:
+            return f"{a.name}: joint space with nq != nv (x_i = q_i is not a vector space)"
+    return ""

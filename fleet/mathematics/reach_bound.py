@@ -1,0 +1,76 @@
+r"""How far an arm's joints can travel during a window of held torques, from the model's certified constants.
+
+For the sampled controller on arms (M(q) varies, task space, body and cell barriers): over a window of
+length T [s] from an exact state (q₀, q̇₀), with the torques τ_j held on its holds known, the plant
+obeys M(q)q̈ + C(q, q̇)q̇ + g(q) = τ_j + d(t) (the nominal model: no friction, no model error). Its
+kinetic energy K = ½q̇ᵀM(q)q̇ changes by the power of the forces alone (the Coriolis and centrifugal
+forces do no work: Ṁ − 2C is skew), K̇ = q̇ᵀf with f = τ_j − g(q) + d, so E = √(2K) = ‖M^{1/2}q̇‖ obeys
+
+.. math:: \dot E \le \|M^{-1/2} f\| \le \min\Big(\sum_k |F_{j,k}|\sqrt{\gamma_k},\ \frac{\|F_j\|}{\sqrt{\sigma}}\Big)
+          + \frac{L_g Q(s) + \bar d}{\sqrt{\sigma}},
+
+with F_j = τ_j − g(q₀) known, ‖g(q) − g(q₀)‖ ≤ L_g Q(s), Q(s) = ∫₀ˢ‖q̇‖, ‖d‖ ≤ d̄, and the certified
+constants true for every q: σ ≤ λ_min(M(q)) and γ_k ≥ (M(q)⁻¹)_kk
+(:func:`~fleet.mathematics.model_bounds.certified_inverse_diagonal`; ‖M^{-1/2}e_k‖ = √((M⁻¹)_kk)). Every
+joint's speed follows from E: |q̇_k| = |e_kᵀM^{-1/2}·M^{1/2}q̇| ≤ √γ_k E, and ‖q̇‖ ≤ E/√σ, so Q(s) ≤ sE/√σ.
+With c₁ = max_j(min(…) + d̄/√σ) and ρ = L_gT²/σ < 1, E stays below
+
+.. math:: E^* = \frac{E_0 + T c_1}{1 - \rho}
+
+on the whole window (the first time it reached E* would give E ≤ E₀ + Tc₁ + ρE* < E*), and every joint
+travels at most ∫₀ᵀ|q̇_k| ≤ B_k = T√γ_k E* (:func:`joint_travel`); a point within ρ of a joint frame moves
+at most ℓ·B (:func:`~fleet.mathematics.model_bounds.point_levers`). The Coriolis terms and the
+variation of M(q) along the window never enter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+STRICT = 1.0 + 1e-12  # E* is taken a hair above the closed form, so that the continuation argument is strict
+
+
+@dataclass(frozen=True)
+class ArmConstants:
+    """One agent's constants for :func:`joint_travel`, true for every q.
+
+    Attributes:
+        sigma: σ ≤ λ_min(M(q)) [kg m²] (> 0).
+        gamma: γ_k ≥ (M(q)⁻¹)_kk, (nv,) [1/(kg m²)].
+        L_g: ‖∂g/∂q‖₂ ≤ L_g [N m/rad].
+        d_sup: ‖d(t)‖ ≤ d̄ for all t [N m].
+    """
+
+    sigma: float
+    gamma: np.ndarray
+    L_g: float
+    d_sup: float
+
+
+@dataclass(frozen=True)
+class Travel:
+    """A window's bound: E = ‖M^{1/2}q̇‖ ≤ ``energy`` [√(kg m²) rad/s], ∫|q̇_k| ≤ ``B`` (nv,) [rad],
+    ∫‖q̇‖ ≤ ``Q`` [rad]; ``energy`` inf (and ``B`` inf) when no bound exists (ρ ≥ 1)."""
+
+    energy: float
+    B: np.ndarray
+    Q: float
+
+
+def joint_travel(c: ArmConstants, M0: np.ndarray, v0: np.ndarray, F: np.ndarray, T: float) -> Travel:
+    """The bound of the module docstring for a window of T [s] from q̇₀ = ``v0`` (nv,) [rad/s] with
+    M₀ = M(q₀) (nv, nv) and the known forces F_j = τ_j − g(q₀) of its holds, (H, nv) [N m]."""
+    v0, F = np.asarray(v0, dtype=float), np.atleast_2d(np.asarray(F, dtype=float))
+    nv = len(v0)
+    E0 = math.sqrt(max(float(v0 @ M0 @ v0), 0.0))
+    rs, sg = 1.0 / math.sqrt(c.sigma), np.sqrt(c.gamma)
+    known = max(min(float(np.abs(f) @ sg), float(np.linalg.norm(f)) * rs) for f in F)
+    c1 = known + c.d_sup * rs
+    rho = c.L_g * T * T / c.sigma
+    if not (rho < 1.0 and math.isfinite(E0) and math.isfinite(c1)):
+        return Travel(math.inf, np.full(nv, math.inf), math.inf)
+    E = STRICT * (E0 + T * c1) / (1.0 - rho)
+    return Travel(E, T * sg * E, T * E * rs)
