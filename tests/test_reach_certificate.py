@@ -190,3 +190,31 @@ def test_the_shipped_ur5_demo_is_guaranteed_at_1_khz_and_500_hz_but_not_claimed_
     late = fleet.simulate(fleet.load_scenario(DEMOS / "ur5_fleet.toml", [
         "simulation.control_rate=250", "simulation.duration=0.5"])).summary["theory"]["sampled"]["run_certificate"]
     assert not late["holds"] and "bodies: reach floor" in late["first_failure"]["reason"]
+
+
+def test_a_controller_on_its_own_loop_carries_the_reach_certificate_like_a_real_arm():
+    """No simulator: the caller's loop integrates the arms under the held torques (as a real cell's arms
+    move) and the certificate, attached with the caller's own bound d̄, checks every hold."""
+    from fleet.controller.reach_certificate import ReachCertificate
+    from fleet.io.sampled import certified_arm_constants
+
+    ctrl = fleet.FleetController.from_scenario(DEMOS / "two_link_fleet.toml")
+    spec, h = ctrl.spec, 0.002
+    ctrl.certificate = ReachCertificate(spec, h, certified_arm_constants(spec.agents, 0.0))
+    q, v = [a.q0.copy() for a in spec.agents], [a.v0.copy() for a in spec.agents]
+    models = [(a.robot.model, a.robot.model.createData()) for a in spec.agents]
+    ctrl.reset(q, v)
+    for k in range(100):
+        tau = ctrl(k * h, q, v)
+        for i, (model, data) in enumerate(models):  # 8 semi-implicit substeps of the held torque
+            for _ in range(8):
+                v[i] = v[i] + h / 8 * pin.aba(model, data, q[i], v[i], tau[i])
+                q[i] = pin.integrate(model, q[i], v[i] * h / 8)
+    rep = ctrl.certificate.report()
+    assert rep["holds"] and rep["ticks"] == 100 and rep["kind"] == "reach"
+    assert rep["reach_floors"]["points"] > 0.1 and rep["reach_floors"]["bodies"] > 0.02
+    late = ReachCertificate(spec, h / 2, certified_arm_constants(spec.agents, 0.0))  # ticks later than its period
+    late.start(q, v)
+    late.tick(0.0, q, v, np.zeros((4, 2)), np.zeros((4, 2)))
+    late.tick(h, q, v, np.zeros((4, 2)), np.zeros((4, 2)))
+    assert late.first_failure is not None and "held" in late.first_failure[2]

@@ -139,19 +139,27 @@ def arm_constants(system) -> list | str:
     """Per agent the :class:`~fleet.mathematics.reach_bound.ArmConstants` of the reach certificate (the
     certified σ_min and sup (M⁻¹)_kk, L_g of :mod:`fleet.mathematics.model_bounds`, d̄_i = sup‖d_i(t)‖),
     or why some agent has none (a str)."""
+    return certified_arm_constants(system.agents, [float(a.disturbance.sup_norm()) for a in system.agents])
+
+
+def certified_arm_constants(agents, d_sup) -> list | str:
+    """:func:`arm_constants` for agents with a ``robot`` (a :class:`~fleet.controller.spec.FleetSpec`'s
+    agents on a real cell) and the caller's bounds d̄_i ≥ sup‖d_i(t)‖ [N m]: ``ctrl.certificate =
+    ReachCertificate(spec, period, certified_arm_constants(spec.agents, d_sup))`` (docs/controller.md)."""
     from ..mathematics.model_bounds import gravity_jacobian_bound
     from ..mathematics.reach_bound import ArmConstants
     from .guarantees import agent_inverse_diagonal_certified, agent_sigma_min_certified
 
     out = []
-    for a in system.agents:
-        sigma, gamma = agent_sigma_min_certified(a), agent_inverse_diagonal_certified(a)
+    for a, dsup in zip(agents, np.broadcast_to(np.asarray(d_sup, dtype=float), (len(agents),)), strict=True):
+        sigma = agent_sigma_min_certified(a)  # first: a model it does not prove pays for no second search
+        gamma = agent_inverse_diagonal_certified(a) if sigma is not None else None
         L_g = gravity_jacobian_bound(a.robot.model)
         if sigma is None or gamma is None or L_g is None:
             what = "sigma_min" if sigma is None else "sup (M^-1)_kk" if gamma is None else "the gravity Jacobian"
             return f"{a.name}: {what} of {a.robot.name} is not certified (docs/guarantees.md)"
         out.append(ArmConstants(sigma=float(sigma), gamma=np.asarray(gamma, dtype=float), L_g=float(L_g),
-                                d_sup=float(a.disturbance.sup_norm())))
+                                d_sup=float(dsup)))
     return out
 
 
