@@ -528,7 +528,8 @@ def sampled_theory(sc, system, infos: list[dict]) -> dict:
         if why:
             plan = "run certificate: not available (" + why + ")"
         elif not energy_route(sc, system):
-            plan = ("run certificate (reach): every hold's joint travel and every distance of the cell are checked "
+            plan = ("run certificate (reach): where the robots' sigma_min and sup (M^-1)_kk are proved, every hold's "
+                    "joint travel and every distance of the cell are checked "
                     "tick by tick during the run (theory.sampled.run_certificate; docs/guarantees.md)")
         else:
             plan = ("run certificate: every hold is checked tick by tick during the run "
