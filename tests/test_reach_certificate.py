@@ -112,8 +112,11 @@ def test_the_joint_travel_bound_holds_on_simulated_windows_and_a_velocity_only_b
         q0, v0 = _angles(model, rng), rng.normal(scale=2.0, size=model.nv)
         tau = rng.normal(scale=5.0, size=model.nv)
         u = rng.normal(size=model.nv)
-        w = rng.uniform(10, 200)
-        d = (lambda s, u=u / np.linalg.norm(u), w=w: 3.0 * u * np.cos(w * s))  # ‖d(s)‖ ≤ 3
+        u, w = u / np.linalg.norm(u), rng.uniform(10, 200)
+
+        def d(s, u=u, w=w):
+            return 3.0 * u * np.cos(w * s)  # ‖d(s)‖ ≤ 3
+
         T = float(rng.choice([0.002, 0.005, 0.02]))
         g0 = pin.computeGeneralizedGravity(model, data, q0)
         tr = joint_travel(c, pin.crba(model, data, q0), v0, (tau - g0)[None], T)

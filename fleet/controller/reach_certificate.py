@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import coal
 import numpy as np
+import pinocchio as pin
 
 from ..errors import FleetError
 from ..mathematics.model_bounds import point_levers
@@ -139,8 +140,9 @@ class ReachCertificate:
                                   for k in range(len(owner))], dtype=np.intp)
             if cell is None or cell.inter_robot:
                 self._bodies = bodies
-                I, J = bodies.pairs.I, bodies.pairs.J
-                self.classes.append(_Class("bodies", bodies.pairs.r[I, J].astype(float), body_rows[I], body_rows[J]))
+                pa, pb = bodies.pairs.I, bodies.pairs.J
+                radius = bodies.pairs.r[pa, pb].astype(float)
+                self.classes.append(_Class("bodies", radius, body_rows[pa], body_rows[pb]))
         if cell is not None and cell.obstacles is not None:
             oa = self._obstacles = cell.obstacles
             movers = list(body_rows[oa.moving])
@@ -159,6 +161,9 @@ class ReachCertificate:
 
         self._lims = bounded_joints(spec.robots)
         self._fids = [a.frame_ids for a in spec.agents]
+        self._pin = [(a.robot.model, a.robot.model.createData()) for a in spec.agents]  # the certificate's own data
+        self._base = [(np.asarray(a.robot.base.rotation, dtype=float), np.asarray(a.robot.base.position, dtype=float))
+                      for a in spec.agents]
         self._geometry = None
         if bodies is not None:  # the independent geometry path of the summary's checks, built once
             from ..bodies.checks import GeometryPlacements
@@ -203,7 +208,8 @@ class ReachCertificate:
     # ------------------------------------------------------------------ per tick
     def tick(self, t: float, q, v, tau: np.ndarray, g: np.ndarray, d_hat=None, grad=None) -> None:
         """Certify the window that ends with the hold starting at t [s]: q, v the measurement received now
-        (lists per agent), τ (N, n) the torque just computed and g (N, n) = g(q) at the measurement."""
+        (lists per agent), τ (N, n) the torque just computed (``g``, ``d_hat``, ``grad``: the energy
+        certificate's arguments, not used: g(q₀) is computed here from the model)."""
         if not self._started:
             raise FleetError("ReachCertificate.start(q, v) before the first tick")
         k = len(self.times)
@@ -218,12 +224,14 @@ class ReachCertificate:
         sent = list(self._sent)
         Fs = [sent[max(0, j - self.torque_delay_ticks) - k - 1] for j in range(j0, k + 1)]
         T = (k - j0 + 1) * self.period
-        g = np.asarray(g, dtype=float)
         B = np.empty(self._voff[-1])
         for i, a in enumerate(self.spec.agents):
             nv = a.nv
-            F = np.array([f[i, :nv] - g[i, :nv] for f in Fs])
-            tr = joint_travel(self.constants[i], a.robot.mass_matrix(q[i]), np.asarray(v[i], dtype=float), F, T)
+            qi = np.asarray(q[i], dtype=float)
+            model, data = self._pin[i]
+            g0 = pin.computeGeneralizedGravity(model, data, qi)  # the model's own g(q₀), compensated or not
+            F = np.array([f[i, :nv] - g0 for f in Fs])
+            tr = joint_travel(self.constants[i], pin.crba(model, data, qi), np.asarray(v[i], dtype=float), F, T)
             if not math.isfinite(tr.energy):
                 return self._fail(k, t, f"no bound on the travel of {a.name}'s joints over the window "
                                   "(L_g T^2 / sigma >= 1)")
@@ -299,7 +307,7 @@ class ReachCertificate:
         if spec.joint_space:
             X = np.array(qs)
         else:
-            X = np.concatenate([a.robot._points(qs[i], self._fids[i]) for i, a in enumerate(spec.agents)])
+            X = np.concatenate([self._frame_positions(i, qs[i]) for i in range(spec.N)])
         out.append(np.linalg.norm(X[self._pi] - X[self._pj], axis=1))
         if self._geometry is None:
             return out
@@ -309,11 +317,11 @@ class ReachCertificate:
         shapes, req, res = self._shapes, self._req, self._res
         move = delta[self._body_rows]  # how far each body can move over the window [m]
 
-        def pairs(I, J, R):
-            gap = np.linalg.norm(cw[I] - cw[J], axis=1) - self._rho[I] - self._rho[J]  # ≤ the distance
+        def pairs(first, second, R):
+            gap = np.linalg.norm(cw[first] - cw[second], axis=1) - self._rho[first] - self._rho[second]  # ≤ d
             d = gap.copy()
-            for k in np.flatnonzero(gap - move[I] - move[J] < R):
-                a, b = int(I[k]), int(J[k])
+            for k in np.flatnonzero(gap - move[first] - move[second] < R):
+                a, b = int(first[k]), int(second[k])
                 res.clear()
                 d[k] = coal.distance(shapes[a], tf[a], shapes[b], tf[b], req, res)
             return d
@@ -336,6 +344,14 @@ class ReachCertificate:
             out.append(pairs(sa.I, sa.J, np.full(len(sa.I), sa.R)))
         return out
 
+    def _frame_positions(self, i: int, q: np.ndarray) -> np.ndarray:
+        """World positions (K, 3) of agent i's avoidance frames at q (its own Pinocchio data, base applied)."""
+        model, data = self._pin[i]
+        pin.forwardKinematics(model, data, q)
+        out = np.array([pin.updateFramePlacement(model, data, f).translation for f in self._fids[i]])
+        R, p = self._base[i]
+        return out @ R.T + p
+
     def _name(self, c: _Class, w: int) -> str:
         if c.name == "points":
             own = self.spec.layout.point_owner
@@ -357,4 +373,6 @@ def unsupported(spec: FleetSpec) -> str:
             return f"{a.name}: a joint with nv > 1 or a prismatic joint without finite limits"
         if spec.joint_space and a.nq != a.nv:
             return f"{a.name}: joint space with nq != nv (x_i = q_i is not a vector space)"
+    if spec.joint_space and len({a.nq for a in spec.agents}) > 1:
+        return "joint space with agents of different nq (their x_i = q_i are not comparable)"
     return ""

@@ -33,10 +33,9 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mathematics import theory
-from ..mathematics.model_bounds import (certified_inverse_diagonal, certified_sigma_max, certified_sigma_min,
-                                        coriolis_bound, sigma_min_covered)
-from .bound_cache import cached_bound, cached_sigma_min
+from ..mathematics.model_bounds import certified_sigma_max, coriolis_bound
 from .certified import certified_block
+from .certified_constants import fleet_sigma_min_certified
 from .engine_check import control_rate
 from .sampled import energy_route, latency_ticks, run_certificate_reason, sampled_block
 from .sensing_config import sensing_specs
@@ -194,50 +193,6 @@ def mass_bounds(ms: MassSample, sigma_certified: float | None = None, kc_certifi
 
 #: certified σ_min per robot model, for the process: the search runs once per model, however many
 #: runs, checks and tests read it (key: name, URDF, locked joints, armature)
-_SIGMA_MIN_CACHE: dict = {}
-SIGMA_MIN_BOXES = 20_000  # the search's budget per robot model (a UR5 needs 14 367: ~4.5 s)
-INVERSE_DIAGONAL_BOXES = 20_000  # per joint and level of certified_inverse_diagonal
-
-
-def fleet_sigma_min_certified(agents) -> float | None:
-    """min_i of the certified σ_min,i (None if some agent's is not certified: models the search does not
-    cover are looked at first, so a fleet with one of them pays for no search)."""
-    if not all(sigma_min_covered(a.robot) for a in agents):
-        return None
-    vals = []
-    for a in agents:
-        v = agent_sigma_min_certified(a)
-        if v is None:
-            return None
-        vals.append(v)
-    return min(vals) if vals else None
-
-
-def agent_inverse_diagonal_certified(agent) -> list | None:
-    """γ (nv,) ≥ sup_q (M(q)⁻¹)_kk of one agent's robot (None if not proved), cached per process and on disk."""
-    rb = agent.robot
-    if not sigma_min_covered(rb):
-        return None
-    key = ("inverse_diagonal", rb.name, str(rb.source.urdf), tuple(rb.locked_joints),
-           tuple(np.asarray(rb.model.armature, dtype=float)))
-    if key not in _SIGMA_MIN_CACHE:
-        _SIGMA_MIN_CACHE[key] = cached_bound(rb.model, INVERSE_DIAGONAL_BOXES, "inverse_diagonal",
-                                             lambda: certified_inverse_diagonal(rb, INVERSE_DIAGONAL_BOXES))
-    return _SIGMA_MIN_CACHE[key]
-
-
-def agent_sigma_min_certified(agent) -> float | None:
-    """The certified σ_min of one agent's robot (None if not proved), cached per process and on disk."""
-    rb = agent.robot
-    if not sigma_min_covered(rb):
-        return None
-    key = (rb.name, str(rb.source.urdf), tuple(rb.locked_joints), tuple(np.asarray(rb.model.armature, dtype=float)))
-    if key not in _SIGMA_MIN_CACHE:  # then on disk, per model and version of the search (bound_cache)
-        _SIGMA_MIN_CACHE[key] = cached_sigma_min(
-            rb.model, SIGMA_MIN_BOXES, lambda: certified_sigma_min(rb, max_evaluations=SIGMA_MIN_BOXES))
-    return _SIGMA_MIN_CACHE[key]
-
-
 def fleet_kc_certified(agents) -> float | None:
     """max_i of the certified k_C,i (None if some agent's is not certified)."""
     vals = [coriolis_bound(a.robot.model) for a in agents]

@@ -148,7 +148,7 @@ def certified_arm_constants(agents, d_sup) -> list | str:
     ReachCertificate(spec, period, certified_arm_constants(spec.agents, d_sup))`` (docs/controller.md)."""
     from ..mathematics.model_bounds import gravity_jacobian_bound
     from ..mathematics.reach_bound import ArmConstants
-    from .guarantees import agent_inverse_diagonal_certified, agent_sigma_min_certified
+    from .certified_constants import agent_inverse_diagonal_certified, agent_sigma_min_certified
 
     out = []
     for a, dsup in zip(agents, np.broadcast_to(np.asarray(d_sup, dtype=float), (len(agents),)), strict=True):
