@@ -216,8 +216,13 @@ def test_a_controller_on_its_own_loop_carries_the_reach_certificate_like_a_real_
     rep = ctrl.certificate.report()
     assert rep["holds"] and rep["ticks"] == 100 and rep["kind"] == "reach"
     assert rep["reach_floors"]["points"] > 0.1 and rep["reach_floors"]["bodies"] > 0.02
-    late = ReachCertificate(spec, h / 2, certified_arm_constants(spec.agents, 0.0))  # ticks later than its period
+    # a tick later than the period: the hold is certified again with the length it really had
+    g = np.array([pin.computeGeneralizedGravity(m, d, qi) for (m, d), qi in zip(models, q, strict=True)])
+    late = ReachCertificate(spec, h / 2, certified_arm_constants(spec.agents, 0.0))
     late.start(q, v)
-    late.tick(0.0, q, v, np.zeros((4, 2)), np.zeros((4, 2)))
-    late.tick(h, q, v, np.zeros((4, 2)), np.zeros((4, 2)))
-    assert late.first_failure is not None and "held" in late.first_failure[2]
+    late.tick(0.0, q, v, g, g)
+    late.tick(h, q, v, g, g)  # held h = 2 periods: still certified (the arms barely move in 2 ms)
+    assert late.first_failure is None and late.late_holds == 1 and late.longest_hold == pytest.approx(h)
+    late.tick(h + 1.0, q, v, np.zeros((4, 2)), g)  # held 1 s with no torque against gravity: not certified
+    assert late.first_failure is not None and "the hold ran 1 s" in late.first_failure[2]
+    assert late.report()["late_holds"] == 2 and not late.report()["holds"]

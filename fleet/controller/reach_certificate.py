@@ -22,7 +22,9 @@ an independent path (Pinocchio's placements and coal, as the summary's checks do
 
 While every floor is above its radius nothing touches anything on any hold: avoidance is *proved for the
 run* up to ``first_failure``. It needs: the plant is the controller's model (no friction, no model error),
-exact measurements (delayed by D ticks at most), the torque applied as sent for ≤ h (a late tick fails),
+exact measurements (delayed by D ticks at most), the torque applied as sent (a hold that runs past the period
+— a late tick — is checked again at the next tick with the length it really had, and fails only if that
+longer window is not certified),
 ‖d_i(t)‖ ≤ d̄_i, and robots with one-dof revolute or prismatic joints of bounded travel. It bounds no
 energy, so it gives no V_col bound (``V_cert_max`` null).
 """
@@ -199,6 +201,9 @@ class ReachCertificate:
         self.tick_floors: list[np.ndarray] = []  # per certified tick: each class's smallest floor, then the limits'
         self.travel: list[np.ndarray] = []  # per certified tick: B (Σ nv,), the joints' travel bound [rad or m]
         self.max_energy = 0.0  # the largest bound on ‖M^{1/2}q̇‖ over a window [√(kg m²) rad/s]
+        self.late_holds = 0  # holds longer than the period, certified again with their real length
+        self.longest_hold = 0.0  # the longest of them [s]
+        self._pending = None  # the last tick's window, kept to check it again should its hold run late
 
     def start(self, q, v) -> None:
         """Reset at the controller's reset measurement (lists of (nq_i,), (nv_i,))."""
@@ -217,32 +222,53 @@ class ReachCertificate:
         self._sent.append(np.asarray(tau, dtype=float).copy())
         if self.first_failure is not None:
             return
-        if self._last is not None and t - self._last > self.period + TICK_SLACK:
-            return self._fail(k, t, f"the torque was held {t - self._last:.6g} s > the period {self.period:g} s")
+        if self._pending is not None and t - self._last > self.period + TICK_SLACK:
+            # the last hold ran late: its window again, with the hold it really had (nothing else changes)
+            pk, pj0, inputs, dists, pq = self._pending
+            self.late_holds += 1
+            self.longest_hold = max(self.longest_hold, t - self._last)
+            why = self._certify(pk, inputs, t - self.times[pj0], pq, dists)
+            if why:
+                return self._fail(pk, self._last, f"the hold ran {t - self._last:.6g} s (period {self.period:g} s): "
+                                  + why)
         self._last = float(t)
         j0 = max(0, k - self.delay_ticks)
         sent = list(self._sent)
         Fs = [sent[max(0, j - self.torque_delay_ticks) - k - 1] for j in range(j0, k + 1)]
-        T = (k - j0 + 1) * self.period
-        B = np.empty(self._voff[-1])
+        inputs = []
         for i, a in enumerate(self.spec.agents):
-            nv = a.nv
             qi = np.asarray(q[i], dtype=float)
             model, data = self._pin[i]
             g0 = pin.computeGeneralizedGravity(model, data, qi)  # the model's own g(q₀), compensated or not
-            F = np.array([f[i, :nv] - g0 for f in Fs])
-            tr = joint_travel(self.constants[i], pin.crba(model, data, qi), np.asarray(v[i], dtype=float), F, T)
+            inputs.append((np.array(pin.crba(model, data, qi)), np.asarray(v[i], dtype=float).copy(),
+                           np.array([f[i, : a.nv] - g0 for f in Fs])))
+        T = (float(t) - self.times[j0]) + self.period  # the holds since the measured tick, the coming one of h
+        self.tick_floors.append(np.full(len(self.classes) + 1, np.inf))
+        self.travel.append(np.zeros(self._voff[-1]))
+        qs = [np.asarray(qi, dtype=float).copy() for qi in q]
+        dists: list = []
+        why = self._certify(k, inputs, T, qs, dists)
+        if why:
+            return self._fail(k, t, why)
+        self._pending = (k, j0, inputs, dists, qs)
+
+    def _certify(self, k: int, inputs, T: float, q, dists: list) -> str:
+        """Tick k's window of length T [s] from its measurement: '' when every floor clears its radius, else why.
+        ``dists``: the distances at the measurement, filled on the first call (empty) and reused after."""
+        B = np.empty(self._voff[-1])
+        for i, (a, (M0, v0, F)) in enumerate(zip(self.spec.agents, inputs, strict=True)):
+            tr = joint_travel(self.constants[i], M0, v0, F, T)
             if not math.isfinite(tr.energy):
-                return self._fail(k, t, f"no bound on the travel of {a.name}'s joints over the window "
-                                  "(L_g T^2 / sigma >= 1)")
+                return f"no bound on the travel of {a.name}'s joints over the window (L_g T^2 / sigma >= 1)"
             B[self._voff[i]: self._voff[i + 1]] = tr.B
             self.max_energy = max(self.max_energy, tr.energy)
         self.max_travel = max(self.max_travel, float(B.max(initial=0.0)))
         delta = np.append(self._lever @ B, 0.0)  # the last entry: a static partner (index −1)
-        self.travel.append(B)
-        row = np.full(len(self.classes) + 1, np.inf)
-        self.tick_floors.append(row)
-        for ci, (c, d) in enumerate(zip(self.classes, self._distances(q, delta), strict=True)):
+        self.travel[k] = np.maximum(self.travel[k], B)
+        row = self.tick_floors[k]
+        if not dists:
+            dists.extend(self._distances(q, delta))
+        for ci, (c, d) in enumerate(zip(self.classes, dists, strict=True)):
             if not len(d):
                 continue
             if c.name == "points" and self.spec.joint_space:  # ‖q_i(t) − q_i(t₀)‖ ≤ ‖B_i‖₂ (|Δq_k| ≤ B_k)
@@ -252,21 +278,22 @@ class ReachCertificate:
                 floor = d - delta[c.a] - delta[c.b]
             m = floor - c.r
             w = int(np.argmin(m))
-            row[ci] = float(floor.min())
+            row[ci] = min(row[ci], float(floor.min()))
             self.floors[c.name] = min(self.floors[c.name], float(floor[w]))
             self.margins[c.name] = min(self.margins[c.name], float(m[w]))
             if not m[w] > 0.0:
-                return self._fail(k, t, f"{c.name}: reach floor {floor[w]:.6g} <= {c.r[w]:g} ({self._name(c, w)})")
+                return f"{c.name}: reach floor {floor[w]:.6g} <= {c.r[w]:g} ({self._name(c, w)})"
         if self._lims:
             s = np.array([b.side * (float(q[b.agent][b.q_index]) - b.limit) - B[b.v_column] for b in self._lims])
             w = int(np.argmin(s))
-            row[-1] = float(s[w])
+            row[-1] = min(row[-1], float(s[w]))
             self.floors["joint_limits"] = min(self.floors["joint_limits"], float(s[w]))
             self.margins["joint_limits"] = min(self.margins["joint_limits"], float(s[w]) - self._clearance)
             if not s[w] > self._clearance:
                 b = self._lims[w]
-                return self._fail(k, t, f"joint_limits: reach floor {s[w]:.6g} <= {self._clearance:g} "
-                                  f"({self.spec.agents[b.agent].name} {b.joint})")
+                return (f"joint_limits: reach floor {s[w]:.6g} <= {self._clearance:g} "
+                        f"({self.spec.agents[b.agent].name} {b.joint})")
+        return ""
 
     def safe_torque(self, t: float) -> None:
         """The supervisor sent its safe torque at t: that hold is not the law's, and is not certified."""
@@ -288,6 +315,7 @@ class ReachCertificate:
             "reach_floor": floors.get("points"), "reach_floors": floors,
             "reach_margins": {c: num(m) for c, m in self.margins.items() if c in floors},
             "max_joint_travel": self.max_travel, "max_energy_bound": self.max_energy,
+            "late_holds": self.late_holds, "longest_late_hold_s": self.longest_hold or None,
             "first_failure": None if ff is None else {"tick": ff[0], "t": ff[1], "reason": ff[2]},
             "observer_bound": "not used: the joints' travel is bounded from ||d_i(t)|| <= d_sup_i",
             "d_sup": [c.d_sup for c in self.constants],
