@@ -236,3 +236,108 @@ def window_bound(c, h: float, X: np.ndarray, V: np.ndarray, Fs: np.ndarray, grad
     total += 0.5 * c.kappa * float(hc.pair_curvatures(floor, c.R, c.r)[1] @ rel**2)
     m = int(np.argmin(floor))
     return hc.HoldBound(total, reach, float(floor[m]), (int(i[m]), int(k[m])), dvi, pot)
+
+
+class ReachDistances:
+    r"""The reach certificate's distances at the measured q, readably: the oracle of
+    :class:`fleet.controller.reach_distances.ReachDistances` (its compiled kernel).
+
+    Points by Pinocchio's forward kinematics on data of its own (base applied); bodies by Pinocchio's
+    geometry placements (:class:`fleet.bodies.checks.GeometryPlacements`) and coal's signed distance where a
+    pair's bounding spheres leave it within reach of its sensing radius R, :math:`g - \delta_a - \delta_b < R`
+    (g the spheres' gap, δ the bodies' reach), elsewhere g (a lower bound); obstacles by coal for every
+    (body or point, obstacle); own-link pairs like the bodies. ``cert`` is a
+    :class:`~fleet.controller.reach_certificate.ReachCertificate`; calling it with (q per agent, δ) gives the
+    distances per class in the order of ``cert.classes``; after a call :attr:`skipped` holds, per class of
+    pairs ("bodies", "self"), which pairs the bounding spheres left out of the narrow phase (bool (K,)).
+    """
+
+    def __init__(self, cert):
+        import coal
+        import pinocchio as pin
+
+        from fleet.bodies.checks import GeometryPlacements
+        from fleet.bodies.obstacles import GJK_TOLERANCE
+
+        self.cert, self.pin, self.coal = cert, pin, coal
+        spec = cert.spec
+        self._pin = [(a.robot.model, a.robot.model.createData()) for a in spec.agents]
+        self._fids = [a.frame_ids for a in spec.agents]
+        self._base = [(np.asarray(a.robot.base.rotation, dtype=float), np.asarray(a.robot.base.position, dtype=float))
+                      for a in spec.agents]
+        b = spec.bodies
+        cell = b if b is not None and hasattr(b, "terms") else None
+        bodies = cell.bodies if cell is not None else b
+        self._geometry = None
+        if bodies is not None:
+            self._geometry = [GeometryPlacements(kin) for kin in bodies.kinematics]
+            self._shapes, self._body_rows = bodies.shapes, cert._body_rows
+            local = np.concatenate([kin.local for kin in bodies.kinematics])  # shape frames in joint frames
+            self._c_shape = np.einsum("bji,bj->bi", local[:, :3, :3], bodies.centre - local[:, :3, 3])
+            self._rho = np.asarray(bodies.radii, dtype=float)
+            self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
+            self._req.enable_signed_distance = True
+            # coal's default GJK tolerance (1e-6) leaves capsule pairs that GJK handles (short capsules, the
+            # ee_link's) up to 4e-6 m off their closed form; the oracle is exact to rounding at 1e-10
+            self._req.gjk_tolerance = self._req.epa_tolerance = GJK_TOLERANCE
+            self._req_obs = coal.DistanceRequest()  # as ObstacleAvoidance.distances: boxes go through GJK
+            self._req_obs.enable_signed_distance = True
+            self._req_obs.gjk_tolerance = self._req_obs.epa_tolerance = GJK_TOLERANCE
+            obs = cell.obstacles.obstacles if cell is not None and cell.obstacles is not None else ()
+            self._obstacle_shapes = [(ob.shape, ob.transform) for ob in obs]
+
+    def frame_positions(self, i: int, q: np.ndarray) -> np.ndarray:
+        """World positions (K, 3) of agent i's avoidance frames at q (base applied)."""
+        pin = self.pin
+        model, data = self._pin[i]
+        pin.forwardKinematics(model, data, q)
+        out = np.array([pin.updateFramePlacement(model, data, f).translation for f in self._fids[i]])
+        R, p = self._base[i]
+        return out @ R.T + p
+
+    def __call__(self, q, delta: np.ndarray) -> list[np.ndarray]:
+        cert, coal = self.cert, self.coal
+        spec, out = cert.spec, []
+        qs = [np.asarray(qi, dtype=float) for qi in q]
+        if spec.joint_space:
+            X = np.array(qs)
+        else:
+            X = np.concatenate([self.frame_positions(i, qs[i]) for i in range(spec.N)])
+        out.append(np.linalg.norm(X[cert._pi] - X[cert._pj], axis=1))
+        if self._geometry is None:
+            return out
+        H = np.concatenate([g(qi) for g, qi in zip(self._geometry, qs, strict=True)])
+        tf = [coal.Transform3s(h[:3, :3], h[:3, 3]) for h in H]
+        cw = np.einsum("bij,bj->bi", H[:, :3, :3], self._c_shape) + H[:, :3, 3]
+        shapes, req, res = self._shapes, self._req, self._res
+        move = delta[self._body_rows]  # how far each body can move over the window [m]
+
+        self.skipped: dict[str, np.ndarray] = {}
+
+        def pairs(first, second, R, name):
+            gap = np.linalg.norm(cw[first] - cw[second], axis=1) - self._rho[first] - self._rho[second]  # ≤ d
+            d = gap.copy()
+            self.skipped[name] = ~(gap - move[first] - move[second] < R)
+            for k in np.flatnonzero(gap - move[first] - move[second] < R):
+                a, b = int(first[k]), int(second[k])
+                res.clear()
+                d[k] = coal.distance(shapes[a], tf[a], shapes[b], tf[b], req, res)
+            return d
+
+        if cert._bodies is not None:
+            p = cert._bodies.pairs
+            out.append(pairs(p.I, p.J, p.R[p.I, p.J], "bodies"))
+        if cert._obstacles is not None:
+            oa = cert._obstacles
+            d = np.empty((len(oa.moving), len(oa.obstacles)))
+            for m, b in enumerate(oa.moving.tolist()):
+                for o, (shape, place) in enumerate(self._obstacle_shapes):
+                    res.clear()
+                    d[m, o] = coal.distance(shapes[b], tf[b], shape, place, self._req_obs, res)
+            if oa.points is not None and oa.points.points:
+                d = np.vstack([d, oa.points.distances(qs)])
+            out.append(d.ravel())
+        if cert._self is not None:
+            sa = cert._self
+            out.append(pairs(sa.I, sa.J, np.full(len(sa.I), sa.R), "self"))
+        return out

@@ -177,7 +177,7 @@ def _apply(J, support, cols, body, p, fx, fy, fz, tau):
 
 
 @_jit
-def _closest(kind, oR, op, dim, e0, e1, sb, so, tmp, ts):
+def closest_points(kind, oR, op, dim, e0, e1, sb, so, tmp, ts):
     """Closest points s_b (body axis) and s_o (obstacle surface or axis), world; returns the obstacle's radius.
 
     ``tmp`` (4, 3) and ``ts`` (8,): scratch."""
@@ -279,7 +279,7 @@ def obstacle_forces(Rot, Tr, slot, ends, cen, rho, rad, bodies, kind, oR, op, di
                     e1[r] = (Rot[k, r, 0] * ends[bd, 1, 0] + Rot[k, r, 1] * ends[bd, 1, 1]
                              + Rot[k, r, 2] * ends[bd, 1, 2] + Tr[k, r])
                 placed = True
-            a_o = _closest(kd, oR[o], op[o], dim[o], e0, e1, sb, so, tmp, ts)
+            a_o = closest_points(kd, oR[o], op[o], dim[o], e0, e1, sb, so, tmp, ts)
             nx, ny, nz = sb[0] - so[0], sb[1] - so[1], sb[2] - so[2]
             s = math.sqrt(nx * nx + ny * ny + nz * nz)
             if kd == HALFSPACE:  # signed: below the plane is negative

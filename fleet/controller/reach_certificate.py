@@ -35,13 +35,13 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-import coal
 import numpy as np
 import pinocchio as pin
 
 from ..errors import FleetError
 from ..mathematics.model_bounds import point_levers
 from ..mathematics.reach_bound import ArmConstants, joint_travel
+from .reach_distances import ReachDistances
 from .spec import FleetSpec
 
 TICK_SLACK = 1e-9  # [s] a tick counts as on time up to this clock round-off
@@ -162,31 +162,14 @@ class ReachCertificate:
         from ..bodies.joint_limits import bounded_joints
 
         self._lims = bounded_joints(spec.robots)
-        self._fids = [a.frame_ids for a in spec.agents]
         self._pin = [(a.robot.model, a.robot.model.createData()) for a in spec.agents]  # the certificate's own data
-        self._base = [(np.asarray(a.robot.base.rotation, dtype=float), np.asarray(a.robot.base.position, dtype=float))
-                      for a in spec.agents]
-        self._geometry = None
-        if bodies is not None:  # the independent geometry path of the summary's checks, built once
-            from ..bodies.checks import GeometryPlacements
-
-            self._geometry = [GeometryPlacements(kin) for kin in bodies.kinematics]
-            self._shapes, self._body_rows = bodies.shapes, body_rows
-            local = np.concatenate([kin.local for kin in bodies.kinematics])  # shape frames in joint frames
-            self._c_shape = np.einsum("bji,bj->bi", local[:, :3, :3], bodies.centre - local[:, :3, 3])
-            self._rho = np.asarray(bodies.radii, dtype=float)
-            self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
-            self._req.enable_signed_distance = True
-            from ..bodies.obstacles import GJK_TOLERANCE
-
-            self._req_obs = coal.DistanceRequest()  # as ObstacleAvoidance.distances: boxes go through GJK
-            self._req_obs.enable_signed_distance = True
-            self._req_obs.gjk_tolerance = self._req_obs.epa_tolerance = GJK_TOLERANCE
-            obs = cell.obstacles.obstacles if cell is not None and cell.obstacles is not None else ()
-            self._obstacle_shapes = [(ob.shape, ob.transform) for ob in obs]
+        self._body_rows = body_rows
         clearance = cell.joint_limits.clearance if cell is not None and cell.joint_limits is not None else 0.0
         self._clearance = float(clearance)
         self._lever = np.array(rows).reshape(-1, self._voff[-1])
+        # the distances at the measured q: its own forward kinematics and pair loops, one compiled call a tick
+        self._reach = ReachDistances(spec, len(self._lever), self._pi, self._pj, bodies, body_rows,
+                                     self._bodies is not None, self._obstacles, self._self)
 
     def start_empty(self) -> None:
         self.times: list[float] = []
@@ -326,59 +309,12 @@ class ReachCertificate:
         self.first_failure = (k, float(t), reason)
 
     def _distances(self, q, delta: np.ndarray) -> list[np.ndarray]:
-        """The distances of every class at the measured q, in the order of :attr:`classes` [m]: points by
-        forward kinematics; bodies by Pinocchio's geometry placements and coal (the summary's path), where a
-        pair's bounding spheres leave it within reach of its sensing radius R (movers' reach ``delta``);
-        elsewhere the spheres' gap, a lower bound that keeps the floor ≥ R."""
-        spec, out = self.spec, []
-        qs = [np.asarray(qi, dtype=float) for qi in q]
-        if spec.joint_space:
-            X = np.array(qs)
-        else:
-            X = np.concatenate([self._frame_positions(i, qs[i]) for i in range(spec.N)])
-        out.append(np.linalg.norm(X[self._pi] - X[self._pj], axis=1))
-        if self._geometry is None:
-            return out
-        H = np.concatenate([g(qi) for g, qi in zip(self._geometry, qs, strict=True)])
-        tf = [coal.Transform3s(h[:3, :3], h[:3, 3]) for h in H]
-        cw = np.einsum("bij,bj->bi", H[:, :3, :3], self._c_shape) + H[:, :3, 3]
-        shapes, req, res = self._shapes, self._req, self._res
-        move = delta[self._body_rows]  # how far each body can move over the window [m]
-
-        def pairs(first, second, R):
-            gap = np.linalg.norm(cw[first] - cw[second], axis=1) - self._rho[first] - self._rho[second]  # ≤ d
-            d = gap.copy()
-            for k in np.flatnonzero(gap - move[first] - move[second] < R):
-                a, b = int(first[k]), int(second[k])
-                res.clear()
-                d[k] = coal.distance(shapes[a], tf[a], shapes[b], tf[b], req, res)
-            return d
-
-        if self._bodies is not None:
-            p = self._bodies.pairs
-            out.append(pairs(p.I, p.J, p.R[p.I, p.J]))
-        if self._obstacles is not None:
-            oa = self._obstacles
-            d = np.empty((len(oa.moving), len(oa.obstacles)))
-            for m, b in enumerate(oa.moving.tolist()):
-                for o, (shape, place) in enumerate(self._obstacle_shapes):
-                    res.clear()
-                    d[m, o] = coal.distance(shapes[b], tf[b], shape, place, self._req_obs, res)
-            if oa.points is not None and oa.points.points:
-                d = np.vstack([d, oa.points.distances(qs)])
-            out.append(d.ravel())
-        if self._self is not None:
-            sa = self._self
-            out.append(pairs(sa.I, sa.J, np.full(len(sa.I), sa.R)))
-        return out
-
-    def _frame_positions(self, i: int, q: np.ndarray) -> np.ndarray:
-        """World positions (K, 3) of agent i's avoidance frames at q (its own Pinocchio data, base applied)."""
-        model, data = self._pin[i]
-        pin.forwardKinematics(model, data, q)
-        out = np.array([pin.updateFramePlacement(model, data, f).translation for f in self._fids[i]])
-        R, p = self._base[i]
-        return out @ R.T + p
+        """The distances of every class at the measured q, in the order of :attr:`classes` [m]
+        (:class:`~fleet.controller.reach_distances.ReachDistances`: its own forward kinematics; points exactly;
+        capsule and sphere bodies by their axes' closest points where a pair's bounding spheres leave it within
+        reach of its sensing radius R (movers' reach ``delta``), elsewhere the spheres' gap, a lower bound that
+        keeps the floor ≥ R; obstacles exactly; other shapes through coal)."""
+        return self._reach(q, delta)
 
     def _name(self, c: _Class, w: int) -> str:
         if c.name == "points":
