@@ -285,6 +285,7 @@ print(sorted(k for k in end if end[k] - start.get(k, set())))
     ("paper_advanced_do.toml", ["simulation.control_rate=1000.0"]),  # sampled, with the run certificate
     ("ur5_fleet.toml", ["simulation.integrator=semi_implicit_euler"]),  # the fused SIE step, bodies and cell
     ("two_link_fleet.toml", []),  # RK4
+    ("two_link_fleet.toml", ["simulation.control_rate=500.0"]),  # sampled arms: the reach certificate's kernels
 ])
 def test_nothing_is_compiled_while_the_clock_runs(demo, extra):
     """wall_time_s is the loop's: every kernel the loop calls is compiled (or loaded from the cache) before

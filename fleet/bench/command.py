@@ -1,6 +1,7 @@
 """``fleet bench``: the simulation cases (:mod:`~fleet.bench.simulation`), the controller ticks
 (:mod:`~fleet.bench.ticks`), body avoidance (:mod:`~fleet.bench.bodies`), the cell
-(:mod:`~fleet.bench.cell`) and a moving target (:mod:`~fleet.bench.tracking`), printed and written as JSON."""
+(:mod:`~fleet.bench.cell`), a moving target (:mod:`~fleet.bench.tracking`) and the reach certificate's tick
+(:mod:`~fleet.bench.reach`), printed and written as JSON."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 from ..errors import FleetError
 from .bodies import BODY_CASES, run_body_cases
 from .cell import run_cell_case
+from .reach import REACH_CASES, run_reach_cases
 from .simulation import HEADER, check_targets, format_row, load_cases, machine, repository, run_case, select
 from .ticks import TICK_CASES, TICK_HEADER, check_tick_targets, format_tick_row, run_tick_case
 from .tracking import TRACKING_CASES, run_tracking_cases
@@ -28,9 +30,10 @@ def bench_command(args) -> int:
     ticks = [n for n in names if n in TICK_CASES] if names else list(TICK_CASES)
     body_cases = [n for n in names if n in BODY_CASES] if names else list(BODY_CASES)
     tracking = [n for n in names if n in TRACKING_CASES] if names else list(TRACKING_CASES)
+    reach = [n for n in names if n in REACH_CASES] if names else list(REACH_CASES)
     cell = "cell" in names or not names
     sim_names = [n for n in names if n not in TICK_CASES and n not in BODY_CASES and n != "cell"
-                 and n not in TRACKING_CASES]
+                 and n not in TRACKING_CASES and n not in REACH_CASES]
     runs = select(load_cases(), sim_names) if sim_names or not names else []
     out = Path(args.json if args.json is not None else QUICK_REPORT if args.quick else REPORT)
     if out.is_dir():
@@ -56,6 +59,7 @@ def bench_command(args) -> int:
     if cell:  # the cell's barriers against [bodies] only (fleet.bench.cell)
         body_rows.update(run_cell_case(args.quick, targets))
     body_rows.update(run_tracking_cases(tracking, repository, args.quick, targets))  # fleet.bench.tracking
+    body_rows.update(run_reach_cases(reach, repository, args.quick, targets))  # fleet.bench.reach
     for t in targets:
         print(f"{'met' if t['met'] else 'NOT MET':>7}  {t['target']} (measured {t['value']:.3g})")
     report = {"machine": machine(), "quick": bool(args.quick), "cases": rows, "controller_ticks": tick_rows,
