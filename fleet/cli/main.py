@@ -81,8 +81,8 @@ def _bench_help() -> str:
             continue
     from ..bench.ticks import TICK_CASES  # (numpy only)
 
-    names += [*TICK_CASES, "bodies", "ur5_fleet_bodies", "cell", "ur5_circle_tracking", "reach_ur5_fleet"]  # BODY_CASES,
-    # .cell, TRACKING_CASES, .reach.REACH_CASES
+    # BODY_CASES, .cell, TRACKING_CASES, .reach.REACH_CASES
+    names += [*TICK_CASES, "bodies", "ur5_fleet_bodies", "cell", "ur5_circle_tracking", "reach_ur5_fleet"]
     listed = ", ".join(names)
     return f"""\
 Time every case of benchmarks/cases.toml with each integrator (rk4 'NAME/rk4',
