@@ -341,3 +341,21 @@ class ReachDistances:
             sa = cert._self
             out.append(pairs(sa.I, sa.J, np.full(len(sa.I), sa.R), "self"))
         return out
+
+
+def joint_travel(c, M0, v0, F, T):
+    """The joints' travel bound of :mod:`fleet.mathematics.reach_bound` in numpy: the oracle of its compiled
+    :func:`~fleet.mathematics.reach_bound.travel_bound`. Returns (E*, B (nv,), Q)."""
+    from fleet.mathematics.reach_bound import STRICT
+
+    v0, F = np.asarray(v0, dtype=float), np.atleast_2d(np.asarray(F, dtype=float))
+    nv = len(v0)
+    E0 = math.sqrt(max(float(v0 @ M0 @ v0), 0.0))
+    rs, sg = 1.0 / math.sqrt(c.sigma), np.sqrt(c.gamma)
+    known = max(min(float(np.abs(f) @ sg), float(np.linalg.norm(f)) * rs) for f in F)
+    c1 = known + c.d_sup * rs
+    rho = c.L_g * T * T / c.sigma
+    if not (rho < 1.0 and math.isfinite(E0) and math.isfinite(c1)):
+        return math.inf, np.full(nv, math.inf), math.inf
+    E = STRICT * (E0 + T * c1) / (1.0 - rho)
+    return E, T * sg * E, T * E * rs

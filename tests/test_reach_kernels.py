@@ -200,3 +200,27 @@ def test_the_certificates_own_forward_kinematics_is_pinocchios(name):
                 M = base * data.oMi[j]
                 s = slot0[i] + j - 1
                 assert np.allclose(Rot[s], M.rotation, atol=1e-12) and np.allclose(Tr[s], M.translation, atol=1e-12)
+
+
+def test_the_compiled_travel_bound_is_the_numpy_one():
+    """Random windows (1 to 3 holds, M SPD, both branches of min(Σ|F_k|√γ_k, ‖F‖/√σ)) and one without a bound
+    (L_g T²/σ ≥ 1): the same E*, B and Q to 1e-12 relative (the same sums in another order)."""
+    from oracle import joint_travel as oracle_travel
+
+    from fleet.mathematics.reach_bound import ArmConstants, joint_travel
+
+    rng = np.random.default_rng(7)
+    for k in range(200):
+        nv = int(rng.integers(1, 8))
+        A = rng.normal(size=(nv, nv))
+        M = A @ A.T + 0.1 * np.eye(nv)
+        c = ArmConstants(sigma=float(rng.uniform(0.05, 2.0)), gamma=rng.uniform(0.1, 50.0, nv),
+                         L_g=float(rng.uniform(0.0, 200.0)), d_sup=float(rng.uniform(0.0, 5.0)))
+        T = 10.0 if k == 0 else float(rng.choice([1e-3, 2e-3, 5e-3]))
+        v, F = rng.normal(scale=2.0, size=nv), rng.normal(scale=10.0, size=(int(rng.integers(1, 4)), nv))
+        fast, (E, B, Q) = joint_travel(c, M, v, F, T), oracle_travel(c, M, v, F, T)
+        if k == 0:
+            assert E == fast.energy == np.inf and np.all(fast.B == np.inf) and fast.Q == np.inf
+            continue
+        assert np.isclose(fast.energy, E, rtol=1e-12, atol=0.0) and np.isclose(fast.Q, Q, rtol=1e-12, atol=0.0)
+        assert np.allclose(fast.B, B, rtol=1e-12, atol=0.0)

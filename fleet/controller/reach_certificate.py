@@ -170,6 +170,8 @@ class ReachCertificate:
         # the distances at the measured q: its own forward kinematics and pair loops, one compiled call a tick
         self._reach = ReachDistances(spec, len(self._lever), self._pi, self._pj, bodies, body_rows,
                                      self._bodies is not None, self._obstacles, self._self)
+        nv = spec.agents[0].nv  # compile (or load) the travel bound now, not at the first tick
+        joint_travel(self.constants[0], np.eye(nv), np.zeros(nv), np.zeros((1, nv)), self.period)
 
     def start_empty(self) -> None:
         self.times: list[float] = []

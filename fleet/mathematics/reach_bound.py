@@ -21,6 +21,9 @@ on the whole window (the first time it reached E* would give E ≤ E₀ + Tc₁ 
 travels at most ∫₀ᵀ|q̇_k| ≤ B_k = T√γ_k E* (:func:`joint_travel`); a point within ρ of a joint frame moves
 at most ℓ·B (:func:`~fleet.mathematics.model_bounds.point_levers`). The Coriolis terms and the
 variation of M(q) along the window never enter.
+
+:func:`travel_bound` is the compiled form (one call a tick and agent); the numpy one it replaced is the
+oracle ``tests/oracle.py::joint_travel``.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 STRICT = 1.0 + 1e-12  # E* is taken a hair above the closed form, so that the continuation argument is strict
@@ -62,15 +66,44 @@ class Travel:
 
 def joint_travel(c: ArmConstants, M0: np.ndarray, v0: np.ndarray, F: np.ndarray, T: float) -> Travel:
     """The bound of the module docstring for a window of T [s] from q̇₀ = ``v0`` (nv,) [rad/s] with
-    M₀ = M(q₀) (nv, nv) and the known forces F_j = τ_j − g(q₀) of its holds, (H, nv) [N m]."""
-    v0, F = np.asarray(v0, dtype=float), np.atleast_2d(np.asarray(F, dtype=float))
-    nv = len(v0)
-    E0 = math.sqrt(max(float(v0 @ M0 @ v0), 0.0))
-    rs, sg = 1.0 / math.sqrt(c.sigma), np.sqrt(c.gamma)
-    known = max(min(float(np.abs(f) @ sg), float(np.linalg.norm(f)) * rs) for f in F)
-    c1 = known + c.d_sup * rs
-    rho = c.L_g * T * T / c.sigma
+    M₀ = M(q₀) (nv, nv) and the known forces F_j = τ_j − g(q₀) of its holds, (H, nv) [N m] (one compiled
+    call, :func:`travel_bound`)."""
+    v0 = np.ascontiguousarray(v0, dtype=float)
+    F = np.ascontiguousarray(np.atleast_2d(np.asarray(F, dtype=float)))
+    B = np.empty(len(v0))
+    E, Q = travel_bound(np.ascontiguousarray(M0, dtype=float), v0, F, float(T), float(c.sigma),
+                        np.ascontiguousarray(c.gamma, dtype=float), float(c.L_g), float(c.d_sup), B)
+    return Travel(E, B, Q)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+def travel_bound(M0, v0, F, T, sigma, gamma, L_g, d_sup, B):  # pragma: no cover - compiled
+    """(E*, Q bound) of the module docstring, B (nv,) written; (inf, inf) and B = inf when no bound exists.
+
+    M0 (nv, nv), v0 (nv,), F (H, nv) as :func:`joint_travel`'s; T [s]; σ, γ (nv,), L_g, d̄ the constants."""
+    nv = v0.shape[0]
+    e2 = 0.0
+    for a in range(nv):
+        row = 0.0
+        for b in range(nv):
+            row += M0[a, b] * v0[b]
+        e2 += v0[a] * row
+    E0 = math.sqrt(max(e2, 0.0))
+    rs = 1.0 / math.sqrt(sigma)
+    known = -math.inf  # max over the holds of min(Σ|F_jk|√γ_k, ‖F_j‖/√σ)
+    for j in range(F.shape[0]):
+        s1, s2 = 0.0, 0.0
+        for k in range(nv):
+            s1 += abs(F[j, k]) * math.sqrt(gamma[k])
+            s2 += F[j, k] * F[j, k]
+        known = max(known, min(s1, math.sqrt(s2) * rs))
+    c1 = known + d_sup * rs
+    rho = L_g * T * T / sigma
     if not (rho < 1.0 and math.isfinite(E0) and math.isfinite(c1)):
-        return Travel(math.inf, np.full(nv, math.inf), math.inf)
+        for k in range(nv):
+            B[k] = math.inf
+        return math.inf, math.inf
     E = STRICT * (E0 + T * c1) / (1.0 - rho)
-    return Travel(E, T * sg * E, T * E * rs)
+    for k in range(nv):
+        B[k] = T * math.sqrt(gamma[k]) * E
+    return E, T * E * rs
