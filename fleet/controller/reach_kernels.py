@@ -19,7 +19,8 @@ loops on its own buffers. Per tick:
    :math:`d = \|s_a - s_b\| - r_a - r_b` of the axis segments' closest points
    (:func:`fleet.bodies.capsule_kernel.segment_closest`), elsewhere g (a lower bound: its floor stays ≥ R).
 4. **obstacles**: every moving body (and obstacle point) against every obstacle, exact
-   (:func:`fleet.bodies.obstacle_kernel.closest_points`: halfspace, sphere, capsule, box exact, cylinder by
+   (:func:`fleet.bodies.obstacle_kernel.box_closest` in the box's frame;
+   :func:`~fleet.bodies.obstacle_kernel.closest_points` for halfspaces, spheres, capsules, and cylinders by
    golden section to 2·10⁻¹² of the segment); a point is a segment of length 0 and radius 0.
 
 Pairs with a shape this kernel does not handle (convex-hull bodies, mesh obstacles) are listed in ``todo``
@@ -37,7 +38,7 @@ import numba
 import numpy as np
 
 from ..bodies.capsule_kernel import segment_closest
-from ..bodies.obstacle_kernel import HALFSPACE, MESH, closest_points
+from ..bodies.obstacle_kernel import BOX, HALFSPACE, MESH, box_closest, closest_points
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 
@@ -123,8 +124,12 @@ def _obstacles(orow, X, W, rad, capsule, kind, oR, op, dim, dist, todo, n_todo):
     """Step 4: row m of ``orow`` (M, 2) is a body (0, b) or a point (1, row of X); dist (M * O,)."""
     n_obs = kind.shape[0]
     sb, so, tmp, ts = np.empty(3), np.empty(3), np.empty((4, 3)), np.empty(8)
+    e0, e1, la, lb = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     for m in range(orow.shape[0]):
         point, b = orow[m, 0] == 1, orow[m, 1]
+        for r in range(3):
+            e0[r], e1[r] = (X[b, r], X[b, r]) if point else (W[b, 0, r], W[b, 1, r])
+        r_b = 0.0 if point else rad[b]
         for o in range(n_obs):
             p = m * n_obs + o
             kd = kind[o]
@@ -133,8 +138,15 @@ def _obstacles(orow, X, W, rad, capsule, kind, oR, op, dim, dist, todo, n_todo):
                 todo[n_todo, 0], todo[n_todo, 1] = TODO_OBSTACLES, p
                 n_todo += 1
                 continue
-            e0, e1 = (X[b], X[b]) if point else (W[b, 0], W[b, 1])
-            r_b = 0.0 if point else rad[b]
+            if kd == BOX:  # in the box's frame x' = Rᵀ(x − p), where the distance is the same
+                for r in range(3):
+                    la[r] = (oR[o, 0, r] * (e0[0] - op[o, 0]) + oR[o, 1, r] * (e0[1] - op[o, 1])
+                             + oR[o, 2, r] * (e0[2] - op[o, 2]))
+                    lb[r] = (oR[o, 0, r] * (e1[0] - op[o, 0]) + oR[o, 1, r] * (e1[1] - op[o, 1])
+                             + oR[o, 2, r] * (e1[2] - op[o, 2]))
+                box_closest(dim[o], la, lb, sb, so, ts)
+                dist[p] = math.sqrt((sb[0] - so[0]) ** 2 + (sb[1] - so[1]) ** 2 + (sb[2] - so[2]) ** 2) - r_b
+                continue
             a_o = closest_points(kd, oR[o], op[o], dim[o], e0, e1, sb, so, tmp, ts)
             if kd == HALFSPACE:  # signed: below the plane is negative
                 s = ((sb[0] - op[o, 0]) * oR[o, 0, 2] + (sb[1] - op[o, 1]) * oR[o, 1, 2]
