@@ -12,7 +12,7 @@ A point within ρ of a joint frame then moves at most ℓ·B
 (:func:`fleet.mathematics.model_bounds.point_levers`), and every distance between two sets that move
 at most δ_a and δ_b stays ≥ d(t₀) − δ_a − δ_b (the triangle inequality: no smoothness of the distance
 is needed, so capsule pairs whose closest features switch are covered). With d(t₀) measured exactly by
-an independent path (Pinocchio's placements and coal, as the summary's checks do), each class has a
+an independent path (its own forward kinematics and distances, :mod:`fleet.controller.reach_kernels`), each class has a
 *reach floor* per window:
 
 - avoidance points (task space: the tracked and extra frames; joint space: x_i = q_i) of different agents;
