@@ -120,11 +120,13 @@ def test_ur5_overhead_ratio_regression_guard():
 
 def test_bench_help_lists_every_case():
     from fleet.bench.bodies import BODY_CASES
+    from fleet.bench.reach import REACH_CASES
     from fleet.bench.ticks import TICK_CASES
+    from fleet.bench.tracking import TRACKING_CASES
     from fleet.cli.main import _bench_help
 
     text = _bench_help()
-    for name in [c.name for c in bench.load_cases()] + list(TICK_CASES) + list(BODY_CASES):
+    for name in [c.name for c in bench.load_cases()] + [*TICK_CASES, *BODY_CASES, *TRACKING_CASES, *REACH_CASES]:
         assert name in text, name
 
 
