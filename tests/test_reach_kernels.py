@@ -40,7 +40,21 @@ RUNS = {
     # boxes and cylinders for bodies (coal), two agents without bodies: their points against the wall
     "two_link_convex": ("two_link_fleet", 500.0, ["bodies.shape='convex'", "bodies.agents=['a1','a2']",
                                                   "self_collision={enabled=true}", WALL]),
+    "two_link_joint_space": ("two_link_fleet", 500.0, None),  # x_i = q_i: the points are the agents' q
 }
+
+
+def _joint_space_two_link(rate: float):
+    """two_link_fleet in joint space (x_i = q_i), the agents 0.36 rad apart, recorded at every tick."""
+    from fleet.io.scenario import read_toml, validate
+
+    raw = read_toml(DEMOS / "two_link_fleet.toml")
+    raw["formation"].update(space="joint", target=[0.3, 0.2], avoidance_radius=0.05, sensing_radius=0.1)
+    for k, a in enumerate(raw["agents"]):
+        a.update(offset=[0.3 * k, -0.2 * k], q0=[0.3 * k, 0.5 - 0.2 * k])
+        a.pop("points", None)
+    raw["simulation"].update(control_rate=rate, duration=0.1, record_dt=1.0 / rate)
+    return validate(raw, "two_link_fleet in joint space (test)")
 
 
 @functools.cache
@@ -55,17 +69,25 @@ def _run(key: str):
 
     sampled_io.run_certificate = capture
     try:
-        res = fleet.simulate(fleet.load_scenario(DEMOS / f"{demo}.toml", [
-            f"simulation.control_rate={rate}", "simulation.duration=0.1", f"simulation.record_dt={1.0 / rate}",
-            *extra]))
+        res = fleet.simulate(_joint_space_two_link(rate) if extra is None else fleet.load_scenario(
+            DEMOS / f"{demo}.toml", [f"simulation.control_rate={rate}", "simulation.duration=0.1",
+                                     f"simulation.record_dt={1.0 / rate}", *extra]))
     finally:
         sampled_io.run_certificate = orig
     return res, made[0]
 
 
-def _floors(cert, dists, delta):
-    """Per class the reach floors d − δ_a − δ_b (task space: every mover's reach is a row of δ)."""
-    return [d - delta[c.a] - delta[c.b] for c, d in zip(cert.classes, dists, strict=True)]
+def _floors(cert, dists, delta, B):
+    """Per class the reach floors d − δ_a − δ_b (joint space: the points' reach is ‖B_i‖₂ of the travel B, as
+    the tick takes it)."""
+    out = []
+    for c, d in zip(cert.classes, dists, strict=True):
+        if c.name == "points" and cert.spec.joint_space:
+            dq = np.array([np.linalg.norm(B[cert._voff[i]: cert._voff[i + 1]]) for i in range(cert.spec.N)])
+            out.append(d - dq[c.a] - dq[c.b])
+        else:
+            out.append(d - delta[c.a] - delta[c.b])
+    return out
 
 
 @pytest.mark.parametrize("key", list(RUNS))
@@ -84,7 +106,8 @@ def test_the_compiled_floors_equal_the_oracles_on_every_recorded_tick(key):
         q = [x[k] for x in qs]
         for scale in (1.0, 30.0, 300.0):
             delta = np.append(cert._lever @ (scale * B), 0.0)
-            fast, slow = _floors(cert, cert._distances(q, delta), delta), _floors(cert, oracle(q, delta), delta)
+            fast = _floors(cert, cert._distances(q, delta), delta, scale * B)
+            slow = _floors(cert, oracle(q, delta), delta, scale * B)
             for c, f, s in zip(cert.classes, fast, slow, strict=True):
                 assert f.shape == s.shape, c.name
                 off = np.flatnonzero(np.abs(f - s) > TOL)
