@@ -13,6 +13,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from ..errors import FleetError
 from ..mathematics.bound_call import bind, entry
 from .reach_kernels import PRISMATIC, REVOLUTE, REVOLUTE_UNBOUNDED, TODO_OBSTACLES, TODO_SELF, reach_distances_bound
 
@@ -45,8 +46,11 @@ def joint_table(robots) -> tuple[np.ndarray, ...]:
             jm = model.joints[j]
             data = jm.createData()  # the motion subspace S = (linear, angular) (6, 1) in the joint frame
             jm.calc(data, pin.neutral(model)[jm.idx_q: jm.idx_q + jm.nq])
-            motion = np.asarray(data.S).reshape(6)
-            lin, ang = motion[:3], motion[3:]
+            motion = np.asarray(data.S).reshape(6, -1)
+            lin, ang = motion[:3, 0], motion[3:, 0]
+            if jm.nv != 1 or jm.nq > 2 or min(np.linalg.norm(lin), np.linalg.norm(ang)) > 1e-12:
+                raise FleetError(f"ReachCertificate: joint {model.names[j]!r} of {model.name!r} is not a "
+                                 f"one-dof revolute or prismatic joint ({jm.shortname()})")
             if np.linalg.norm(ang) > 0.5:
                 kind.append(REVOLUTE if jm.nq == 1 else REVOLUTE_UNBOUNDED)
                 axis.append(ang / np.linalg.norm(ang))
