@@ -19,7 +19,7 @@ from .tracking import TRACKING_CASES, run_tracking_cases
 
 #: What ``fleet bench --quick`` runs without ``--case``: one case of each kind, a smoke test that
 #: every part of the benchmark works (well under 30 s), not a measurement.
-QUICK_CASES = ("paper_advanced/rk4", "ur5_4/sie", "pm_4/sie", "tick_ur5_fleet", "bodies")
+QUICK_CASES = ("paper_advanced/rk4", "ur5_4/sie", "pm_4/sie", "tick_ur5_fleet", "bodies", "reach_ur5_fleet")
 REPORT = "runs/bench.json"  # the full benchmark's report
 QUICK_REPORT = "runs/bench_quick.json"  # the smoke test's own, never the full one's
 
