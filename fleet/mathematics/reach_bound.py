@@ -34,7 +34,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .bound_call import entry
+
 STRICT = 1.0 + 1e-12  # E* is taken a hair above the closed form, so that the continuation argument is strict
+_ENTRY = None  # travel_bound's compiled entry point (fleet.mathematics.bound_call.entry), made at the first call
 
 
 @dataclass(frozen=True)
@@ -68,12 +71,15 @@ def joint_travel(c: ArmConstants, M0: np.ndarray, v0: np.ndarray, F: np.ndarray,
     """The bound of the module docstring for a window of T [s] from q̇₀ = ``v0`` (nv,) [rad/s] with
     M₀ = M(q₀) (nv, nv) and the known forces F_j = τ_j − g(q₀) of its holds, (H, nv) [N m] (one compiled
     call, :func:`travel_bound`)."""
+    global _ENTRY
     v0 = np.ascontiguousarray(v0, dtype=float)
-    F = np.ascontiguousarray(np.atleast_2d(np.asarray(F, dtype=float)))
-    B = np.empty(len(v0))
-    E, Q = travel_bound(np.ascontiguousarray(M0, dtype=float), v0, F, float(T), float(c.sigma),
-                        np.ascontiguousarray(c.gamma, dtype=float), float(c.L_g), float(c.d_sup), B)
-    return Travel(E, B, Q)
+    args = (np.ascontiguousarray(M0, dtype=float), v0, np.ascontiguousarray(np.atleast_2d(np.asarray(F, dtype=float))),
+            float(T), float(c.sigma), np.ascontiguousarray(c.gamma, dtype=float), float(c.L_g), float(c.d_sup),
+            np.empty(len(v0)))
+    if _ENTRY is None:  # the compiled entry point for these (always the same) types: no typing per call
+        _ENTRY = entry(travel_bound, *args)
+    E, Q = _ENTRY(*args)
+    return Travel(E, args[-1], Q)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
