@@ -77,16 +77,28 @@ class ReachCertificate:
         why = unsupported(spec)
         if why:
             raise FleetError(f"ReachCertificate: {why}")
-        if not (math.isfinite(period) and period > 0):
+        if isinstance(period, bool) or not isinstance(period, int | float | np.integer | np.floating) or not (
+                math.isfinite(period) and period > 0):
             raise FleetError(f"ReachCertificate: the period must be a finite number > 0 [s], got {period!r}")
-        if not all(isinstance(d, int) and d >= 0 for d in (delay_ticks, torque_delay_ticks)):
+        delays = (delay_ticks, torque_delay_ticks)
+        if not all(isinstance(d, int | np.integer) and not isinstance(d, bool) and d >= 0 for d in delays):
             raise FleetError(f"ReachCertificate: delays must be whole numbers of ticks >= 0, got "
                              f"{delay_ticks!r}, {torque_delay_ticks!r}")
-        if len(constants) != spec.N:
-            raise FleetError(f"ReachCertificate: {spec.N} agents, {len(constants)} sets of constants")
+        if isinstance(constants, ArmConstants) or not hasattr(constants, "__len__") or len(constants) != spec.N:
+            got = ("one ArmConstants, not a list" if isinstance(constants, ArmConstants) else
+                   f"{len(constants)}" if hasattr(constants, "__len__") else type(constants).__name__)
+            raise FleetError(f"ReachCertificate: {spec.N} agents need {spec.N} ArmConstants (one per agent, "
+                             f"fleet.io.sampled.certified_arm_constants), got {got}")
+        for i, (c, a) in enumerate(zip(constants, spec.agents, strict=True)):
+            if not isinstance(c, ArmConstants):
+                raise FleetError(f"ReachCertificate: constants[{i}] (agent {a.name!r}) must be ArmConstants, "
+                                 f"got {type(c).__name__}")
+            if c.gamma.shape != (a.nv,):
+                raise FleetError(f"ReachCertificate: constants[{i}].gamma (agent {a.name!r}) has "
+                                 f"{c.gamma.size} entries, its robot has nv = {a.nv} joints")
         self.spec, self.period = spec, float(period)
         self.constants: tuple[ArmConstants, ...] = tuple(constants)
-        self.delay_ticks, self.torque_delay_ticks = delay_ticks, torque_delay_ticks
+        self.delay_ticks, self.torque_delay_ticks = int(delay_ticks), int(torque_delay_ticks)
         self._build_movers()
         self.start_empty()
 

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import FleetError
+
 STRICT = 1.0 + 1e-12  # E* is taken a hair above the closed form, so that the continuation argument is strict
 
 
@@ -40,14 +42,40 @@ class ArmConstants:
     Attributes:
         sigma: σ ≤ λ_min(M(q)) [kg m²] (> 0).
         gamma: γ_k ≥ (M(q)⁻¹)_kk, (nv,) [1/(kg m²)].
-        L_g: ‖∂g/∂q‖₂ ≤ L_g [N m/rad].
-        d_sup: ‖d(t)‖ ≤ d̄ for all t [N m].
+        L_g: ‖∂g/∂q‖₂ ≤ L_g [N m/rad] (≥ 0).
+        d_sup: ‖d(t)‖ ≤ d̄ for all t [N m] (≥ 0).
+
+    Raises:
+        FleetError: a σ that is not a finite number > 0, a γ that is not a non-empty vector of finite
+            numbers > 0, an L_g or d̄ that is not a finite number ≥ 0 (γ is stored as a read-only copy).
     """
 
     sigma: float
     gamma: np.ndarray
     L_g: float
     d_sup: float
+
+    def __post_init__(self):
+        for name, low in (("sigma", None), ("L_g", 0.0), ("d_sup", 0.0)):
+            v = getattr(self, name)
+            ok = isinstance(v, int | float | np.floating | np.integer) and not isinstance(v, bool) and \
+                math.isfinite(v) and (v > 0 if low is None else v >= low)
+            if not ok:
+                raise FleetError(f"ArmConstants: {name} must be a finite number {'> 0' if low is None else '>= 0'}"
+                                 f" [{_UNITS[name]}], got {v!r}")
+            object.__setattr__(self, name, float(v))
+        try:
+            g = np.array(self.gamma, dtype=float)
+        except (TypeError, ValueError):
+            g = None
+        if g is None or g.ndim != 1 or not g.size or not np.all(np.isfinite(g)) or not np.all(g > 0):
+            raise FleetError("ArmConstants: gamma must be a vector (nv,) of finite numbers > 0 bounding "
+                             f"sup_q (M(q)^-1)_kk [1/(kg m^2)], got {self.gamma!r}")
+        g.setflags(write=False)
+        object.__setattr__(self, "gamma", g)
+
+
+_UNITS = {"sigma": "kg m^2, a lower bound on lambda_min(M(q))", "L_g": "N m/rad", "d_sup": "N m"}
 
 
 @dataclass(frozen=True)
