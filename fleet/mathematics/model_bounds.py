@@ -247,30 +247,45 @@ def gravity_jacobian_bound(model: pin.Model) -> float | None:
 
 
 INVERSE_DIAGONAL_FACTORS = (0.7, 0.45)  # the levels tried, each a fraction of the attained value (UR5: 20 s)
+LAST_LEVEL_BUDGET = 1.5  # the last level may test this many times the boxes of the others (UR5 + armature 0.1: 21 791)
 
 
 def certified_inverse_diagonal(robot, max_evaluations: int = 12_000) -> np.ndarray | None:
     r"""γ (nv,) with (M(q)⁻¹)_kk ≤ γ_k for every q within the joint limits [1/(kg m²) or 1/kg], or None.
 
-    Exact for constant M (all-prismatic chains). Revolute trees: per joint the pivot search of
-    :func:`fleet.mathematics.sigma_min.certify_inverse_diagonal`, at the first of
-    :data:`INVERSE_DIAGONAL_FACTORS` it proves within ``max_evaluations`` boxes (γ_k = 1/s_k).
+    Exact for constant M (all-prismatic chains). Otherwise γ_k = 1/s_k with s_k the largest of two lower bounds
+    on 1/(M(q)⁻¹)_kk = min_{x: x_k = 1} xᵀM(q)x (the Schur complement):
+
+    - the armature a_k: M(q) = M_rigid(q) + diag(a) with M_rigid ⪰ 0, so xᵀM(q)x ≥ a_k x_k² = a_k;
+    - revolute trees: the pivot search of :func:`fleet.mathematics.sigma_min.certify_inverse_diagonal` at the
+      first of :data:`INVERSE_DIAGONAL_FACTORS` it proves within ``max_evaluations`` boxes
+      (:data:`LAST_LEVEL_BUDGET` × as many at the last level). A level whose target, factor × the smallest
+      1/(M⁻¹)_kk at 65 configurations (:func:`~fleet.mathematics.sigma_min.sampled_inverse_diagonal`), is not
+      above a_k is not searched (nor the lower ones): it could hardly beat the armature.
+
+    None when some joint gets neither (no armature and no level proved).
     """
-    from .sigma_min import certify_inverse_diagonal
+    from .sigma_min import certify_inverse_diagonal, sampled_inverse_diagonal
 
     model = robot.model
     kinds = [_joint_kind(model.joints[i]) for i in range(1, model.njoints)]
     if kinds and all(k == "prismatic" for k in kinds):
         return np.diag(np.linalg.inv(robot.mass_matrix(pin.neutral(model)))).copy()
+    floor = np.asarray(model.armature, dtype=float).copy()
+    probe = sampled_inverse_diagonal(model)
     out = np.empty(model.nv)
+    last = len(INVERSE_DIAGONAL_FACTORS) - 1
     for k in range(model.nv):
-        for f in INVERSE_DIAGONAL_FACTORS:
-            res = certify_inverse_diagonal(model, k, factor=f, max_boxes=max_evaluations)
-            if res is None:
-                return None
-            if res.bound is not None and res.bound > 0:
-                out[k] = 1.0 / res.bound
+        s = float(floor[k])
+        for level, f in enumerate(INVERSE_DIAGONAL_FACTORS):
+            if probe is None or f * probe[k] <= s:
                 break
-        else:
+            budget = int(max_evaluations * (LAST_LEVEL_BUDGET if level == last else 1.0))
+            res = certify_inverse_diagonal(model, k, factor=f, max_boxes=budget)
+            if res is not None and res.bound is not None and res.bound > 0:
+                s = max(s, res.bound)
+                break
+        if not s > 0:
             return None
+        out[k] = 1.0 / s
     return out

@@ -238,6 +238,24 @@ def certify_inverse_diagonal(model: pin.Model, k: int, factor: float = 0.95, max
     return _certify(model, tree, lambda M: 1.0 / float(np.linalg.inv(M)[k, k]), direction, factor, max_boxes, chunk)
 
 
+def sampled_inverse_diagonal(model: pin.Model, samples: int = 64, seed: int = 0) -> np.ndarray | None:
+    """min over the centre of the limits and ``samples`` seeded random configurations of 1/(M(q)⁻¹)_kk, shape
+    (nv,): values M attains, so every proved lower bound (e.g. :func:`certify_inverse_diagonal`'s) is below
+    them (None for joints the tree does not cover)."""
+    tree = Tree.from_model(model)
+    if tree is None:
+        return None
+    data, q0 = model.createData(), pin.neutral(model)
+    rng = np.random.default_rng(seed)
+    random = rng.uniform(tree.lower, tree.upper, (samples, len(tree.angles)))
+    angles = np.vstack([0.5 * (tree.lower + tree.upper), random])
+    out = np.full(model.nv, np.inf)
+    for x in angles:
+        inv = np.linalg.inv(pin.crba(model, data, _configuration(model, q0, tree.angles, x)))
+        out = np.minimum(out, 1.0 / np.diag(inv))
+    return out
+
+
 def _certify(model: pin.Model, tree: Tree, measure, direction: np.ndarray, factor: float, max_boxes: int,
              chunk: int) -> SigmaMinResult:
     """The search of the module docstring for M(q) ≻ t·diag(direction), t = factor × min ``measure(M(q_c))``."""
