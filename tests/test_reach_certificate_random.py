@@ -27,7 +27,7 @@ CLASSES = (*SERIES, "self", "joint_limits")
 
 
 def _tip(base, yaw, q) -> np.ndarray:
-    """World position [m] of a two-link arm's tip (links 0.5 m and 0.4 m in the vertical plane at ``yaw``)."""
+    """World position [m] of a two-link arm's tip (links 0.5 m, 0.4 m in its base's x-z plane; base yaw ``yaw``)."""
     r = 0.5 * math.cos(q[0]) + 0.4 * math.cos(q[0] + q[1])
     z = 0.5 * math.sin(q[0]) + 0.4 * math.sin(q[0] + q[1])
     return np.array([base[0] + r * math.cos(yaw), base[1] + r * math.sin(yaw), z])
@@ -68,6 +68,7 @@ def random_draw(rng, seed: int, duration: float, at_goal: bool) -> dict:
     # joint-space goals: arms reaching in; at the goal: raised over their bases, 0.4 rad apart in q_2 (> R)
     target = [float(rng.uniform(1.6, 2.0)), float(rng.uniform(-0.9, -0.5))] if at_goal else \
         [float(rng.uniform(0.9, 1.6)), float(rng.uniform(-1.8, -0.8))]
+    ring, turn = float(rng.uniform(0.1, 0.15)), float(rng.uniform(0.0, 2 * np.pi))  # task-space offsets [m], [rad]
     agents = []
     for i in range(N):
         base = [radius * math.cos(yaws[i]), radius * math.sin(yaws[i]), 0.0]
@@ -77,8 +78,8 @@ def random_draw(rng, seed: int, duration: float, at_goal: bool) -> dict:
         if joint:
             offset = [0.0, 0.4 * i] if at_goal else [float(x) for x in rng.uniform(-0.3, 0.3, 2)]
         else:
-            a = 2 * np.pi * i / N
-            offset = [0.12 * math.cos(a), 0.12 * math.sin(a), 0.0]
+            a = turn + 2 * np.pi * i / N
+            offset = [ring * math.cos(a), ring * math.sin(a), 0.0]
         ag = {"name": f"a{i + 1}", "robot": "two_link_arm", "q0": q0, "offset": offset,
               "base": {"position": base, "rpy": [0.0, 0.0, float(yaws[i] + math.pi)]}}
         if at_goal or rng.random() < 0.6:
@@ -92,17 +93,22 @@ def random_draw(rng, seed: int, duration: float, at_goal: bool) -> dict:
                      "avoidance_gain": float(rng.uniform(0.02, 0.2))}
         k = float(rng.uniform(5.0, 40.0))
     else:
-        formation = {"space": "task", "target": [0.12, 0.0, float(rng.uniform(0.3, 0.5))],
+        centre = rng.uniform(-0.05, 0.05, 2)  # [m] where the tips meet, 0.3 to 0.5 m up
+        target = [float(centre[0] + agents[0]["offset"][0]), float(centre[1] + agents[0]["offset"][1]),
+                  float(rng.uniform(0.3, 0.5))]
+        formation = {"space": "task", "target": target,
                      "graph": "ring" if N > 2 else "path", "sensing_radius": 0.2, "avoidance_radius": 0.1,
                      "avoidance_gain": 0.05}
         k = float(rng.uniform(20.0, 120.0))
-    # a 6 cm box beside agent 1's tip, 1.5 to 4 cm from its tip sphere: within R_obs at the start
-    tip = _tip(agents[0]["base"]["position"], float(yaws[0]), agents[0]["q0"])
+    # a 6 cm box beside agent 1's tip, 2.5 to 4.5 cm from its tip sphere: within R_obs = 5 cm at the start, but
+    # not so near r_obs that the barrier throws the tip faster than the plant's RK4 step resolves (the property
+    # is the ODE's: a tip started 1.4 cm from the box at gain 0.7 leaves at 400 rad/s and the 0.5 ms step breaks)
+    tip = _tip(agents[0]["base"]["position"], agents[0]["base"]["rpy"][2], agents[0]["q0"])
     n = np.zeros(3)
     n[int(rng.integers(3))] = 1.0 if rng.random() < 0.5 else -1.0
     box = {"name": "box", "shape": "box", "size": [0.06, 0.06, 0.06],
-           "position": [float(x) for x in tip + n * (0.07 + rng.uniform(0.015, 0.04))],
-           "sensing_radius": 0.05, "avoidance_radius": 0.005, "gain": float(rng.uniform(0.1, 1.0))}
+           "position": [float(x) for x in tip + n * (0.07 + rng.uniform(0.025, 0.045))],
+           "sensing_radius": 0.05, "avoidance_radius": 0.005, "gain": float(rng.uniform(0.05, 0.5))}
     raw = {"name": f"random_{seed}",
            "simulation": {"duration": duration, "dt": DT, "record_dt": DT, "control_rate": float(rng.choice(RATES)),
                           "seed": seed},
@@ -165,7 +171,7 @@ def violations(res, cert) -> list:
     return out
 
 
-SEEDS = (0, 1, 5, 6, 7, 10)  # held: 1, 6, 7; failing: 0 (bodies), 5 (obstacles), 10 (points)
+SEEDS = (0, 12, 23, 7, 26, 8)  # held: 0 (joint space), 12, 23; failing: 7 (points), 26 (bodies), 8 (obstacles)
 
 
 @pytest.fixture(scope="module")
@@ -174,18 +180,24 @@ def runs():
     out = []
     for seed in SEEDS:
         sc, raw = random_fleet(seed)
-        out.append((seed, raw, *run(sc)))
+        res, cert = run(sc)
+        assert res.summary["supervisor"]["trips"] == 0, seed  # the law's torque on every hold, as certified
+        out.append((seed, raw, res, cert))
     return out
 
 
 def test_no_recorded_distance_leaves_its_windows_floor_where_the_certificate_holds(runs):
     held = [(seed, res, cert) for seed, _, res, cert in runs if cert.first_failure is None]
-    assert len(held) >= 3
+    assert len(held) == 3
     for seed, res, cert in held:
         assert cert.report()["holds"] and len(cert.tick_floors) == len(cert.times), seed
         assert violations(res, cert) == [], seed
         checked = {c for _, c, _, _ in windows(res, cert)}
         assert {"points", "bodies", "obstacles", "joint_limits", "travel"} <= checked, seed
+    # the box and the limits act: some run goes within R_obs of the box, and within clearance + margin of a limit
+    assert min(float(np.min(res.arrays["min_obstacle_distance"])) for _, res, _ in held) < 0.05
+    assert min(float(np.min(res.arrays["min_joint_limit_margin"])) for _, res, _ in held) < 0.25
+    assert {raw["formation"]["space"] for seed, raw, _, cert in runs if cert.first_failure is None} == {"joint", "task"}
 
 
 def test_a_failing_certificate_names_its_tick_and_class_and_its_earlier_windows_still_hold(runs):
