@@ -11,7 +11,7 @@ from .bound_cache import cached_bound, cached_sigma_min
 
 _SIGMA_MIN_CACHE: dict = {}
 SIGMA_MIN_BOXES = 20_000  # the search's budget per robot model (a UR5 needs 14 367: ~4.5 s)
-INVERSE_DIAGONAL_BOXES = 20_000  # per joint and level of certified_inverse_diagonal
+INVERSE_DIAGONAL_BOXES = 20_000  # per joint at the first level of certified_inverse_diagonal (the last: 1.5x)
 
 
 def fleet_sigma_min_certified(agents) -> float | None:
