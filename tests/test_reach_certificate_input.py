@@ -86,3 +86,12 @@ def test_a_period_that_is_not_a_finite_positive_number_is_refused(spec, period):
 def test_delays_that_are_not_whole_numbers_of_ticks_are_refused(spec, delays):
     with pytest.raises(FleetError, match="delays must be whole numbers of ticks >= 0"):
         ReachCertificate(spec, 0.002, [ArmConstants(**GOOD)] * spec.N, *delays)
+
+
+@pytest.mark.parametrize("d_sup", [math.nan, -1.0, [1.0, 1.0, math.inf, 1.0]])
+def test_a_real_cells_bad_disturbance_bound_is_refused_when_its_constants_are_made(spec, d_sup):
+    """certified_arm_constants(spec.agents, d_sup) (docs/controller.md) passes the caller's d̄ to ArmConstants."""
+    from fleet.io.sampled import certified_arm_constants
+
+    with pytest.raises(FleetError, match="d_sup must be a finite number >= 0"):
+        certified_arm_constants(spec.agents, d_sup)
