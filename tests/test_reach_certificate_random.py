@@ -180,9 +180,10 @@ SEEDS = (0, 34, 39, 5, 11, 7)  # held: 0 (joint space), 34, 39; failing: 5 (poin
 @pytest.fixture(scope="module")
 def runs():
     """(seed, raw, result, certificate) of the seeded random fleets, run once for the module. The seeds are draws
-    whose supervisor never trips: a trip replaces the law's torque, and the trips seen in other draws (2 of seeds
-    0-39) come with a joint thrown at hundreds of rad/s, faster than the plant's 0.5 ms RK4 step resolves, where
-    the recorded motion is no longer the ODE's that the certificate bounds."""
+    whose supervisor never trips (a trip replaces the law's torque). Of seeds 0-39 two trip, both after their
+    certificate failed at tick 0, with a joint past its limit or at 280 rad/s; with stiffer starts (a tip 1.4 cm
+    from the box) the plant's 0.5 ms RK4 step stops resolving such motion (126 rad in one 2.5 ms hold), and the
+    recorded motion is no longer the ODE's that the certificate bounds."""
     out = []
     for seed in SEEDS:
         sc, raw = random_fleet(seed)
