@@ -75,7 +75,7 @@ def test_the_last_level_gets_its_larger_budget_and_a_failed_search_falls_back_to
 @pytest.mark.slow
 def test_the_mixed_cells_arms_are_certified_and_its_sampled_run_gets_a_reach_certificate():
     """demos/mixed_fleet.toml (armature 0.1 on every joint): the UR5's shoulder pan (k = 0) needs 21 791 boxes at
-    level 0.45, the Panda and the Kinova get the armature's 1/a = 10; cold: ~2 min of searches (then on disk)."""
+    level 0.45, the Panda and the Kinova get the armature's 1/a = 10; cold: ~45 s of searches (then on disk)."""
     ur5 = Robot.load("ur5", armature=0.1)
     gamma = certified_inverse_diagonal(ur5, 20_000)
     sup = _sampled_sup(ur5, 300, 3)
@@ -84,3 +84,24 @@ def test_the_mixed_cells_arms_are_certified_and_its_sampled_run_gets_a_reach_cer
         "simulation.control_rate=1000", "simulation.duration=0.02"]))
     rep = res.summary["theory"]["sampled"]["run_certificate"]
     assert isinstance(rep, dict) and rep["kind"] == "reach" and rep["ticks"] == 21, rep
+
+
+def test_where_sigma_min_is_only_the_armatures_gamma_takes_its_floor_without_a_search(monkeypatch):
+    """certified_arm_constants: an agent whose σ_min is its armature (the search gave up, as for the Panda and the
+    Kinova) gets γ_k = 1/a_k and no inverse-diagonal search; one whose σ_min was proved above it keeps the search."""
+    import types
+
+    import fleet.io.certified_constants as cc
+    from fleet.io.sampled import certified_arm_constants
+
+    calls = _recording(monkeypatch)
+    agent = types.SimpleNamespace(name="arm", robot=Robot.load("two_link_arm", armature=0.01))
+    monkeypatch.setattr(cc, "agent_sigma_min_certified", lambda a: 0.01)  # a σ_min search that gave up
+    (c,) = certified_arm_constants([agent], 0.5)
+    assert calls == [] and np.array_equal(c.gamma, [100.0, 100.0]) and c.sigma == 0.01 and c.d_sup == 0.5
+    assert np.array_equal(certified_inverse_diagonal(agent.robot, search=False), [100.0, 100.0]) and calls == []
+    searched = []
+    monkeypatch.setattr(cc, "agent_sigma_min_certified", lambda a: 0.02)  # proved above the armature
+    monkeypatch.setattr(cc, "agent_inverse_diagonal_certified", lambda a, search=True: searched.append(search) or
+                        [50.0, 50.0])
+    assert certified_arm_constants([agent], 0.5)[0].gamma.tolist() == [50.0, 50.0] and searched == [True]

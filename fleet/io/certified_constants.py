@@ -28,11 +28,15 @@ def fleet_sigma_min_certified(agents) -> float | None:
     return min(vals) if vals else None
 
 
-def agent_inverse_diagonal_certified(agent) -> list | None:
-    """γ (nv,) ≥ sup_q (M(q)⁻¹)_kk of one agent's robot (None if not proved), cached per process and on disk."""
+def agent_inverse_diagonal_certified(agent, search: bool = True) -> list | None:
+    """γ (nv,) ≥ sup_q (M(q)⁻¹)_kk of one agent's robot (None if not proved), cached per process and on disk;
+    ``search=False``: its armature floor 1/a_k alone (:func:`certified_inverse_diagonal`, no search to cache)."""
     rb = agent.robot
     if not sigma_min_covered(rb):
         return None
+    if not search:
+        gamma = certified_inverse_diagonal(rb, INVERSE_DIAGONAL_BOXES, search=False)
+        return None if gamma is None else [float(x) for x in gamma]
     key = ("inverse_diagonal", rb.name, str(rb.source.urdf), tuple(rb.locked_joints),
            tuple(np.asarray(rb.model.armature, dtype=float)))
     if key not in _SIGMA_MIN_CACHE:

@@ -153,7 +153,11 @@ def certified_arm_constants(agents, d_sup) -> list | str:
     out = []
     for a, dsup in zip(agents, np.broadcast_to(np.asarray(d_sup, dtype=float), (len(agents),)), strict=True):
         sigma = agent_sigma_min_certified(a)  # first: a model it does not prove pays for no second search
-        gamma = agent_inverse_diagonal_certified(a) if sigma is not None else None
+        # where σ_min is only the armature's (its search gave up: the Panda, the Kinova), γ takes its armature
+        # floor 1/a_k without the inverse-diagonal search, the same pivot test, which gave up there too (77 s)
+        arm = np.asarray(a.robot.model.armature, dtype=float)
+        searched = sigma is not None and not (arm.size and sigma <= float(arm.min()))
+        gamma = agent_inverse_diagonal_certified(a, search=searched) if sigma is not None else None
         L_g = gravity_jacobian_bound(a.robot.model)
         if sigma is None or gamma is None or L_g is None:
             what = "sigma_min" if sigma is None else "sup (M^-1)_kk" if gamma is None else "the gravity Jacobian"

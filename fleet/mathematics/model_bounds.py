@@ -250,7 +250,7 @@ INVERSE_DIAGONAL_FACTORS = (0.7, 0.45)  # the levels tried, each a fraction of t
 LAST_LEVEL_BUDGET = 1.5  # the last level may test this many times the boxes of the others (UR5 + armature 0.1: 21 791)
 
 
-def certified_inverse_diagonal(robot, max_evaluations: int = 12_000) -> np.ndarray | None:
+def certified_inverse_diagonal(robot, max_evaluations: int = 12_000, search: bool = True) -> np.ndarray | None:
     r"""γ (nv,) with (M(q)⁻¹)_kk ≤ γ_k for every q within the joint limits [1/(kg m²) or 1/kg], or None.
 
     Exact for constant M (all-prismatic chains). Otherwise γ_k = 1/s_k with s_k the largest of two lower bounds
@@ -263,7 +263,9 @@ def certified_inverse_diagonal(robot, max_evaluations: int = 12_000) -> np.ndarr
       1/(M⁻¹)_kk at 65 configurations (:func:`~fleet.mathematics.sigma_min.sampled_inverse_diagonal`), is not
       above a_k is not searched (nor the lower ones): it could hardly beat the armature.
 
-    None when some joint gets neither (no armature and no level proved).
+    ``search=False``: the armature floor alone (no pivot search; for models whose σ_min search gave up, where
+    this one, the same pivot test with the shift on one joint, gave up on every joint too: the Panda, the
+    Kinova). None when some joint gets neither (no armature and no level proved).
     """
     from .sigma_min import certify_inverse_diagonal, sampled_inverse_diagonal
 
@@ -272,7 +274,7 @@ def certified_inverse_diagonal(robot, max_evaluations: int = 12_000) -> np.ndarr
     if kinds and all(k == "prismatic" for k in kinds):
         return np.diag(np.linalg.inv(robot.mass_matrix(pin.neutral(model)))).copy()
     floor = np.asarray(model.armature, dtype=float).copy()
-    probe = sampled_inverse_diagonal(model)
+    probe = sampled_inverse_diagonal(model) if search else None
     out = np.empty(model.nv)
     last = len(INVERSE_DIAGONAL_FACTORS) - 1
     for k in range(model.nv):
