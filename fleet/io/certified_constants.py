@@ -11,7 +11,7 @@ from .bound_cache import cached_bound, cached_sigma_min
 
 _SIGMA_MIN_CACHE: dict = {}
 SIGMA_MIN_BOXES = 20_000  # the search's budget per robot model (a UR5 needs 14 367: ~4.5 s)
-INVERSE_DIAGONAL_BOXES = 20_000  # per joint and level of certified_inverse_diagonal
+INVERSE_DIAGONAL_BOXES = 20_000  # per joint at the first level of certified_inverse_diagonal (the last: 1.5x)
 
 
 def fleet_sigma_min_certified(agents) -> float | None:
@@ -28,11 +28,15 @@ def fleet_sigma_min_certified(agents) -> float | None:
     return min(vals) if vals else None
 
 
-def agent_inverse_diagonal_certified(agent) -> list | None:
-    """γ (nv,) ≥ sup_q (M(q)⁻¹)_kk of one agent's robot (None if not proved), cached per process and on disk."""
+def agent_inverse_diagonal_certified(agent, search: bool = True) -> list | None:
+    """γ (nv,) ≥ sup_q (M(q)⁻¹)_kk of one agent's robot (None if not proved), cached per process and on disk;
+    ``search=False``: its armature floor 1/a_k alone (:func:`certified_inverse_diagonal`, no search to cache)."""
     rb = agent.robot
     if not sigma_min_covered(rb):
         return None
+    if not search:
+        gamma = certified_inverse_diagonal(rb, INVERSE_DIAGONAL_BOXES, search=False)
+        return None if gamma is None else [float(x) for x in gamma]
     key = ("inverse_diagonal", rb.name, str(rb.source.urdf), tuple(rb.locked_joints),
            tuple(np.asarray(rb.model.armature, dtype=float)))
     if key not in _SIGMA_MIN_CACHE:
