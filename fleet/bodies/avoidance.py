@@ -178,6 +178,10 @@ class BodyAvoidance:
         """Global indices of the bodies some joint moves (bodies fixed to a base take no part in the cell)."""
         return np.flatnonzero(self._slot != len(self._rotation_views) - 1).astype(np.int64)
 
+    def moved_by(self, body: int) -> np.ndarray:
+        """(Σ nv,) bool: the velocity columns (the fleet's stacked q̇) that move global body ``body``."""
+        return self._support[body] > 0
+
     def joint_state(self, qs: Sequence[np.ndarray]) -> JointState:
         """One kinematics pass (joint placements and world joint Jacobians) that every barrier reads."""
         if self.compiled is not None:

@@ -170,7 +170,16 @@ class ReachCertificate:
                                        np.full(len(m), -1, dtype=np.intp)))
         if cell is not None and cell.self_collision is not None:
             sa = self._self = cell.self_collision
-            self.classes.append(_Class("self", np.full(len(sa.I), sa.r), body_rows[sa.I], body_rows[sa.J]))
+            # two bodies of one robot: the joints above both move them as one rigid whole, which keeps their
+            # distance, so each one's reach counts only the joints it does not share with the other
+            ra, rb = [], []
+            for a_, b_ in zip(sa.I.tolist(), sa.J.tolist(), strict=True):
+                shared = bodies.moved_by(a_) & bodies.moved_by(b_)
+                for body, out in ((a_, ra), (b_, rb)):
+                    rows.append(np.where(shared, 0.0, rows[body_rows[body]]))
+                    out.append(len(rows) - 1)
+            self.classes.append(_Class("self", np.full(len(sa.I), sa.r), np.array(ra, dtype=np.intp).reshape(-1),
+                                       np.array(rb, dtype=np.intp).reshape(-1)))
         from ..bodies.joint_limits import bounded_joints
 
         self._lims = bounded_joints(spec.robots)
@@ -341,6 +350,8 @@ class ReachCertificate:
             row, o = divmod(w, len(self._obstacles.obstacles))
             agent, body, obs = self._obstacles.row_name(row, o)
             return f"{self.spec.agents[agent].name} {body} - {obs}"
+        if c.name == "self":
+            return self._self.describe(int(self._self.I[w]), int(self._self.J[w]))
         return f"pair {w}"
 
 
