@@ -22,10 +22,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 
+from fleet.controller.reach_certificate import TICK_SLACK, ReachCertificate
+from fleet.errors import FleetError
 from fleet.mathematics import avoidance
 from fleet.mathematics import hold_certificate as hc
 from fleet.mathematics.observers import AdvancedObserver, SimpleObserver
+from fleet.mathematics.reach_bound import joint_travel as reach_travel
 
 
 def formation_gradient(
@@ -359,3 +363,97 @@ def joint_travel(c, M0, v0, F, T):
         return math.inf, np.full(nv, math.inf), math.inf
     E = STRICT * (E0 + T * c1) / (1.0 - rho)
     return E, T * sg * E, T * E * rs
+
+
+class ReachCertificateOracle(ReachCertificate):
+    """The reach certificate's tick in numpy and Python, one agent and one class at a time: the oracle of
+    :class:`fleet.controller.reach_certificate.ReachCertificate`'s two compiled calls
+    (:mod:`fleet.controller.reach_tick`). Same constructor, same attributes and ``report()``; its floors and
+    margins are plain dicts updated as it goes."""
+
+    floors = None  # plain instance attributes here (the fast class's are properties of its arrays)
+    margins = None
+
+    def start_empty(self) -> None:
+        super().start_empty()
+        self.floors = {c.name: math.inf for c in self.classes}
+        self.floors["joint_limits"] = math.inf
+        self.margins = dict.fromkeys(self.floors, math.inf)
+
+    def tick(self, t: float, q, v, tau: np.ndarray, g: np.ndarray, d_hat=None, grad=None) -> None:
+        if not self._started:
+            raise FleetError("ReachCertificate.start(q, v) before the first tick")
+        k = len(self.times)
+        self.times.append(float(t))
+        self._sent.append(np.asarray(tau, dtype=float).copy())
+        if self.first_failure is not None:
+            return
+        if self._pending is not None and t - self._last > self.period + TICK_SLACK:
+            pk, pj0, inputs, dists, pq = self._pending
+            self.late_holds += 1
+            self.longest_hold = max(self.longest_hold, t - self._last)
+            why = self._certify(pk, inputs, t - self.times[pj0], pq, dists)
+            if why:
+                return self._fail(pk, self._last, f"the hold ran {t - self._last:.6g} s (period {self.period:g} s): "
+                                  + why)
+        self._last = float(t)
+        j0 = max(0, k - self.delay_ticks)
+        sent = list(self._sent)
+        Fs = [sent[max(0, j - self.torque_delay_ticks) - k - 1] for j in range(j0, k + 1)]
+        inputs = []
+        for i, a in enumerate(self.spec.agents):
+            qi = np.asarray(q[i], dtype=float)
+            model, data = self._pin[i]
+            g0 = pin.computeGeneralizedGravity(model, data, qi)
+            inputs.append((np.array(pin.crba(model, data, qi)), np.asarray(v[i], dtype=float).copy(),
+                           np.array([f[i, : a.nv] - g0 for f in Fs])))
+        T = (float(t) - self.times[j0]) + self.period
+        self.tick_floors.append(np.full(len(self.classes) + 1, np.inf))
+        self.travel.append(np.zeros(self._voff[-1]))
+        qs = [np.asarray(qi, dtype=float).copy() for qi in q]
+        dists: list = []
+        why = self._certify(k, inputs, T, qs, dists)
+        if why:
+            return self._fail(k, t, why)
+        self._pending = (k, j0, inputs, dists, qs)
+
+    def _certify(self, k: int, inputs, T: float, q, dists: list) -> str:
+        B = np.empty(self._voff[-1])
+        for i, (a, (M0, v0, F)) in enumerate(zip(self.spec.agents, inputs, strict=True)):
+            tr = reach_travel(self.constants[i], M0, v0, F, T)
+            if not math.isfinite(tr.energy):
+                return f"no bound on the travel of {a.name}'s joints over the window (L_g T^2 / sigma >= 1)"
+            B[self._voff[i]: self._voff[i + 1]] = tr.B
+            self.max_energy = max(self.max_energy, tr.energy)
+        self.max_travel = max(self.max_travel, float(B.max(initial=0.0)))
+        delta = np.append(self._lever @ B, 0.0)  # the last entry: a static partner (index −1)
+        self.travel[k] = np.maximum(self.travel[k], B)
+        row = self.tick_floors[k]
+        if not dists:
+            dists.extend(self._distances(q, delta))
+        for ci, (c, d) in enumerate(zip(self.classes, dists, strict=True)):
+            if not len(d):
+                continue
+            if c.name == "points" and self.spec.joint_space:  # ‖q_i(t) − q_i(t₀)‖ ≤ ‖B_i‖₂ (|Δq_k| ≤ B_k)
+                dq = np.array([np.linalg.norm(B[self._voff[i]: self._voff[i + 1]]) for i in range(self.spec.N)])
+                floor = d - dq[c.a] - dq[c.b]
+            else:
+                floor = d - delta[c.a] - delta[c.b]
+            m = floor - c.r
+            w = int(np.argmin(m))
+            row[ci] = min(row[ci], float(floor.min()))
+            self.floors[c.name] = min(self.floors[c.name], float(floor[w]))
+            self.margins[c.name] = min(self.margins[c.name], float(m[w]))
+            if not m[w] > 0.0:
+                return f"{c.name}: reach floor {floor[w]:.6g} <= {c.r[w]:g} ({self._name(c, w)})"
+        if self._lims:
+            s = np.array([b.side * (float(q[b.agent][b.q_index]) - b.limit) - B[b.v_column] for b in self._lims])
+            w = int(np.argmin(s))
+            row[-1] = min(row[-1], float(s[w]))
+            self.floors["joint_limits"] = min(self.floors["joint_limits"], float(s[w]))
+            self.margins["joint_limits"] = min(self.margins["joint_limits"], float(s[w]) - self._clearance)
+            if not s[w] > self._clearance:
+                b = self._lims[w]
+                return (f"joint_limits: reach floor {s[w]:.6g} <= {self._clearance:g} "
+                        f"({self.spec.agents[b.agent].name} {b.joint})")
+        return ""

@@ -39,9 +39,11 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import FleetError
+from ..mathematics.bound_call import bind, entry
 from ..mathematics.model_bounds import point_levers
-from ..mathematics.reach_bound import ArmConstants, joint_travel
+from ..mathematics.reach_bound import ArmConstants
 from .reach_distances import ReachDistances
+from .reach_tick import class_floors_bound, window_reach_bound
 from .spec import FleetSpec
 
 TICK_SLACK = 1e-9  # [s] a tick counts as on time up to this clock round-off
@@ -191,14 +193,52 @@ class ReachCertificate:
         # the distances at the measured q: its own forward kinematics and pair loops, one compiled call a tick
         self._reach = ReachDistances(spec, len(self._lever), self._pi, self._pj, bodies, body_rows,
                                      self._bodies is not None, self._obstacles, self._self)
-        nv = spec.agents[0].nv  # compile (or load) the travel bound now, not at the first tick
-        joint_travel(self.constants[0], np.eye(nv), np.zeros(nv), np.zeros((1, nv)), self.period)
+        self._bind_tick()
+
+    def _bind_tick(self) -> None:
+        """The buffers of the two compiled per-tick calls (:mod:`fleet.controller.reach_tick`), bound once, and
+        their entry points compiled (or loaded) now, not at the first tick."""
+        spec, f64, i64, c = self.spec, np.float64, np.int64, np.ascontiguousarray
+        N, n = spec.N, max(a.nv for a in spec.agents)
+        nvs = np.array([a.nv for a in spec.agents], dtype=i64)
+        self._M, self._V, self._G = np.zeros((N, n, n)), np.zeros((N, n)), np.zeros((N, n))
+        self._TAU = np.zeros((self.delay_ticks + 1, N, n))  # the window's held torques
+        self._views = [(self._M[i, :nv, :nv], self._V[i, :nv], self._G[i, :nv]) for i, nv in enumerate(nvs)]
+        gamma = np.ones((N, n))
+        for i, ci in enumerate(self.constants):
+            gamma[i, : nvs[i]] = ci.gamma
+        self._B, self._energy = np.zeros(self._voff[-1]), np.zeros(N + 1)
+        reach = self._reach
+        const = (c([ci.sigma for ci in self.constants], dtype=f64), gamma, c([ci.L_g for ci in self.constants],
+                 dtype=f64), c([ci.d_sup for ci in self.constants], dtype=f64))
+        args1 = (self._M, self._V, self._TAU, self._G, nvs, c(self._voff, dtype=i64), *const, c(self._lever),
+                 np.zeros((self.delay_ticks + 1, n)), self._B, reach.delta, self._energy)
+        self._bound1 = bind(*args1)
+        self._entry1 = entry(window_reach_bound, self._bound1, 1, 0.0, np.zeros(self._voff[-1]))
+        R = len(self._lever)
+
+        def rows(x):
+            return c(np.where(np.asarray(x) < 0, R, x), dtype=i64)
+
+        C = len(self.classes)
+        qoff = np.cumsum([0] + [a.nq for a in spec.agents])
+        L = self._lims
+        self._floors, self._margins = np.full(C + 1, np.inf), np.full(C + 1, np.inf)
+        self._failed = np.zeros(2)
+        args2 = (reach.buffers(), tuple(rows(k.a) for k in self.classes), tuple(rows(k.b) for k in self.classes),
+                 tuple(c(k.r, dtype=f64) for k in self.classes), bool(spec.joint_space), c(self._voff, dtype=i64),
+                 reach.delta, self._B, reach.q, c([qoff[b.agent] + b.q_index for b in L], dtype=i64).reshape(-1),
+                 c([b.v_column for b in L], dtype=i64).reshape(-1), c([b.side for b in L], dtype=f64).reshape(-1),
+                 c([b.limit for b in L], dtype=f64).reshape(-1), self._clearance, np.zeros(N), self._floors,
+                 self._margins, self._failed)
+        self._bound2 = bind(*args2)
+        self._entry2 = entry(class_floors_bound, self._bound2, np.zeros(C + 1))
+        self._names = [k.name for k in self.classes] + ["joint_limits"]
 
     def start_empty(self) -> None:
         self.times: list[float] = []
-        self.floors: dict[str, float] = {c.name: math.inf for c in self.classes}
-        self.floors["joint_limits"] = math.inf
-        self.margins: dict[str, float] = dict.fromkeys(self.floors, math.inf)
+        self._floors.fill(math.inf)
+        self._margins.fill(math.inf)
         self.first_failure: tuple[int, float, str] | None = None
         self._last: float | None = None
         self._started = False
@@ -210,6 +250,16 @@ class ReachCertificate:
         self.late_holds = 0  # holds longer than the period, certified again with their real length
         self.longest_hold = 0.0  # the longest of them [s]
         self._pending = None  # the last tick's window, kept to check it again should its hold run late
+
+    @property
+    def floors(self) -> dict[str, float]:
+        """Per class (then ``joint_limits``) the smallest reach floor so far [m or rad]."""
+        return dict(zip(self._names, self._floors.tolist(), strict=True))
+
+    @property
+    def margins(self) -> dict[str, float]:
+        """Per class (then ``joint_limits``) the smallest floor − radius so far [m or rad]."""
+        return dict(zip(self._names, self._margins.tolist(), strict=True))
 
     def start(self, q, v) -> None:
         """Reset at the controller's reset measurement (lists of (nq_i,), (nv_i,))."""
@@ -229,77 +279,59 @@ class ReachCertificate:
         if self.first_failure is not None:
             return
         if self._pending is not None and t - self._last > self.period + TICK_SLACK:
-            # the last hold ran late: its window again, with the hold it really had (nothing else changes)
-            pk, pj0, inputs, dists, pq = self._pending
+            # the last hold ran late: its window again, with the hold it really had (nothing else changes:
+            # the buffers still hold its inputs and distances)
+            pk, pj0, pH = self._pending
             self.late_holds += 1
             self.longest_hold = max(self.longest_hold, t - self._last)
-            why = self._certify(pk, inputs, t - self.times[pj0], pq, dists)
+            why = self._certify(pk, pH, t - self.times[pj0], None)
             if why:
                 return self._fail(pk, self._last, f"the hold ran {t - self._last:.6g} s (period {self.period:g} s): "
                                   + why)
         self._last = float(t)
         j0 = max(0, k - self.delay_ticks)
-        sent = list(self._sent)
-        Fs = [sent[max(0, j - self.torque_delay_ticks) - k - 1] for j in range(j0, k + 1)]
-        inputs = []
-        for i, a in enumerate(self.spec.agents):
+        sent, Dt, n = self._sent, self.torque_delay_ticks, self._TAU.shape[2]
+        for h, j in enumerate(range(j0, k + 1)):
+            self._TAU[h] = sent[max(0, j - Dt) - k - 1][:, :n]
+        for i, (model, data) in enumerate(self._pin):
             qi = np.asarray(q[i], dtype=float)
-            model, data = self._pin[i]
-            g0 = pin.computeGeneralizedGravity(model, data, qi)  # the model's own g(q₀), compensated or not
-            inputs.append((np.array(pin.crba(model, data, qi)), np.asarray(v[i], dtype=float).copy(),
-                           np.array([f[i, : a.nv] - g0 for f in Fs])))
+            M0, v0, g0 = self._views[i]
+            g0[:] = pin.computeGeneralizedGravity(model, data, qi)  # the model's own g(q₀), compensated or not
+            M0[:] = pin.crba(model, data, qi)
+            v0[:] = v[i]
         T = (float(t) - self.times[j0]) + self.period  # the holds since the measured tick, the coming one of h
         self.tick_floors.append(np.full(len(self.classes) + 1, np.inf))
         self.travel.append(np.zeros(self._voff[-1]))
-        qs = [np.asarray(qi, dtype=float).copy() for qi in q]
-        dists: list = []
-        why = self._certify(k, inputs, T, qs, dists)
+        why = self._certify(k, k - j0 + 1, T, q)
         if why:
             return self._fail(k, t, why)
-        self._pending = (k, j0, inputs, dists, qs)
+        self._pending = (k, j0, k - j0 + 1)
 
-    def _certify(self, k: int, inputs, T: float, q, dists: list) -> str:
-        """Tick k's window of length T [s] from its measurement: '' when every floor clears its radius, else why.
-        ``dists``: the distances at the measurement, filled on the first call (empty) and reused after."""
-        B = np.empty(self._voff[-1])
-        for i, (a, (M0, v0, F)) in enumerate(zip(self.spec.agents, inputs, strict=True)):
-            tr = joint_travel(self.constants[i], M0, v0, F, T)
-            if not math.isfinite(tr.energy):
-                return f"no bound on the travel of {a.name}'s joints over the window (L_g T^2 / sigma >= 1)"
-            B[self._voff[i]: self._voff[i + 1]] = tr.B
-            self.max_energy = max(self.max_energy, tr.energy)
-        self.max_travel = max(self.max_travel, float(B.max(initial=0.0)))
-        delta = np.append(self._lever @ B, 0.0)  # the last entry: a static partner (index −1)
-        self.travel[k] = np.maximum(self.travel[k], B)
-        row = self.tick_floors[k]
-        if not dists:
-            dists.extend(self._distances(q, delta))
-        for ci, (c, d) in enumerate(zip(self.classes, dists, strict=True)):
-            if not len(d):
-                continue
-            if c.name == "points" and self.spec.joint_space:  # ‖q_i(t) − q_i(t₀)‖ ≤ ‖B_i‖₂ (|Δq_k| ≤ B_k)
-                dq = np.array([np.linalg.norm(B[self._voff[i]: self._voff[i + 1]]) for i in range(self.spec.N)])
-                floor = d - dq[c.a] - dq[c.b]
-            else:
-                floor = d - delta[c.a] - delta[c.b]
-            m = floor - c.r
-            w = int(np.argmin(m))
-            row[ci] = min(row[ci], float(floor.min()))
-            self.floors[c.name] = min(self.floors[c.name], float(floor[w]))
-            self.margins[c.name] = min(self.margins[c.name], float(m[w]))
-            if not m[w] > 0.0:
-                return f"{c.name}: reach floor {floor[w]:.6g} <= {c.r[w]:g} ({self._name(c, w)})"
-        if self._lims:
-            s = np.array([b.side * (float(q[b.agent][b.q_index]) - b.limit) - B[b.v_column] for b in self._lims])
-            w = int(np.argmin(s))
-            row[-1] = min(row[-1], float(s[w]))
-            self.floors["joint_limits"] = min(self.floors["joint_limits"], float(s[w]))
-            self.margins["joint_limits"] = min(self.margins["joint_limits"], float(s[w]) - self._clearance)
-            if not s[w] > self._clearance:
-                b = self._lims[w]
-                return (f"joint_limits: reach floor {s[w]:.6g} <= {self._clearance:g} "
-                        f"({self.spec.agents[b.agent].name} {b.joint})")
-        return ""
+    def _certify(self, k: int, holds: int, T: float, q) -> str:
+        """Tick k's window of ``holds`` holds and length T [s] from the measurement in the buffers: '' when every
+        floor clears its radius, else why. ``q``: the measured q (per agent) whose distances are measured now,
+        or None to reuse the last ones (a late hold's recheck). Two compiled calls (:mod:`.reach_tick`)."""
+        bad = self._entry1(self._bound1, holds, T, self.travel[k])
+        e = self._energy
+        done = self.spec.N if bad < 0 else bad
+        if done:
+            self.max_energy = max(self.max_energy, float(e[:done].max()))
+        if bad >= 0:
+            return (f"no bound on the travel of {self.spec.agents[bad].name}'s joints over the window "
+                    "(L_g T^2 / sigma >= 1)")
+        self.max_travel = max(self.max_travel, float(e[-1]))
+        if q is not None:
+            self._reach.measure(q)
+        c = self._entry2(self._bound2, self.tick_floors[k])
+        if c < 0:
+            return ""
+        w, f = int(self._failed[0]), float(self._failed[1])
+        if c < len(self.classes):
+            cl = self.classes[c]
+            return f"{cl.name}: reach floor {f:.6g} <= {cl.r[w]:g} ({self._name(cl, w)})"
+        b = self._lims[w]
+        return (f"joint_limits: reach floor {f:.6g} <= {self._clearance:g} "
+                f"({self.spec.agents[b.agent].name} {b.joint})")
 
     def safe_torque(self, t: float) -> None:
         """The supervisor sent its safe torque at t: that hold is not the law's, and is not certified."""

@@ -189,16 +189,9 @@ class ReachDistances:
 
     def __call__(self, q, delta: np.ndarray) -> list[np.ndarray]:
         """The distances per class (class docstring) at q (per agent (nq_i,)) for the movers' reach δ (rows + 1,)."""
-        np.concatenate(q, out=self.q)
         self.delta[:] = delta
-        self._entry(self._bound)
-        if self.n_todo[0]:
-            self._coal()
-        if self.joint_space:  # x_i = q_i
-            Q = self.q.reshape(self.N, -1)
-            out = [np.sqrt(np.sum((Q[self.pi] - Q[self.pj]) ** 2, axis=1))]
-        else:
-            out = [self.dpts.copy()]
+        self.measure(q)
+        out = [self.dpts.copy()]
         if self.bodies is not None and self.inter_robot:
             out.append(self.dbod.copy())
         if self.obstacles is not None:
@@ -206,6 +199,28 @@ class ReachDistances:
         if self.self_pairs is not None:
             out.append(self.dself.copy())
         return out
+
+    def measure(self, q) -> None:
+        """The distances at q (per agent (nq_i,)) for the reach in :attr:`delta`, into the buffers of
+        :meth:`buffers` (no copies; the stacked q stays in :attr:`q`)."""
+        np.concatenate(q, out=self.q)
+        self._entry(self._bound)
+        if self.n_todo[0]:
+            self._coal()
+        if self.joint_space:  # x_i = q_i
+            Q = self.q.reshape(self.N, -1)
+            self.dpts[:] = np.sqrt(np.sum((Q[self.pi] - Q[self.pj]) ** 2, axis=1))
+
+    def buffers(self) -> tuple[np.ndarray, ...]:
+        """The distance buffers :meth:`measure` writes, one per class in the certificate's order."""
+        out = [self.dpts]
+        if self.bodies is not None and self.inter_robot:
+            out.append(self.dbod)
+        if self.obstacles is not None:
+            out.append(self.dobs)
+        if self.self_pairs is not None:
+            out.append(self.dself)
+        return tuple(out)
 
     def _transform(self, b: int) -> coal.Transform3s:
         return coal.Transform3s(self.H[b, :, :3].copy(), self.H[b, :, 3].copy())
