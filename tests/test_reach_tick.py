@@ -75,8 +75,8 @@ def _same(fast, slow, where):
 
 def _replay(key, late=None, boost=None, late_by=0.5, q_at=None):
     """Both certificates through the recorded ticks, compared after each; ``late``: tick whose hold runs
-    1 + ``late_by`` periods (every later time shifted); ``boost``: (tick, factor) scaling that tick's torque; ``q_at``: (tick,
-    agent, joint, value) replacing one joint of that tick's measurement."""
+    1 + ``late_by`` periods (every later time shifted); ``boost``: (tick, factor) scaling that tick's torque;
+    ``q_at``: (tick, agent, joint, value) replacing one joint of that tick's measurement."""
     cert, calls = _recorded(key)
     fast = type(cert)(cert.spec, cert.period, cert.constants, cert.delay_ticks, cert.torque_delay_ticks)
     slow = ReachCertificateOracle(cert.spec, cert.period, cert.constants, cert.delay_ticks, cert.torque_delay_ticks)
