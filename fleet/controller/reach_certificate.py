@@ -20,6 +20,11 @@ an independent path (its own forward kinematics and distances, :mod:`fleet.contr
   (``[self_collision]``);
 - bounded joints against their limits (the clearance of ``[joint_limits]``, else the limit itself).
 
+A tick's arithmetic (every agent's travel bound, δ = ℓ B, every class's floors, minima and margins, the first
+failing class and index, the joint-limit margins) is two compiled calls on buffers bound once
+(:mod:`fleet.controller.reach_tick`); Python only reads M(q₀) and g(q₀) from Pinocchio and words a failure.
+Its numpy form is the oracle ``tests/oracle.py::ReachCertificateOracle``.
+
 While every floor is above its radius nothing touches anything on any hold: avoidance is *proved for the
 run* up to ``first_failure``. It needs: the plant is the controller's model (no friction, no model error),
 exact measurements (delayed by D ticks at most), the torque applied as sent (a hold that runs past the period

@@ -22,8 +22,9 @@ travels at most ∫₀ᵀ|q̇_k| ≤ B_k = T√γ_k E* (:func:`joint_travel`); a
 at most ℓ·B (:func:`~fleet.mathematics.model_bounds.point_levers`). The Coriolis terms and the
 variation of M(q) along the window never enter.
 
-:func:`travel_bound` is the compiled form (one call a tick and agent); the numpy one it replaced is the
-oracle ``tests/oracle.py::joint_travel``.
+:func:`travel_bound` is the compiled form (the reach certificate calls it for every agent from one compiled
+tick, :func:`fleet.controller.reach_tick.window_reach`); the numpy one it replaced is the oracle
+``tests/oracle.py::joint_travel``.
 """
 
 from __future__ import annotations
