@@ -1,8 +1,9 @@
 """The reach certificate's compiled tick (fleet/controller/reach_tick.py) against its numpy form
 (tests/oracle.py, ``ReachCertificateOracle``), on every tick of short sampled runs replayed into both in lockstep:
-ur5_fleet at 1 kHz as shipped, and two_link_fleet at 500 Hz with ``[self_collision]``, ``[joint_limits]`` and a
-wall; then the same ticks with one hold run late (the late-hold recheck) and with one torque so large that the
-window fails.
+ur5_fleet and mixed_fleet (agents of different nv; slow: its certified constants take 30 s) at 1 kHz as shipped,
+and two_link_fleet at 500 Hz with ``[self_collision]``, ``[joint_limits]`` and a wall; then the same ticks with one
+hold run late (the late-hold recheck), with one torque so large that the window fails, with a joint measured
+inside its limit's clearance.
 
 Tolerance 1e-12 (m, rad, √(kg m²) rad/s), not bitwise: δ = ℓ B is a BLAS product in numpy and a plain sum in the
 kernel (measured differences ≤ 6e-17). The failure messages, ``first_failure``, the counts and ``report()``'s
@@ -28,6 +29,7 @@ RUNS = {
     "ur5_fleet": ("ur5_fleet", 1000.0, 0.03, []),
     "two_link_cell": ("two_link_fleet", 500.0, 0.06, ["self_collision={enabled=true}",
                                                       "joint_limits={clearance=0.05}", WALL]),
+    "mixed_fleet": ("mixed_fleet", 1000.0, 0.02, []),  # UR5, Panda, Kinova: nv 6, 7, 7 (padded buffers)
 }
 
 
@@ -112,7 +114,7 @@ def _replay(key, late=None, boost=None, late_by=0.5, q_at=None):
 CERTIFIED = ["ur5_fleet", "two_link_cell"]
 
 
-@pytest.mark.parametrize("key", CERTIFIED)
+@pytest.mark.parametrize("key", [*CERTIFIED, pytest.param("mixed_fleet", marks=pytest.mark.slow)])
 def test_the_compiled_tick_is_the_numpy_one_on_every_tick(key):
     fast = _replay(key)
     assert fast.report()["holds"] and len(fast.tick_floors) == len(_recorded(key)[1])
