@@ -1,8 +1,8 @@
 """The reach certificate's compiled tick (fleet/controller/reach_tick.py) against its numpy form
 (tests/oracle.py, ``ReachCertificateOracle``), on every tick of short sampled runs replayed into both in lockstep:
-ur5_fleet and mixed_fleet (agents of different nv; slow: its certified constants take 30 s) at 1 kHz as shipped,
-and two_link_fleet at 500 Hz with ``[self_collision]``, ``[joint_limits]`` and a wall; then the same ticks with one
-hold run late (the late-hold recheck), with one torque so large that the window fails, with a joint measured
+ur5_fleet and mixed_fleet (agents of different nv; slow: its certified constants can take 30 s) at 1 kHz as
+shipped, two_link_fleet at 500 Hz with ``[self_collision]``, ``[joint_limits]`` and a wall, and in joint space
+(0.1 s); then the same ticks with one hold run late (the late-hold recheck), with one torque so large that the window fails, with a joint measured
 inside its limit's clearance.
 
 Tolerance 1e-12 (m, rad, √(kg m²) rad/s), not bitwise: δ = ℓ B is a BLAS product in numpy and a plain sum in the
@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from helpers import DEMOS
 from oracle import ReachCertificateOracle
+from test_reach_kernels import _joint_space_two_link
 
 import fleet
 import fleet.io.sampled as sampled_io
@@ -30,6 +31,7 @@ RUNS = {
     "two_link_cell": ("two_link_fleet", 500.0, 0.06, ["self_collision={enabled=true}",
                                                       "joint_limits={clearance=0.05}", WALL]),
     "mixed_fleet": ("mixed_fleet", 1000.0, 0.02, []),  # UR5, Panda, Kinova: nv 6, 7, 7 (padded buffers)
+    "two_link_joint_space": ("two_link_fleet", 500.0, 0.1, None),  # x_i = q_i: δ of an agent is ‖B_i‖₂
 }
 
 
@@ -53,8 +55,8 @@ def _recorded(key: str):
 
     sampled_io.run_certificate = capture
     try:
-        fleet.simulate(fleet.load_scenario(DEMOS / f"{demo}.toml", [
-            f"simulation.control_rate={rate}", f"simulation.duration={duration}", *extra]))
+        fleet.simulate(_joint_space_two_link(rate) if extra is None else fleet.load_scenario(
+            DEMOS / f"{demo}.toml", [f"simulation.control_rate={rate}", f"simulation.duration={duration}", *extra]))
     finally:
         sampled_io.run_certificate = orig
     assert made and not isinstance(made[0], str) and calls
@@ -111,7 +113,7 @@ def _replay(key, late=None, boost=None, late_by=0.5, q_at=None):
     return fast
 
 
-CERTIFIED = ["ur5_fleet", "two_link_cell"]
+CERTIFIED = ["ur5_fleet", "two_link_cell", "two_link_joint_space"]
 
 
 @pytest.mark.parametrize("key", [*CERTIFIED, pytest.param("mixed_fleet", marks=pytest.mark.slow)])
