@@ -2,8 +2,8 @@
 (tests/oracle.py, ``ReachCertificateOracle``), on every tick of short sampled runs replayed into both in lockstep:
 ur5_fleet and mixed_fleet (agents of different nv; slow: its certified constants can take 30 s) at 1 kHz as
 shipped, two_link_fleet at 500 Hz with ``[self_collision]``, ``[joint_limits]`` and a wall, and in joint space
-(0.1 s); then the same ticks with one hold run late (the late-hold recheck), with one torque so large that the window fails, with a joint measured
-inside its limit's clearance.
+(0.1 s); then the same ticks with one hold run late (the late-hold recheck), with one torque so large that the
+window fails, with a joint measured inside its limit's clearance.
 
 Tolerance 1e-12 (m, rad, √(kg m²) rad/s), not bitwise: δ = ℓ B is a BLAS product in numpy and a plain sum in the
 kernel (measured differences ≤ 6e-17). The failure messages, ``first_failure``, the counts and ``report()``'s
