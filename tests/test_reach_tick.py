@@ -77,13 +77,15 @@ def _same(fast, slow, where):
     assert (fast.late_holds, fast.longest_hold) == (slow.late_holds, slow.longest_hold), where
 
 
-def _replay(key, late=None, boost=None, late_by=0.5, q_at=None):
+def _replay(key, late=None, boost=None, late_by=0.5, q_at=None, delays=None):
     """Both certificates through the recorded ticks, compared after each; ``late``: tick whose hold runs
     1 + ``late_by`` periods (every later time shifted); ``boost``: (tick, factor) scaling that tick's torque;
-    ``q_at``: (tick, agent, joint, value) replacing one joint of that tick's measurement."""
+    ``q_at``: (tick, agent, joint, value) replacing one joint of that tick's measurement; ``delays``: (D, D_τ)
+    for both certificates instead of the run's."""
     cert, calls = _recorded(key)
-    fast = type(cert)(cert.spec, cert.period, cert.constants, cert.delay_ticks, cert.torque_delay_ticks)
-    slow = ReachCertificateOracle(cert.spec, cert.period, cert.constants, cert.delay_ticks, cert.torque_delay_ticks)
+    D = (cert.delay_ticks, cert.torque_delay_ticks) if delays is None else delays
+    fast = type(cert)(cert.spec, cert.period, cert.constants, *D)
+    slow = ReachCertificateOracle(cert.spec, cert.period, cert.constants, *D)
     assert type(fast) is not type(slow)
     for c in (fast, slow):
         c.start(calls[0][1], calls[0][2])
@@ -152,3 +154,13 @@ def test_a_joint_limit_failure_names_the_joint_alike(value):
     ff = fast.first_failure
     assert ff is not None and ff[0] == 4 and ff[2].startswith("joint_limits: reach floor "), ff
     assert ff[2].endswith("<= 0.05 (a2 joint1)"), ff
+
+
+@pytest.mark.parametrize("key", CERTIFIED)
+def test_delayed_windows_of_several_holds_alike(key):
+    """Measurement delay 2 and torque delay 1: windows of up to three holds, with a late one (the joint-space
+    fleet fails at tick 3 on its bodies before it)."""
+    fast = _replay(key, delays=(2, 1), late=6)
+    ff = fast.first_failure
+    assert fast.report()["delay_ticks"] == 2
+    assert fast.late_holds == 1 if ff is None else (ff[0] <= 6 and "reach floor" in ff[2]), ff
