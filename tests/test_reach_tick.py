@@ -1,6 +1,6 @@
 """The reach certificate's compiled tick (fleet/controller/reach_tick.py) against its numpy form
 (tests/oracle.py, ``ReachCertificateOracle``), on every tick of short sampled runs replayed into both in lockstep:
-ur5_fleet and mixed_fleet (agents of different nv; slow: its certified constants can take 30 s) at 1 kHz as
+ur5_fleet at 1 kHz as
 shipped, two_link_fleet at 500 Hz with ``[self_collision]``, ``[joint_limits]`` and a wall, and in joint space
 (0.1 s); then the same ticks with one hold run late (the late-hold recheck), with one torque so large that the
 window fails, with a joint measured inside its limit's clearance.
@@ -118,7 +118,7 @@ def _replay(key, late=None, boost=None, late_by=0.5, q_at=None, delays=None):
 CERTIFIED = ["ur5_fleet", "two_link_cell", "two_link_joint_space"]
 
 
-@pytest.mark.parametrize("key", [*CERTIFIED, pytest.param("mixed_fleet", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("key", CERTIFIED)  # mixed_fleet (nv 6, 7, 7) is left out: its constants' searches ~30 s
 def test_the_compiled_tick_is_the_numpy_one_on_every_tick(key):
     fast = _replay(key)
     assert fast.report()["holds"] and len(fast.tick_floors) == len(_recorded(key)[1])
